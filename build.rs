@@ -1,0 +1,40 @@
+//! Compiles `proto/` with protox (no system `protoc`) into prost types, and
+//! keeps the FileDescriptorSet so each MCAP schema record can carry it.
+use std::{env, path::PathBuf, process::Command};
+
+fn main() {
+    println!("cargo::rerun-if-changed=proto");
+    let out = PathBuf::from(env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
+    let fds = protox::compile(["rsvac/v1/rsvac.proto"], ["proto"]).unwrap_or_else(|e| {
+        panic!("proto/rsvac/v1/rsvac.proto does not compile: {e}");
+    });
+    let bytes = prost::Message::encode_to_vec(&fds);
+    std::fs::write(out.join("rsvac_descriptor.bin"), bytes).expect("write descriptor set");
+    prost_build::Config::new()
+        .compile_fds(fds)
+        .expect("prost-build generates the rsvac.v1 types");
+
+    // The commit that built this binary goes into every run header.
+    let commit = Command::new("git")
+        .args(["rev-parse", "--short=12", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_else(|| "unknown".to_string());
+    let dirty = Command::new("git")
+        .args(["status", "--porcelain", "--untracked-files=no"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| !o.stdout.is_empty())
+        .unwrap_or(false);
+    let commit = if dirty {
+        format!("{commit}-dirty")
+    } else {
+        commit
+    };
+    println!("cargo::rustc-env=RSVAC_GIT_COMMIT={commit}");
+    println!("cargo::rerun-if-changed=.git/HEAD");
+    println!("cargo::rerun-if-changed=.git/index");
+}

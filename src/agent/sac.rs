@@ -1,0 +1,203 @@
+//! Soft actor-critic on the variational model's rollouts (§4.2), with the
+//! separate value critic V_ψ of App. E.1.
+//!
+//! - Critic (Eq. 16): J_Q(ψ) = E_{D_model}[(Q_ψ(s, a) − r̂ − γ(1 − d) V'(s'))²]
+//!   for each of the twin critics, with V'(s') = min_j Q'_j(s', a') − α log π(a'|s'),
+//!   a' ~ π(·|s') one sample, Q' the Polyak-averaged targets.
+//! - Actor (Eq. 17): maximise E_{s ~ D_env}[min_j Q_j(s, f_θ(ε; s)) − α log π],
+//!   with s the rollouts' real start states.
+//! - V_ψ(s) regressed on min_j Q_j(s, f_θ(0; s)) at real states: the reference
+//!   code's choice (deterministic action, no entropy term, online critics).
+//!   It feeds the variational dynamics' objective (Eq. 15).
+//! - Order: critic step, then actor and V (standard SAC; the reference steps the
+//!   actor first).
+
+use candle_core::{Device, Result, Tensor};
+
+use super::actor::{Actor, Squash};
+use crate::config::SacConfig;
+use crate::nn::{Adam, Mlp, cat};
+use crate::rng::Stream;
+
+/// A minibatch from D_model.
+pub struct ModelBatch {
+    pub obs: Tensor,
+    pub action: Tensor,
+    /// The augmented reward r̂ of Eq. 11, [n, 1].
+    pub reward: Tensor,
+    pub next_obs: Tensor,
+    /// 1 for terminal next states, [n, 1].
+    pub done: Tensor,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SacStats {
+    pub critic_loss: f32,
+    pub actor_loss: f32,
+    pub value_loss: f32,
+    pub alpha: f32,
+    pub entropy: f32,
+    pub q_mean: f32,
+}
+
+pub struct Sac {
+    pub actor: Actor,
+    pub q1: Mlp,
+    pub q2: Mlp,
+    pub q1_target: Mlp,
+    pub q2_target: Mlp,
+    pub value: Mlp,
+    opt_actor: Adam,
+    opt_critic: Adam,
+    opt_value: Adam,
+    log_alpha: f64,
+    alpha_m: f64,
+    alpha_v: f64,
+    alpha_t: i32,
+    cfg: SacConfig,
+}
+
+impl Sac {
+    pub fn new(
+        ds: usize,
+        da: usize,
+        squash: Squash,
+        cfg: &SacConfig,
+        init: &mut Stream,
+        dev: &Device,
+    ) -> Result<Sac> {
+        let h = &cfg.hidden;
+        let actor = Actor::new(
+            ds,
+            da,
+            squash,
+            h,
+            (cfg.log_std_min, cfg.log_std_max),
+            init,
+            dev,
+        )?;
+        let q_dims: Vec<usize> = std::iter::once(ds + da)
+            .chain(h.iter().copied())
+            .chain([1])
+            .collect();
+        let v_dims: Vec<usize> = std::iter::once(ds)
+            .chain(h.iter().copied())
+            .chain([1])
+            .collect();
+        let q1 = Mlp::new("q1", &q_dims, init, dev)?;
+        let q2 = Mlp::new("q2", &q_dims, init, dev)?;
+        let value = Mlp::new("value", &v_dims, init, dev)?;
+        let q1_target = Mlp::new("q1_target", &q_dims, init, dev)?;
+        let q2_target = Mlp::new("q2_target", &q_dims, init, dev)?;
+        q1_target.copy_from(&q1)?;
+        q2_target.copy_from(&q2)?;
+        let mut critic_vars = q1.vars();
+        critic_vars.extend(q2.vars());
+        Ok(Sac {
+            opt_actor: Adam::new(actor.net.vars(), cfg.lr),
+            opt_critic: Adam::new(critic_vars, cfg.lr),
+            opt_value: Adam::new(value.vars(), cfg.lr),
+            actor,
+            q1,
+            q2,
+            q1_target,
+            q2_target,
+            value,
+            log_alpha: cfg.alpha.max(1e-12).ln(),
+            alpha_m: 0.0,
+            alpha_v: 0.0,
+            alpha_t: 0,
+            cfg: cfg.clone(),
+        })
+    }
+
+    pub fn alpha(&self) -> f64 {
+        if self.cfg.alpha == 0.0 {
+            0.0
+        } else {
+            self.log_alpha.exp()
+        }
+    }
+
+    pub fn nets(&self) -> [&Mlp; 6] {
+        [
+            &self.actor.net,
+            &self.q1,
+            &self.q2,
+            &self.q1_target,
+            &self.q2_target,
+            &self.value,
+        ]
+    }
+
+    /// min_j Q_j(s, a), frozen (gradients reach `a` only).
+    fn min_q_frozen(&self, sa: &Tensor) -> Result<Tensor> {
+        self.q1
+            .forward_frozen(sa)?
+            .minimum(&self.q2.forward_frozen(sa)?)
+    }
+
+    /// One critic, actor, V (and α) update, then the Polyak step.
+    /// `eps_next` and `eps_pi` are [n, gaussian_dim] standard normal noise.
+    pub fn update(
+        &mut self,
+        b: &ModelBatch,
+        eps_next: &Tensor,
+        eps_pi: &Tensor,
+    ) -> Result<SacStats> {
+        let alpha = self.alpha();
+        let gamma = self.cfg.gamma;
+
+        // Critic, Eq. 16.
+        let next = self.actor.sample(&b.next_obs, eps_next, true)?;
+        let sa_next = cat(&[&b.next_obs, &next.action])?;
+        let q_next = self
+            .q1_target
+            .forward_frozen(&sa_next)?
+            .minimum(&self.q2_target.forward_frozen(&sa_next)?)?;
+        let v_next = (q_next - (next.log_pi * alpha)?)?;
+        let not_done = (b.done.neg()? + 1.0)?;
+        let y = (&b.reward + ((v_next * not_done)? * gamma)?)?.detach();
+        let sa = cat(&[&b.obs, &b.action])?;
+        let q1 = self.q1.forward(&sa)?;
+        let q2 = self.q2.forward(&sa)?;
+        let critic_loss = ((&q1 - &y)?.sqr()?.mean_all()? + (&q2 - &y)?.sqr()?.mean_all()?)?;
+        self.opt_critic.backward_step(&critic_loss)?;
+
+        // Actor, Eq. 17, and V_ψ, both at the real start states.
+        let pi = self.actor.sample(&b.obs, eps_pi, false)?;
+        let q_pi = self.min_q_frozen(&cat(&[&b.obs, &pi.action])?)?;
+        let actor_loss = ((&pi.log_pi * alpha)? - &q_pi)?.mean_all()?;
+        let mean_a = self.actor.mean_action(&b.obs)?;
+        let v_target = self.min_q_frozen(&cat(&[&b.obs, &mean_a])?)?.detach();
+        let v = self.value.forward(&b.obs)?;
+        let value_loss = (v - v_target)?.sqr()?.mean_all()?;
+        let grads = (&actor_loss + &value_loss)?.backward()?;
+        self.opt_actor.step(&grads)?;
+        self.opt_value.step(&grads)?;
+
+        let log_pi_mean = pi.log_pi.mean_all()?.to_scalar::<f32>()? as f64;
+        if self.cfg.alpha_auto {
+            // J(α) = E[−α (log π + H̄)], gradient w.r.t. log α, Adam(lr) on log α.
+            let g = -alpha * (log_pi_mean + self.cfg.target_entropy);
+            self.alpha_t += 1;
+            self.alpha_m = 0.9 * self.alpha_m + 0.1 * g;
+            self.alpha_v = 0.999 * self.alpha_v + 0.001 * g * g;
+            let mh = self.alpha_m / (1.0 - 0.9f64.powi(self.alpha_t));
+            let vh = self.alpha_v / (1.0 - 0.999f64.powi(self.alpha_t));
+            self.log_alpha -= self.cfg.lr * mh / (vh.sqrt() + 1e-8);
+        }
+
+        self.q1_target.polyak_from(&self.q1, self.cfg.tau)?;
+        self.q2_target.polyak_from(&self.q2, self.cfg.tau)?;
+
+        Ok(SacStats {
+            critic_loss: critic_loss.to_scalar()?,
+            actor_loss: actor_loss.to_scalar()?,
+            value_loss: value_loss.to_scalar()?,
+            alpha: alpha as f32,
+            entropy: -log_pi_mean as f32,
+            q_mean: q1.mean_all()?.to_scalar()?,
+        })
+    }
+}

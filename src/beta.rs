@@ -1,0 +1,136 @@
+//! The risk parameter β and its dual optimisation (App. C).
+//!
+//! β follows the paper: β > 0 risk-seeking, β < 0 risk-averse, |β| → ∞
+//! risk-neutral; β = 0 is not a valid value (Eq. 1 divides by it).
+
+/// A risk parameter that is finite and non-zero.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Beta(f64);
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum BetaError {
+    #[error(
+        "beta must be non-zero and finite (got {0}): beta > 0 is risk-seeking, beta < 0 risk-averse, large |beta| risk-neutral"
+    )]
+    Invalid(f64),
+}
+
+impl Beta {
+    pub fn new(value: f64) -> Result<Beta, BetaError> {
+        if value == 0.0 || !value.is_finite() {
+            Err(BetaError::Invalid(value))
+        } else {
+            Ok(Beta(value))
+        }
+    }
+
+    pub fn get(self) -> f64 {
+        self.0
+    }
+
+    pub fn is_risk_seeking(self) -> bool {
+        self.0 > 0.0
+    }
+}
+
+/// Dual gradient descent on β with a per-transition KL budget ε (App. C).
+///
+/// For β > 0 the loss is J(β) = β (ε − KL) (Eq. 27); for β < 0 it is
+/// J(λ) = λ (ε − KL) with λ = −β (Eq. 30). Both are the same update of the
+/// magnitude |β|, which we parameterise as exp(log|β|) so the sign is kept and
+/// |β| stays positive; the step is Adam on log|β| with gradient
+/// ∂J/∂log|β| = |β| (ε − KL). When KL > ε the gradient is negative, |β| grows,
+/// and the KL penalty tightens, pulling q back towards p.
+#[derive(Debug, Clone)]
+pub struct DualBeta {
+    sign: f64,
+    log_abs: f64,
+    epsilon: f64,
+    lr: f64,
+    m: f64,
+    v: f64,
+    t: i32,
+}
+
+impl DualBeta {
+    pub fn new(init: Beta, epsilon: f64, lr: f64) -> DualBeta {
+        DualBeta {
+            sign: init.get().signum(),
+            log_abs: init.get().abs().ln(),
+            epsilon,
+            lr,
+            m: 0.0,
+            v: 0.0,
+            t: 0,
+        }
+    }
+
+    pub fn beta(&self) -> Beta {
+        Beta(self.sign * self.log_abs.exp())
+    }
+
+    /// The dual loss of Eq. 27 (β > 0) or Eq. 30 (β < 0) at the current β.
+    pub fn loss(&self, kl: f64) -> f64 {
+        self.log_abs.exp() * (self.epsilon - kl)
+    }
+
+    /// One Adam step (β₁ = 0.9, β₂ = 0.999, ε = 1e-8) on log|β| given the
+    /// measured per-transition KL(q(s', r | s, a) ‖ p(s', r | s, a)).
+    pub fn step(&mut self, kl: f64) -> Beta {
+        let grad = self.log_abs.exp() * (self.epsilon - kl);
+        self.t += 1;
+        self.m = 0.9 * self.m + 0.1 * grad;
+        self.v = 0.999 * self.v + 0.001 * grad * grad;
+        let m_hat = self.m / (1.0 - 0.9f64.powi(self.t));
+        let v_hat = self.v / (1.0 - 0.999f64.powi(self.t));
+        self.log_abs -= self.lr * m_hat / (v_hat.sqrt() + 1e-8);
+        self.beta()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zero_and_non_finite_beta_are_rejected() {
+        assert!(Beta::new(0.0).is_err());
+        assert!(Beta::new(f64::NAN).is_err());
+        assert!(Beta::new(f64::INFINITY).is_err());
+        assert!(Beta::new(-0.5).is_ok());
+    }
+
+    #[test]
+    fn dual_step_grows_beta_magnitude_when_kl_exceeds_budget() {
+        for init in [2.0, -2.0] {
+            let mut d = DualBeta::new(Beta::new(init).unwrap(), 0.1, 0.01);
+            let b = d.step(5.0).get();
+            assert!(
+                b.abs() > 2.0 && b.signum() == init.signum(),
+                "{init} -> {b}"
+            );
+            let mut d = DualBeta::new(Beta::new(init).unwrap(), 10.0, 0.01);
+            let b = d.step(0.0).get();
+            assert!(
+                b.abs() < 2.0 && b.signum() == init.signum(),
+                "{init} -> {b}"
+            );
+        }
+    }
+
+    /// With a KL that falls as |β| grows (KL = c/|β|², as for a Gaussian tilt),
+    /// dual descent settles where the constraint binds: KL = ε.
+    #[test]
+    fn dual_descent_converges_to_the_constraint() {
+        for init in [0.5, 20.0, -0.5, -20.0] {
+            let mut d = DualBeta::new(Beta::new(init).unwrap(), 0.5, 0.01);
+            for _ in 0..20_000 {
+                let b = d.beta().get();
+                d.step(8.0 / (b * b));
+            }
+            let b = d.beta().get();
+            assert!((b.abs() - 4.0).abs() < 0.05, "{init} -> {b}");
+            assert_eq!(b.signum(), init.signum());
+        }
+    }
+}

@@ -1,0 +1,123 @@
+//! `rsvac bench`: training throughput with the paper's settings (Table 1),
+//! with the MCAP recording on and off.
+
+use std::io::BufWriter;
+use std::time::Instant;
+
+use clap::Args;
+
+use super::build_config;
+use crate::event::Event;
+use crate::recording::McapSink;
+use crate::rng::{Stream, StreamName};
+use crate::sink::{Fanout, Sink};
+use crate::source::Live;
+use crate::trainer::Trainer;
+
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Timed training steps (after the warm-up).
+    #[arg(long, default_value_t = 2000)]
+    pub steps: u64,
+    /// Untimed warm-up steps with random actions that fill D_env first.
+    #[arg(long, default_value_t = 500)]
+    pub warmup: u64,
+    /// Repetitions of each measurement; the median is reported.
+    #[arg(long, default_value_t = 3)]
+    pub repeat: usize,
+    /// Any config field, as KEY=VALUE (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+/// Notes the wall time of the first and last training update.
+struct Clock {
+    first: Option<Instant>,
+    last: Option<Instant>,
+    updates: u64,
+}
+
+impl Sink for Clock {
+    fn event(&mut self, e: &Event) -> anyhow::Result<()> {
+        if let Event::Metrics(_) = e {
+            let now = Instant::now();
+            self.first.get_or_insert(now);
+            self.last = Some(now);
+            self.updates += 1;
+        }
+        Ok(())
+    }
+}
+
+fn once(cfg: &crate::config::Config, record: bool) -> anyhow::Result<f64> {
+    let mut trainer = Trainer::new(cfg, false)?;
+    let header = trainer.header(None);
+    let mut live = Live {
+        env: crate::env::make(cfg, Stream::new(cfg.seed, StreamName::Env)),
+    };
+    let mut clock = Clock {
+        first: None,
+        last: None,
+        updates: 0,
+    };
+    if record {
+        let path = std::env::temp_dir().join(format!("rsvac-bench-{}.mcap", std::process::id()));
+        let mut mcap = McapSink::new(
+            BufWriter::new(std::fs::File::create(&path)?),
+            &cfg.recording,
+        )?;
+        let mut fan = Fanout(vec![&mut clock, &mut mcap]);
+        trainer.run(&mut live, &mut fan, header)?;
+        fan.finish()?;
+        std::fs::remove_file(&path).ok();
+    } else {
+        trainer.run(&mut live, &mut clock, header)?;
+    }
+    let (Some(a), Some(b)) = (clock.first, clock.last) else {
+        anyhow::bail!("no training step ran: raise --steps");
+    };
+    Ok(b.duration_since(a).as_secs_f64() * 1000.0 / (clock.updates.max(2) - 1) as f64)
+}
+
+pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
+    let mut lines = vec![
+        format!("steps={}", a.warmup + a.steps),
+        format!("schedule.start_steps={}", a.warmup),
+        "eval.every=0".to_string(),
+    ];
+    lines.extend(a.set.iter().cloned());
+    let cfg = build_config(None, None, &lines)?;
+    println!(
+        "rsvac bench: {} env, Table 1 settings, {} timed steps after {} warm-up, median of {}; {} gemm thread(s), cpu [{}]",
+        cfg.env.name,
+        a.steps,
+        a.warmup,
+        a.repeat,
+        candle_core::utils::get_num_threads(),
+        super::cpu_features()
+    );
+    let mut results = Vec::new();
+    for record in [false, true] {
+        let mut ms: Vec<f64> = (0..a.repeat.max(1))
+            .map(|_| once(&cfg, record))
+            .collect::<anyhow::Result<_>>()?;
+        ms.sort_by(|x, y| x.total_cmp(y));
+        let m = ms[ms.len() / 2];
+        println!(
+            "  recording {:<3}  {:>7.3} ms/step  {:>7.1} steps/s   (runs: {})",
+            if record { "on" } else { "off" },
+            m,
+            1000.0 / m,
+            ms.iter()
+                .map(|x| format!("{x:.3}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        results.push(m);
+    }
+    println!(
+        "  recording overhead: {:+.1}%",
+        100.0 * (results[1] / results[0] - 1.0)
+    );
+    Ok(0)
+}

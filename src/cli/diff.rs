@@ -1,0 +1,107 @@
+//! `rsvac diff`: the first differing message of two recordings' deterministic
+//! channels (everything but `/rsvac/host`). Exit 0 when they agree, 3 when
+//! they differ.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use crate::compare::first_difference;
+use crate::recording::Recording;
+use crate::recording::reader::RecordedMessage;
+
+#[derive(Debug, Args)]
+pub struct DiffArgs {
+    pub a: PathBuf,
+    pub b: PathBuf,
+}
+
+pub fn run(a: DiffArgs) -> anyhow::Result<u8> {
+    let ra = Recording::open(&a.a)?;
+    let rb = Recording::open(&a.b)?;
+    let (text, same) = render(&ra, &rb);
+    println!("{text}");
+    Ok(if same { 0 } else { 3 })
+}
+
+/// The report and whether the recordings agree.
+pub fn render(a: &Recording, b: &Recording) -> (String, bool) {
+    let det = |r: &Recording| -> Vec<RecordedMessage> {
+        r.messages
+            .iter()
+            .filter(|m| m.channel.deterministic)
+            .cloned()
+            .collect()
+    };
+    let (ma, mb) = (det(a), det(b));
+    let mut notes = String::new();
+    for (r, name) in [(a, "A"), (b, "B")] {
+        if r.truncated.is_some() {
+            notes += &format!(
+                "note: {name} ({}) is truncated after step {}\n",
+                r.path.display(),
+                r.last_step()
+            );
+        }
+    }
+    for (i, (x, y)) in ma.iter().zip(&mb).enumerate() {
+        if x.channel != y.channel {
+            return (
+                format!(
+                    "{notes}first difference at message {i}: A has {} at step {}, B has {} at step {}",
+                    x.channel.topic,
+                    x.log_time / 1_000_000,
+                    y.channel.topic,
+                    y.log_time / 1_000_000
+                ),
+                false,
+            );
+        }
+        if x.data != y.data || x.log_time != y.log_time {
+            let d = first_difference(x.channel.schema, &x.data, &y.data);
+            return (
+                format!(
+                    "{notes}first difference at step {} on {}: field {}: A = {}, B = {}",
+                    x.log_time / 1_000_000,
+                    x.channel.topic,
+                    d.field,
+                    d.expected,
+                    d.actual
+                ),
+                false,
+            );
+        }
+    }
+    if ma.len() != mb.len() {
+        let (longer, name) = if ma.len() > mb.len() {
+            (&ma, "A")
+        } else {
+            (&mb, "B")
+        };
+        let extra = &longer[ma.len().min(mb.len())];
+        return (
+            format!(
+                "{notes}the first {} messages agree; {name} goes on with {} at step {} ({} vs {} messages)",
+                ma.len().min(mb.len()),
+                extra.channel.topic,
+                extra.log_time / 1_000_000,
+                ma.len(),
+                mb.len()
+            ),
+            false,
+        );
+    }
+    let channels = {
+        let mut c: Vec<&str> = ma.iter().map(|m| m.channel.topic).collect();
+        c.sort();
+        c.dedup();
+        c.len()
+    };
+    (
+        format!(
+            "{notes}no difference: {} messages on {channels} deterministic channels agree",
+            ma.len()
+        ),
+        true,
+    )
+}

@@ -1,0 +1,109 @@
+//! `rsvac info`: what a recording holds.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use clap::Args;
+
+use crate::event::{self, Event};
+use crate::recording::Recording;
+
+#[derive(Debug, Args)]
+pub struct InfoArgs {
+    pub file: PathBuf,
+}
+
+pub fn run(a: InfoArgs) -> anyhow::Result<u8> {
+    let rec = Recording::open(&a.file)?;
+    print!("{}", render(&rec)?);
+    Ok(0)
+}
+
+/// The report, as text (pure: testable without a terminal).
+pub fn render(rec: &Recording) -> anyhow::Result<String> {
+    let h = &rec.header;
+    let mut s = String::new();
+    writeln!(s, "file:       {}", rec.path.display())?;
+    writeln!(s, "sha256:     {}", rec.sha256)?;
+    match &rec.truncated {
+        None => writeln!(s, "integrity:  intact (summary present)")?,
+        Some(reason) => writeln!(
+            s,
+            "integrity:  TRUNCATED after step {} ({reason}); every complete chunk was read",
+            rec.last_step()
+        )?,
+    }
+    writeln!(
+        s,
+        "run:        env {}, agent {}, beta {}, seed {}, {} steps",
+        h.env, h.agent, h.beta, h.seed, h.total_steps
+    )?;
+    writeln!(
+        s,
+        "built by:   rsvac {} (commit {}), format v{}",
+        h.crate_version, h.git_commit, h.format_version
+    )?;
+    if let Some(p) = &h.source {
+        writeln!(
+            s,
+            "source:     offline retraining of {} (sha256 {})",
+            p.path, p.sha256
+        )?;
+        writeln!(s, "overrides:  {}", p.overrides.join(" "))?;
+    }
+    if h.rollout_every > 1 {
+        writeln!(
+            s,
+            "thinned:    one rollout batch recorded every {} training steps",
+            h.rollout_every
+        )?;
+    }
+    if let Some(Event::Host(host)) = rec.events(event::HOST)?.into_iter().last() {
+        writeln!(
+            s,
+            "host:       {} ({} {}, cpu [{}], {} gemm threads)",
+            host.hostname, host.os, host.arch, host.cpu_features, host.threads
+        )?;
+        if host.wall_secs > 0.0 {
+            writeln!(
+                s,
+                "wall time:  {:.1} s ({:.0} steps/s)",
+                host.wall_secs, host.steps_per_sec
+            )?;
+        }
+    }
+    writeln!(s, "channels:")?;
+    for c in event::CHANNELS {
+        writeln!(s, "  {:<24} {:>9}  {}", c.topic, rec.count(c), c.schema)?;
+    }
+    for t in &rec.unknown_topics {
+        writeln!(s, "  {t:<24} (unknown to this version)")?;
+    }
+    let atts = rec.attachments();
+    if !atts.is_empty() {
+        writeln!(s, "attachments:")?;
+        for (name, size) in atts {
+            writeln!(s, "  {name} ({size} bytes)")?;
+        }
+    }
+    if let Some(Event::Eval(e)) = rec.events(event::EVAL)?.into_iter().last() {
+        writeln!(
+            s,
+            "final eval: step {}, {} episodes: return {:.2} ± {:.2}, length {:.1}; exits low {:.0}%, medium {:.0}%, high {:.0}%, wall {:.0}%, top {:.0}%, timeout {:.0}%",
+            e.step + 1,
+            e.episodes,
+            e.mean_return,
+            e.std_return,
+            e.mean_length,
+            100.0 * e.low,
+            100.0 * e.medium,
+            100.0 * e.high,
+            100.0 * e.wall,
+            100.0 * e.top,
+            100.0 * e.timeout
+        )?;
+    } else {
+        writeln!(s, "final eval: none recorded")?;
+    }
+    Ok(s)
+}

@@ -1,0 +1,150 @@
+//! The command line (DESIGN.md §4). Parsing is clap's; each subcommand lives
+//! in its own file with a `run` returning the exit status. Exit codes: 0
+//! success, 1 error, 2 usage, 3 divergence (replay) or difference (diff).
+
+pub mod bench;
+pub mod diff;
+pub mod info;
+pub mod record;
+pub mod replay;
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::config::Config;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "rsvac",
+    version,
+    about = "Risk-sensitive variational actor-critic: train, record, replay, compare"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Train on a live environment and record everything to MCAP.
+    Record(record::RecordArgs),
+    /// Retrain from a recording's transitions: verify it (no overrides) or
+    /// retrain offline with overrides into a new recording.
+    Replay(replay::ReplayArgs),
+    /// What a recording holds: run, channels and counts, final evaluation, integrity.
+    Info(info::InfoArgs),
+    /// The first differing message of two recordings' deterministic channels.
+    Diff(diff::DiffArgs),
+    /// Training speed in env steps/s, with recording on and off.
+    Bench(bench::BenchArgs),
+}
+
+/// Overrides shared by `record` and `replay`.
+#[derive(Debug, Clone, Default, Args)]
+pub struct Overrides {
+    /// Risk parameter β (> 0 risk-seeking, < 0 risk-averse, never 0).
+    #[arg(long, allow_hyphen_values = true)]
+    pub beta: Option<f64>,
+    /// Run seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Total environment steps (warm-up included).
+    #[arg(long)]
+    pub steps: Option<i64>,
+    /// Any config field, as KEY=VALUE with a dotted key (repeatable):
+    /// `--set sac.lr=1e-3 --set dual_beta.enabled=true`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+impl Overrides {
+    /// The overrides as `key=value` lines, flags first.
+    pub fn lines(&self) -> Result<Vec<String>, String> {
+        let mut v = Vec::new();
+        if let Some(b) = self.beta {
+            v.push(format!("beta={b:?}"));
+        }
+        if let Some(s) = self.seed {
+            v.push(format!("seed={s}"));
+        }
+        if let Some(n) = self.steps {
+            if n <= 0 {
+                return Err(format!("--steps must be at least 1 (got {n})"));
+            }
+            v.push(format!("steps={n}"));
+        }
+        v.extend(self.set.iter().cloned());
+        Ok(v)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.beta.is_none() && self.seed.is_none() && self.steps.is_none() && self.set.is_empty()
+    }
+}
+
+/// Reads `--config`, applies the overrides and validates: the run spec.
+pub fn build_config(
+    file: Option<&PathBuf>,
+    base: Option<Config>,
+    extra: &[String],
+) -> anyhow::Result<Config> {
+    let cfg = match (file, base) {
+        (Some(p), _) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| anyhow::anyhow!("cannot read config {}: {e}", p.display()))?;
+            Config::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+        }
+        (None, Some(c)) => c,
+        (None, None) => Config::default(),
+    };
+    let cfg = cfg.with_overrides(extra)?;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// Facts about this host for the `/rsvac/host` channel.
+pub fn host_info() -> crate::pb::Host {
+    let hostname = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default();
+    crate::pb::Host {
+        hostname,
+        cpu_features: cpu_features(),
+        threads: candle_core::utils::get_num_threads() as u32,
+        unix_time_secs: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0),
+        wall_secs: 0.0,
+        steps_per_sec: 0.0,
+        os: std::env::consts::OS.into(),
+        arch: std::env::consts::ARCH.into(),
+    }
+}
+
+/// The SIMD features gemm dispatches on; recordings made on hosts that differ
+/// here may differ in the last bits.
+pub fn cpu_features() -> String {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let mut f = Vec::new();
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            f.push("avx512f");
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            f.push("avx2");
+        }
+        if std::arch::is_x86_feature_detected!("fma") {
+            f.push("fma");
+        }
+        if std::arch::is_x86_feature_detected!("sse4.2") {
+            f.push("sse4.2");
+        }
+        f.join(",")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        std::env::consts::ARCH.to_string()
+    }
+}

@@ -1,0 +1,133 @@
+//! `rsvac record`: train on a live environment, record to MCAP.
+
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+use clap::Args;
+
+use super::{Overrides, build_config, host_info};
+use crate::config::Config;
+use crate::event::Event;
+use crate::recording::McapSink;
+use crate::rng::{Stream, StreamName};
+use crate::sink::{Fanout, Progress, Sink};
+use crate::source::Live;
+use crate::trainer::Trainer;
+
+#[derive(Debug, Args)]
+pub struct RecordArgs {
+    /// Environment (valid: stochastic2d).
+    #[arg(long)]
+    pub env: Option<String>,
+    /// Agent (valid: rsvac-sac).
+    #[arg(long)]
+    pub agent: Option<String>,
+    #[command(flatten)]
+    pub overrides: Overrides,
+    /// A TOML config file (every field optional; see --print-config).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output file (default: recordings/<env>_<agent>_beta<β>_seed<seed>.mcap).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the resolved config as TOML and exit.
+    #[arg(long)]
+    pub print_config: bool,
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
+    let mut lines = Vec::new();
+    if let Some(e) = &a.env {
+        lines.push(format!("env.name={e:?}"));
+    }
+    if let Some(g) = &a.agent {
+        lines.push(format!("agent={g:?}"));
+    }
+    lines.extend(a.overrides.lines().map_err(anyhow::Error::msg)?);
+    let cfg = build_config(a.config.as_ref(), None, &lines)?;
+    if a.print_config {
+        print!("{}", cfg.to_toml());
+        return Ok(0);
+    }
+    let out = match a.out {
+        Some(p) => p,
+        None => default_path(&cfg)?,
+    };
+    let summary = record(&cfg, &out, a.quiet)?;
+    println!(
+        "recorded {} steps, {} episodes, {} updates to {}",
+        summary.steps,
+        summary.episodes,
+        summary.updates,
+        out.display()
+    );
+    if let Some(e) = summary.last_eval {
+        println!(
+            "final evaluation ({} episodes): return {:.1} ± {:.1}; exits low {:.0}%, medium {:.0}%, high {:.0}%, wall {:.0}%, top {:.0}%, timeout {:.0}%",
+            e.episodes,
+            e.mean_return,
+            e.std_return,
+            100.0 * e.low,
+            100.0 * e.medium,
+            100.0 * e.high,
+            100.0 * e.wall,
+            100.0 * e.top,
+            100.0 * e.timeout
+        );
+    }
+    println!("  inspect:  rsvac info {}", out.display());
+    println!("  verify:   rsvac replay {}", out.display());
+    println!(
+        "  open:     rerun {}   (Rerun ≥ 0.36 decodes its protobuf channels; Foxglove opens it too)",
+        out.display()
+    );
+    Ok(0)
+}
+
+/// Records one live run of `cfg` into `out`.
+pub fn record(cfg: &Config, out: &Path, quiet: bool) -> anyhow::Result<crate::trainer::RunSummary> {
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let file =
+        std::fs::File::create(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut mcap = McapSink::new(BufWriter::new(file), &cfg.recording)?;
+    let mut progress = Progress::new(cfg.steps, quiet);
+    let mut trainer = Trainer::new(cfg, true)?;
+    let header = trainer.header(None);
+    let mut live = Live {
+        env: crate::env::make(cfg, Stream::new(cfg.seed, StreamName::Env)),
+    };
+    let mut host = host_info();
+    mcap.event(&Event::Host(host.clone()))?;
+    let summary = {
+        let mut sinks = Fanout(vec![&mut mcap, &mut progress]);
+        trainer.run(&mut live, &mut sinks, header)?
+    };
+    progress.finish()?;
+    let secs = progress.elapsed_secs();
+    host.wall_secs = secs;
+    host.steps_per_sec = summary.steps as f64 / secs.max(1e-9);
+    mcap.event(&Event::Host(host))?;
+    mcap.finish()?;
+    Ok(summary)
+}
+
+fn default_path(cfg: &Config) -> anyhow::Result<PathBuf> {
+    let base = format!(
+        "{}_{}_beta{}_seed{}",
+        cfg.env.name, cfg.agent, cfg.beta, cfg.seed
+    );
+    let dir = PathBuf::from("recordings");
+    let mut p = dir.join(format!("{base}.mcap"));
+    let mut i = 1;
+    while p.exists() {
+        p = dir.join(format!("{base}-{i}.mcap"));
+        i += 1;
+    }
+    Ok(p)
+}

@@ -1,0 +1,274 @@
+//! `rsvac replay`: retrain from a recording's transitions alone.
+//!
+//! Without overrides it verifies (DESIGN.md §2): the trainer runs on the
+//! recorded transitions with the recorded config and seed; the recorded source
+//! checks every proposed action bit for bit, and a verifying sink compares
+//! every event the trainer emits with the recorded message on its channel
+//! (rollouts, metrics, fields, checkpoint hashes…). Evaluation steps a real
+//! environment, so verification skips that channel. With overrides it
+//! retrains offline and writes a new recording whose header names its source.
+
+use std::collections::VecDeque;
+use std::io::BufWriter;
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use clap::Args;
+
+use super::{Overrides, build_config, cpu_features, host_info};
+use crate::compare::first_difference;
+use crate::config::Config;
+use crate::event::{self, Channel, Event};
+use crate::pb;
+use crate::recording::{McapSink, Recording};
+use crate::sink::{Fanout, Progress, Sink};
+use crate::source::{Divergence, Recorded};
+use crate::trainer::Trainer;
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The recording to replay.
+    pub file: PathBuf,
+    #[command(flatten)]
+    pub overrides: Overrides,
+    /// Where to write the new recording (offline retraining; optional when verifying).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// Channels replay verification compares (all deterministic ones but `/rsvac/eval`).
+fn verified(c: Channel) -> bool {
+    c.deterministic && c != event::EVAL
+}
+
+/// Compares each emitted event with the next recorded message on its channel.
+struct Verifier {
+    expected: Vec<(Channel, VecDeque<Vec<u8>>)>,
+    checkpoints: u64,
+}
+
+impl Verifier {
+    fn new(rec: &Recording) -> Verifier {
+        let expected = event::CHANNELS
+            .iter()
+            .filter(|c| verified(**c))
+            .map(|c| {
+                let msgs = rec
+                    .messages
+                    .iter()
+                    .filter(|m| m.channel == *c)
+                    .map(|m| m.data.clone())
+                    .collect();
+                (*c, msgs)
+            })
+            .collect();
+        Verifier {
+            expected,
+            checkpoints: 0,
+        }
+    }
+}
+
+impl Sink for Verifier {
+    fn event(&mut self, e: &Event) -> anyhow::Result<()> {
+        let c = e.channel();
+        if !verified(c) {
+            return Ok(());
+        }
+        let queue = &mut self
+            .expected
+            .iter_mut()
+            .find(|(ch, _)| *ch == c)
+            .expect("verified channels are listed")
+            .1;
+        let actual = e.encode();
+        let Some(expected) = queue.pop_front() else {
+            return Err(Divergence {
+                step: e.step(),
+                field: format!("{} (message count)", c.topic),
+                expected: "no further message".into(),
+                actual: "one more".into(),
+            }
+            .into());
+        };
+        if expected != actual {
+            let d = first_difference(c.schema, &expected, &actual);
+            return Err(Divergence {
+                step: e.step(),
+                field: format!("{} {}", c.topic, d.field),
+                expected: d.expected,
+                actual: d.actual,
+            }
+            .into());
+        }
+        if c == event::CHECKPOINT {
+            self.checkpoints += 1;
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self) -> anyhow::Result<()> {
+        for (c, q) in &self.expected {
+            if !q.is_empty() {
+                return Err(Divergence {
+                    step: 0,
+                    field: format!("{} (message count)", c.topic),
+                    expected: format!("{} more messages", q.len()),
+                    actual: "none".into(),
+                }
+                .into());
+            }
+        }
+        Ok(())
+    }
+}
+
+pub fn run(a: ReplayArgs) -> anyhow::Result<u8> {
+    let rec = Recording::open(&a.file)?;
+    rec.require_intact()?;
+    let recorded_cfg = Config::from_toml(&rec.header.config_toml).with_context(|| {
+        format!(
+            "{}: the recorded config does not parse in this version",
+            a.file.display()
+        )
+    })?;
+    let transitions = rec.transitions()?;
+    if a.overrides.is_empty() {
+        verify(&a, &rec, recorded_cfg, transitions)
+    } else {
+        retrain(&a, &rec, recorded_cfg, transitions)
+    }
+}
+
+fn warn_host(rec: &Recording) -> anyhow::Result<()> {
+    if let Some(Event::Host(h)) = rec.events(event::HOST)?.into_iter().next() {
+        let here = cpu_features();
+        if h.cpu_features != here {
+            eprintln!(
+                "rsvac: warning: recorded on a CPU with [{}], replaying on [{}]: gemm may pick other kernels and the last bits can differ",
+                h.cpu_features, here
+            );
+        }
+    }
+    Ok(())
+}
+
+fn verify(
+    a: &ReplayArgs,
+    rec: &Recording,
+    cfg: Config,
+    transitions: Vec<pb::Transition>,
+) -> anyhow::Result<u8> {
+    warn_host(rec)?;
+    let mut trainer = Trainer::new(&cfg, false)?;
+    let header = trainer.header(rec.header.source.clone());
+    let mut source = Recorded::new(transitions, true);
+    let mut verifier = Verifier::new(rec);
+    let mut progress = Progress::new(cfg.steps, a.quiet);
+    let mut mcap = match &a.out {
+        Some(p) => Some(McapSink::new(
+            BufWriter::new(
+                std::fs::File::create(p)
+                    .with_context(|| format!("cannot create {}", p.display()))?,
+            ),
+            &cfg.recording,
+        )?),
+        None => None,
+    };
+    let summary = {
+        let mut sinks: Vec<&mut dyn Sink> = vec![&mut verifier, &mut progress];
+        if let Some(m) = mcap.as_mut() {
+            sinks.push(m);
+        }
+        let mut fan = Fanout(sinks);
+        let s = trainer.run(&mut source, &mut fan, header)?;
+        fan.finish()?;
+        s
+    };
+    println!(
+        "reproduced: {} steps, {} checkpoints identical",
+        summary.steps, verifier.checkpoints
+    );
+    Ok(0)
+}
+
+fn retrain(
+    a: &ReplayArgs,
+    rec: &Recording,
+    base: Config,
+    transitions: Vec<pb::Transition>,
+) -> anyhow::Result<u8> {
+    let lines = a.overrides.lines().map_err(anyhow::Error::msg)?;
+    let cfg = build_config(None, Some(base), &lines)?;
+    if cfg.steps as usize > transitions.len() {
+        anyhow::bail!(
+            "--steps {} exceeds the {} recorded transitions of {}",
+            cfg.steps,
+            transitions.len(),
+            a.file.display()
+        );
+    }
+    let out = match &a.out {
+        Some(p) => p.clone(),
+        None => {
+            let stem = a
+                .file
+                .file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or_else(|| "replay".into());
+            let mut p = PathBuf::from("recordings").join(format!("{stem}.offline.mcap"));
+            let mut i = 1;
+            while p.exists() {
+                p = PathBuf::from("recordings").join(format!("{stem}.offline-{i}.mcap"));
+                i += 1;
+            }
+            p
+        }
+    };
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let mut trainer = Trainer::new(&cfg, true)?;
+    let header = trainer.header(Some(pb::Provenance {
+        path: a.file.display().to_string(),
+        sha256: rec.sha256.clone(),
+        overrides: lines,
+    }));
+    let mut source = Recorded::new(transitions, false);
+    let file =
+        std::fs::File::create(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut mcap = McapSink::new(BufWriter::new(file), &cfg.recording)?;
+    let mut progress = Progress::new(cfg.steps, a.quiet);
+    let mut host = host_info();
+    mcap.event(&Event::Host(host.clone()))?;
+    let summary = {
+        let mut fan = Fanout(vec![&mut mcap, &mut progress]);
+        trainer.run(&mut source, &mut fan, header)?
+    };
+    progress.finish()?;
+    host.wall_secs = progress.elapsed_secs();
+    host.steps_per_sec = summary.steps as f64 / host.wall_secs.max(1e-9);
+    mcap.event(&Event::Host(host))?;
+    mcap.finish()?;
+    println!(
+        "retrained offline: {} steps from {} (sha256 {}), written to {}",
+        summary.steps,
+        a.file.display(),
+        &rec.sha256[..16],
+        out.display()
+    );
+    if let Some(e) = summary.last_eval {
+        println!(
+            "final evaluation: return {:.1}; exits low {:.0}%, medium {:.0}%, high {:.0}%, wall {:.0}%",
+            e.mean_return,
+            100.0 * e.low,
+            100.0 * e.medium,
+            100.0 * e.high,
+            100.0 * e.wall
+        );
+    }
+    Ok(0)
+}

@@ -1,0 +1,522 @@
+//! The configuration tree: every tunable of a run, with the paper's settings as
+//! defaults (App. E.2, Table 1 for the 2D world).
+//!
+//! The same tree is read from TOML (`--config FILE.toml`), patched by flags
+//! (`--beta`, `--seed`, `--steps`, and `--set section.key=value` for any field),
+//! validated once, and written into the run header, from which `rsvac replay`
+//! rebuilds the run. Unknown keys are rejected so a typo never passes silently.
+
+use serde::{Deserialize, Serialize};
+
+use crate::beta::Beta;
+
+/// Errors of reading, patching and validating a configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot parse config: {0}")]
+    Parse(String),
+    #[error("bad override {0:?}: expected KEY=VALUE, e.g. sac.lr=0.001")]
+    OverrideSyntax(String),
+    #[error("bad override {key:?}: {reason}")]
+    Override { key: String, reason: String },
+    #[error("invalid config: {0}")]
+    Invalid(String),
+}
+
+/// The environments rsvac knows, by their command-line names.
+pub const ENVS: &[&str] = &["stochastic2d"];
+/// The agents rsvac knows, by their command-line names.
+pub const AGENTS: &[&str] = &["rsvac-sac"];
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Run seed; every random stream is derived from it (src/rng.rs).
+    pub seed: u64,
+    /// Total real environment steps, warm-up included. Reference code: 61,000.
+    pub steps: u64,
+    /// Agent name, one of [`AGENTS`].
+    pub agent: String,
+    /// Risk parameter β of Eq. 1: > 0 risk-seeking, < 0 risk-averse, never 0.
+    /// With `dual_beta.enabled` this is the initial value.
+    pub beta: f64,
+    pub env: EnvConfig,
+    pub schedule: ScheduleConfig,
+    pub model: ModelConfig,
+    pub sac: SacConfig,
+    pub dual_beta: DualBetaConfig,
+    pub eval: EvalConfig,
+    pub recording: RecordingConfig,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            seed: 0,
+            steps: 60_000,
+            agent: "rsvac-sac".into(),
+            beta: -1.0,
+            env: EnvConfig::default(),
+            schedule: ScheduleConfig::default(),
+            model: ModelConfig::default(),
+            sac: SacConfig::default(),
+            dual_beta: DualBetaConfig::default(),
+            eval: EvalConfig::default(),
+            recording: RecordingConfig::default(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvConfig {
+    /// Environment name, one of [`ENVS`].
+    pub name: String,
+    /// Episode cap in steps (truncation). The paper is silent; the reference uses 1000.
+    pub max_episode_steps: u32,
+    pub stochastic2d: Stochastic2dConfig,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig {
+            name: "stochastic2d".into(),
+            max_episode_steps: 1000,
+            stochastic2d: Stochastic2dConfig::default(),
+        }
+    }
+}
+
+/// The stochastic continuous 2D world of §6.2.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Stochastic2dConfig {
+    /// Half side of the square |x|, |y| ≤ half_width. Paper: 7.
+    pub half_width: f64,
+    /// Standard deviation of the per-axis move noise. Paper: 0.5.
+    pub noise_std: f64,
+    /// Reward of every step. Paper: −0.1.
+    pub step_reward: f64,
+    /// Bonus per unit |x| when leaving through the bottom edge. Paper: 100/7.
+    pub bottom_reward_per_x: f64,
+    /// Bonus for leaving through the left or right side. Paper: −100.
+    pub side_reward: f64,
+    /// Bonus for leaving through the top; the paper is silent, the reference uses −100.
+    pub top_reward: f64,
+    /// Std of Gaussian noise on the start state (0 = exactly the centre, as the
+    /// paper says; the reference uses 0.1).
+    pub start_noise_std: f64,
+}
+
+impl Default for Stochastic2dConfig {
+    fn default() -> Self {
+        Stochastic2dConfig {
+            half_width: 7.0,
+            noise_std: 0.5,
+            step_reward: -0.1,
+            bottom_reward_per_x: 100.0 / 7.0,
+            side_reward: -100.0,
+            top_reward: -100.0,
+            start_noise_std: 0.0,
+        }
+    }
+}
+
+/// Table 1, "Schedule details".
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScheduleConfig {
+    /// Environment steps with uniformly random actions before training. Table 1: 5000.
+    pub start_steps: u64,
+    /// Steps per epoch; evaluation, dynamics field and progress report run once per epoch. Table 1: 1000.
+    pub epoch_steps: u64,
+    /// Model optimisation every this many env steps. Table 1: 1.
+    pub model_every: u64,
+    /// Branched rollouts generated per model optimisation. Table 1: 128.
+    pub rollouts: usize,
+    /// Rollout length. Table 1: 1 (longer rollouts are not implemented; must be 1).
+    pub rollout_length: u32,
+    /// Actor-critic updates per env step (K in Algorithm 1).
+    pub updates_per_step: u32,
+}
+
+impl Default for ScheduleConfig {
+    fn default() -> Self {
+        ScheduleConfig {
+            start_steps: 5000,
+            epoch_steps: 1000,
+            model_every: 1,
+            rollouts: 128,
+            rollout_length: 1,
+            updates_per_step: 1,
+        }
+    }
+}
+
+/// Prior (Eq. 12) and variational (Eq. 14, 15) models.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// Hidden layer widths of the dynamics and reward MLPs. Table 1: [256, 256].
+    pub hidden: Vec<usize>,
+    /// Adam learning rate of all four models. Table 1: 3e-4 (reference: 1e-3).
+    pub lr: f64,
+    /// Minibatch drawn from D_env for each model step (reference: 128).
+    pub batch_size: usize,
+    /// Capacity of the real experience buffer D_env. Table 1: 1e6.
+    pub env_buffer: usize,
+    /// Capacity of the model buffer D_model. Table 1: 128.
+    pub model_buffer: usize,
+    /// Bounds of the dynamics log σ (reference clamps log σ² to [−5, 1]).
+    pub dynamics_log_std_min: f64,
+    pub dynamics_log_std_max: f64,
+    /// Bounds of the reward log σ (reference, MuJoCo: log σ² in [−1, 2]).
+    pub reward_log_std_min: f64,
+    pub reward_log_std_max: f64,
+    /// Initialise q_φ as a copy of p_θ (the reference copies after pretraining).
+    pub variational_from_prior: bool,
+    /// Keep the log-ratio terms −β log q/p in the augmented reward of Eq. 11.
+    /// Off by default: App. E.1 removes them for the continuous experiments.
+    pub log_ratio_in_reward: bool,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        ModelConfig {
+            hidden: vec![256, 256],
+            lr: 3e-4,
+            batch_size: 128,
+            env_buffer: 1_000_000,
+            model_buffer: 128,
+            dynamics_log_std_min: -5.0,
+            dynamics_log_std_max: 1.0,
+            reward_log_std_min: -5.0,
+            reward_log_std_max: 1.0,
+            variational_from_prior: true,
+            log_ratio_in_reward: false,
+        }
+    }
+}
+
+/// The SAC actor-critic of the M-step (Eq. 16, 17) and the separate value
+/// critic V_ψ of App. E.1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SacConfig {
+    /// Hidden layer widths of actor, critics and V. Table 1: [256, 256].
+    pub hidden: Vec<usize>,
+    /// Adam learning rate. Table 1: 3e-4.
+    pub lr: f64,
+    /// Discount γ. Table 1: 0.9.
+    pub gamma: f64,
+    /// Polyak factor τ of the target critics. Table 1: 0.005.
+    pub tau: f64,
+    /// Minibatch from D_model (reference: 128, i.e. the whole model buffer).
+    pub batch_size: usize,
+    /// Entropy temperature α (reference: 0.2, fixed).
+    pub alpha: f64,
+    /// Tune α towards `target_entropy` (SAC v2) instead of keeping it fixed.
+    pub alpha_auto: bool,
+    /// Target entropy for `alpha_auto`; the usual −|A| of the Gaussian.
+    pub target_entropy: f64,
+    /// Bounds of the actor's log σ (SAC: [−20, 2]; the heading policy of the 2D
+    /// world is an angle, so its σ is kept below ~1.6 rad).
+    pub log_std_min: f64,
+    pub log_std_max: f64,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        SacConfig {
+            hidden: vec![256, 256],
+            lr: 3e-4,
+            gamma: 0.9,
+            tau: 0.005,
+            batch_size: 128,
+            alpha: 0.2,
+            alpha_auto: false,
+            target_entropy: -1.0,
+            log_std_min: -5.0,
+            log_std_max: 0.5,
+        }
+    }
+}
+
+/// Dual optimisation of β (App. C, Eq. 27 and Eq. 30).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DualBetaConfig {
+    pub enabled: bool,
+    /// KL budget ε per transition.
+    pub epsilon: f64,
+    /// Adam learning rate on log|β| (reference class: 3e-3).
+    pub lr: f64,
+}
+
+impl Default for DualBetaConfig {
+    fn default() -> Self {
+        DualBetaConfig {
+            enabled: false,
+            epsilon: 1.0,
+            lr: 3e-3,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    /// Evaluate every this many env steps (0 = never). Paper: once per epoch.
+    pub every: u64,
+    /// Episodes per evaluation. Paper: 20.
+    pub episodes: u32,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig {
+            every: 1000,
+            episodes: 20,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordingConfig {
+    /// Record one rollout batch every this many training steps (1 = every rollout).
+    pub rollout_every: u64,
+    /// Record the dynamics field every this many env steps (0 = never).
+    pub field_every: u64,
+    /// Grid points per axis of the dynamics field (Fig. 7).
+    pub field_grid: usize,
+    /// Checkpoint (parameter hashes) every this many env steps, and at the end.
+    pub checkpoint_every: u64,
+    /// Attach the weights (safetensors) to every checkpoint, not only the last.
+    pub weights_every_checkpoint: bool,
+    /// Close the current MCAP chunk at the first episode end after this many
+    /// steps since the last flush...
+    pub flush_min_steps: u64,
+    /// ...and in any case after this many steps: a crash loses at most this much.
+    pub flush_max_steps: u64,
+}
+
+impl Default for RecordingConfig {
+    fn default() -> Self {
+        RecordingConfig {
+            rollout_every: 1,
+            field_every: 1000,
+            field_grid: 11,
+            checkpoint_every: 10_000,
+            weights_every_checkpoint: false,
+            flush_min_steps: 100,
+            flush_max_steps: 1000,
+        }
+    }
+}
+
+impl Config {
+    /// Parses a TOML document (missing fields take their defaults).
+    pub fn from_toml(text: &str) -> Result<Config, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError::Parse(e.message().to_string()))
+    }
+
+    /// The full tree as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("the config tree is plain data and always serialises")
+    }
+
+    /// Applies `key=value` overrides, where `key` is a dotted path into the tree
+    /// and `value` is a TOML value (`sac.lr=1e-3`, `model.hidden=[64,64]`,
+    /// `env.name="stochastic2d"`; a bare word is taken as a string).
+    pub fn with_overrides(&self, overrides: &[String]) -> Result<Config, ConfigError> {
+        if overrides.is_empty() {
+            return Ok(self.clone());
+        }
+        let mut tree: toml::Table =
+            toml::from_str(&self.to_toml()).expect("a serialised config parses back into a table");
+        for item in overrides {
+            let (key, raw) = item
+                .split_once('=')
+                .ok_or_else(|| ConfigError::OverrideSyntax(item.clone()))?;
+            let key = key.trim();
+            let raw = raw.trim();
+            let value = parse_toml_value(raw);
+            set_path(&mut tree, key, value)?;
+        }
+        let text = toml::to_string(&tree).expect("a toml table serialises");
+        toml::from_str(&text).map_err(|e| ConfigError::Override {
+            key: overrides.join(" "),
+            reason: e.message().to_string(),
+        })
+    }
+
+    /// β as a validated newtype.
+    pub fn beta(&self) -> Result<Beta, ConfigError> {
+        Beta::new(self.beta).map_err(|e| ConfigError::Invalid(e.to_string()))
+    }
+
+    /// Checks every constraint a run relies on, before any work starts.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |m: String| Err(ConfigError::Invalid(m));
+        self.beta()?;
+        if !ENVS.contains(&self.env.name.as_str()) {
+            return bad(format!(
+                "unknown environment {:?}; valid: {}",
+                self.env.name,
+                ENVS.join(", ")
+            ));
+        }
+        if !AGENTS.contains(&self.agent.as_str()) {
+            return bad(format!(
+                "unknown agent {:?}; valid: {}",
+                self.agent,
+                AGENTS.join(", ")
+            ));
+        }
+        if self.steps == 0 {
+            return bad("steps must be at least 1".into());
+        }
+        let s = &self.schedule;
+        if s.rollout_length != 1 {
+            return bad(format!(
+                "schedule.rollout_length = {}: only 1-step rollouts are implemented (Table 1)",
+                s.rollout_length
+            ));
+        }
+        if s.model_every == 0 || s.epoch_steps == 0 || s.rollouts == 0 || s.updates_per_step == 0 {
+            return bad("schedule.model_every, epoch_steps, rollouts and updates_per_step must be at least 1".into());
+        }
+        let m = &self.model;
+        if m.batch_size == 0 || m.env_buffer == 0 || m.model_buffer == 0 || m.hidden.is_empty() {
+            return bad("model.batch_size, env_buffer, model_buffer and hidden must be non-empty / at least 1".into());
+        }
+        if m.dynamics_log_std_min >= m.dynamics_log_std_max
+            || m.reward_log_std_min >= m.reward_log_std_max
+        {
+            return bad("model log-std bounds must satisfy min < max".into());
+        }
+        let sac = &self.sac;
+        if sac.batch_size == 0 || sac.hidden.is_empty() {
+            return bad("sac.batch_size and sac.hidden must be at least 1 / non-empty".into());
+        }
+        if !(0.0..=1.0).contains(&sac.gamma) || !(0.0..=1.0).contains(&sac.tau) {
+            return bad("sac.gamma and sac.tau must lie in [0, 1]".into());
+        }
+        if sac.alpha < 0.0 || sac.lr <= 0.0 || m.lr <= 0.0 {
+            return bad("learning rates must be > 0 and sac.alpha ≥ 0".into());
+        }
+        if self.dual_beta.enabled && self.dual_beta.epsilon <= 0.0 {
+            return bad("dual_beta.epsilon must be > 0".into());
+        }
+        if self.env.max_episode_steps == 0 {
+            return bad("env.max_episode_steps must be at least 1".into());
+        }
+        let e = &self.env.stochastic2d;
+        if e.half_width <= 0.0 || e.noise_std < 0.0 || e.start_noise_std < 0.0 {
+            return bad("env.stochastic2d: half_width > 0 and noise std ≥ 0 required".into());
+        }
+        let r = &self.recording;
+        if r.rollout_every == 0 || r.flush_max_steps == 0 || r.field_grid < 2 {
+            return bad("recording.rollout_every and flush_max_steps ≥ 1, field_grid ≥ 2".into());
+        }
+        Ok(())
+    }
+}
+
+fn parse_toml_value(raw: &str) -> toml::Value {
+    let doc = format!("v = {raw}");
+    match toml::from_str::<toml::Table>(&doc) {
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(raw.into())),
+        Err(_) => toml::Value::String(raw.to_string()),
+    }
+}
+
+fn set_path(tree: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), ConfigError> {
+    let parts: Vec<&str> = key.split('.').collect();
+    let (last, parents) = parts.split_last().expect("split yields at least one part");
+    let mut table = tree;
+    for p in parents {
+        table = match table.get_mut(*p) {
+            Some(toml::Value::Table(t)) => t,
+            _ => {
+                return Err(ConfigError::Override {
+                    key: key.into(),
+                    reason: format!("{p:?} is not a config section"),
+                });
+            }
+        };
+    }
+    match table.get(*last) {
+        None => Err(ConfigError::Override {
+            key: key.into(),
+            reason: "no such config field (see `rsvac record --print-config`)".into(),
+        }),
+        Some(toml::Value::Table(_)) => Err(ConfigError::Override {
+            key: key.into(),
+            reason: "is a section, not a field".into(),
+        }),
+        Some(old) => {
+            // Let an integer stand where a float is expected (`sac.lr=1`).
+            let value = match (old, value) {
+                (toml::Value::Float(_), toml::Value::Integer(i)) => toml::Value::Float(i as f64),
+                (_, v) => v,
+            };
+            table.insert((*last).to_string(), value);
+            Ok(())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_round_trip_through_toml() {
+        let c = Config::default();
+        assert_eq!(Config::from_toml(&c.to_toml()).unwrap(), c);
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn overrides_patch_nested_fields() {
+        let c = Config::default()
+            .with_overrides(&[
+                "sac.lr=1".into(),
+                "model.hidden=[64, 64]".into(),
+                "env.name=stochastic2d".into(),
+                "beta=2.5".into(),
+            ])
+            .unwrap();
+        assert_eq!(c.sac.lr, 1.0);
+        assert_eq!(c.model.hidden, vec![64, 64]);
+        assert_eq!(c.beta, 2.5);
+    }
+
+    #[test]
+    fn unknown_fields_and_bad_values_are_rejected() {
+        assert!(
+            Config::default()
+                .with_overrides(&["sac.lrr=1".into()])
+                .is_err()
+        );
+        assert!(Config::default().with_overrides(&["sac=1".into()]).is_err());
+        assert!(Config::default().with_overrides(&["nokey".into()]).is_err());
+        assert!(
+            Config::default()
+                .with_overrides(&["steps=\"x\"".into()])
+                .is_err()
+        );
+        assert!(Config::from_toml("[sac]\nlrr = 1.0\n").is_err());
+        let mut c = Config::default();
+        c.beta = 0.0;
+        assert!(c.validate().is_err());
+        c.beta = 1.0;
+        c.env.name = "nope".into();
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("stochastic2d"), "{e}");
+    }
+}

@@ -1,0 +1,63 @@
+//! Gymnasium-shaped environments (DESIGN.md §1).
+//!
+//! `reset()` gives an observation; `step(action)` gives the next observation,
+//! reward, `terminated`, `truncated` and an [`Info`] record. Every environment
+//! owns its seeded random stream.
+
+pub mod stochastic2d;
+
+use crate::config::Config;
+use crate::pb::ExitRegion;
+use crate::rng::Stream;
+
+/// Facts recorded with every transition.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Info {
+    pub x_position: f64,
+    pub in_risky_region: bool,
+    pub exit_region: ExitRegion,
+}
+
+/// The result of one `step`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepResult {
+    pub next_obs: Vec<f64>,
+    pub reward: f64,
+    pub terminated: bool,
+    pub truncated: bool,
+    pub info: Info,
+}
+
+/// A grid of states and probe actions on which the dynamics field is drawn.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldProbe {
+    /// Row-major states, `obs_dim` values each.
+    pub states: Vec<f32>,
+    /// Row-major actions, `action_dim` values each.
+    pub actions: Vec<f32>,
+    pub action_names: Vec<String>,
+}
+
+pub trait Env: Send {
+    fn obs_dim(&self) -> usize;
+    fn action_dim(&self) -> usize;
+    fn reset(&mut self) -> Vec<f64>;
+    fn step(&mut self, action: &[f32]) -> StepResult;
+    /// The known termination function, used to end model rollouts (as MBPO
+    /// does): true when `next_obs` is a terminal state.
+    fn is_terminal(&self, next_obs: &[f32]) -> bool;
+    /// Where to draw the dynamics field (Fig. 7), if the environment has one.
+    fn field_probe(&self, grid: usize) -> Option<FieldProbe>;
+}
+
+/// Builds the environment named in the config, seeded by `stream`.
+pub fn make(config: &Config, stream: Stream) -> Box<dyn Env> {
+    match config.env.name.as_str() {
+        "stochastic2d" => Box::new(stochastic2d::Stochastic2d::new(
+            config.env.stochastic2d.clone(),
+            config.env.max_episode_steps,
+            stream,
+        )),
+        other => unreachable!("config validation admits only known envs, got {other:?}"),
+    }
+}

@@ -1,0 +1,295 @@
+//! The stochastic continuous 2D world of §6.2 (Figs. 4, 5, 7).
+//!
+//! The agent starts in the centre of the square |x| ≤ 7, |y| ≤ 7, picks a unit
+//! direction a (‖a‖₂ = 1) and moves to s' = s + a + ξ with ξ ~ N(0, 0.5² I).
+//! The episode ends when s' leaves the square. Every step pays −0.1; leaving
+//! through the bottom adds (100/7)·|x|, through the left or right side −100.
+//!
+//! Choices where the paper is silent (all config fields, `env.stochastic2d`):
+//! - The top edge costs −100, as in the reference code.
+//! - The exit edge is the one the segment s → s' crosses first, and x in the
+//!   bottom bonus is x where it crosses y = −7, so the bonus lies in [0, 100]
+//!   and a corner exit is never rewarded for overshooting the side.
+//! - The per-step −0.1 is also paid on the exit step.
+//! - Episodes are capped at `env.max_episode_steps` (1000, as the reference),
+//!   which sets `truncated`.
+//! - The reference evaluates reward and termination on the pre-step state, so
+//!   its episodes last one step after leaving; here the step that leaves ends
+//!   the episode, as Gymnasium environments do.
+//!
+//! Actions: the environment takes a direction and normalises it (a zero vector
+//! does not move the agent). rsVAC's heading policy produces a = (cos θ, sin θ)
+//! from a Gaussian angle θ (src/agent/actor.rs), so its actions are unit vectors.
+//!
+//! The exit region (Fig. 5) is classified from the exit x: low |x| < 2.8,
+//! medium < 5.6, high ≤ 7 for the bottom edge; `wall` for either side, `top`
+//! for the top edge.
+
+use super::{Env, FieldProbe, Info, StepResult};
+use crate::config::Stochastic2dConfig;
+use crate::pb::ExitRegion;
+use crate::rng::Stream;
+
+pub struct Stochastic2d {
+    cfg: Stochastic2dConfig,
+    max_steps: u32,
+    rng: Stream,
+    pos: [f64; 2],
+    t: u32,
+}
+
+/// Low/medium/high boundaries of Fig. 5, as fractions of the half width (2.8/7, 5.6/7).
+const LOW_FRACTION: f64 = 0.4;
+const MEDIUM_FRACTION: f64 = 0.8;
+
+impl Stochastic2d {
+    pub fn new(cfg: Stochastic2dConfig, max_steps: u32, rng: Stream) -> Self {
+        Stochastic2d {
+            cfg,
+            max_steps,
+            rng,
+            pos: [0.0, 0.0],
+            t: 0,
+        }
+    }
+
+    /// Fig. 5's region of a bottom exit at `x`.
+    pub fn bottom_region(&self, x: f64) -> ExitRegion {
+        let ax = x.abs() / self.cfg.half_width;
+        if ax < LOW_FRACTION {
+            ExitRegion::Low
+        } else if ax < MEDIUM_FRACTION {
+            ExitRegion::Medium
+        } else {
+            ExitRegion::High
+        }
+    }
+
+    /// The edge the segment `from → to` crosses first, and the crossing point.
+    fn exit(&self, from: [f64; 2], to: [f64; 2]) -> Option<(ExitRegion, [f64; 2])> {
+        let h = self.cfg.half_width;
+        if to[0].abs() <= h && to[1].abs() <= h {
+            return None;
+        }
+        let d = [to[0] - from[0], to[1] - from[1]];
+        // Parameter t ∈ (0, 1] at which each edge is crossed, if it is.
+        let cross = |coord: usize, bound: f64| -> Option<f64> {
+            let dc = d[coord];
+            if dc == 0.0 {
+                return None;
+            }
+            let t = (bound - from[coord]) / dc;
+            (t > 0.0 && t <= 1.0 && (to[coord] - bound) * bound.signum() > 0.0).then_some(t)
+        };
+        let mut best: Option<(f64, ExitRegion, usize, f64)> = None;
+        for (coord, bound, region) in [
+            (1, -h, ExitRegion::Low), // bottom; refined below
+            (0, -h, ExitRegion::Wall),
+            (0, h, ExitRegion::Wall),
+            (1, h, ExitRegion::Top),
+        ] {
+            if let Some(t) = cross(coord, bound) {
+                if best.is_none_or(|b| t < b.0) {
+                    best = Some((t, region, coord, bound));
+                }
+            }
+        }
+        // A start state already outside the square (possible only through the
+        // reset noise) counts as leaving through the nearest violated edge.
+        let (t, region, coord, bound) = best.unwrap_or_else(|| {
+            if to[1] < -h {
+                (0.0, ExitRegion::Low, 1, -h)
+            } else if to[1] > h {
+                (0.0, ExitRegion::Top, 1, h)
+            } else {
+                (0.0, ExitRegion::Wall, 0, to[0].signum() * h)
+            }
+        });
+        let mut p = [from[0] + t * d[0], from[1] + t * d[1]];
+        p[coord] = bound;
+        let region = if region == ExitRegion::Low {
+            self.bottom_region(p[0])
+        } else {
+            region
+        };
+        Some((region, p))
+    }
+}
+
+impl Env for Stochastic2d {
+    fn obs_dim(&self) -> usize {
+        2
+    }
+
+    fn action_dim(&self) -> usize {
+        2
+    }
+
+    fn reset(&mut self) -> Vec<f64> {
+        let h = self.cfg.half_width;
+        let sd = self.cfg.start_noise_std;
+        self.pos = if sd > 0.0 {
+            [
+                (sd * self.rng.normal_f64()).clamp(-h, h),
+                (sd * self.rng.normal_f64()).clamp(-h, h),
+            ]
+        } else {
+            [0.0, 0.0]
+        };
+        self.t = 0;
+        self.pos.to_vec()
+    }
+
+    fn step(&mut self, action: &[f32]) -> StepResult {
+        let (ax, ay) = (action[0] as f64, action[1] as f64);
+        let norm = (ax * ax + ay * ay).sqrt();
+        let dir = if norm > 0.0 && norm.is_finite() {
+            [ax / norm, ay / norm]
+        } else {
+            [0.0, 0.0]
+        };
+        let sd = self.cfg.noise_std;
+        let noise = [sd * self.rng.normal_f64(), sd * self.rng.normal_f64()];
+        let from = self.pos;
+        let to = [from[0] + dir[0] + noise[0], from[1] + dir[1] + noise[1]];
+        self.pos = to;
+        self.t += 1;
+        let mut reward = self.cfg.step_reward;
+        let (terminated, region) = match self.exit(from, to) {
+            None => (false, ExitRegion::None),
+            Some((region, p)) => {
+                reward += match region {
+                    ExitRegion::Wall => self.cfg.side_reward,
+                    ExitRegion::Top => self.cfg.top_reward,
+                    _ => self.cfg.bottom_reward_per_x * p[0].abs(),
+                };
+                (true, region)
+            }
+        };
+        let truncated = !terminated && self.t >= self.max_steps;
+        StepResult {
+            next_obs: to.to_vec(),
+            reward,
+            terminated,
+            truncated,
+            info: Info {
+                x_position: to[0],
+                in_risky_region: to[0].abs() >= MEDIUM_FRACTION * self.cfg.half_width,
+                exit_region: region,
+            },
+        }
+    }
+
+    fn is_terminal(&self, next_obs: &[f32]) -> bool {
+        let h = self.cfg.half_width as f32;
+        next_obs[0].abs() > h || next_obs[1].abs() > h
+    }
+
+    fn field_probe(&self, grid: usize) -> Option<FieldProbe> {
+        let h = self.cfg.half_width as f32;
+        let mut states = Vec::with_capacity(grid * grid * 2);
+        for j in 0..grid {
+            for i in 0..grid {
+                let x = -h + 2.0 * h * i as f32 / (grid - 1) as f32;
+                let y = -h + 2.0 * h * j as f32 / (grid - 1) as f32;
+                states.extend([x, y]);
+            }
+        }
+        // Fig. 7's colours: up (black), right (green), down (blue), left (red).
+        Some(FieldProbe {
+            states,
+            actions: vec![0.0, 1.0, 1.0, 0.0, 0.0, -1.0, -1.0, 0.0],
+            action_names: ["up", "right", "down", "left"].map(String::from).to_vec(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::StreamName;
+
+    fn env(noise: f64) -> Stochastic2d {
+        let cfg = Stochastic2dConfig {
+            noise_std: noise,
+            ..Default::default()
+        };
+        Stochastic2d::new(cfg, 1000, Stream::new(1, StreamName::Env))
+    }
+
+    #[test]
+    fn deterministic_walk_down_exits_bottom_centre_with_bonus_of_its_x() {
+        let mut e = env(0.0);
+        assert_eq!(e.reset(), vec![0.0, 0.0]);
+        let mut last = None;
+        for _ in 0..8 {
+            let r = e.step(&[0.0, -1.0]);
+            if r.terminated {
+                last = Some(r);
+                break;
+            }
+            assert_eq!(r.reward, -0.1);
+        }
+        let r = last.expect("leaves through the bottom within 8 steps");
+        assert_eq!(r.info.exit_region, ExitRegion::Low);
+        assert!((r.reward - (-0.1)).abs() < 1e-12, "x = 0 earns no bonus");
+    }
+
+    #[test]
+    fn exits_are_classified_by_the_first_edge_crossed() {
+        let e = env(0.0);
+        // Bottom near the right corner: high region, bonus (100/7)·6.5.
+        let (reg, p) = e.exit([6.5, -6.5], [6.5, -7.5]).unwrap();
+        assert_eq!(reg, ExitRegion::High);
+        assert_eq!(p, [6.5, -7.0]);
+        // Crosses the side before the bottom.
+        let (reg, _) = e.exit([6.8, -6.0], [7.8, -7.1]).unwrap();
+        assert_eq!(reg, ExitRegion::Wall);
+        // Crosses the bottom before the side.
+        let (reg, p) = e.exit([6.0, -6.8], [7.1, -7.8]).unwrap();
+        assert_eq!(reg, ExitRegion::High);
+        assert!(p[0] < 7.0);
+        assert_eq!(e.exit([0.0, 6.5], [0.0, 7.5]).unwrap().0, ExitRegion::Top);
+        assert_eq!(
+            e.exit([3.0, -6.9], [3.0, -7.1]).unwrap().0,
+            ExitRegion::Medium
+        );
+        assert!(e.exit([0.0, 0.0], [1.0, 1.0]).is_none());
+    }
+
+    #[test]
+    fn noise_has_the_configured_scale() {
+        let mut e = env(0.5);
+        let n = 20_000;
+        let mut sum = 0.0;
+        let mut sq = 0.0;
+        for _ in 0..n {
+            e.pos = [0.0, 0.0];
+            let r = e.step(&[1.0, 0.0]);
+            let dx = r.next_obs[1];
+            sum += dx;
+            sq += dx * dx;
+        }
+        let mean = sum / n as f64;
+        let sd = (sq / n as f64 - mean * mean).sqrt();
+        assert!(mean.abs() < 0.02 && (sd - 0.5).abs() < 0.02, "{mean} {sd}");
+    }
+
+    #[test]
+    fn episodes_truncate_at_the_cap() {
+        let mut e = Stochastic2d::new(
+            Stochastic2dConfig {
+                noise_std: 0.0,
+                ..Default::default()
+            },
+            3,
+            Stream::new(1, StreamName::Env),
+        );
+        e.reset();
+        // Walk in a small square so the agent never leaves.
+        let r1 = e.step(&[1.0, 0.0]);
+        let r2 = e.step(&[-1.0, 0.0]);
+        let r3 = e.step(&[1.0, 0.0]);
+        assert!(!r1.truncated && !r2.truncated && r3.truncated && !r3.terminated);
+    }
+}

@@ -1,0 +1,156 @@
+//! The one enum of everything worth recording (DESIGN.md §1). The payloads are
+//! the protobuf messages of `proto/rsvac/v1/rsvac.proto`, so the MCAP sink
+//! encodes them as they are and the MCAP reader yields them back unchanged.
+
+use std::sync::Arc;
+
+use prost::Message as _;
+
+use crate::pb;
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    Header(pb::RunHeader),
+    Host(pb::Host),
+    Transition(pb::Transition),
+    Episode(pb::Episode),
+    Rollout(pb::RolloutBatch),
+    Field(pb::DynamicsField),
+    Metrics(pb::Metrics),
+    Eval(pb::Evaluation),
+    /// Parameter hashes, and the weights as safetensors bytes when attached.
+    Checkpoint(pb::Checkpoint, Option<Arc<Vec<u8>>>),
+    End(pb::RunEnd),
+}
+
+/// A recorded channel: its MCAP topic and protobuf message name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Channel {
+    pub topic: &'static str,
+    pub schema: &'static str,
+    /// False only for `/rsvac/host`: comparisons skip it.
+    pub deterministic: bool,
+}
+
+pub const HEADER: Channel = Channel {
+    topic: "/rsvac/run",
+    schema: "rsvac.v1.RunHeader",
+    deterministic: true,
+};
+pub const HOST: Channel = Channel {
+    topic: "/rsvac/host",
+    schema: "rsvac.v1.Host",
+    deterministic: false,
+};
+pub const TRANSITION: Channel = Channel {
+    topic: "/rsvac/env/transition",
+    schema: "rsvac.v1.Transition",
+    deterministic: true,
+};
+pub const EPISODE: Channel = Channel {
+    topic: "/rsvac/env/episode",
+    schema: "rsvac.v1.Episode",
+    deterministic: true,
+};
+pub const ROLLOUT: Channel = Channel {
+    topic: "/rsvac/model/rollout",
+    schema: "rsvac.v1.RolloutBatch",
+    deterministic: true,
+};
+pub const FIELD: Channel = Channel {
+    topic: "/rsvac/model/field",
+    schema: "rsvac.v1.DynamicsField",
+    deterministic: true,
+};
+pub const METRICS: Channel = Channel {
+    topic: "/rsvac/train/metrics",
+    schema: "rsvac.v1.Metrics",
+    deterministic: true,
+};
+pub const EVAL: Channel = Channel {
+    topic: "/rsvac/eval",
+    schema: "rsvac.v1.Evaluation",
+    deterministic: true,
+};
+pub const CHECKPOINT: Channel = Channel {
+    topic: "/rsvac/checkpoint",
+    schema: "rsvac.v1.Checkpoint",
+    deterministic: true,
+};
+pub const END: Channel = Channel {
+    topic: "/rsvac/run/end",
+    schema: "rsvac.v1.RunEnd",
+    deterministic: true,
+};
+
+/// Every channel, in the order they are registered in a recording.
+pub const CHANNELS: [Channel; 10] = [
+    HEADER, HOST, TRANSITION, EPISODE, ROLLOUT, FIELD, METRICS, EVAL, CHECKPOINT, END,
+];
+
+pub fn channel_by_topic(topic: &str) -> Option<Channel> {
+    CHANNELS.iter().copied().find(|c| c.topic == topic)
+}
+
+impl Event {
+    pub fn channel(&self) -> Channel {
+        match self {
+            Event::Header(_) => HEADER,
+            Event::Host(_) => HOST,
+            Event::Transition(_) => TRANSITION,
+            Event::Episode(_) => EPISODE,
+            Event::Rollout(_) => ROLLOUT,
+            Event::Field(_) => FIELD,
+            Event::Metrics(_) => METRICS,
+            Event::Eval(_) => EVAL,
+            Event::Checkpoint(..) => CHECKPOINT,
+            Event::End(_) => END,
+        }
+    }
+
+    /// The environment step the event belongs to (0 for the header and host).
+    pub fn step(&self) -> u64 {
+        match self {
+            Event::Header(_) | Event::Host(_) => 0,
+            Event::Transition(m) => m.step,
+            Event::Episode(m) => m.step,
+            Event::Rollout(m) => m.step,
+            Event::Field(m) => m.step,
+            Event::Metrics(m) => m.step,
+            Event::Eval(m) => m.step,
+            Event::Checkpoint(m, _) => m.step,
+            Event::End(m) => m.steps,
+        }
+    }
+
+    pub fn encode(&self) -> Vec<u8> {
+        match self {
+            Event::Header(m) => m.encode_to_vec(),
+            Event::Host(m) => m.encode_to_vec(),
+            Event::Transition(m) => m.encode_to_vec(),
+            Event::Episode(m) => m.encode_to_vec(),
+            Event::Rollout(m) => m.encode_to_vec(),
+            Event::Field(m) => m.encode_to_vec(),
+            Event::Metrics(m) => m.encode_to_vec(),
+            Event::Eval(m) => m.encode_to_vec(),
+            Event::Checkpoint(m, _) => m.encode_to_vec(),
+            Event::End(m) => m.encode_to_vec(),
+        }
+    }
+
+    /// Decodes a recorded message of `channel` (attachments are not restored).
+    pub fn decode(channel: Channel, data: &[u8]) -> Result<Event, prost::DecodeError> {
+        Ok(match channel.topic {
+            t if t == HEADER.topic => Event::Header(pb::RunHeader::decode(data)?),
+            t if t == HOST.topic => Event::Host(pb::Host::decode(data)?),
+            t if t == TRANSITION.topic => Event::Transition(pb::Transition::decode(data)?),
+            t if t == EPISODE.topic => Event::Episode(pb::Episode::decode(data)?),
+            t if t == ROLLOUT.topic => Event::Rollout(pb::RolloutBatch::decode(data)?),
+            t if t == FIELD.topic => Event::Field(pb::DynamicsField::decode(data)?),
+            t if t == METRICS.topic => Event::Metrics(pb::Metrics::decode(data)?),
+            t if t == EVAL.topic => Event::Eval(pb::Evaluation::decode(data)?),
+            t if t == CHECKPOINT.topic => Event::Checkpoint(pb::Checkpoint::decode(data)?, None),
+            _ => Event::End(pb::RunEnd::decode(data)?),
+        })
+    }
+}

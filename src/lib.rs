@@ -1,0 +1,47 @@
+//! # rsvac — risk-sensitive variational actor-critic, recorded and replayable
+//!
+//! rsVAC (the paper in `shared/paper/rsvac-paper.md`) optimises the entropic
+//! risk measure β log E[exp(Σr/β)] (Eq. 1) through a variational bound (Eq. 5):
+//! the E-step fits prior models p_θ of the dynamics and reward (Eq. 12) and
+//! variational models q_φ tilted by the risk parameter (Eq. 14, 15); the M-step
+//! trains an actor-critic on q_φ's rollouts with the augmented reward (Eq. 11,
+//! 16, 17). β > 0 is risk-seeking, β < 0 risk-averse.
+//!
+//! ## Data flow (DESIGN.md §1)
+//!
+//! ```text
+//!  Source ──transitions──▶ Trainer ──events──▶ Sinks
+//!  (source::Live / source::Recorded)  (trainer)  (recording::McapSink, sink::Progress, …)
+//! ```
+//!
+//! | paper concept | module |
+//! |---|---|
+//! | risk parameter β, dual β (App. C, Eq. 27, 30) | [`beta`] |
+//! | prior and variational models (§4.1, Eq. 12–15) | [`model`] |
+//! | actor-critic (§4.2, Eq. 16, 17) | [`agent`] |
+//! | Algorithm 1 | [`trainer`] |
+//! | environments | [`env`] |
+//! | recording contract (MCAP, protobuf) | [`recording`], [`event`] |
+//! | determinism: named random streams | [`rng`] |
+
+pub mod agent;
+pub mod beta;
+pub mod buffer;
+pub mod cli;
+pub mod compare;
+pub mod config;
+pub mod env;
+pub mod event;
+pub mod model;
+pub mod nn;
+pub mod recording;
+pub mod rng;
+pub mod sink;
+pub mod source;
+pub mod trainer;
+
+/// The protobuf types of `proto/rsvac/v1/rsvac.proto`.
+pub mod pb {
+    #![allow(clippy::all, missing_docs)]
+    include!(concat!(env!("OUT_DIR"), "/rsvac.v1.rs"));
+}

@@ -1,0 +1,309 @@
+//! The E-step's learned models (§4.1): prior p_θ and variational q_φ Gaussian
+//! networks for the dynamics and the reward.
+//!
+//! - Dynamics p_θ(s'|s, a), q_φ(s'|s, a): input [s, a], output the mean of
+//!   Δs = s' − s and its log σ (the reference predicts deltas too).
+//! - Reward p_θ(r|s, a, s'), q_φ(r|s, a, s'): input [s, a, s']. The paper writes
+//!   p(r|s, a); conditioning on s' as well (as the authors' MuJoCo code does)
+//!   matters in the 2D world, whose exit bonus is a function of where the agent
+//!   leaves: given s' the reward is nearly deterministic, given (s, a) alone it
+//!   is a mixture no Gaussian fits. With r depending on s', the optimal
+//!   variational dynamics of Theorem 2 tilt p_d by the reward's soft value
+//!   too: q_d*(s') ∝ p_d(s') · E_{p_r}[exp(r/β) | s, a, s'] · exp(V(s')).
+
+use candle_core::{Device, Result, Tensor};
+
+use crate::config::ModelConfig;
+use crate::nn::{Adam, Mlp, cat, gaussian};
+use crate::rng::Stream;
+
+/// A diagonal Gaussian network with a bounded log σ.
+pub struct GaussianNet {
+    pub net: Mlp,
+    pub out_dim: usize,
+    pub log_std_min: f64,
+    pub log_std_max: f64,
+}
+
+impl GaussianNet {
+    fn new(
+        name: &str,
+        d_in: usize,
+        d_out: usize,
+        hidden: &[usize],
+        lo: f64,
+        hi: f64,
+        init: &mut Stream,
+        dev: &Device,
+    ) -> Result<Self> {
+        let mut dims = vec![d_in];
+        dims.extend_from_slice(hidden);
+        dims.push(2 * d_out);
+        Ok(GaussianNet {
+            net: Mlp::new(name, &dims, init, dev)?,
+            out_dim: d_out,
+            log_std_min: lo,
+            log_std_max: hi,
+        })
+    }
+
+    /// (mean, log σ), with gradients to the parameters.
+    pub fn dist(&self, input: &Tensor) -> Result<(Tensor, Tensor)> {
+        let h = self.net.forward(input)?;
+        gaussian::mean_log_std(&h, self.out_dim, self.log_std_min, self.log_std_max)
+    }
+
+    /// (mean, log σ) of the frozen network: gradients reach `input` only.
+    pub fn dist_frozen(&self, input: &Tensor) -> Result<(Tensor, Tensor)> {
+        let h = self.net.forward_frozen(input)?;
+        gaussian::mean_log_std(&h, self.out_dim, self.log_std_min, self.log_std_max)
+    }
+}
+
+/// A batch of real transitions from D_env, as tensors.
+pub struct RealBatch {
+    pub obs: Tensor,
+    pub action: Tensor,
+    pub reward: Tensor,
+    pub next_obs: Tensor,
+}
+
+/// Losses and KLs of one model step.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ModelStats {
+    pub prior_dynamics_nll: f32,
+    pub prior_reward_nll: f32,
+    pub variational_dynamics_loss: f32,
+    pub variational_reward_loss: f32,
+    pub kl_dynamics: f32,
+    pub kl_reward: f32,
+}
+
+/// The four models and their optimisers.
+pub struct Models {
+    pub p_d: GaussianNet,
+    pub p_r: GaussianNet,
+    pub q_d: GaussianNet,
+    pub q_r: GaussianNet,
+    opt_p: Adam,
+    opt_q: Adam,
+}
+
+/// What the variational dynamics' objective (Eq. 15) needs from the M-step:
+/// the value critic V_ψ, the discount, and the known termination function.
+pub struct ValueTarget<'a> {
+    pub value: &'a Mlp,
+    pub gamma: f64,
+    pub is_terminal: &'a dyn Fn(&[f32]) -> bool,
+}
+
+impl Models {
+    pub fn new(
+        ds: usize,
+        da: usize,
+        cfg: &ModelConfig,
+        init: &mut Stream,
+        dev: &Device,
+    ) -> Result<Models> {
+        let h = &cfg.hidden;
+        let (dlo, dhi) = (cfg.dynamics_log_std_min, cfg.dynamics_log_std_max);
+        let (rlo, rhi) = (cfg.reward_log_std_min, cfg.reward_log_std_max);
+        let p_d = GaussianNet::new("p_d", ds + da, ds, h, dlo, dhi, init, dev)?;
+        let p_r = GaussianNet::new("p_r", 2 * ds + da, 1, h, rlo, rhi, init, dev)?;
+        let q_d = GaussianNet::new("q_d", ds + da, ds, h, dlo, dhi, init, dev)?;
+        let q_r = GaussianNet::new("q_r", 2 * ds + da, 1, h, rlo, rhi, init, dev)?;
+        if cfg.variational_from_prior {
+            q_d.net.copy_from(&p_d.net)?;
+            q_r.net.copy_from(&p_r.net)?;
+        }
+        let mut pv = p_d.net.vars();
+        pv.extend(p_r.net.vars());
+        let mut qv = q_d.net.vars();
+        qv.extend(q_r.net.vars());
+        Ok(Models {
+            opt_p: Adam::new(pv, cfg.lr),
+            opt_q: Adam::new(qv, cfg.lr),
+            p_d,
+            p_r,
+            q_d,
+            q_r,
+        })
+    }
+
+    pub fn nets(&self) -> [&Mlp; 4] {
+        [&self.p_d.net, &self.p_r.net, &self.q_d.net, &self.q_r.net]
+    }
+
+    /// One step of Eq. 12 on both priors:
+    /// J_d(θ) = −E[log p_θ(s'|s, a)], J_r(θ) = −E[log p_θ(r|s, a, s')].
+    pub fn prior_step(&mut self, b: &RealBatch) -> Result<(f32, f32)> {
+        let sa = cat(&[&b.obs, &b.action])?;
+        let (mu_d, ls_d) = self.p_d.dist(&sa)?;
+        let delta = (&b.next_obs - &b.obs)?;
+        let nll_d = gaussian::log_prob(&delta, &mu_d, &ls_d)?
+            .mean_all()?
+            .neg()?;
+        let sas = cat(&[&b.obs, &b.action, &b.next_obs])?;
+        let (mu_r, ls_r) = self.p_r.dist(&sas)?;
+        let nll_r = gaussian::log_prob(&b.reward, &mu_r, &ls_r)?
+            .mean_all()?
+            .neg()?;
+        self.opt_p.backward_step(&(&nll_d + &nll_r)?)?;
+        Ok((nll_d.to_scalar()?, nll_r.to_scalar()?))
+    }
+
+    /// One step on both variational models, Eq. 14 and Eq. 15, with the priors frozen.
+    ///
+    /// `eps_d` [n, ds] and `eps_r` [n, 1] are standard normal noise for the
+    /// reparameterised samples. Returns (loss_d, loss_r, KL_d, KL_r) as batch means.
+    pub fn variational_step(
+        &mut self,
+        b: &RealBatch,
+        beta: f64,
+        target: &ValueTarget<'_>,
+        eps_d: &Tensor,
+        eps_r: &Tensor,
+    ) -> Result<[f32; 4]> {
+        let (loss_r, kl_r) = variational_reward_loss(&self.q_r, &self.p_r, b, beta, eps_r)?;
+        let (loss_d, kl_d) =
+            variational_dynamics_loss(&self.q_d, &self.p_d, &self.p_r, b, beta, target, eps_d)?;
+        self.opt_q.backward_step(&(&loss_d + &loss_r)?)?;
+        Ok([
+            loss_d.to_scalar()?,
+            loss_r.to_scalar()?,
+            kl_d.to_scalar()?,
+            kl_r.to_scalar()?,
+        ])
+    }
+}
+
+/// Eq. 14, negated for descent: −E[f_φ(ε; s, a)/β − log q_φ/p_θ], with the
+/// log-ratio's expectation under q taken in closed form (the Gaussian KL),
+/// which has the same expectation as the single-sample estimate and less
+/// variance. Its maximiser is q_r = N(μ_p + σ_p²/β, σ_p²) (Lemma 4).
+/// Returns (loss, mean KL(q_r ‖ p_r)).
+pub fn variational_reward_loss(
+    q_r: &GaussianNet,
+    p_r: &GaussianNet,
+    b: &RealBatch,
+    beta: f64,
+    eps: &Tensor,
+) -> Result<(Tensor, Tensor)> {
+    let sas = cat(&[&b.obs, &b.action, &b.next_obs])?;
+    let (mu_q, ls_q) = q_r.dist(&sas)?;
+    let (mu_p, ls_p) = p_r.dist_frozen(&sas)?;
+    let (mu_p, ls_p) = (mu_p.detach(), ls_p.detach());
+    let r = (&mu_q + (ls_q.exp()? * eps)?)?;
+    let kl = gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?;
+    let objective = ((r / beta)? - &kl)?;
+    Ok((objective.mean_all()?.neg()?, kl.mean_all()?))
+}
+
+/// Eq. 15, negated for descent, for a reward that depends on s':
+/// −E[ (μ_r(s̃')/β + σ_r(s̃')²/(2β²)) + γ (1 − done(s̃')) V_ψ(s̃')/β − KL(q_d ‖ p_d) ],
+/// with s̃' = s + μ_q + σ_q ε reparameterised (g_φ(ε; s, a)). The first bracket
+/// is log E_{p_r}[exp(r/β)] for the Gaussian prior reward, the reward's soft
+/// value; V_ψ is in reward units, so it enters as V_ψ/β (Eq. 2's units). The
+/// log-ratio's expectation is the closed-form KL, as in Eq. 14.
+/// Gradients flow through p_r and V_ψ into s̃' but only q_d is stepped.
+/// Returns (loss, mean KL(q_d ‖ p_d)).
+pub fn variational_dynamics_loss(
+    q_d: &GaussianNet,
+    p_d: &GaussianNet,
+    p_r: &GaussianNet,
+    b: &RealBatch,
+    beta: f64,
+    target: &ValueTarget<'_>,
+    eps: &Tensor,
+) -> Result<(Tensor, Tensor)> {
+    let sa = cat(&[&b.obs, &b.action])?;
+    let (mu_q, ls_q) = q_d.dist(&sa)?;
+    let (mu_p, ls_p) = p_d.dist_frozen(&sa)?;
+    let (mu_p, ls_p) = (mu_p.detach(), ls_p.detach());
+    let next = ((&b.obs + &mu_q)? + (ls_q.exp()? * eps)?)?;
+    let (mu_r, ls_r) = p_r.dist_frozen(&cat(&[&b.obs, &b.action, &next])?)?;
+    let soft_reward = ((&mu_r / beta)? + ((ls_r * 2.0)?.exp()? / (2.0 * beta * beta))?)?;
+    let alive = alive_mask(&next, target.is_terminal)?;
+    let v = target.value.forward_frozen(&next)?;
+    let future = ((v * alive)? * (target.gamma / beta))?;
+    let kl = gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?;
+    let objective = ((soft_reward + future)? - &kl)?;
+    Ok((objective.mean_all()?.neg()?, kl.mean_all()?))
+}
+
+/// 1 − done(s') per row, as an [n, 1] constant.
+pub fn alive_mask(next: &Tensor, is_terminal: &dyn Fn(&[f32]) -> bool) -> Result<Tensor> {
+    let (n, d) = next.dims2()?;
+    let host = next.detach().flatten_all()?.to_vec1::<f32>()?;
+    let alive: Vec<f32> = host
+        .chunks_exact(d)
+        .map(|s| if is_terminal(s) { 0.0 } else { 1.0 })
+        .collect();
+    Tensor::from_vec(alive, (n, 1), next.device())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::StreamName;
+
+    fn tensor(v: Vec<f32>, n: usize) -> Tensor {
+        let d = v.len() / n;
+        Tensor::from_vec(v, (n, d), &Device::Cpu).unwrap()
+    }
+
+    /// Optimising Eq. 14 alone drives q_r to the closed form of Lemma 4 for a
+    /// Gaussian prior: N(μ + σ²/β, σ²), for both signs of β.
+    #[test]
+    fn variational_reward_converges_to_the_tilted_gaussian() {
+        for beta in [2.0f64, -2.0] {
+            let dev = Device::Cpu;
+            let mut init = Stream::new(11, StreamName::Init);
+            let mut noise = Stream::new(11, StreamName::Model);
+            let cfg = ModelConfig {
+                hidden: vec![16],
+                lr: 3e-3,
+                reward_log_std_min: -3.0,
+                reward_log_std_max: 2.0,
+                ..Default::default()
+            };
+            let mut m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
+            let n = 64;
+            let b = |s: &mut Stream| RealBatch {
+                obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+                action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+                next_obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+                // Rewards N(1, 0.5²), independent of the input.
+                reward: tensor((0..n).map(|_| 1.0 + 0.5 * s.normal()).collect(), n),
+            };
+            for _ in 0..3000 {
+                let batch = b(&mut noise);
+                m.prior_step(&batch).unwrap();
+                let eps = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
+                let (loss, _) =
+                    variational_reward_loss(&m.q_r, &m.p_r, &batch, beta, &eps).unwrap();
+                m.opt_q.backward_step(&loss).unwrap();
+            }
+            let batch = b(&mut noise);
+            let sas = cat(&[&batch.obs, &batch.action, &batch.next_obs]).unwrap();
+            let (mp, lp) = m.p_r.dist(&sas).unwrap();
+            let (mq, lq) = m.q_r.dist(&sas).unwrap();
+            let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
+            let (mp, sp) = (mean(mp), mean(lp.exp().unwrap()));
+            let (mq, sq) = (mean(mq), mean(lq.exp().unwrap()));
+            assert!(
+                (mp - 1.0).abs() < 0.1 && (sp - 0.5).abs() < 0.1,
+                "prior {mp} {sp}"
+            );
+            let want = mp + sp * sp / beta;
+            assert!(
+                (mq - want).abs() < 0.05,
+                "beta {beta}: q mean {mq}, want {want}"
+            );
+            assert!(
+                (sq - sp).abs() < 0.05,
+                "beta {beta}: q std {sq}, prior std {sp}"
+            );
+        }
+    }
+}

@@ -1,0 +1,224 @@
+//! Fused in-place Adam and Polyak updates.
+//!
+//! candle's `AdamW` spends about 13 full-size ops per tensor, each allocating
+//! (research/performance.md); this one walks each parameter once, in place.
+//! It is plain Adam (Kingma & Ba 2015) with bias correction and no weight
+//! decay, as SAC and the paper's Table 1 use ("Network optimizer: Adam").
+
+use std::sync::Mutex;
+
+use candle_core::backprop::GradStore;
+use candle_core::{CpuStorage, InplaceOp2, Layout, Result, Tensor, Var, bail};
+
+/// Adam over a fixed list of parameters.
+pub struct Adam {
+    vars: Vec<Var>,
+    state: Vec<Mutex<Moments>>,
+    lr: f64,
+    beta1: f64,
+    beta2: f64,
+    eps: f64,
+    t: i32,
+}
+
+struct Moments {
+    m: Vec<f32>,
+    v: Vec<f32>,
+}
+
+impl Adam {
+    /// Adam with β₁ = 0.9, β₂ = 0.999, ε = 1e-8 (PyTorch's defaults).
+    pub fn new(vars: Vec<Var>, lr: f64) -> Adam {
+        let state = vars
+            .iter()
+            .map(|v| {
+                Mutex::new(Moments {
+                    m: vec![0.0; v.elem_count()],
+                    v: vec![0.0; v.elem_count()],
+                })
+            })
+            .collect();
+        Adam {
+            vars,
+            state,
+            lr,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            t: 0,
+        }
+    }
+
+    /// One step with the gradients in `grads` (a parameter without a gradient
+    /// is left as it is, its moments untouched).
+    pub fn step(&mut self, grads: &GradStore) -> Result<()> {
+        self.t += 1;
+        let bc1 = 1.0 - self.beta1.powi(self.t);
+        let bc2 = 1.0 - self.beta2.powi(self.t);
+        for (var, state) in self.vars.iter().zip(&self.state) {
+            let Some(g) = grads.get(var) else { continue };
+            let g = g.detach().contiguous()?;
+            let op = AdamOp {
+                state,
+                lr: self.lr,
+                beta1: self.beta1,
+                beta2: self.beta2,
+                eps: self.eps,
+                bc1,
+                bc2,
+            };
+            if var.device().is_cpu() {
+                var.as_tensor().inplace_op2(&g, &op)?;
+            } else {
+                bail!("rsvac Adam: only the CPU device is implemented");
+            }
+        }
+        Ok(())
+    }
+
+    /// Computes the gradient of `loss` and steps.
+    pub fn backward_step(&mut self, loss: &Tensor) -> Result<()> {
+        let grads = loss.backward()?;
+        self.step(&grads)
+    }
+}
+
+struct AdamOp<'a> {
+    state: &'a Mutex<Moments>,
+    lr: f64,
+    beta1: f64,
+    beta2: f64,
+    eps: f64,
+    bc1: f64,
+    bc2: f64,
+}
+
+fn slice_mut<'a>(s: &'a mut CpuStorage, l: &Layout) -> Result<&'a mut [f32]> {
+    let (a, b) = match l.contiguous_offsets() {
+        Some(o) => o,
+        None => bail!("in-place update: parameter must be contiguous"),
+    };
+    match s {
+        CpuStorage::F32(v) => Ok(&mut v[a..b]),
+        _ => bail!("in-place update: only f32 parameters"),
+    }
+}
+
+fn slice<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
+    let (a, b) = match l.contiguous_offsets() {
+        Some(o) => o,
+        None => bail!("in-place update: operand must be contiguous"),
+    };
+    match s {
+        CpuStorage::F32(v) => Ok(&v[a..b]),
+        _ => bail!("in-place update: only f32 operands"),
+    }
+}
+
+impl InplaceOp2 for AdamOp<'_> {
+    fn name(&self) -> &'static str {
+        "rsvac-adam"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &mut CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<()> {
+        let p = slice_mut(s1, l1)?;
+        let g = slice(s2, l2)?;
+        let mut st = self
+            .state
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("adam state poisoned".into()))?;
+        let Moments { m, v } = &mut *st;
+        if p.len() != g.len() || m.len() != p.len() {
+            bail!("rsvac-adam: parameter and gradient sizes differ");
+        }
+        let (b1, b2) = (self.beta1 as f32, self.beta2 as f32);
+        let step = (self.lr / self.bc1) as f32;
+        let inv_bc2 = (1.0 / self.bc2) as f32;
+        let eps = self.eps as f32;
+        for i in 0..p.len() {
+            let gi = g[i];
+            m[i] = b1 * m[i] + (1.0 - b1) * gi;
+            v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
+            p[i] -= step * m[i] / ((v[i] * inv_bc2).sqrt() + eps);
+        }
+        Ok(())
+    }
+}
+
+struct PolyakOp {
+    tau: f32,
+}
+
+impl InplaceOp2 for PolyakOp {
+    fn name(&self) -> &'static str {
+        "rsvac-polyak"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &mut CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<()> {
+        let t = slice_mut(s1, l1)?;
+        let s = slice(s2, l2)?;
+        for (t, s) in t.iter_mut().zip(s) {
+            *t = self.tau * s + (1.0 - self.tau) * *t;
+        }
+        Ok(())
+    }
+}
+
+/// target ← τ·source + (1 − τ)·target, in place.
+pub fn polyak(target: &Var, source: &Var, tau: f64) -> Result<()> {
+    if target.device().is_cpu() {
+        target
+            .as_tensor()
+            .inplace_op2(&source.as_detached_tensor(), &PolyakOp { tau: tau as f32 })
+    } else {
+        let mixed =
+            ((source.as_detached_tensor() * tau)? + (target.as_detached_tensor() * (1.0 - tau))?)?;
+        target.set(&mixed)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    /// Matches a hand-computed Adam trajectory on f(x) = x² from x = 1.
+    #[test]
+    fn adam_follows_the_textbook_update() {
+        let x = Var::new(&[1.0f32], &Device::Cpu).unwrap();
+        let mut opt = Adam::new(vec![x.clone()], 0.1);
+        let (mut xr, mut m, mut v) = (1.0f64, 0.0f64, 0.0f64);
+        for t in 1..=5 {
+            let loss = x.as_tensor().sqr().unwrap().sum_all().unwrap();
+            opt.backward_step(&loss).unwrap();
+            let g = 2.0 * xr;
+            m = 0.9 * m + 0.1 * g;
+            v = 0.999 * v + 0.001 * g * g;
+            let mh = m / (1.0 - 0.9f64.powi(t));
+            let vh = v / (1.0 - 0.999f64.powi(t));
+            xr -= 0.1 * mh / (vh.sqrt() + 1e-8);
+            let got = x.as_tensor().to_vec1::<f32>().unwrap()[0] as f64;
+            assert!((got - xr).abs() < 1e-5, "step {t}: {got} vs {xr}");
+        }
+    }
+
+    #[test]
+    fn polyak_mixes_in_place() {
+        let t = Var::new(&[0.0f32, 10.0], &Device::Cpu).unwrap();
+        let s = Var::new(&[1.0f32, 0.0], &Device::Cpu).unwrap();
+        polyak(&t, &s, 0.25).unwrap();
+        assert_eq!(t.as_tensor().to_vec1::<f32>().unwrap(), vec![0.25, 7.5]);
+    }
+}

@@ -1,0 +1,149 @@
+//! Small dense networks on candle, initialised from our own seeded stream.
+//!
+//! - [`Mlp`]: ReLU hidden layers and a linear head, weights stored `[in, out]`
+//!   and named `{net}.l{i}.weight` / `.bias` (stable checkpoint keys).
+//! - [`Adam`]: plain Adam (no weight decay), fused and in place.
+//! - [`polyak`]: in-place target update θ' ← τθ + (1 − τ)θ'.
+//!
+//! Determinism (DESIGN.md §2): candle cannot seed its CPU RNG, so no candle
+//! initialiser is used. Parameters are drawn from the `init` stream in sorted
+//! name order: Xavier-uniform weights, zero biases (the reference SAC's init).
+
+pub mod adam;
+pub mod gaussian;
+pub mod linear;
+
+pub use adam::Adam;
+
+use candle_core::{DType, Device, Result, Tensor, Var};
+use sha2::{Digest as _, Sha256};
+
+use crate::rng::Stream;
+
+/// One dense layer's parameters.
+#[derive(Debug, Clone)]
+pub struct Dense {
+    pub weight: Var,
+    pub bias: Var,
+}
+
+/// A multilayer perceptron with ReLU between layers and a linear output.
+#[derive(Debug, Clone)]
+pub struct Mlp {
+    name: String,
+    layers: Vec<Dense>,
+}
+
+impl Mlp {
+    /// `dims` = [input, hidden…, output].
+    pub fn new(name: &str, dims: &[usize], init: &mut Stream, device: &Device) -> Result<Mlp> {
+        let mut layers = Vec::with_capacity(dims.len() - 1);
+        for (d_in, d_out) in dims.iter().zip(&dims[1..]) {
+            // Xavier/Glorot uniform: U(−a, a), a = √(6 / (in + out)).
+            let a = (6.0 / (*d_in + *d_out) as f32).sqrt();
+            let bias = Var::zeros(*d_out, DType::F32, device)?;
+            let w: Vec<f32> = (0..d_in * d_out).map(|_| init.uniform(-a, a)).collect();
+            let weight = Var::from_tensor(&Tensor::from_vec(w, (*d_in, *d_out), device)?)?;
+            layers.push(Dense { weight, bias });
+        }
+        Ok(Mlp {
+            name: name.to_string(),
+            layers,
+        })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Forward pass that tracks gradients to the parameters (and to `x` if tracked).
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.run(x, false)
+    }
+
+    /// Forward pass of a frozen network: gradients flow to `x` but never to the
+    /// weights, and none are computed for them.
+    pub fn forward_frozen(&self, x: &Tensor) -> Result<Tensor> {
+        self.run(x, true)
+    }
+
+    fn run(&self, x: &Tensor, frozen: bool) -> Result<Tensor> {
+        let last = self.layers.len() - 1;
+        let mut h = x.clone();
+        for (i, l) in self.layers.iter().enumerate() {
+            let (w, b) = if frozen {
+                (l.weight.as_detached_tensor(), l.bias.as_detached_tensor())
+            } else {
+                (l.weight.as_tensor().clone(), l.bias.as_tensor().clone())
+            };
+            h = linear::linear(&h, &w, &b, i != last)?;
+        }
+        Ok(h)
+    }
+
+    /// Parameters with their checkpoint names, in sorted name order.
+    pub fn named_vars(&self) -> Vec<(String, Var)> {
+        let mut v: Vec<(String, Var)> = self
+            .layers
+            .iter()
+            .enumerate()
+            .flat_map(|(i, l)| {
+                [
+                    (format!("{}.l{i}.bias", self.name), l.bias.clone()),
+                    (format!("{}.l{i}.weight", self.name), l.weight.clone()),
+                ]
+            })
+            .collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    }
+
+    pub fn vars(&self) -> Vec<Var> {
+        self.named_vars().into_iter().map(|(_, v)| v).collect()
+    }
+
+    pub fn parameter_count(&self) -> usize {
+        self.vars().iter().map(|v| v.elem_count()).sum()
+    }
+
+    /// Copies all parameters of `other` (same shapes) into this network.
+    pub fn copy_from(&self, other: &Mlp) -> Result<()> {
+        for (a, b) in self.vars().iter().zip(other.vars()) {
+            a.set(&b.as_detached_tensor().copy()?)?;
+        }
+        Ok(())
+    }
+
+    /// Polyak averaging θ' ← τθ + (1 − τ)θ' from `source` into `self`.
+    pub fn polyak_from(&self, source: &Mlp, tau: f64) -> Result<()> {
+        for (t, s) in self.vars().iter().zip(source.vars()) {
+            adam::polyak(t, &s, tau)?;
+        }
+        Ok(())
+    }
+
+    /// SHA-256 over every parameter's little-endian f32 bytes, in sorted name order.
+    pub fn hash(&self) -> Result<String> {
+        let mut h = Sha256::new();
+        for (name, v) in self.named_vars() {
+            h.update(name.as_bytes());
+            for x in v.flatten_all()?.to_vec1::<f32>()? {
+                h.update(x.to_le_bytes());
+            }
+        }
+        Ok(hex::encode(h.finalize()))
+    }
+
+    /// Every parameter as a host tensor, for safetensors.
+    pub fn tensors(&self) -> Vec<(String, Tensor)> {
+        self.named_vars()
+            .into_iter()
+            .map(|(n, v)| (n, v.as_detached_tensor()))
+            .collect()
+    }
+}
+
+/// Concatenates row-major blocks along the feature axis: [s, a] → network input.
+pub fn cat(parts: &[&Tensor]) -> Result<Tensor> {
+    Tensor::cat(parts, 1)
+}

@@ -1,0 +1,25 @@
+//! The MCAP recording contract (DESIGN.md §3): protobuf messages whose schema
+//! records carry the FileDescriptorSet, chunked and zstd-compressed, with
+//! simulated time only.
+
+pub mod reader;
+pub mod writer;
+
+pub use reader::{Recording, RecordingError};
+pub use writer::McapSink;
+
+/// The compiled FileDescriptorSet of `proto/`, stored in every schema record.
+pub const DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/rsvac_descriptor.bin"));
+
+/// Bumped when the meaning of a recorded field changes.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// Simulated time: one environment step is one millisecond. MCAP log and
+/// publish times are this, never the wall clock, so identical runs give
+/// identical files.
+pub fn sim_time_ns(step: u64) -> u64 {
+    step.saturating_mul(1_000_000)
+}
+
+/// The name of the MCAP metadata record holding the config.
+pub const CONFIG_METADATA: &str = "rsvac.config";

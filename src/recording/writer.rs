@@ -1,0 +1,127 @@
+//! The MCAP sink: the canonical record of a run.
+
+use std::collections::BTreeMap;
+use std::io::{Seek, Write};
+
+use anyhow::Context as _;
+
+use super::{CONFIG_METADATA, DESCRIPTOR_SET, sim_time_ns};
+use crate::config::RecordingConfig;
+use crate::event::{CHANNELS, Event};
+use crate::sink::Sink;
+
+/// Writes events to MCAP. Chunks are closed at the first episode end after
+/// `flush_min_steps` steps and at the latest every `flush_max_steps` steps, so
+/// a run killed with `kill -9` loses at most that many steps.
+pub struct McapSink<W: Write + Seek> {
+    writer: Option<mcap::Writer<W>>,
+    channel_ids: Vec<u16>,
+    sequences: Vec<u32>,
+    last_flush_step: u64,
+    flush_min_steps: u64,
+    flush_max_steps: u64,
+}
+
+impl<W: Write + Seek> McapSink<W> {
+    pub fn new(out: W, cfg: &RecordingConfig) -> anyhow::Result<Self> {
+        let mut writer = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(0)
+            .profile("rsvac")
+            .library(concat!("rsvac ", env!("CARGO_PKG_VERSION")))
+            .create(out)
+            .context("cannot start the MCAP file")?;
+        let mut channel_ids = Vec::new();
+        for c in CHANNELS {
+            let schema = writer.add_schema(c.schema, "protobuf", DESCRIPTOR_SET)?;
+            channel_ids.push(writer.add_channel(schema, c.topic, "protobuf", &BTreeMap::new())?);
+        }
+        Ok(McapSink {
+            writer: Some(writer),
+            sequences: vec![0; channel_ids.len()],
+            channel_ids,
+            last_flush_step: 0,
+            flush_min_steps: cfg.flush_min_steps,
+            flush_max_steps: cfg.flush_max_steps,
+        })
+    }
+
+    fn writer(&mut self) -> anyhow::Result<&mut mcap::Writer<W>> {
+        self.writer
+            .as_mut()
+            .context("the MCAP file is already finished")
+    }
+
+    fn flush(&mut self, step: u64) -> anyhow::Result<()> {
+        self.writer()?
+            .flush()
+            .context("cannot flush the MCAP file")?;
+        self.last_flush_step = step;
+        Ok(())
+    }
+}
+
+impl<W: Write + Seek> Sink for McapSink<W> {
+    fn event(&mut self, event: &Event) -> anyhow::Result<()> {
+        let index = CHANNELS
+            .iter()
+            .position(|c| *c == event.channel())
+            .expect("every event's channel is in CHANNELS");
+        let step = event.step();
+        let time = sim_time_ns(step);
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channel_ids[index],
+            sequence: self.sequences[index],
+            log_time: time,
+            publish_time: time,
+        };
+        self.sequences[index] += 1;
+        let data = event.encode();
+        let w = self.writer()?;
+        w.write_to_known_channel(&header, &data)
+            .context("cannot write to the MCAP file")?;
+        match event {
+            Event::Header(h) => {
+                let metadata = BTreeMap::from([
+                    ("config_toml".to_string(), h.config_toml.clone()),
+                    ("seed".to_string(), h.seed.to_string()),
+                    ("env".to_string(), h.env.clone()),
+                    ("agent".to_string(), h.agent.clone()),
+                    ("crate_version".to_string(), h.crate_version.clone()),
+                    ("git_commit".to_string(), h.git_commit.clone()),
+                ]);
+                w.write_metadata(&mcap::records::Metadata {
+                    name: CONFIG_METADATA.into(),
+                    metadata,
+                })?;
+            }
+            Event::Checkpoint(c, Some(weights)) => {
+                w.attach(&mcap::Attachment {
+                    log_time: time,
+                    create_time: time,
+                    name: c.attachment.clone(),
+                    media_type: "application/x-safetensors".into(),
+                    data: std::borrow::Cow::Borrowed(weights.as_slice()),
+                })?;
+            }
+            Event::Episode(_) if step >= self.last_flush_step + self.flush_min_steps => {
+                self.flush(step)?;
+            }
+            Event::Transition(_) if step >= self.last_flush_step + self.flush_max_steps => {
+                self.flush(step)?;
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self) -> anyhow::Result<()> {
+        if let Some(mut w) = self.writer.take() {
+            w.finish().context("cannot finish the MCAP file")?;
+            w.into_inner()
+                .flush()
+                .context("cannot write the MCAP file")?;
+        }
+        Ok(())
+    }
+}

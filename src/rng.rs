@@ -1,0 +1,117 @@
+//! Named, seeded random streams (DESIGN.md §2, rule 1).
+//!
+//! Every source of randomness is a [`Stream`] derived from `(run seed, stream name)`
+//! by hashing both with SHA-256 into a ChaCha12 key. Streams are independent of each
+//! other, so adding a draw to one stream never shifts another: the environment's
+//! stream is separate from the agent's, and replay, which never steps an
+//! environment, consumes exactly the agent's streams in the same order.
+
+use rand::{Rng as _, SeedableRng as _};
+use rand_chacha::ChaCha12Rng;
+use rand_distr::{Distribution as _, StandardNormal};
+use sha2::{Digest as _, Sha256};
+
+/// The names of all streams. A newtype over `&'static str` would allow typos;
+/// an enum makes the set closed and greppable.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StreamName {
+    /// The training environment's own noise.
+    Env,
+    /// The evaluation environment's noise.
+    EvalEnv,
+    /// Parameter initialisation.
+    Init,
+    /// Action sampling while acting in the real environment (incl. random warm-up).
+    Policy,
+    /// Reparameterisation noise of the E-step and the model's rollout samples.
+    Model,
+    /// Actor/critic reparameterisation noise and rollout actions.
+    Actor,
+    /// Minibatch and rollout start-state indices.
+    Buffer,
+}
+
+impl StreamName {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StreamName::Env => "env",
+            StreamName::EvalEnv => "eval_env",
+            StreamName::Init => "init",
+            StreamName::Policy => "policy",
+            StreamName::Model => "model",
+            StreamName::Actor => "actor",
+            StreamName::Buffer => "buffer",
+        }
+    }
+}
+
+/// One seeded stream.
+#[derive(Debug, Clone)]
+pub struct Stream {
+    rng: ChaCha12Rng,
+}
+
+impl Stream {
+    /// The stream `name` of the run seeded with `seed`.
+    pub fn new(seed: u64, name: StreamName) -> Self {
+        let mut h = Sha256::new();
+        h.update(b"rsvac.rng.v1");
+        h.update(seed.to_le_bytes());
+        h.update(name.as_str().as_bytes());
+        let key: [u8; 32] = h.finalize().into();
+        Stream {
+            rng: ChaCha12Rng::from_seed(key),
+        }
+    }
+
+    /// A standard normal draw, in f32.
+    pub fn normal(&mut self) -> f32 {
+        StandardNormal.sample(&mut self.rng)
+    }
+
+    /// A standard normal draw, in f64.
+    pub fn normal_f64(&mut self) -> f64 {
+        StandardNormal.sample(&mut self.rng)
+    }
+
+    /// `n` standard normal draws.
+    pub fn normals(&mut self, n: usize) -> Vec<f32> {
+        (0..n).map(|_| self.normal()).collect()
+    }
+
+    /// Uniform in `[lo, hi)`.
+    pub fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
+        self.rng.random_range(lo..hi)
+    }
+
+    /// Uniform index in `0..n`.
+    pub fn index(&mut self, n: usize) -> usize {
+        self.rng.random_range(0..n)
+    }
+
+    /// `k` indices uniform in `0..n`, with replacement.
+    pub fn indices(&mut self, n: usize, k: usize) -> Vec<usize> {
+        (0..k).map(|_| self.index(n)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_and_name_give_the_same_draws() {
+        let a: Vec<f32> = Stream::new(7, StreamName::Env).normals(8);
+        let b: Vec<f32> = Stream::new(7, StreamName::Env).normals(8);
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn names_and_seeds_separate_streams() {
+        let a = Stream::new(7, StreamName::Env).normals(4);
+        let b = Stream::new(7, StreamName::Policy).normals(4);
+        let c = Stream::new(8, StreamName::Env).normals(4);
+        assert_ne!(a, b);
+        assert_ne!(a, c);
+    }
+}

@@ -1,0 +1,136 @@
+//! Consumers of the event stream (DESIGN.md §1). The MCAP writer is the
+//! canonical one (src/recording/writer.rs); here are the trait, a fan-out, a
+//! memory sink for tests and the progress bar.
+
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::event::Event;
+use crate::pb;
+
+pub trait Sink {
+    fn event(&mut self, event: &Event) -> anyhow::Result<()>;
+    /// Called once after the last event.
+    fn finish(&mut self) -> anyhow::Result<()> {
+        Ok(())
+    }
+}
+
+/// Sends every event to each sink in turn.
+pub struct Fanout<'a>(pub Vec<&'a mut dyn Sink>);
+
+impl Sink for Fanout<'_> {
+    fn event(&mut self, event: &Event) -> anyhow::Result<()> {
+        for s in self.0.iter_mut() {
+            s.event(event)?;
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self) -> anyhow::Result<()> {
+        for s in self.0.iter_mut() {
+            s.finish()?;
+        }
+        Ok(())
+    }
+}
+
+/// Keeps every event (tests).
+#[derive(Default)]
+pub struct Memory(pub Vec<Event>);
+
+impl Sink for Memory {
+    fn event(&mut self, event: &Event) -> anyhow::Result<()> {
+        self.0.push(event.clone());
+        Ok(())
+    }
+}
+
+/// A terminal progress bar: steps/s, recent episode returns, the last
+/// evaluation's exit regions. Draws nothing when stderr is not a terminal.
+pub struct Progress {
+    bar: ProgressBar,
+    started: Instant,
+    recent_returns: std::collections::VecDeque<f64>,
+    last_eval: Option<pb::Evaluation>,
+}
+
+impl Progress {
+    pub fn new(total_steps: u64, hidden: bool) -> Progress {
+        let bar = if hidden {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::new(total_steps)
+        };
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} steps  {per_sec}  eta {eta}\n  {msg}",
+            )
+            .expect("the progress template is valid"),
+        );
+        Progress {
+            bar,
+            started: Instant::now(),
+            recent_returns: Default::default(),
+            last_eval: None,
+        }
+    }
+
+    fn message(&self) -> String {
+        let n = self.recent_returns.len().max(1) as f64;
+        let mean: f64 = self.recent_returns.iter().sum::<f64>() / n;
+        let mut s = format!(
+            "episode return (last {}): {mean:.1}",
+            self.recent_returns.len()
+        );
+        if let Some(e) = &self.last_eval {
+            s += &format!(
+                "   eval@{}: return {:.1}  exits low {:.0}% medium {:.0}% high {:.0}% wall {:.0}% top {:.0}% timeout {:.0}%",
+                e.step,
+                e.mean_return,
+                100.0 * e.low,
+                100.0 * e.medium,
+                100.0 * e.high,
+                100.0 * e.wall,
+                100.0 * e.top,
+                100.0 * e.timeout
+            );
+        }
+        s
+    }
+
+    pub fn elapsed_secs(&self) -> f64 {
+        self.started.elapsed().as_secs_f64()
+    }
+}
+
+impl Sink for Progress {
+    fn event(&mut self, event: &Event) -> anyhow::Result<()> {
+        match event {
+            Event::Transition(t) => {
+                self.bar.set_position(t.step + 1);
+            }
+            Event::Episode(e) => {
+                self.recent_returns.push_back(e.episode_return);
+                if self.recent_returns.len() > 20 {
+                    self.recent_returns.pop_front();
+                }
+                if e.episode % 10 == 0 {
+                    self.bar.set_message(self.message());
+                }
+            }
+            Event::Eval(e) => {
+                self.last_eval = Some(e.clone());
+                self.bar.set_message(self.message());
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self) -> anyhow::Result<()> {
+        self.bar.finish_and_clear();
+        Ok(())
+    }
+}

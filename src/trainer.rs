@@ -1,0 +1,530 @@
+//! The rsVAC training loop (Algorithm 1, App. F), one code path for live
+//! training and replay: it pulls real transitions from a [`Source`] and pushes
+//! [`Event`]s to a [`Sink`].
+//!
+//! Per environment step, once `schedule.start_steps` warm-up steps are done:
+//! 1. E-step: one step of the priors (Eq. 12) and one of the variational
+//!    models (Eq. 14, 15) on a minibatch of D_env; optionally one dual step
+//!    on β (Eq. 27/30).
+//! 2. `schedule.rollouts` one-step branched rollouts from real start states
+//!    under q_φ into D_model, with the augmented reward r̂ of Eq. 11.
+//! 3. M-step: `schedule.updates_per_step` SAC updates on D_model (Eq. 16, 17).
+//!
+//! Every random draw comes from a named stream (src/rng.rs) in a fixed order;
+//! evaluation uses its own environment and stream and a deterministic policy,
+//! so it never perturbs training, and replay may skip it.
+
+use std::sync::Arc;
+
+use anyhow::Context as _;
+use candle_core::{Device, Tensor};
+
+use crate::agent::actor::Squash;
+use crate::agent::sac::{ModelBatch, Sac, SacStats};
+use crate::beta::{Beta, DualBeta};
+use crate::buffer::Buffer;
+use crate::config::Config;
+use crate::env::{self, Env};
+use crate::event::Event;
+use crate::model::{Models, RealBatch, ValueTarget};
+use crate::nn::{Mlp, cat, gaussian};
+use crate::pb;
+use crate::recording::FORMAT_VERSION;
+use crate::rng::{Stream, StreamName};
+use crate::sink::Sink;
+use crate::source::Source;
+
+/// What a finished run did.
+#[derive(Debug, Clone, Default)]
+pub struct RunSummary {
+    pub steps: u64,
+    pub episodes: u64,
+    pub updates: u64,
+    pub checkpoints: u64,
+    pub last_eval: Option<pb::Evaluation>,
+}
+
+pub struct Trainer {
+    cfg: Config,
+    beta: Beta,
+    dual: Option<DualBeta>,
+    dev: Device,
+    probe: Box<dyn Env>,
+    eval_env: Option<Box<dyn Env>>,
+    models: Models,
+    sac: Sac,
+    d_env: Buffer,
+    d_model: Buffer,
+    rng_policy: Stream,
+    rng_model: Stream,
+    rng_actor: Stream,
+    rng_buffer: Stream,
+    ds: usize,
+    da: usize,
+    updates: u64,
+}
+
+impl Trainer {
+    /// Builds every network from the `init` stream. `evaluate` gives the
+    /// trainer its own evaluation environment (replay verification has none).
+    pub fn new(cfg: &Config, evaluate: bool) -> anyhow::Result<Trainer> {
+        cfg.validate()?;
+        let seed = cfg.seed;
+        let dev = Device::Cpu;
+        // The probe is never stepped: it supplies the termination function and
+        // the field grid, so its stream is irrelevant.
+        let probe = env::make(cfg, Stream::new(seed, StreamName::EvalEnv));
+        let (ds, da) = (probe.obs_dim(), probe.action_dim());
+        let squash = match cfg.env.name.as_str() {
+            "stochastic2d" => Squash::Heading,
+            _ => Squash::Tanh,
+        };
+        let mut init = Stream::new(seed, StreamName::Init);
+        let models = Models::new(ds, da, &cfg.model, &mut init, &dev)?;
+        let sac = Sac::new(ds, da, squash, &cfg.sac, &mut init, &dev)?;
+        let beta = cfg.beta()?;
+        let dual = cfg
+            .dual_beta
+            .enabled
+            .then(|| DualBeta::new(beta, cfg.dual_beta.epsilon, cfg.dual_beta.lr));
+        let eval_env = evaluate.then(|| env::make(cfg, Stream::new(seed, StreamName::EvalEnv)));
+        Ok(Trainer {
+            beta,
+            dual,
+            probe,
+            eval_env,
+            models,
+            sac,
+            d_env: Buffer::new(cfg.model.env_buffer, ds, da),
+            d_model: Buffer::new(cfg.model.model_buffer, ds, da),
+            rng_policy: Stream::new(seed, StreamName::Policy),
+            rng_model: Stream::new(seed, StreamName::Model),
+            rng_actor: Stream::new(seed, StreamName::Actor),
+            rng_buffer: Stream::new(seed, StreamName::Buffer),
+            ds,
+            da,
+            updates: 0,
+            dev,
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// The run header: everything replay needs to rebuild this run.
+    pub fn header(&self, source: Option<pb::Provenance>) -> pb::RunHeader {
+        pb::RunHeader {
+            format_version: FORMAT_VERSION,
+            crate_version: env!("CARGO_PKG_VERSION").into(),
+            git_commit: env!("RSVAC_GIT_COMMIT").into(),
+            env: self.cfg.env.name.clone(),
+            agent: self.cfg.agent.clone(),
+            seed: self.cfg.seed,
+            beta: self.cfg.beta,
+            total_steps: self.cfg.steps,
+            config_toml: self.cfg.to_toml(),
+            rollout_every: self.cfg.recording.rollout_every,
+            source,
+            obs_dim: self.ds as u32,
+            action_dim: self.da as u32,
+        }
+    }
+
+    pub fn beta(&self) -> Beta {
+        self.dual.as_ref().map(|d| d.beta()).unwrap_or(self.beta)
+    }
+
+    /// Every network, in a fixed order, for hashing and checkpoints.
+    pub fn nets(&self) -> Vec<&Mlp> {
+        let mut v: Vec<&Mlp> = self.models.nets().into_iter().collect();
+        v.extend(self.sac.nets());
+        v
+    }
+
+    /// Runs `cfg.steps` environment steps, emitting events (the header first).
+    pub fn run(
+        &mut self,
+        source: &mut dyn Source,
+        sink: &mut dyn Sink,
+        header: pb::RunHeader,
+    ) -> anyhow::Result<RunSummary> {
+        sink.event(&Event::Header(header))?;
+        let mut summary = RunSummary::default();
+        let mut obs = source.reset()?;
+        let (mut episode, mut t, mut ep_return) = (0u64, 0u32, 0.0f64);
+        let cfg = self.cfg.clone();
+        for step in 0..cfg.steps {
+            let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+            let proposed = if step < cfg.schedule.start_steps {
+                self.sac.actor.random_action(&mut self.rng_policy)
+            } else {
+                self.sac
+                    .actor
+                    .act(&obs32, &mut self.rng_policy, false, &self.dev)?
+            };
+            let (r, action) = source.step(step, &proposed)?;
+            let next32: Vec<f32> = r.next_obs.iter().map(|&x| x as f32).collect();
+            ep_return += r.reward;
+            sink.event(&Event::Transition(pb::Transition {
+                step,
+                episode,
+                t,
+                obs: obs.clone(),
+                action: action.clone(),
+                reward: r.reward,
+                next_obs: r.next_obs.clone(),
+                terminated: r.terminated,
+                truncated: r.truncated,
+                info: Some(pb::Info {
+                    x_position: r.info.x_position,
+                    in_risky_region: r.info.in_risky_region,
+                    exit_region: r.info.exit_region as i32,
+                }),
+            }))?;
+            // Truncation is not termination: a timed-out s' is bootstrapped.
+            self.d_env
+                .push(&obs32, &action, r.reward as f32, &next32, r.terminated);
+            t += 1;
+
+            if step >= cfg.schedule.start_steps {
+                self.train_step(step, sink)?;
+            }
+
+            if r.terminated || r.truncated {
+                sink.event(&Event::Episode(pb::Episode {
+                    step,
+                    episode,
+                    length: t,
+                    episode_return: ep_return,
+                    exit_region: r.info.exit_region as i32,
+                    truncated: r.truncated,
+                }))?;
+                episode += 1;
+                t = 0;
+                ep_return = 0.0;
+                if step + 1 < cfg.steps {
+                    obs = source.reset()?;
+                }
+            } else {
+                obs = r.next_obs;
+            }
+
+            let done = step + 1;
+            let every = |n: u64| n > 0 && done % n == 0;
+            if self.eval_env.is_some() && every(cfg.eval.every) {
+                let e = self.evaluate(step)?;
+                sink.event(&Event::Eval(e.clone()))?;
+                summary.last_eval = Some(e);
+            }
+            if every(cfg.recording.field_every) {
+                if let Some(f) = self.field(step)? {
+                    sink.event(&Event::Field(f))?;
+                }
+            }
+            let last = done == cfg.steps;
+            if every(cfg.recording.checkpoint_every) || last {
+                let weights = last || cfg.recording.weights_every_checkpoint;
+                let (c, w) = self.checkpoint(step, weights)?;
+                sink.event(&Event::Checkpoint(c, w))?;
+                summary.checkpoints += 1;
+            }
+        }
+        summary.steps = cfg.steps;
+        summary.episodes = episode;
+        summary.updates = self.updates;
+        sink.event(&Event::End(pb::RunEnd {
+            steps: summary.steps,
+            episodes: summary.episodes,
+            updates: summary.updates,
+        }))?;
+        Ok(summary)
+    }
+
+    fn real_batch(&mut self, n: usize) -> anyhow::Result<RealBatch> {
+        let rows = self.d_env.sample(&mut self.rng_buffer, n);
+        let [obs, action, reward, next_obs, _] = rows.tensors(self.ds, self.da, &self.dev)?;
+        Ok(RealBatch {
+            obs,
+            action,
+            reward,
+            next_obs,
+        })
+    }
+
+    fn noise(&mut self, which: StreamName, n: usize, d: usize) -> anyhow::Result<Tensor> {
+        let rng = match which {
+            StreamName::Model => &mut self.rng_model,
+            StreamName::Actor => &mut self.rng_actor,
+            other => unreachable!("updates draw noise only from model/actor, not {other:?}"),
+        };
+        Ok(Tensor::from_vec(rng.normals(n * d), (n, d), &self.dev)?)
+    }
+
+    /// One training step: E-step, rollouts, M-step; emits metrics (and the rollout batch).
+    fn train_step(&mut self, step: u64, sink: &mut dyn Sink) -> anyhow::Result<()> {
+        let sched = self.cfg.schedule.clone();
+        let since = step - sched.start_steps;
+        let mut m = pb::Metrics {
+            step,
+            ..Default::default()
+        };
+        if since % sched.model_every == 0 {
+            let nb = self.cfg.model.batch_size;
+            let batch = self.real_batch(nb)?;
+            let (nll_d, nll_r) = self.models.prior_step(&batch)?;
+            let eps_d = self.noise(StreamName::Model, nb, self.ds)?;
+            let eps_r = self.noise(StreamName::Model, nb, 1)?;
+            let beta = self.beta().get();
+            let probe = &self.probe;
+            let is_terminal = |s: &[f32]| probe.is_terminal(s);
+            let target = ValueTarget {
+                value: &self.sac.value,
+                gamma: self.cfg.sac.gamma,
+                is_terminal: &is_terminal,
+            };
+            let [loss_d, loss_r, kl_d, kl_r] = self
+                .models
+                .variational_step(&batch, beta, &target, &eps_d, &eps_r)?;
+            if let Some(d) = self.dual.as_mut() {
+                d.step((kl_d + kl_r) as f64);
+            }
+            m.prior_dynamics_nll = nll_d;
+            m.prior_reward_nll = nll_r;
+            m.variational_dynamics_loss = loss_d;
+            m.variational_reward_loss = loss_r;
+            m.kl_dynamics = kl_d;
+            m.kl_reward = kl_r;
+
+            let rollout = self.rollouts(step)?;
+            m.rollout_reward_mean = rollout.augmented_reward.iter().sum::<f32>() / rollout.n as f32;
+            m.rollout_done_fraction =
+                rollout.done.iter().filter(|d| **d).count() as f32 / rollout.n as f32;
+            let k = since / sched.model_every;
+            if k % self.cfg.recording.rollout_every == 0 {
+                sink.event(&Event::Rollout(rollout))?;
+            }
+        }
+        let mut stats = SacStats::default();
+        for _ in 0..self.cfg.schedule.updates_per_step {
+            stats = self.sac_update()?;
+            self.updates += 1;
+        }
+        m.update = self.updates;
+        m.critic_loss = stats.critic_loss;
+        m.actor_loss = stats.actor_loss;
+        m.value_loss = stats.value_loss;
+        m.alpha = stats.alpha;
+        m.entropy = stats.entropy;
+        m.q_mean = stats.q_mean;
+        m.beta = self.beta().get() as f32;
+        sink.event(&Event::Metrics(m))?;
+        Ok(())
+    }
+
+    /// One-step branched rollouts (Janner et al. 2019) from real start states
+    /// under q_φ, into D_model, with r̂ = r − β log(q_d/p_d) − β log(q_r/p_r)
+    /// (Eq. 11) when `model.log_ratio_in_reward`, else r̂ = r (App. E.1).
+    fn rollouts(&mut self, step: u64) -> anyhow::Result<pb::RolloutBatch> {
+        let n = self.cfg.schedule.rollouts;
+        let (ds, da) = (self.ds, self.da);
+        let starts = self.d_env.sample(&mut self.rng_buffer, n);
+        let obs = Tensor::from_slice(&starts.obs, (n, ds), &self.dev)?;
+        let eps_a = self.noise(StreamName::Actor, n, self.sac.actor.gaussian_dim)?;
+        let action = self.sac.actor.sample(&obs, &eps_a, true)?.action.detach();
+        let sa = cat(&[&obs, &action])?;
+        let (mu_q, ls_q) = self.models.q_d.dist_frozen(&sa)?;
+        let eps_d = self.noise(StreamName::Model, n, ds)?;
+        let next = ((&obs + &mu_q)? + (ls_q.exp()? * &eps_d)?)?;
+        let sas = cat(&[&obs, &action, &next])?;
+        let (mu_qr, ls_qr) = self.models.q_r.dist_frozen(&sas)?;
+        let eps_r = self.noise(StreamName::Model, n, 1)?;
+        let reward = (&mu_qr + (ls_qr.exp()? * &eps_r)?)?;
+        let mut augmented = reward.clone();
+        if self.cfg.model.log_ratio_in_reward {
+            let beta = self.beta().get();
+            let (mu_p, ls_p) = self.models.p_d.dist_frozen(&sa)?;
+            let delta = (&next - &obs)?;
+            let ratio_d = (gaussian::log_prob(&delta, &mu_q, &ls_q)?
+                - gaussian::log_prob(&delta, &mu_p, &ls_p)?)?;
+            let (mu_pr, ls_pr) = self.models.p_r.dist_frozen(&sas)?;
+            let ratio_r = (gaussian::log_prob(&reward, &mu_qr, &ls_qr)?
+                - gaussian::log_prob(&reward, &mu_pr, &ls_pr)?)?;
+            augmented = (augmented - ((ratio_d + ratio_r)? * beta)?)?;
+        }
+        let host = |t: &Tensor| -> anyhow::Result<Vec<f32>> {
+            Ok(t.detach().flatten_all()?.to_vec1::<f32>()?)
+        };
+        let (obs_h, action_h, next_h) = (starts.obs, host(&action)?, host(&next)?);
+        let (reward_h, aug_h) = (host(&reward)?, host(&augmented)?);
+        let done: Vec<bool> = next_h
+            .chunks_exact(ds)
+            .map(|s| self.probe.is_terminal(s))
+            .collect();
+        for i in 0..n {
+            self.d_model.push(
+                &obs_h[i * ds..(i + 1) * ds],
+                &action_h[i * da..(i + 1) * da],
+                aug_h[i],
+                &next_h[i * ds..(i + 1) * ds],
+                done[i],
+            );
+        }
+        Ok(pb::RolloutBatch {
+            step,
+            n: n as u32,
+            obs: obs_h,
+            action: action_h,
+            next_obs: next_h,
+            reward: reward_h,
+            augmented_reward: aug_h,
+            done,
+        })
+    }
+
+    /// One SAC update on D_model: the whole buffer when the batch covers it
+    /// (Table 1: batch = buffer = 128), else a uniform sample with replacement.
+    fn sac_update(&mut self) -> anyhow::Result<SacStats> {
+        let bs = self.cfg.sac.batch_size;
+        let rows = if bs >= self.d_model.len() {
+            self.d_model.all()
+        } else {
+            self.d_model.sample(&mut self.rng_buffer, bs)
+        };
+        let n = rows.n;
+        let [obs, action, reward, next_obs, done] = rows.tensors(self.ds, self.da, &self.dev)?;
+        let g = self.sac.actor.gaussian_dim;
+        let eps_next = self.noise(StreamName::Actor, n, g)?;
+        let eps_pi = self.noise(StreamName::Actor, n, g)?;
+        let batch = ModelBatch {
+            obs,
+            action,
+            reward,
+            next_obs,
+            done,
+        };
+        Ok(self.sac.update(&batch, &eps_next, &eps_pi)?)
+    }
+
+    /// `eval.episodes` episodes of the deterministic policy on the evaluation
+    /// environment; exit-region fractions as in Fig. 5.
+    fn evaluate(&mut self, step: u64) -> anyhow::Result<pb::Evaluation> {
+        let env = self
+            .eval_env
+            .as_mut()
+            .context("evaluation needs an environment")?;
+        let episodes = self.cfg.eval.episodes.max(1);
+        let mut returns = Vec::new();
+        let mut lengths = 0u64;
+        let mut counts = [0u32; 6];
+        let mut dummy = Stream::new(0, StreamName::Policy);
+        for _ in 0..episodes {
+            let mut obs = env.reset();
+            let mut ret = 0.0;
+            loop {
+                let o: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+                let a = self.sac.actor.act(&o, &mut dummy, true, &self.dev)?;
+                let r = env.step(&a);
+                ret += r.reward;
+                lengths += 1;
+                if r.terminated || r.truncated {
+                    let slot = if r.truncated {
+                        0
+                    } else {
+                        r.info.exit_region as usize
+                    };
+                    counts[slot] += 1;
+                    break;
+                }
+                obs = r.next_obs;
+            }
+            returns.push(ret);
+        }
+        let n = episodes as f64;
+        let mean = returns.iter().sum::<f64>() / n;
+        let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n;
+        let frac = |i: usize| counts[i] as f64 / n;
+        Ok(pb::Evaluation {
+            step,
+            episodes,
+            mean_return: mean,
+            std_return: var.sqrt(),
+            returns,
+            mean_length: lengths as f64 / n,
+            low: frac(pb::ExitRegion::Low as usize),
+            medium: frac(pb::ExitRegion::Medium as usize),
+            high: frac(pb::ExitRegion::High as usize),
+            wall: frac(pb::ExitRegion::Wall as usize),
+            top: frac(pb::ExitRegion::Top as usize),
+            timeout: frac(0),
+        })
+    }
+
+    /// Expected next state s + μ(s, a) under p_d and q_d on the probe grid (Fig. 7).
+    fn field(&self, step: u64) -> anyhow::Result<Option<pb::DynamicsField>> {
+        let Some(probe) = self.probe.field_probe(self.cfg.recording.field_grid) else {
+            return Ok(None);
+        };
+        let (ds, da) = (self.ds, self.da);
+        let n_s = probe.states.len() / ds;
+        let n_a = probe.actions.len() / da;
+        let mut s = Vec::with_capacity(n_s * n_a * ds);
+        let mut a = Vec::with_capacity(n_s * n_a * da);
+        for i in 0..n_s {
+            for j in 0..n_a {
+                s.extend_from_slice(&probe.states[i * ds..(i + 1) * ds]);
+                a.extend_from_slice(&probe.actions[j * da..(j + 1) * da]);
+            }
+        }
+        let st = Tensor::from_slice(&s, (n_s * n_a, ds), &self.dev)?;
+        let at = Tensor::from_slice(&a, (n_s * n_a, da), &self.dev)?;
+        let sa = cat(&[&st, &at])?;
+        let mean = |net: &crate::model::GaussianNet| -> anyhow::Result<Vec<f32>> {
+            let (mu, _) = net.dist_frozen(&sa)?;
+            Ok((&st + mu)?.flatten_all()?.to_vec1::<f32>()?)
+        };
+        Ok(Some(pb::DynamicsField {
+            step,
+            n_states: n_s as u32,
+            n_actions: n_a as u32,
+            states: probe.states,
+            actions: probe.actions,
+            prior_mean: mean(&self.models.p_d)?,
+            variational_mean: mean(&self.models.q_d)?,
+            action_names: probe.action_names,
+        }))
+    }
+
+    /// Parameter hashes of every network; with `weights`, also the safetensors bytes.
+    pub fn checkpoint(
+        &self,
+        step: u64,
+        weights: bool,
+    ) -> anyhow::Result<(pb::Checkpoint, Option<Arc<Vec<u8>>>)> {
+        let mut networks = Vec::new();
+        for net in self.nets() {
+            networks.push(pb::NetworkHash {
+                name: net.name().into(),
+                sha256: net.hash()?,
+                parameters: net.parameter_count() as u64,
+            });
+        }
+        let (attachment, bytes) = if weights {
+            let tensors: Vec<(String, Tensor)> =
+                self.nets().iter().flat_map(|n| n.tensors()).collect();
+            let bytes =
+                safetensors::serialize(tensors, None).context("cannot serialise the weights")?;
+            (
+                format!("weights-{step:09}.safetensors"),
+                Some(Arc::new(bytes)),
+            )
+        } else {
+            (String::new(), None)
+        };
+        Ok((
+            pb::Checkpoint {
+                step,
+                networks,
+                attachment,
+            },
+            bytes,
+        ))
+    }
+}
