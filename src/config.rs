@@ -106,6 +106,10 @@ pub struct Stochastic2dConfig {
     /// Std of Gaussian noise on the start state (0 = exactly the centre, as the
     /// paper says; the reference uses 0.1).
     pub start_noise_std: f64,
+    /// Model next states are clipped to |x|, |y| ≤ this (the reference: 8), so
+    /// the variational dynamics cannot send the learned reward model and
+    /// value critic far outside the data they were fitted on.
+    pub model_clip: f64,
 }
 
 impl Default for Stochastic2dConfig {
@@ -118,6 +122,7 @@ impl Default for Stochastic2dConfig {
             side_reward: -100.0,
             top_reward: -100.0,
             start_noise_std: 0.0,
+            model_clip: 8.0,
         }
     }
 }

@@ -90,11 +90,21 @@ pub struct Models {
 }
 
 /// What the variational dynamics' objective (Eq. 15) needs from the M-step:
-/// the value critic V_ψ, the discount, and the known termination function.
+/// the value critic V_ψ, the discount, the known termination function and
+/// the environment's clip for model states.
 pub struct ValueTarget<'a> {
     pub value: &'a Mlp,
     pub gamma: f64,
     pub is_terminal: &'a dyn Fn(&[f32]) -> bool,
+    pub clip: Option<f32>,
+}
+
+/// Clips model states to [−c, c] per coordinate (gradient 0 where clipped).
+pub fn clip_state(s: Tensor, clip: Option<f32>) -> Result<Tensor> {
+    match clip {
+        Some(c) => s.clamp(-c, c),
+        None => Ok(s),
+    }
 }
 
 impl Models {
@@ -201,7 +211,8 @@ pub fn variational_reward_loss(
 
 /// Eq. 15, negated for descent, for a reward that depends on s':
 /// −E[ (μ_r(s̃')/β + σ_r(s̃')²/(2β²)) + γ (1 − done(s̃')) V_ψ(s̃')/β − KL(q_d ‖ p_d) ],
-/// with s̃' = s + μ_q + σ_q ε reparameterised (g_φ(ε; s, a)). The first bracket
+/// with s̃' = s + μ_q + σ_q ε reparameterised (g_φ(ε; s, a)) and clipped to the
+/// environment's model box (`ValueTarget::clip`), as the reference does. The first bracket
 /// is log E_{p_r}[exp(r/β)] for the Gaussian prior reward, the reward's soft
 /// value; V_ψ is in reward units, so it enters as V_ψ/β (Eq. 2's units). The
 /// log-ratio's expectation is the closed-form KL, as in Eq. 14.
@@ -220,7 +231,7 @@ pub fn variational_dynamics_loss(
     let (mu_q, ls_q) = q_d.dist(&sa)?;
     let (mu_p, ls_p) = p_d.dist_frozen(&sa)?;
     let (mu_p, ls_p) = (mu_p.detach(), ls_p.detach());
-    let next = ((&b.obs + &mu_q)? + (ls_q.exp()? * eps)?)?;
+    let next = clip_state(((&b.obs + &mu_q)? + (ls_q.exp()? * eps)?)?, target.clip)?;
     let (mu_r, ls_r) = p_r.dist_frozen(&cat(&[&b.obs, &b.action, &next])?)?;
     let soft_reward = ((&mu_r / beta)? + ((ls_r * 2.0)?.exp()? / (2.0 * beta * beta))?)?;
     let alive = alive_mask(&next, target.is_terminal)?;

@@ -279,6 +279,7 @@ impl Trainer {
                 value: &self.sac.value,
                 gamma: self.cfg.sac.gamma,
                 is_terminal: &is_terminal,
+                clip: self.probe.model_clip(),
             };
             let [loss_d, loss_r, kl_d, kl_r] = self
                 .models
@@ -332,7 +333,10 @@ impl Trainer {
         let sa = cat(&[&obs, &action])?;
         let (mu_q, ls_q) = self.models.q_d.dist_frozen(&sa)?;
         let eps_d = self.noise(StreamName::Model, n, ds)?;
-        let next = ((&obs + &mu_q)? + (ls_q.exp()? * &eps_d)?)?;
+        let next = crate::model::clip_state(
+            ((&obs + &mu_q)? + (ls_q.exp()? * &eps_d)?)?,
+            self.probe.model_clip(),
+        )?;
         let sas = cat(&[&obs, &action, &next])?;
         let (mu_qr, ls_qr) = self.models.q_r.dist_frozen(&sas)?;
         let eps_r = self.noise(StreamName::Model, n, 1)?;

@@ -11,12 +11,88 @@ use crate::recording::Recording;
 #[derive(Debug, Args)]
 pub struct InfoArgs {
     pub file: PathBuf,
+    /// Also list every evaluation (the data of the paper's Fig. 5).
+    #[arg(long)]
+    pub evals: bool,
+    /// Also list training metrics averaged over windows of this many updates.
+    #[arg(long, value_name = "UPDATES")]
+    pub metrics: Option<usize>,
 }
 
 pub fn run(a: InfoArgs) -> anyhow::Result<u8> {
     let rec = Recording::open(&a.file)?;
     print!("{}", render(&rec)?);
+    if a.evals {
+        print!("{}", render_evals(&rec)?);
+    }
+    if let Some(w) = a.metrics {
+        print!("{}", render_metrics(&rec, w.max(1))?);
+    }
     Ok(0)
+}
+
+/// Training metrics, averaged over windows of `window` updates.
+pub fn render_metrics(rec: &Recording, window: usize) -> anyhow::Result<String> {
+    let rows: Vec<crate::pb::Metrics> = rec
+        .events(event::METRICS)?
+        .into_iter()
+        .filter_map(|e| match e {
+            Event::Metrics(m) => Some(m),
+            _ => None,
+        })
+        .collect();
+    let mut s = String::from(
+        "metrics (window means):\n     step  nll_p_d  nll_p_r  loss_q_d  loss_q_r   kl_d    kl_r   critic    actor    value  entropy   q_mean  r_model  done   beta\n",
+    );
+    for w in rows.chunks(window) {
+        let n = w.len() as f32;
+        let m = |f: fn(&crate::pb::Metrics) -> f32| w.iter().map(f).sum::<f32>() / n;
+        writeln!(
+            s,
+            "  {:>7} {:>8.3} {:>8.3} {:>9.3} {:>9.3} {:>6.3} {:>7.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>5.2} {:>6.2}",
+            w[w.len() - 1].step + 1,
+            m(|x| x.prior_dynamics_nll),
+            m(|x| x.prior_reward_nll),
+            m(|x| x.variational_dynamics_loss),
+            m(|x| x.variational_reward_loss),
+            m(|x| x.kl_dynamics),
+            m(|x| x.kl_reward),
+            m(|x| x.critic_loss),
+            m(|x| x.actor_loss),
+            m(|x| x.value_loss),
+            m(|x| x.entropy),
+            m(|x| x.q_mean),
+            m(|x| x.rollout_reward_mean),
+            m(|x| x.rollout_done_fraction),
+            m(|x| x.beta)
+        )?;
+    }
+    Ok(s)
+}
+
+/// One line per evaluation: steps, return, exit-region fractions.
+pub fn render_evals(rec: &Recording) -> anyhow::Result<String> {
+    let mut s = String::from(
+        "evaluations:\n     steps   return    std   low  medium  high  wall   top  timeout\n",
+    );
+    for e in rec.events(event::EVAL)? {
+        if let Event::Eval(e) = e {
+            writeln!(
+                s,
+                "  {:>8} {:>8.2} {:>6.2} {:>5.2} {:>7.2} {:>5.2} {:>5.2} {:>5.2} {:>8.2}",
+                e.step + 1,
+                e.mean_return,
+                e.std_return,
+                e.low,
+                e.medium,
+                e.high,
+                e.wall,
+                e.top,
+                e.timeout
+            )?;
+        }
+    }
+    Ok(s)
 }
 
 /// The report, as text (pure: testable without a terminal).

@@ -50,7 +50,7 @@ pub struct Overrides {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Total environment steps (warm-up included).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub steps: Option<i64>,
     /// Any config field, as KEY=VALUE with a dotted key (repeatable):
     /// `--set sac.lr=1e-3 --set dual_beta.enabled=true`.

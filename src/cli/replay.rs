@@ -165,7 +165,9 @@ fn verify(
     warn_host(rec)?;
     let mut trainer = Trainer::new(&cfg, false)?;
     let header = trainer.header(rec.header.source.clone());
-    let mut source = Recorded::new(transitions, true);
+    // An offline recording's actions are its source's, not its policy's: only
+    // what its trainer computed from them (rollouts, metrics, hashes) is checked.
+    let mut source = Recorded::new(transitions, rec.header.source.is_none());
     let mut verifier = Verifier::new(rec);
     let mut progress = Progress::new(cfg.steps, a.quiet);
     let mut mcap = match &a.out {

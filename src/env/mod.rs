@@ -46,6 +46,10 @@ pub trait Env: Send {
     /// The known termination function, used to end model rollouts (as MBPO
     /// does): true when `next_obs` is a terminal state.
     fn is_terminal(&self, next_obs: &[f32]) -> bool;
+    /// Model next states are clipped to [−c, c] per coordinate, if set.
+    fn model_clip(&self) -> Option<f32> {
+        None
+    }
     /// Where to draw the dynamics field (Fig. 7), if the environment has one.
     fn field_probe(&self, grid: usize) -> Option<FieldProbe>;
 }

@@ -185,6 +185,10 @@ impl Env for Stochastic2d {
         next_obs[0].abs() > h || next_obs[1].abs() > h
     }
 
+    fn model_clip(&self) -> Option<f32> {
+        (self.cfg.model_clip > 0.0).then_some(self.cfg.model_clip as f32)
+    }
+
     fn field_probe(&self, grid: usize) -> Option<FieldProbe> {
         let h = self.cfg.half_width as f32;
         let mut states = Vec::with_capacity(grid * grid * 2);

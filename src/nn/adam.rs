@@ -141,11 +141,11 @@ impl InplaceOp2 for AdamOp<'_> {
         let step = (self.lr / self.bc1) as f32;
         let inv_bc2 = (1.0 / self.bc2) as f32;
         let eps = self.eps as f32;
-        for i in 0..p.len() {
-            let gi = g[i];
-            m[i] = b1 * m[i] + (1.0 - b1) * gi;
-            v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
-            p[i] -= step * m[i] / ((v[i] * inv_bc2).sqrt() + eps);
+        // Zipped iterators carry no bounds checks, so the loop vectorises.
+        for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+            *m = b1 * *m + (1.0 - b1) * g;
+            *v = b2 * *v + (1.0 - b2) * g * g;
+            *p -= step * *m / ((*v * inv_bc2).sqrt() + eps);
         }
         Ok(())
     }

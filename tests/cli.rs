@@ -1,0 +1,371 @@
+//! End-to-end tests: the real `rsvac` binary on tiny runs, one temp dir each.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::Arc;
+
+use prost::Message as _;
+
+const TINY: &str = r#"
+steps = 300
+[schedule]
+start_steps = 100
+[model]
+hidden = [32, 32]
+[sac]
+hidden = [32, 32]
+[eval]
+every = 100
+episodes = 3
+[recording]
+field_every = 100
+checkpoint_every = 100
+flush_min_steps = 20
+flush_max_steps = 50
+"#;
+
+fn rsvac(args: &[&str], dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rsvac"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("the rsvac binary runs")
+}
+
+fn text(o: &Output) -> (String, String) {
+    (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+struct Dir(tempfile::TempDir);
+
+impl Dir {
+    fn new() -> Dir {
+        let d = Dir(tempfile::tempdir().expect("temp dir"));
+        std::fs::write(d.path("tiny.toml"), TINY).unwrap();
+        d
+    }
+    fn path(&self, name: &str) -> PathBuf {
+        self.0.path().join(name)
+    }
+    fn root(&self) -> &Path {
+        self.0.path()
+    }
+    /// Records the tiny run with extra args into `name`.
+    fn record(&self, name: &str, extra: &[&str]) -> PathBuf {
+        let mut args = vec!["record", "--config", "tiny.toml", "--out", name, "-q"];
+        args.extend_from_slice(extra);
+        let o = rsvac(&args, self.root());
+        let (out, err) = text(&o);
+        assert!(o.status.success(), "record failed: {out}\n{err}");
+        self.path(name)
+    }
+}
+
+#[test]
+fn same_seed_gives_identical_recordings_and_another_seed_differs() {
+    let d = Dir::new();
+    d.record("a.mcap", &["--seed", "5"]);
+    d.record("b.mcap", &["--seed", "5"]);
+    d.record("c.mcap", &["--seed", "6"]);
+    let o = rsvac(&["diff", "a.mcap", "b.mcap"], d.root());
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{out}{err}");
+    assert!(out.starts_with("no difference:"), "{out}");
+    let o = rsvac(&["diff", "a.mcap", "c.mcap"], d.root());
+    let (out, _) = text(&o);
+    assert_eq!(o.status.code(), Some(3), "{out}");
+    assert!(out.contains("first difference"), "{out}");
+}
+
+#[test]
+fn record_then_replay_verifies_every_step_and_checkpoint() {
+    let d = Dir::new();
+    d.record("run.mcap", &[]);
+    let o = rsvac(&["replay", "run.mcap", "-q"], d.root());
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    // Checkpoints at steps 100, 200 and 300 (the last one with weights).
+    assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
+}
+
+/// Copies a recording, letting `edit` rewrite any message's bytes.
+fn rewrite(src: &Path, dst: &Path, edit: impl Fn(&str, u32, &[u8]) -> Option<Vec<u8>>) {
+    let bytes = std::fs::read(src).unwrap();
+    let mut w =
+        mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(dst).unwrap())).unwrap();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let data = edit(&m.channel.topic, m.sequence, &m.data).unwrap_or_else(|| m.data.to_vec());
+        w.write(&mcap::Message {
+            channel: Arc::clone(&m.channel),
+            sequence: m.sequence,
+            log_time: m.log_time,
+            publish_time: m.publish_time,
+            data: data.into(),
+        })
+        .unwrap();
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn replay_names_the_step_of_an_altered_action_and_exits_3() {
+    let d = Dir::new();
+    let src = d.record("run.mcap", &[]);
+    for step in [42u32, 150] {
+        let bad = d.path(&format!("bad{step}.mcap"));
+        rewrite(&src, &bad, |topic, seq, data| {
+            (topic == "/rsvac/env/transition" && seq == step).then(|| {
+                let mut t = rsvac::pb::Transition::decode(data).unwrap();
+                t.action[0] = f32::from_bits(t.action[0].to_bits() ^ 1);
+                t.encode_to_vec()
+            })
+        });
+        let o = rsvac(&["replay", bad.to_str().unwrap(), "-q"], d.root());
+        let (out, err) = text(&o);
+        assert_eq!(o.status.code(), Some(3), "{out}{err}");
+        assert!(
+            err.contains(&format!("diverged at step {step}: action")),
+            "{err}"
+        );
+        assert_eq!(err.lines().count(), 1, "{err}");
+    }
+}
+
+/// Decodes every message with the `mcap` crate and the FileDescriptorSet in
+/// each schema record alone, as Rerun's or Foxglove's importers do.
+#[test]
+fn every_channel_decodes_from_the_descriptors_stored_in_the_file() {
+    use prost_reflect::{DescriptorPool, DynamicMessage};
+    let d = Dir::new();
+    let path = d.record("run.mcap", &[]);
+    let bytes = std::fs::read(path).unwrap();
+    let mut counts = std::collections::BTreeMap::<String, usize>::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .expect("every channel has a schema");
+        assert_eq!(schema.encoding, "protobuf");
+        assert_eq!(m.channel.message_encoding, "protobuf");
+        let pool = DescriptorPool::decode(schema.data.as_ref()).expect("a FileDescriptorSet");
+        let desc = pool
+            .get_message_by_name(&schema.name)
+            .expect("the schema names a message of its set");
+        let msg = DynamicMessage::decode(desc, m.data.as_ref()).expect("the message decodes");
+        if m.channel.topic == "/rsvac/env/transition" {
+            let obs = msg.get_field_by_name("obs").unwrap();
+            assert_eq!(obs.as_list().unwrap().len(), 2);
+        }
+        *counts.entry(m.channel.topic.clone()).or_default() += 1;
+    }
+    let want = [
+        ("/rsvac/run", 1),
+        ("/rsvac/host", 2),
+        ("/rsvac/env/transition", 300),
+        ("/rsvac/model/rollout", 200),
+        ("/rsvac/train/metrics", 200),
+        ("/rsvac/model/field", 3),
+        ("/rsvac/eval", 3),
+        ("/rsvac/checkpoint", 3),
+        ("/rsvac/run/end", 1),
+    ];
+    for (topic, n) in want {
+        assert_eq!(counts.get(topic).copied(), Some(n), "{topic}: {counts:?}");
+    }
+    assert!(counts["/rsvac/env/episode"] > 0);
+    // The config is also a metadata record, and the weights an attachment.
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    assert_eq!(summary.metadata_indexes[0].name, "rsvac.config");
+    assert!(summary.attachment_indexes[0].name.ends_with(".safetensors"));
+}
+
+fn one_line_error(args: &[&str], dir: &Path, code: i32, needle: &str) {
+    let o = rsvac(args, dir);
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(code), "{args:?}: {out}{err}");
+    assert!(err.starts_with("rsvac: ") || code == 2, "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{args:?}: {err}");
+    if code != 2 {
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+    }
+    assert!(
+        err.contains(needle),
+        "{args:?}: expected {needle:?} in {err}"
+    );
+}
+
+#[test]
+fn bad_input_gets_one_clear_line_and_a_nonzero_exit() {
+    let d = Dir::new();
+    let r = d.root();
+    one_line_error(&["record", "--beta", "0"], r, 1, "beta must be non-zero");
+    one_line_error(&["record", "--env", "moon"], r, 1, "valid: stochastic2d");
+    one_line_error(&["record", "--agent", "dqn"], r, 1, "valid: rsvac-sac");
+    one_line_error(
+        &["record", "--steps", "0"],
+        r,
+        1,
+        "--steps must be at least 1",
+    );
+    one_line_error(
+        &["record", "--steps", "-5"],
+        r,
+        1,
+        "--steps must be at least 1",
+    );
+    one_line_error(
+        &["record", "--set", "sac.lrr=1"],
+        r,
+        1,
+        "no such config field",
+    );
+    one_line_error(
+        &["record", "--config", "missing.toml"],
+        r,
+        1,
+        "cannot read config",
+    );
+    one_line_error(&["record", "--nope"], r, 2, "--nope");
+    one_line_error(
+        &["replay", "missing.mcap"],
+        r,
+        1,
+        "cannot read missing.mcap",
+    );
+    std::fs::write(d.path("text.mcap"), "hello").unwrap();
+    one_line_error(&["info", "text.mcap"], r, 1, "not an MCAP file");
+    one_line_error(&["replay", "text.mcap"], r, 1, "not an MCAP file");
+
+    // A foreign MCAP file: valid, but not written by rsvac.
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(d.path("foreign.mcap")).unwrap(),
+    ))
+    .unwrap();
+    let ch = w
+        .add_channel(0, "/camera", "raw", &Default::default())
+        .unwrap();
+    w.write_to_known_channel(
+        &mcap::records::MessageHeader {
+            channel_id: ch,
+            sequence: 0,
+            log_time: 0,
+            publish_time: 0,
+        },
+        b"x",
+    )
+    .unwrap();
+    w.finish().unwrap();
+    drop(w);
+    one_line_error(&["replay", "foreign.mcap"], r, 1, "not an rsvac recording");
+
+    // A truncated recording: info reads it, replay refuses in one line.
+    let full = std::fs::read(d.record("run.mcap", &[])).unwrap();
+    std::fs::write(d.path("cut.mcap"), &full[..full.len() * 2 / 3]).unwrap();
+    one_line_error(&["replay", "cut.mcap"], r, 1, "is truncated after step");
+    let o = rsvac(&["info", "cut.mcap"], r);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(out.contains("TRUNCATED after step"), "{out}");
+}
+
+#[test]
+fn a_run_killed_with_sigkill_leaves_a_file_info_reads() {
+    let d = Dir::new();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rsvac"))
+        .args([
+            "record",
+            "--config",
+            "tiny.toml",
+            "--steps",
+            "200000",
+            "--out",
+            "killed.mcap",
+            "-q",
+        ])
+        .current_dir(d.root())
+        .spawn()
+        .unwrap();
+    // Wait until a few chunks are on disk (flushes every ≤ 50 steps).
+    let path = d.path("killed.mcap");
+    let start = std::time::Instant::now();
+    while std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0) < 200_000 {
+        assert!(
+            start.elapsed().as_secs() < 120,
+            "the run wrote nothing in 2 minutes"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let o = rsvac(&["info", "killed.mcap"], d.root());
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(out.contains("TRUNCATED after step"), "{out}");
+    let n: usize = out
+        .lines()
+        .find(|l| l.trim_start().starts_with("/rsvac/env/transition"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    assert!(n >= 100, "{out}");
+}
+
+#[test]
+fn offline_retraining_writes_a_recording_that_names_its_source() {
+    let d = Dir::new();
+    d.record("run.mcap", &[]);
+    let o = rsvac(
+        &[
+            "replay", "run.mcap", "--beta", "2", "--out", "off.mcap", "-q",
+        ],
+        d.root(),
+    );
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert!(out.contains("retrained offline: 300 steps"), "{out}");
+    let o = rsvac(&["info", "off.mcap"], d.root());
+    let (out, _) = text(&o);
+    let sha = {
+        use sha2::Digest as _;
+        hex::encode(sha2::Sha256::digest(
+            std::fs::read(d.path("run.mcap")).unwrap(),
+        ))
+    };
+    assert!(out.contains(&format!("sha256 {sha}")), "{out}");
+    assert!(out.contains("overrides:  beta=2.0"), "{out}");
+    assert!(out.contains("beta 2,"), "{out}");
+    // The offline run learnt from the recorded transitions: they are identical.
+    let a = rsvac::recording::Recording::open(&d.path("run.mcap")).unwrap();
+    let b = rsvac::recording::Recording::open(&d.path("off.mcap")).unwrap();
+    assert_eq!(a.transitions().unwrap(), b.transitions().unwrap());
+    // ...and the offline recording itself replays.
+    let o = rsvac(&["replay", "off.mcap", "-q"], d.root());
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+}
+
+#[test]
+fn print_config_round_trips_as_a_config_file() {
+    let d = Dir::new();
+    let o = rsvac(
+        &[
+            "record",
+            "--print-config",
+            "--beta",
+            "-3",
+            "--set",
+            "sac.alpha=0.1",
+        ],
+        d.root(),
+    );
+    let (out, _) = text(&o);
+    assert!(o.status.success());
+    let c = rsvac::config::Config::from_toml(&out).unwrap();
+    assert_eq!((c.beta, c.sac.alpha), (-3.0, 0.1));
+}
