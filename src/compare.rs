@@ -64,6 +64,22 @@ fn diff_values(a: &Value, b: &Value, path: &str) -> Option<FieldDifference> {
                 actual: lb.len().to_string(),
             })
         }
+        (Value::String(sa), Value::String(sb))
+            if sa != sb && (sa.contains('\n') || sb.contains('\n')) =>
+        {
+            // Multi-line text (the config): name the first differing line.
+            let (la, lb): (Vec<&str>, Vec<&str>) = (sa.lines().collect(), sb.lines().collect());
+            let i = la
+                .iter()
+                .zip(&lb)
+                .position(|(x, y)| x != y)
+                .unwrap_or(la.len().min(lb.len()));
+            Some(FieldDifference {
+                field: format!("{path} line {}", i + 1),
+                expected: format!("{:?}", la.get(i).copied().unwrap_or("(end)")),
+                actual: format!("{:?}", lb.get(i).copied().unwrap_or("(end)")),
+            })
+        }
         _ if value_bits_equal(a, b) => None,
         _ => Some(FieldDifference {
             field: path.to_string(),
@@ -89,6 +105,7 @@ fn show(v: &Value) -> String {
             "{:?}…",
             &s[..s.char_indices().nth(80).map_or(s.len(), |c| c.0)]
         ),
+        Value::Bytes(b) => format!("{} bytes", b.len()),
         other => format!("{other:?}"),
     }
 }

@@ -143,6 +143,9 @@ pub struct ScheduleConfig {
     pub rollout_length: u32,
     /// Actor-critic updates per env step (K in Algorithm 1).
     pub updates_per_step: u32,
+    /// Run the E-step on a second thread while the critic and actor update.
+    /// An execution detail: results are bit-identical either way.
+    pub parallel: bool,
 }
 
 impl Default for ScheduleConfig {
@@ -154,6 +157,7 @@ impl Default for ScheduleConfig {
             rollouts: 128,
             rollout_length: 1,
             updates_per_step: 1,
+            parallel: true,
         }
     }
 }
@@ -516,8 +520,10 @@ mod tests {
                 .is_err()
         );
         assert!(Config::from_toml("[sac]\nlrr = 1.0\n").is_err());
-        let mut c = Config::default();
-        c.beta = 0.0;
+        let mut c = Config {
+            beta: 0.0,
+            ..Default::default()
+        };
         assert!(c.validate().is_err());
         c.beta = 1.0;
         c.env.name = "nope".into();

@@ -26,6 +26,7 @@ pub struct GaussianNet {
 }
 
 impl GaussianNet {
+    #[allow(clippy::too_many_arguments)]
     fn new(
         name: &str,
         d_in: usize,
@@ -315,6 +316,83 @@ mod tests {
                 (sq - sp).abs() < 0.05,
                 "beta {beta}: q std {sq}, prior std {sp}"
             );
+        }
+    }
+
+    /// Optimising Eq. 15 with a linear value V(s') = c·s' (and a reward that
+    /// does not depend on s') drives q_d to the closed-form tilt of
+    /// Theorem 2: p_d = N(μ, σ²) gives q_d* ∝ p_d·exp(γ c s'/β) = N(μ + γ c σ²/β, σ²).
+    #[test]
+    fn variational_dynamics_converge_to_the_value_tilted_gaussian() {
+        let dev = Device::Cpu;
+        for beta in [4.0f64, -4.0] {
+            let mut init = Stream::new(12, StreamName::Init);
+            let mut noise = Stream::new(12, StreamName::Model);
+            let cfg = ModelConfig {
+                hidden: vec![16],
+                lr: 3e-3,
+                ..Default::default()
+            };
+            let mut m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
+            // V(s') = 2 s': one linear layer.
+            let value = Mlp::new("v", &[1, 1], &mut init, &dev).unwrap();
+            for (name, var) in value.named_vars() {
+                let v = if name.ends_with("weight") {
+                    2.0f32
+                } else {
+                    0.0
+                };
+                var.set(&Tensor::from_vec(vec![v], var.shape(), &dev).unwrap())
+                    .unwrap();
+            }
+            let never = |_: &[f32]| false;
+            let target = ValueTarget {
+                value: &value,
+                gamma: 0.5,
+                is_terminal: &never,
+                clip: None,
+            };
+            let n = 64;
+            let batch = |s: &mut Stream| {
+                let obs: Vec<f32> = (0..n).map(|_| s.uniform(-1.0, 1.0)).collect();
+                let next: Vec<f32> = obs.iter().map(|o| o + 0.5 + 0.3 * s.normal()).collect();
+                RealBatch {
+                    obs: tensor(obs, n),
+                    action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+                    next_obs: tensor(next, n),
+                    reward: tensor(vec![0.0; n], n),
+                }
+            };
+            for _ in 0..3000 {
+                let b = batch(&mut noise);
+                m.prior_step(&b).unwrap();
+                let eps = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
+                let (loss, _) =
+                    variational_dynamics_loss(&m.q_d, &m.p_d, &m.p_r, &b, beta, &target, &eps)
+                        .unwrap();
+                m.opt_q.backward_step(&loss).unwrap();
+            }
+            let b = batch(&mut noise);
+            let sa = cat(&[&b.obs, &b.action]).unwrap();
+            let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
+            let (mp, lp) = m.p_d.dist(&sa).unwrap();
+            let (mq, lq) = m.q_d.dist(&sa).unwrap();
+            let (mp, sp, mq, sq) = (
+                mean(mp),
+                mean(lp.exp().unwrap()),
+                mean(mq),
+                mean(lq.exp().unwrap()),
+            );
+            assert!(
+                (mp - 0.5).abs() < 0.05 && (sp - 0.3).abs() < 0.05,
+                "prior {mp} {sp}"
+            );
+            let want = mp + 0.5 * 2.0 * sp * sp / beta;
+            assert!(
+                (mq - want).abs() < 0.03,
+                "beta {beta}: q mean {mq}, want {want}"
+            );
+            assert!((sq - sp).abs() < 0.03, "beta {beta}: q std {sq} vs {sp}");
         }
     }
 }

@@ -3,12 +3,21 @@
 //! [`Event`]s to a [`Sink`].
 //!
 //! Per environment step, once `schedule.start_steps` warm-up steps are done:
-//! 1. E-step: one step of the priors (Eq. 12) and one of the variational
+//! 1. `schedule.rollouts` one-step branched rollouts from real start states
+//!    under q_φ into D_model, with the augmented reward r̂ of Eq. 11.
+//! 2. E-step: one step of the priors (Eq. 12) and one of the variational
 //!    models (Eq. 14, 15) on a minibatch of D_env; optionally one dual step
 //!    on β (Eq. 27/30).
-//! 2. `schedule.rollouts` one-step branched rollouts from real start states
-//!    under q_φ into D_model, with the augmented reward r̂ of Eq. 11.
-//! 3. M-step: `schedule.updates_per_step` SAC updates on D_model (Eq. 16, 17).
+//! 3. M-step: `schedule.updates_per_step` SAC updates on D_model (Eq. 16, 17),
+//!    then one step of the value critic V_ψ.
+//!
+//! Algorithm 1 generates the rollouts after the model step; here they come
+//! just before it, from the models as the previous step left them. That makes
+//! the E-step and the critic/actor updates independent of each other within a
+//! step, so they run on the two cores at once (`schedule.parallel`); the
+//! difference is one gradient step of q_φ's age, and the E-step still reads V_ψ
+//! before its update, as in Algorithm 1. All noise and minibatches are drawn
+//! before the fork, in a fixed order, so the result does not depend on threads.
 //!
 //! Every random draw comes from a named stream (src/rng.rs) in a fixed order;
 //! evaluation uses its own environment and stream and a deterministic policy,
@@ -20,7 +29,7 @@ use anyhow::Context as _;
 use candle_core::{Device, Tensor};
 
 use crate::agent::actor::Squash;
-use crate::agent::sac::{ModelBatch, Sac, SacStats};
+use crate::agent::sac::{ModelBatch, Sac, SacStats, ValueCritic};
 use crate::beta::{Beta, DualBeta};
 use crate::buffer::Buffer;
 use crate::config::Config;
@@ -33,6 +42,9 @@ use crate::recording::FORMAT_VERSION;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Sink;
 use crate::source::Source;
+
+/// (prior NLLs of dynamics and reward, [variational losses d, r, KLs d, r]).
+type EStepLosses = ((f32, f32), [f32; 4]);
 
 /// What a finished run did.
 #[derive(Debug, Clone, Default)]
@@ -53,6 +65,7 @@ pub struct Trainer {
     eval_env: Option<Box<dyn Env>>,
     models: Models,
     sac: Sac,
+    value: ValueCritic,
     d_env: Buffer,
     d_model: Buffer,
     rng_policy: Stream,
@@ -81,7 +94,7 @@ impl Trainer {
         };
         let mut init = Stream::new(seed, StreamName::Init);
         let models = Models::new(ds, da, &cfg.model, &mut init, &dev)?;
-        let sac = Sac::new(ds, da, squash, &cfg.sac, &mut init, &dev)?;
+        let (sac, value) = Sac::new(ds, da, squash, &cfg.sac, &mut init, &dev)?;
         let beta = cfg.beta()?;
         let dual = cfg
             .dual_beta
@@ -95,6 +108,7 @@ impl Trainer {
             eval_env,
             models,
             sac,
+            value,
             d_env: Buffer::new(cfg.model.env_buffer, ds, da),
             d_model: Buffer::new(cfg.model.model_buffer, ds, da),
             rng_policy: Stream::new(seed, StreamName::Policy),
@@ -136,6 +150,7 @@ impl Trainer {
     pub fn nets(&self) -> Vec<&Mlp> {
         let mut v: Vec<&Mlp> = self.models.nets().into_iter().collect();
         v.extend(self.sac.nets());
+        v.push(&self.value.net);
         v
     }
 
@@ -208,16 +223,16 @@ impl Trainer {
             }
 
             let done = step + 1;
-            let every = |n: u64| n > 0 && done % n == 0;
+            let every = |n: u64| n > 0 && done.is_multiple_of(n);
             if self.eval_env.is_some() && every(cfg.eval.every) {
                 let e = self.evaluate(step)?;
                 sink.event(&Event::Eval(e.clone()))?;
                 summary.last_eval = Some(e);
             }
-            if every(cfg.recording.field_every) {
-                if let Some(f) = self.field(step)? {
-                    sink.event(&Event::Field(f))?;
-                }
+            if every(cfg.recording.field_every)
+                && let Some(f) = self.field(step)?
+            {
+                sink.event(&Event::Field(f))?;
             }
             let last = done == cfg.steps;
             if every(cfg.recording.checkpoint_every) || last {
@@ -258,32 +273,88 @@ impl Trainer {
         Ok(Tensor::from_vec(rng.normals(n * d), (n, d), &self.dev)?)
     }
 
-    /// One training step: E-step, rollouts, M-step; emits metrics (and the rollout batch).
+    /// One training step: rollouts, then the E-step and the M-step side by
+    /// side; emits the metrics (and the rollout batch).
     fn train_step(&mut self, step: u64, sink: &mut dyn Sink) -> anyhow::Result<()> {
         let sched = self.cfg.schedule.clone();
         let since = step - sched.start_steps;
+        let model_turn = since.is_multiple_of(sched.model_every);
         let mut m = pb::Metrics {
             step,
             ..Default::default()
         };
-        if since % sched.model_every == 0 {
+
+        // 1. Rollouts from the current q_φ and π.
+        if model_turn {
+            let rollout = self.rollouts(step)?;
+            m.rollout_reward_mean = rollout.augmented_reward.iter().sum::<f32>() / rollout.n as f32;
+            m.rollout_done_fraction =
+                rollout.done.iter().filter(|d| **d).count() as f32 / rollout.n as f32;
+            if (since / sched.model_every).is_multiple_of(self.cfg.recording.rollout_every) {
+                sink.event(&Event::Rollout(rollout))?;
+            }
+        }
+
+        // 2. Every batch and all noise, in a fixed order, before the fork.
+        let e_inputs = if model_turn {
             let nb = self.cfg.model.batch_size;
             let batch = self.real_batch(nb)?;
-            let (nll_d, nll_r) = self.models.prior_step(&batch)?;
             let eps_d = self.noise(StreamName::Model, nb, self.ds)?;
             let eps_r = self.noise(StreamName::Model, nb, 1)?;
-            let beta = self.beta().get();
-            let probe = &self.probe;
+            Some((batch, eps_d, eps_r))
+        } else {
+            None
+        };
+        let mut m_inputs = Vec::new();
+        for _ in 0..sched.updates_per_step {
+            m_inputs.push(self.model_batch()?);
+        }
+
+        // 3. E-step ‖ critic and actor updates.
+        let beta = self.beta().get();
+        let gamma = self.cfg.sac.gamma;
+        let clip = self.probe.model_clip();
+        let (models, value, sac, probe) = (
+            &mut self.models,
+            &self.value.net,
+            &mut self.sac,
+            &self.probe,
+        );
+        let e_step = move || -> candle_core::Result<Option<EStepLosses>> {
+            let Some((batch, eps_d, eps_r)) = e_inputs else {
+                return Ok(None);
+            };
+            let prior = models.prior_step(&batch)?;
             let is_terminal = |s: &[f32]| probe.is_terminal(s);
             let target = ValueTarget {
-                value: &self.sac.value,
-                gamma: self.cfg.sac.gamma,
+                value,
+                gamma,
                 is_terminal: &is_terminal,
-                clip: self.probe.model_clip(),
+                clip,
             };
-            let [loss_d, loss_r, kl_d, kl_r] = self
-                .models
-                .variational_step(&batch, beta, &target, &eps_d, &eps_r)?;
+            let var = models.variational_step(&batch, beta, &target, &eps_d, &eps_r)?;
+            Ok(Some((prior, var)))
+        };
+        let mut m_step = move || -> candle_core::Result<(SacStats, Tensor)> {
+            let mut stats = SacStats::default();
+            let mut last_obs = None;
+            for (batch, eps_next, eps_pi) in &m_inputs {
+                stats = sac.update(batch, eps_next, eps_pi)?;
+                last_obs = Some(batch.obs.clone());
+            }
+            Ok((stats, last_obs.expect("updates_per_step ≥ 1 is validated")))
+        };
+        let (e_out, m_out) = if sched.parallel {
+            std::thread::scope(|s| {
+                let e = s.spawn(e_step);
+                let m = m_step();
+                (e.join().expect("the E-step thread does not panic"), m)
+            })
+        } else {
+            (e_step(), m_step())
+        };
+        let (stats, obs) = m_out?;
+        if let Some(((nll_d, nll_r), [loss_d, loss_r, kl_d, kl_r])) = e_out? {
             if let Some(d) = self.dual.as_mut() {
                 d.step((kl_d + kl_r) as f64);
             }
@@ -293,25 +364,14 @@ impl Trainer {
             m.variational_reward_loss = loss_r;
             m.kl_dynamics = kl_d;
             m.kl_reward = kl_r;
+        }
+        // 4. V_ψ, after the E-step has read it (real start states of the last batch).
+        m.value_loss = self.value.update(&obs, &self.sac)?;
+        self.updates += sched.updates_per_step as u64;
 
-            let rollout = self.rollouts(step)?;
-            m.rollout_reward_mean = rollout.augmented_reward.iter().sum::<f32>() / rollout.n as f32;
-            m.rollout_done_fraction =
-                rollout.done.iter().filter(|d| **d).count() as f32 / rollout.n as f32;
-            let k = since / sched.model_every;
-            if k % self.cfg.recording.rollout_every == 0 {
-                sink.event(&Event::Rollout(rollout))?;
-            }
-        }
-        let mut stats = SacStats::default();
-        for _ in 0..self.cfg.schedule.updates_per_step {
-            stats = self.sac_update()?;
-            self.updates += 1;
-        }
         m.update = self.updates;
         m.critic_loss = stats.critic_loss;
         m.actor_loss = stats.actor_loss;
-        m.value_loss = stats.value_loss;
         m.alpha = stats.alpha;
         m.entropy = stats.entropy;
         m.q_mean = stats.q_mean;
@@ -383,9 +443,10 @@ impl Trainer {
         })
     }
 
-    /// One SAC update on D_model: the whole buffer when the batch covers it
-    /// (Table 1: batch = buffer = 128), else a uniform sample with replacement.
-    fn sac_update(&mut self) -> anyhow::Result<SacStats> {
+    /// A SAC minibatch from D_model with its noise: the whole buffer when the
+    /// batch covers it (Table 1: batch = buffer = 128), else a uniform sample
+    /// with replacement.
+    fn model_batch(&mut self) -> anyhow::Result<(ModelBatch, Tensor, Tensor)> {
         let bs = self.cfg.sac.batch_size;
         let rows = if bs >= self.d_model.len() {
             self.d_model.all()
@@ -404,7 +465,7 @@ impl Trainer {
             next_obs,
             done,
         };
-        Ok(self.sac.update(&batch, &eps_next, &eps_pi)?)
+        Ok((batch, eps_next, eps_pi))
     }
 
     /// `eval.episodes` episodes of the deterministic policy on the evaluation

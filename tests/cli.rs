@@ -369,3 +369,28 @@ fn print_config_round_trips_as_a_config_file() {
     let c = rsvac::config::Config::from_toml(&out).unwrap();
     assert_eq!((c.beta, c.sac.alpha), (-3.0, 0.1));
 }
+
+#[test]
+fn the_parallel_e_step_gives_the_same_bits_as_the_sequential_one() {
+    let d = Dir::new();
+    d.record("par.mcap", &["--set", "schedule.parallel=true"]);
+    d.record("seq.mcap", &["--set", "schedule.parallel=false"]);
+    let a = rsvac::recording::Recording::open(&d.path("par.mcap")).unwrap();
+    let b = rsvac::recording::Recording::open(&d.path("seq.mcap")).unwrap();
+    let body = |r: &rsvac::recording::Recording| -> Vec<(u64, Vec<u8>)> {
+        r.messages
+            .iter()
+            .filter(|m| m.channel.deterministic && m.channel.topic != "/rsvac/run")
+            .map(|m| (m.log_time, m.data.clone()))
+            .collect()
+    };
+    let (x, y) = (body(&a), body(&b));
+    assert!(x.len() > 700, "{}", x.len());
+    assert_eq!(x.len(), y.len());
+    let first = x.iter().zip(&y).position(|(p, q)| p != q);
+    assert!(
+        first.is_none(),
+        "parallel and sequential runs differ from message {first:?} at step {}",
+        x[first.unwrap_or(0)].0 / 1_000_000
+    );
+}

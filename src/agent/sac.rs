@@ -6,11 +6,13 @@
 //!   a' ~ π(·|s') one sample, Q' the Polyak-averaged targets.
 //! - Actor (Eq. 17): maximise E_{s ~ D_env}[min_j Q_j(s, f_θ(ε; s)) − α log π],
 //!   with s the rollouts' real start states.
-//! - V_ψ(s) regressed on min_j Q_j(s, f_θ(0; s)) at real states: the reference
-//!   code's choice (deterministic action, no entropy term, online critics).
-//!   It feeds the variational dynamics' objective (Eq. 15).
-//! - Order: critic step, then actor and V (standard SAC; the reference steps the
-//!   actor first).
+//! - [`ValueCritic`]: V_ψ(s) regressed on min_j Q_j(s, f_θ(0; s)) at real
+//!   states: the reference code's choice (deterministic action, no entropy
+//!   term, online critics). It feeds the variational dynamics' objective
+//!   (Eq. 15), so it is its own struct: the E-step reads it while the critic
+//!   and actor update on the other core.
+//! - Order: critic step, actor step, (α), Polyak; then V (standard SAC; the
+//!   reference steps the actor first).
 
 use candle_core::{Device, Result, Tensor};
 
@@ -46,10 +48,8 @@ pub struct Sac {
     pub q2: Mlp,
     pub q1_target: Mlp,
     pub q2_target: Mlp,
-    pub value: Mlp,
     opt_actor: Adam,
     opt_critic: Adam,
-    opt_value: Adam,
     log_alpha: f64,
     alpha_m: f64,
     alpha_v: f64,
@@ -65,7 +65,7 @@ impl Sac {
         cfg: &SacConfig,
         init: &mut Stream,
         dev: &Device,
-    ) -> Result<Sac> {
+    ) -> Result<(Sac, ValueCritic)> {
         let h = &cfg.hidden;
         let actor = Actor::new(
             ds,
@@ -87,28 +87,31 @@ impl Sac {
         let q1 = Mlp::new("q1", &q_dims, init, dev)?;
         let q2 = Mlp::new("q2", &q_dims, init, dev)?;
         let value = Mlp::new("value", &v_dims, init, dev)?;
+        let value = ValueCritic {
+            opt: Adam::new(value.vars(), cfg.lr),
+            net: value,
+        };
         let q1_target = Mlp::new("q1_target", &q_dims, init, dev)?;
         let q2_target = Mlp::new("q2_target", &q_dims, init, dev)?;
         q1_target.copy_from(&q1)?;
         q2_target.copy_from(&q2)?;
         let mut critic_vars = q1.vars();
         critic_vars.extend(q2.vars());
-        Ok(Sac {
+        let sac = Sac {
             opt_actor: Adam::new(actor.net.vars(), cfg.lr),
             opt_critic: Adam::new(critic_vars, cfg.lr),
-            opt_value: Adam::new(value.vars(), cfg.lr),
             actor,
             q1,
             q2,
             q1_target,
             q2_target,
-            value,
             log_alpha: cfg.alpha.max(1e-12).ln(),
             alpha_m: 0.0,
             alpha_v: 0.0,
             alpha_t: 0,
             cfg: cfg.clone(),
-        })
+        };
+        Ok((sac, value))
     }
 
     pub fn alpha(&self) -> f64 {
@@ -119,25 +122,24 @@ impl Sac {
         }
     }
 
-    pub fn nets(&self) -> [&Mlp; 6] {
+    pub fn nets(&self) -> [&Mlp; 5] {
         [
             &self.actor.net,
             &self.q1,
             &self.q2,
             &self.q1_target,
             &self.q2_target,
-            &self.value,
         ]
     }
 
     /// min_j Q_j(s, a), frozen (gradients reach `a` only).
-    fn min_q_frozen(&self, sa: &Tensor) -> Result<Tensor> {
+    pub fn min_q_frozen(&self, sa: &Tensor) -> Result<Tensor> {
         self.q1
             .forward_frozen(sa)?
             .minimum(&self.q2.forward_frozen(sa)?)
     }
 
-    /// One critic, actor, V (and α) update, then the Polyak step.
+    /// One critic, actor (and α) update, then the Polyak step.
     /// `eps_next` and `eps_pi` are [n, gaussian_dim] standard normal noise.
     pub fn update(
         &mut self,
@@ -164,17 +166,11 @@ impl Sac {
         let critic_loss = ((&q1 - &y)?.sqr()?.mean_all()? + (&q2 - &y)?.sqr()?.mean_all()?)?;
         self.opt_critic.backward_step(&critic_loss)?;
 
-        // Actor, Eq. 17, and V_ψ, both at the real start states.
+        // Actor, Eq. 17, at the real start states.
         let pi = self.actor.sample(&b.obs, eps_pi, false)?;
         let q_pi = self.min_q_frozen(&cat(&[&b.obs, &pi.action])?)?;
         let actor_loss = ((&pi.log_pi * alpha)? - &q_pi)?.mean_all()?;
-        let mean_a = self.actor.mean_action(&b.obs)?;
-        let v_target = self.min_q_frozen(&cat(&[&b.obs, &mean_a])?)?.detach();
-        let v = self.value.forward(&b.obs)?;
-        let value_loss = (v - v_target)?.sqr()?.mean_all()?;
-        let grads = (&actor_loss + &value_loss)?.backward()?;
-        self.opt_actor.step(&grads)?;
-        self.opt_value.step(&grads)?;
+        self.opt_actor.backward_step(&actor_loss)?;
 
         let log_pi_mean = pi.log_pi.mean_all()?.to_scalar::<f32>()? as f64;
         if self.cfg.alpha_auto {
@@ -194,10 +190,27 @@ impl Sac {
         Ok(SacStats {
             critic_loss: critic_loss.to_scalar()?,
             actor_loss: actor_loss.to_scalar()?,
-            value_loss: value_loss.to_scalar()?,
+            value_loss: 0.0,
             alpha: alpha as f32,
             entropy: -log_pi_mean as f32,
             q_mean: q1.mean_all()?.to_scalar()?,
         })
+    }
+}
+
+/// The separate value critic V_ψ of App. E.1.
+pub struct ValueCritic {
+    pub net: Mlp,
+    opt: Adam,
+}
+
+impl ValueCritic {
+    /// One step of V_ψ(s) towards min_j Q_j(s, f_θ(0; s)) at real states `obs`.
+    pub fn update(&mut self, obs: &Tensor, sac: &Sac) -> Result<f32> {
+        let mean_a = sac.actor.mean_action(obs)?;
+        let target = sac.min_q_frozen(&cat(&[obs, &mean_a])?)?.detach();
+        let loss = (self.net.forward(obs)? - target)?.sqr()?.mean_all()?;
+        self.opt.backward_step(&loss)?;
+        loss.to_scalar()
     }
 }

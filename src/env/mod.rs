@@ -38,7 +38,7 @@ pub struct FieldProbe {
     pub action_names: Vec<String>,
 }
 
-pub trait Env: Send {
+pub trait Env: Send + Sync {
     fn obs_dim(&self) -> usize;
     fn action_dim(&self) -> usize;
     fn reset(&mut self) -> Vec<f64>;

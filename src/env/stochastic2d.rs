@@ -88,10 +88,10 @@ impl Stochastic2d {
             (0, h, ExitRegion::Wall),
             (1, h, ExitRegion::Top),
         ] {
-            if let Some(t) = cross(coord, bound) {
-                if best.is_none_or(|b| t < b.0) {
-                    best = Some((t, region, coord, bound));
-                }
+            if let Some(t) = cross(coord, bound)
+                && best.is_none_or(|b| t < b.0)
+            {
+                best = Some((t, region, coord, bound));
             }
         }
         // A start state already outside the square (possible only through the
