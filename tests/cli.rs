@@ -394,3 +394,42 @@ fn the_parallel_e_step_gives_the_same_bits_as_the_sequential_one() {
         x[first.unwrap_or(0)].0 / 1_000_000
     );
 }
+
+#[test]
+fn dual_beta_moves_beta_logs_it_every_update_and_replays() {
+    let d = Dir::new();
+    d.record(
+        "dual.mcap",
+        &[
+            "--beta",
+            "-2",
+            "--set",
+            "dual_beta.enabled=true",
+            "--set",
+            "dual_beta.epsilon=0.01",
+            "--set",
+            "dual_beta.lr=0.05",
+        ],
+    );
+    let rec = rsvac::recording::Recording::open(&d.path("dual.mcap")).unwrap();
+    let betas: Vec<f32> = rec
+        .events(rsvac::event::METRICS)
+        .unwrap()
+        .into_iter()
+        .filter_map(|e| match e {
+            rsvac::event::Event::Metrics(m) => Some(m.beta),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(betas.len(), 200);
+    assert!(betas.iter().all(|b| *b < 0.0), "the sign of β is kept");
+    // The KL budget is tight, so |β| must grow to pull q back towards p.
+    assert!(
+        betas[199].abs() > betas[0].abs() * 1.5,
+        "{} -> {}",
+        betas[0],
+        betas[199]
+    );
+    let o = rsvac(&["replay", "dual.mcap", "-q"], d.root());
+    assert!(o.status.success(), "{:?}", text(&o));
+}

@@ -14,6 +14,10 @@ pub struct InfoArgs {
     /// Also list every evaluation (the data of the paper's Fig. 5).
     #[arg(long)]
     pub evals: bool,
+    /// Also summarise every dynamics field: how far q_d moves the expected next
+    /// state from p_d's, towards the side walls and downwards (App. D.1).
+    #[arg(long)]
+    pub fields: bool,
     /// Also list training metrics averaged over windows of this many updates.
     #[arg(long, value_name = "UPDATES")]
     pub metrics: Option<usize>,
@@ -24,6 +28,9 @@ pub fn run(a: InfoArgs) -> anyhow::Result<u8> {
     print!("{}", render(&rec)?);
     if a.evals {
         print!("{}", render_evals(&rec)?);
+    }
+    if a.fields {
+        print!("{}", render_fields(&rec)?);
     }
     if let Some(w) = a.metrics {
         print!("{}", render_metrics(&rec, w.max(1))?);
@@ -180,6 +187,70 @@ pub fn render(rec: &Recording) -> anyhow::Result<String> {
         )?;
     } else {
         writeln!(s, "final eval: none recorded")?;
+    }
+    Ok(s)
+}
+
+/// How q_d bends the dynamics relative to p_d, averaged over grid states
+/// strictly inside the square and over the probe actions (2D fields).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FieldShift {
+    /// Mean of (q − p)·sign(x) in x: > 0 pushes towards the nearest side wall.
+    pub outward: f64,
+    /// Mean of −(q − p) in y: > 0 pushes towards the bottom edge.
+    pub down: f64,
+    /// Mean ‖q − p‖.
+    pub magnitude: f64,
+}
+
+pub fn field_shift(f: &crate::pb::DynamicsField, half_width: f32) -> Option<FieldShift> {
+    let (ns, na) = (f.n_states as usize, f.n_actions as usize);
+    if f.states.len() != 2 * ns || f.prior_mean.len() != 2 * ns * na {
+        return None;
+    }
+    let (mut out, mut down, mut mag, mut n) = (0.0f64, 0.0f64, 0.0f64, 0usize);
+    for i in 0..ns {
+        let (x, y) = (f.states[2 * i], f.states[2 * i + 1]);
+        if x.abs() >= half_width || y.abs() >= half_width || x == 0.0 {
+            continue;
+        }
+        for j in 0..na {
+            let k = 2 * (i * na + j);
+            let dx = (f.variational_mean[k] - f.prior_mean[k]) as f64;
+            let dy = (f.variational_mean[k + 1] - f.prior_mean[k + 1]) as f64;
+            out += dx * x.signum() as f64;
+            down -= dy;
+            mag += (dx * dx + dy * dy).sqrt();
+            n += 1;
+        }
+    }
+    (n > 0).then(|| FieldShift {
+        outward: out / n as f64,
+        down: down / n as f64,
+        magnitude: mag / n as f64,
+    })
+}
+
+/// One line per dynamics field with its [`FieldShift`].
+pub fn render_fields(rec: &Recording) -> anyhow::Result<String> {
+    let cfg = crate::config::Config::from_toml(&rec.header.config_toml).unwrap_or_default();
+    let h = cfg.env.stochastic2d.half_width as f32;
+    let mut s = String::from(
+        "dynamics fields (q_d − p_d, mean over interior grid states and actions):\n     steps  outward     down  |shift|\n",
+    );
+    for e in rec.events(event::FIELD)? {
+        if let Event::Field(f) = e
+            && let Some(d) = field_shift(&f, h)
+        {
+            writeln!(
+                s,
+                "  {:>8} {:>8.3} {:>8.3} {:>8.3}",
+                f.step + 1,
+                d.outward,
+                d.down,
+                d.magnitude
+            )?;
+        }
     }
     Ok(s)
 }

@@ -39,9 +39,11 @@ pub struct ReplayArgs {
     pub quiet: bool,
 }
 
-/// Channels replay verification compares (all deterministic ones but `/rsvac/eval`).
+/// Channels replay verification compares: every deterministic one but the
+/// evaluation (it steps a real environment) and the header (it names the
+/// binary that wrote it; its config and seed are what replay runs).
 fn verified(c: Channel) -> bool {
-    c.deterministic && c != event::EVAL
+    c.deterministic && c != event::EVAL && c != event::HEADER
 }
 
 /// Compares each emitted event with the next recorded message on its channel.
@@ -144,6 +146,15 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<u8> {
 }
 
 fn warn_host(rec: &Recording) -> anyhow::Result<()> {
+    let here = env!("RSVAC_GIT_COMMIT");
+    if rec.header.git_commit != here {
+        eprintln!(
+            "rsvac: note: recorded by rsvac {} (commit {}), replaying with {} (commit {here})",
+            rec.header.crate_version,
+            rec.header.git_commit,
+            env!("CARGO_PKG_VERSION")
+        );
+    }
     if let Some(Event::Host(h)) = rec.events(event::HOST)?.into_iter().next() {
         let here = cpu_features();
         if h.cpu_features != here {

@@ -1,0 +1,158 @@
+//! The recordings shipped in `datasets/` (catalogue: datasets/README.md):
+//! each replays bit for bit, and each shows the paper's behaviour (Fig. 5,
+//! App. D.1). Also one live run, as long as CI allows.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use rsvac::cli::info::field_shift;
+use rsvac::event::{self, Event};
+use rsvac::pb;
+use rsvac::recording::Recording;
+
+const AVERSE: &str = "datasets/stochastic2d_beta-10_seed1.mcap";
+const SEEKING: &str = "datasets/stochastic2d_beta3_seed0.mcap";
+
+fn path(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+fn evals(rec: &Recording) -> Vec<pb::Evaluation> {
+    rec.events(event::EVAL)
+        .unwrap()
+        .into_iter()
+        .filter_map(|e| match e {
+            Event::Eval(e) => Some(e),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Exit-region fractions averaged over the last `k` evaluations (20 episodes each).
+fn last_fractions(rec: &Recording, k: usize) -> [f64; 5] {
+    let e = evals(rec);
+    let tail = &e[e.len().saturating_sub(k)..];
+    let n = tail.len() as f64;
+    let mean = |f: fn(&pb::Evaluation) -> f64| tail.iter().map(f).sum::<f64>() / n;
+    [
+        mean(|e| e.low),
+        mean(|e| e.medium),
+        mean(|e| e.high),
+        mean(|e| e.wall),
+        mean(|e| e.top),
+    ]
+}
+
+fn last_field_shift(rec: &Recording) -> rsvac::cli::info::FieldShift {
+    let f = rec
+        .events(event::FIELD)
+        .unwrap()
+        .into_iter()
+        .filter_map(|e| match e {
+            Event::Field(f) => Some(f),
+            _ => None,
+        })
+        .next_back()
+        .expect("the recording holds dynamics fields");
+    field_shift(&f, 7.0).unwrap()
+}
+
+fn replays(rel: &str) {
+    let o = Command::new(env!("CARGO_BIN_EXE_rsvac"))
+        .args(["replay", path(rel).to_str().unwrap(), "-q"])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{rel}: {out}{err}");
+    let rec = Recording::open(&path(rel)).unwrap();
+    let want = format!(
+        "reproduced: {} steps, {} checkpoints identical",
+        rec.header.total_steps,
+        rec.count(event::CHECKPOINT)
+    );
+    assert_eq!(out.trim(), want);
+}
+
+#[test]
+fn risk_averse_dataset_replays_bit_for_bit() {
+    replays(AVERSE);
+}
+
+#[test]
+fn risk_seeking_dataset_replays_bit_for_bit() {
+    replays(SEEKING);
+}
+
+/// Fig. 5: negative β ends its evaluation episodes mostly in the low-risk region.
+#[test]
+fn risk_averse_policy_exits_mostly_in_the_low_risk_region() {
+    let rec = Recording::open(&path(AVERSE)).unwrap();
+    assert!(rec.header.beta < 0.0);
+    let [low, medium, high, wall, top] = last_fractions(&rec, 5);
+    assert!(
+        low >= 0.8,
+        "low {low}, medium {medium}, high {high}, wall {wall}, top {top}"
+    );
+}
+
+/// Fig. 5: small positive β ends mostly in the high-risk region.
+#[test]
+fn risk_seeking_policy_exits_mostly_in_the_high_risk_region() {
+    let rec = Recording::open(&path(SEEKING)).unwrap();
+    assert!(rec.header.beta > 0.0);
+    let [low, medium, high, wall, top] = last_fractions(&rec, 5);
+    assert!(
+        high >= 0.5 && high > medium && high > low,
+        "low {low}, medium {medium}, high {high}, wall {wall}, top {top}"
+    );
+}
+
+/// App. D.1: for β < 0 the variational dynamics push towards the side walls
+/// (and away from the rewarding bottom); for β > 0 towards the bottom, where
+/// the high-reward corners are.
+#[test]
+fn variational_field_is_pessimistic_for_negative_and_optimistic_for_positive_beta() {
+    let averse = last_field_shift(&Recording::open(&path(AVERSE)).unwrap());
+    let seeking = last_field_shift(&Recording::open(&path(SEEKING)).unwrap());
+    assert!(
+        averse.outward > 0.1 && averse.down < 0.0,
+        "β < 0: {averse:?}"
+    );
+    assert!(
+        seeking.down > 0.3 && seeking.down > seeking.outward,
+        "β > 0: {seeking:?}"
+    );
+    assert!(
+        seeking.down > averse.down + 0.3,
+        "{averse:?} vs {seeking:?}"
+    );
+}
+
+/// A live risk-averse run with a fixed seed, as long as CI allows (12,000 steps).
+#[test]
+fn live_risk_averse_run_learns_to_exit_low() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("live.mcap");
+    let o = Command::new(env!("CARGO_BIN_EXE_rsvac"))
+        .args([
+            "record", "--beta", "-10", "--seed", "0", "--steps", "12000", "--out",
+        ])
+        .arg(&out)
+        .args([
+            "--set",
+            "recording.rollout_every=100",
+            "--set",
+            "eval.every=2000",
+            "-q",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rec = Recording::open(&out).unwrap();
+    let [low, medium, high, wall, top] = last_fractions(&rec, 2);
+    assert!(
+        low >= 0.8,
+        "low {low}, medium {medium}, high {high}, wall {wall}, top {top}"
+    );
+}
