@@ -154,3 +154,18 @@ impl Event {
         })
     }
 }
+
+impl pb::Evaluation {
+    /// "exits low 40%, medium 60%, …": the exit-region fractions of Fig. 5.
+    pub fn exits(&self) -> String {
+        format!(
+            "exits low {:.0}%, medium {:.0}%, high {:.0}%, wall {:.0}%, top {:.0}%, timeout {:.0}%",
+            100.0 * self.low,
+            100.0 * self.medium,
+            100.0 * self.high,
+            100.0 * self.wall,
+            100.0 * self.top,
+            100.0 * self.timeout
+        )
+    }
+}

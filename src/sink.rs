@@ -86,15 +86,10 @@ impl Progress {
         );
         if let Some(e) = &self.last_eval {
             s += &format!(
-                "   eval@{}: return {:.1}  exits low {:.0}% medium {:.0}% high {:.0}% wall {:.0}% top {:.0}% timeout {:.0}%",
-                e.step,
+                "   eval@{}: return {:.1}; {}",
+                e.step + 1,
                 e.mean_return,
-                100.0 * e.low,
-                100.0 * e.medium,
-                100.0 * e.high,
-                100.0 * e.wall,
-                100.0 * e.top,
-                100.0 * e.timeout
+                e.exits()
             );
         }
         s

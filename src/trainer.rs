@@ -75,6 +75,8 @@ pub struct Trainer {
     ds: usize,
     da: usize,
     updates: u64,
+    /// Workers for the parallel E-/M-step, started on first use.
+    pool: Option<rayon::ThreadPool>,
 }
 
 impl Trainer {
@@ -118,6 +120,7 @@ impl Trainer {
             ds,
             da,
             updates: 0,
+            pool: None,
             dev,
             cfg: cfg.clone(),
         })
@@ -345,11 +348,15 @@ impl Trainer {
             Ok((stats, last_obs.expect("updates_per_step ≥ 1 is validated")))
         };
         let (e_out, m_out) = if sched.parallel {
-            std::thread::scope(|s| {
-                let e = s.spawn(e_step);
-                let m = m_step();
-                (e.join().expect("the E-step thread does not panic"), m)
-            })
+            // Two persistent workers: the E-step on one, the M-step on the other.
+            let pool = self.pool.get_or_insert_with(|| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(2)
+                    .thread_name(|i| format!("rsvac-step-{i}"))
+                    .build()
+                    .expect("a 2-thread pool starts")
+            });
+            pool.install(|| rayon::join(e_step, m_step))
         } else {
             (e_step(), m_step())
         };

@@ -172,18 +172,13 @@ pub fn render(rec: &Recording) -> anyhow::Result<String> {
     if let Some(Event::Eval(e)) = rec.events(event::EVAL)?.into_iter().last() {
         writeln!(
             s,
-            "final eval: step {}, {} episodes: return {:.2} ± {:.2}, length {:.1}; exits low {:.0}%, medium {:.0}%, high {:.0}%, wall {:.0}%, top {:.0}%, timeout {:.0}%",
+            "final eval: step {}, {} episodes: return {:.2} ± {:.2}, length {:.1}; {}",
             e.step + 1,
             e.episodes,
             e.mean_return,
             e.std_return,
             e.mean_length,
-            100.0 * e.low,
-            100.0 * e.medium,
-            100.0 * e.high,
-            100.0 * e.wall,
-            100.0 * e.top,
-            100.0 * e.timeout
+            e.exits()
         )?;
     } else {
         writeln!(s, "final eval: none recorded")?;

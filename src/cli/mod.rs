@@ -148,3 +148,16 @@ pub fn cpu_features() -> String {
         std::env::consts::ARCH.to_string()
     }
 }
+
+/// `recordings/<base>.mcap`, or `recordings/<base>-N.mcap` with the first N
+/// that names no existing file: a new run never overwrites an old one.
+pub fn fresh_recording_path(base: &str) -> PathBuf {
+    let dir = PathBuf::from("recordings");
+    let mut p = dir.join(format!("{base}.mcap"));
+    let mut i = 1;
+    while p.exists() {
+        p = dir.join(format!("{base}-{i}.mcap"));
+        i += 1;
+    }
+    p
+}

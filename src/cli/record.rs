@@ -67,16 +67,11 @@ pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
     );
     if let Some(e) = summary.last_eval {
         println!(
-            "final evaluation ({} episodes): return {:.1} ± {:.1}; exits low {:.0}%, medium {:.0}%, high {:.0}%, wall {:.0}%, top {:.0}%, timeout {:.0}%",
+            "final evaluation ({} episodes): return {:.1} ± {:.1}; {}",
             e.episodes,
             e.mean_return,
             e.std_return,
-            100.0 * e.low,
-            100.0 * e.medium,
-            100.0 * e.high,
-            100.0 * e.wall,
-            100.0 * e.top,
-            100.0 * e.timeout
+            e.exits()
         );
     }
     println!("  inspect:  rsvac info {}", out.display());
@@ -122,12 +117,5 @@ fn default_path(cfg: &Config) -> anyhow::Result<PathBuf> {
         "{}_{}_beta{}_seed{}",
         cfg.env.name, cfg.agent, cfg.beta, cfg.seed
     );
-    let dir = PathBuf::from("recordings");
-    let mut p = dir.join(format!("{base}.mcap"));
-    let mut i = 1;
-    while p.exists() {
-        p = dir.join(format!("{base}-{i}.mcap"));
-        i += 1;
-    }
-    Ok(p)
+    Ok(super::fresh_recording_path(&base))
 }

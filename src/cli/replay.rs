@@ -232,13 +232,7 @@ fn retrain(
                 .file_stem()
                 .map(|s| s.to_string_lossy().to_string())
                 .unwrap_or_else(|| "replay".into());
-            let mut p = PathBuf::from("recordings").join(format!("{stem}.offline.mcap"));
-            let mut i = 1;
-            while p.exists() {
-                p = PathBuf::from("recordings").join(format!("{stem}.offline-{i}.mcap"));
-                i += 1;
-            }
-            p
+            super::fresh_recording_path(&format!("{stem}.offline"))
         }
     };
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -275,12 +269,9 @@ fn retrain(
     );
     if let Some(e) = summary.last_eval {
         println!(
-            "final evaluation: return {:.1}; exits low {:.0}%, medium {:.0}%, high {:.0}%, wall {:.0}%",
+            "final evaluation: return {:.1}; {}",
             e.mean_return,
-            100.0 * e.low,
-            100.0 * e.medium,
-            100.0 * e.high,
-            100.0 * e.wall
+            e.exits()
         );
     }
     Ok(0)
