@@ -161,3 +161,37 @@ pub fn fresh_recording_path(base: &str) -> PathBuf {
     }
     p
 }
+
+/// Runs `trainer` on `source` into a new MCAP file at `out`, with a progress
+/// bar and the host channel (start facts, then wall time and speed).
+pub fn train_to_file(
+    trainer: &mut crate::trainer::Trainer,
+    source: &mut dyn crate::source::Source,
+    header: crate::pb::RunHeader,
+    cfg: &Config,
+    out: &std::path::Path,
+    quiet: bool,
+) -> anyhow::Result<crate::trainer::RunSummary> {
+    use crate::event::Event;
+    use crate::sink::{Fanout, Progress, Sink as _};
+    use anyhow::Context as _;
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let file =
+        std::fs::File::create(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut mcap = crate::recording::McapSink::new(std::io::BufWriter::new(file), &cfg.recording)?;
+    let mut progress = Progress::new(cfg.steps, quiet);
+    let mut host = host_info();
+    mcap.event(&Event::Host(host.clone()))?;
+    let summary = {
+        let mut fan = Fanout(vec![&mut mcap, &mut progress]);
+        trainer.run(source, &mut fan, header)?
+    };
+    progress.finish()?;
+    host.wall_secs = progress.elapsed_secs();
+    host.steps_per_sec = summary.steps as f64 / host.wall_secs.max(1e-9);
+    mcap.event(&Event::Host(host))?;
+    mcap.finish()?;
+    Ok(summary)
+}

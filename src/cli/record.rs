@@ -1,17 +1,12 @@
 //! `rsvac record`: train on a live environment, record to MCAP.
 
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use anyhow::Context as _;
 use clap::Args;
 
-use super::{Overrides, build_config, host_info};
+use super::{Overrides, build_config};
 use crate::config::Config;
-use crate::event::Event;
-use crate::recording::McapSink;
 use crate::rng::{Stream, StreamName};
-use crate::sink::{Fanout, Progress, Sink};
 use crate::source::Live;
 use crate::trainer::Trainer;
 
@@ -85,31 +80,12 @@ pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
 
 /// Records one live run of `cfg` into `out`.
 pub fn record(cfg: &Config, out: &Path, quiet: bool) -> anyhow::Result<crate::trainer::RunSummary> {
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
-    let file =
-        std::fs::File::create(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mut mcap = McapSink::new(BufWriter::new(file), &cfg.recording)?;
-    let mut progress = Progress::new(cfg.steps, quiet);
     let mut trainer = Trainer::new(cfg, true)?;
     let header = trainer.header(None);
     let mut live = Live {
         env: crate::env::make(cfg, Stream::new(cfg.seed, StreamName::Env)),
     };
-    let mut host = host_info();
-    mcap.event(&Event::Host(host.clone()))?;
-    let summary = {
-        let mut sinks = Fanout(vec![&mut mcap, &mut progress]);
-        trainer.run(&mut live, &mut sinks, header)?
-    };
-    progress.finish()?;
-    let secs = progress.elapsed_secs();
-    host.wall_secs = secs;
-    host.steps_per_sec = summary.steps as f64 / secs.max(1e-9);
-    mcap.event(&Event::Host(host))?;
-    mcap.finish()?;
-    Ok(summary)
+    super::train_to_file(&mut trainer, &mut live, header, cfg, out, quiet)
 }
 
 fn default_path(cfg: &Config) -> anyhow::Result<PathBuf> {

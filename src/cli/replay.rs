@@ -15,7 +15,7 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 use clap::Args;
 
-use super::{Overrides, build_config, cpu_features, host_info};
+use super::{Overrides, build_config, cpu_features};
 use crate::compare::first_difference;
 use crate::config::Config;
 use crate::event::{self, Channel, Event};
@@ -235,9 +235,6 @@ fn retrain(
             super::fresh_recording_path(&format!("{stem}.offline"))
         }
     };
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
     let mut trainer = Trainer::new(&cfg, true)?;
     let header = trainer.header(Some(pb::Provenance {
         path: a.file.display().to_string(),
@@ -245,21 +242,7 @@ fn retrain(
         overrides: lines,
     }));
     let mut source = Recorded::new(transitions, false);
-    let file =
-        std::fs::File::create(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mut mcap = McapSink::new(BufWriter::new(file), &cfg.recording)?;
-    let mut progress = Progress::new(cfg.steps, a.quiet);
-    let mut host = host_info();
-    mcap.event(&Event::Host(host.clone()))?;
-    let summary = {
-        let mut fan = Fanout(vec![&mut mcap, &mut progress]);
-        trainer.run(&mut source, &mut fan, header)?
-    };
-    progress.finish()?;
-    host.wall_secs = progress.elapsed_secs();
-    host.steps_per_sec = summary.steps as f64 / host.wall_secs.max(1e-9);
-    mcap.event(&Event::Host(host))?;
-    mcap.finish()?;
+    let summary = super::train_to_file(&mut trainer, &mut source, header, &cfg, &out, a.quiet)?;
     println!(
         "retrained offline: {} steps from {} (sha256 {}), written to {}",
         summary.steps,
