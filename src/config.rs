@@ -55,7 +55,7 @@ impl Default for Config {
             seed: 0,
             steps: 60_000,
             agent: "rsvac-sac".into(),
-            beta: -10.0,
+            beta: -3.0,
             env: EnvConfig::default(),
             schedule: ScheduleConfig::default(),
             model: ModelConfig::default(),
