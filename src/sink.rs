@@ -129,3 +129,60 @@ impl Sink for Progress {
         Ok(())
     }
 }
+
+/// Runs a sink on its own thread, so that encoding and compressing a
+/// recording overlaps with training instead of lengthening each step. Events
+/// are handed over in order through a bounded channel; an error of the inner
+/// sink surfaces at the next event or at `finish`.
+pub struct Background {
+    tx: Option<std::sync::mpsc::SyncSender<Event>>,
+    worker: Option<std::thread::JoinHandle<anyhow::Result<()>>>,
+}
+
+impl Background {
+    /// Moves `inner` to a new thread; at most `capacity` events wait in between.
+    pub fn new<S: Sink + Send + 'static>(mut inner: S, capacity: usize) -> Background {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Event>(capacity);
+        let worker = std::thread::Builder::new()
+            .name("rsvac-recorder".into())
+            .spawn(move || {
+                for e in rx {
+                    inner.event(&e)?;
+                }
+                inner.finish()
+            })
+            .expect("the recorder thread starts");
+        Background {
+            tx: Some(tx),
+            worker: Some(worker),
+        }
+    }
+
+    fn join(&mut self) -> anyhow::Result<()> {
+        self.tx.take();
+        match self.worker.take() {
+            Some(w) => w
+                .join()
+                .map_err(|_| anyhow::anyhow!("the recorder thread panicked"))?,
+            None => Ok(()),
+        }
+    }
+}
+
+impl Sink for Background {
+    fn event(&mut self, event: &Event) -> anyhow::Result<()> {
+        let sent = self.tx.as_ref().map(|tx| tx.send(event.clone()).is_ok());
+        match sent {
+            Some(true) => Ok(()),
+            // The worker stopped: its error says why.
+            _ => {
+                self.join()?;
+                anyhow::bail!("the recorder has stopped")
+            }
+        }
+    }
+
+    fn finish(&mut self) -> anyhow::Result<()> {
+        self.join()
+    }
+}

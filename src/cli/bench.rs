@@ -62,10 +62,12 @@ fn once(cfg: &crate::config::Config, record: bool) -> anyhow::Result<f64> {
     };
     if record {
         let path = std::env::temp_dir().join(format!("rsvac-bench-{}.mcap", std::process::id()));
-        let mut mcap = McapSink::new(
+        let mcap = McapSink::new(
             BufWriter::new(std::fs::File::create(&path)?),
             &cfg.recording,
         )?;
+        // As `record` does: the recorder on its own thread.
+        let mut mcap = crate::sink::Background::new(mcap, 256);
         let mut fan = Fanout(vec![&mut clock, &mut mcap]);
         trainer.run(&mut live, &mut fan, header)?;
         fan.finish()?;

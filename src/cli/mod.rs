@@ -173,14 +173,17 @@ pub fn train_to_file(
     quiet: bool,
 ) -> anyhow::Result<crate::trainer::RunSummary> {
     use crate::event::Event;
-    use crate::sink::{Fanout, Progress, Sink as _};
+    use crate::sink::{Background, Fanout, Progress, Sink as _};
     use anyhow::Context as _;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
     let file =
         std::fs::File::create(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mut mcap = crate::recording::McapSink::new(std::io::BufWriter::new(file), &cfg.recording)?;
+    let mcap = crate::recording::McapSink::new(std::io::BufWriter::new(file), &cfg.recording)?;
+    // A few steps' worth of events may wait for the recorder thread; a crash
+    // loses them along with the open chunk.
+    let mut mcap = Background::new(mcap, 256);
     let mut progress = Progress::new(cfg.steps, quiet);
     let mut host = host_info();
     mcap.event(&Event::Host(host.clone()))?;
