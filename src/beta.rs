@@ -27,10 +27,6 @@ impl Beta {
     pub fn get(self) -> f64 {
         self.0
     }
-
-    pub fn is_risk_seeking(self) -> bool {
-        self.0 > 0.0
-    }
 }
 
 /// Dual gradient descent on β with a per-transition KL budget ε (App. C).

@@ -69,18 +69,6 @@ impl Recorded {
         }
     }
 
-    pub fn consumed(&self) -> usize {
-        self.next
-    }
-
-    pub fn len(&self) -> usize {
-        self.transitions.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.transitions.is_empty()
-    }
-
     fn peek(&self, step: u64) -> Result<&pb::Transition, SourceError> {
         self.transitions
             .get(self.next)
