@@ -176,7 +176,7 @@ impl Trainer {
             } else {
                 self.sac
                     .actor
-                    .act(&obs32, &mut self.rng_policy, false, &self.dev)?
+                    .act(&obs32, Some(&mut self.rng_policy), &self.dev)?
             };
             let (r, action) = source.step(step, &proposed)?;
             let next32: Vec<f32> = r.next_obs.iter().map(|&x| x as f32).collect();
@@ -486,13 +486,12 @@ impl Trainer {
         let mut returns = Vec::new();
         let mut lengths = 0u64;
         let mut counts = [0u32; 6];
-        let mut dummy = Stream::new(0, StreamName::Policy);
         for _ in 0..episodes {
             let mut obs = env.reset();
             let mut ret = 0.0;
             loop {
                 let o: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
-                let a = self.sac.actor.act(&o, &mut dummy, true, &self.dev)?;
+                let a = self.sac.actor.act(&o, None, &self.dev)?;
                 let r = env.step(&a);
                 ret += r.reward;
                 lengths += 1;

@@ -112,21 +112,17 @@ impl Actor {
         self.squash_action(&mean)
     }
 
-    /// Host-side: one action for one observation, with noise drawn from `rng`.
-    pub fn act(
-        &self,
-        obs: &[f32],
-        rng: &mut Stream,
-        deterministic: bool,
-        dev: &Device,
-    ) -> Result<Vec<f32>> {
+    /// Host-side: one action for one observation, sampled with noise from
+    /// `rng`, or the deterministic mean action when `rng` is `None`.
+    pub fn act(&self, obs: &[f32], rng: Option<&mut Stream>, dev: &Device) -> Result<Vec<f32>> {
         let x = Tensor::from_slice(obs, (1, obs.len()), dev)?;
-        let a = if deterministic {
-            self.mean_action(&x)?
-        } else {
-            let eps =
-                Tensor::from_vec(rng.normals(self.gaussian_dim), (1, self.gaussian_dim), dev)?;
-            self.sample(&x, &eps, true)?.action
+        let a = match rng {
+            None => self.mean_action(&x)?,
+            Some(rng) => {
+                let g = self.gaussian_dim;
+                let eps = Tensor::from_vec(rng.normals(g), (1, g), dev)?;
+                self.sample(&x, &eps, true)?.action
+            }
         };
         a.flatten_all()?.to_vec1::<f32>()
     }
@@ -159,9 +155,9 @@ mod tests {
         let t = Actor::new(2, 3, Squash::Tanh, &[8], (-5.0, 2.0), &mut init, &dev).unwrap();
         for _ in 0..20 {
             let obs = [rng.uniform(-7.0, 7.0), rng.uniform(-7.0, 7.0)];
-            let a = h.act(&obs, &mut rng, false, &dev).unwrap();
+            let a = h.act(&obs, Some(&mut rng), &dev).unwrap();
             assert!(((a[0] * a[0] + a[1] * a[1]) - 1.0).abs() < 1e-5);
-            let a = t.act(&obs, &mut rng, false, &dev).unwrap();
+            let a = t.act(&obs, Some(&mut rng), &dev).unwrap();
             assert!(a.len() == 3 && a.iter().all(|x| x.abs() <= 1.0));
         }
     }

@@ -8,8 +8,8 @@ use clap::Args;
 
 use crate::compare::first_difference;
 use crate::event;
-use crate::recording::Recording;
 use crate::recording::reader::RecordedMessage;
+use crate::recording::{Recording, step_of};
 
 #[derive(Debug, Args)]
 pub struct DiffArgs {
@@ -80,16 +80,16 @@ fn first_difference_in(ma: &[RecordedMessage], mb: &[RecordedMessage]) -> Option
             return Some(format!(
                 "first difference at message {i}: A has {} at step {}, B has {} at step {}",
                 x.channel.topic,
-                x.log_time / 1_000_000,
+                step_of(x.log_time),
                 y.channel.topic,
-                y.log_time / 1_000_000
+                step_of(y.log_time)
             ));
         }
         if x.data != y.data || x.log_time != y.log_time {
             let d = first_difference(x.channel.schema, &x.data, &y.data);
             return Some(format!(
                 "first difference at step {} on {}: field {}: A = {}, B = {}",
-                x.log_time / 1_000_000,
+                step_of(x.log_time),
                 x.channel.topic,
                 d.field,
                 d.expected,
@@ -108,7 +108,7 @@ fn first_difference_in(ma: &[RecordedMessage], mb: &[RecordedMessage]) -> Option
             "the first {} messages agree; {name} goes on with {} at step {} ({} vs {} messages)",
             ma.len().min(mb.len()),
             extra.channel.topic,
-            extra.log_time / 1_000_000,
+            step_of(extra.log_time),
             ma.len(),
             mb.len()
         ));

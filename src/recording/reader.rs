@@ -148,7 +148,7 @@ impl Recording {
             .iter()
             .rev()
             .find(|m| m.channel == event::TRANSITION)
-            .map(|m| m.log_time / 1_000_000)
+            .map(|m| super::step_of(m.log_time))
             .unwrap_or(0)
     }
 
