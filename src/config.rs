@@ -308,6 +308,8 @@ pub struct RecordingConfig {
     pub flush_min_steps: u64,
     /// ...and in any case after this many steps: a crash loses at most this much.
     pub flush_max_steps: u64,
+    /// Record the visited states of this many evaluation episodes (Fig. 4).
+    pub eval_paths: u32,
 }
 
 impl Default for RecordingConfig {
@@ -320,6 +322,7 @@ impl Default for RecordingConfig {
             weights_every_checkpoint: false,
             flush_min_steps: 100,
             flush_max_steps: 1000,
+            eval_paths: 10,
         }
     }
 }

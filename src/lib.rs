@@ -11,7 +11,7 @@
 //!
 //! ```text
 //!  Source ──transitions──▶ Trainer ──events──▶ Sinks
-//!  (source::Live / source::Recorded)  (trainer)  (recording::McapSink, sink::Progress, …)
+//!  (source::Live / source::Recorded)  (trainer)  (recording::McapSink, view::RerunSink, sink::Progress)
 //! ```
 //!
 //! | paper concept | module |
@@ -22,6 +22,7 @@
 //! | Algorithm 1 | [`trainer`] |
 //! | environments | [`env`] |
 //! | recording contract (MCAP, protobuf) | [`recording`], [`event`] |
+//! | the Rerun viewer: live stream, `.rrd`, blueprint | [`view`] |
 //! | determinism: named random streams | [`rng`] |
 
 pub mod agent;
@@ -39,6 +40,7 @@ pub mod rng;
 pub mod sink;
 pub mod source;
 pub mod trainer;
+pub mod view;
 
 /// The protobuf types of `proto/rsvac/v1/rsvac.proto`.
 pub mod pb {

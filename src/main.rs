@@ -20,6 +20,7 @@ fn main() -> ExitCode {
         Command::Info(a) => rsvac::cli::info::run(a),
         Command::Diff(a) => rsvac::cli::diff::run(a),
         Command::Bench(a) => rsvac::cli::bench::run(a),
+        Command::View(a) => rsvac::cli::view::run(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),

@@ -486,11 +486,17 @@ impl Trainer {
         let mut returns = Vec::new();
         let mut lengths = 0u64;
         let mut counts = [0u32; 6];
-        for _ in 0..episodes {
+        let mut paths = Vec::new();
+        for episode in 0..episodes {
             let mut obs = env.reset();
             let mut ret = 0.0;
+            let keep = episode < self.cfg.recording.eval_paths;
+            let mut path: Vec<f32> = Vec::new();
             loop {
                 let o: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+                if keep {
+                    path.extend_from_slice(&o);
+                }
                 let a = self.sac.actor.act(&o, None, &self.dev)?;
                 let r = env.step(&a);
                 ret += r.reward;
@@ -502,6 +508,14 @@ impl Trainer {
                         r.info.exit_region as usize
                     };
                     counts[slot] += 1;
+                    if keep {
+                        path.extend(r.next_obs.iter().map(|&x| x as f32));
+                        paths.push(pb::Path {
+                            obs: path,
+                            exit_region: r.info.exit_region as i32,
+                            truncated: r.truncated,
+                        });
+                    }
                     break;
                 }
                 obs = r.next_obs;
@@ -525,6 +539,7 @@ impl Trainer {
             wall: frac(pb::ExitRegion::Wall as usize),
             top: frac(pb::ExitRegion::Top as usize),
             timeout: frac(0),
+            paths,
         })
     }
 

@@ -7,6 +7,7 @@ pub mod diff;
 pub mod info;
 pub mod record;
 pub mod replay;
+pub mod view;
 
 use std::path::PathBuf;
 
@@ -38,6 +39,8 @@ pub enum Command {
     Diff(diff::DiffArgs),
     /// Training speed in env steps/s, with recording on and off.
     Bench(bench::BenchArgs),
+    /// Draw a recording in the Rerun viewer (live over gRPC, or into an .rrd file).
+    View(view::ViewArgs),
 }
 
 /// Overrides shared by `record` and `replay`.
@@ -162,8 +165,42 @@ pub fn fresh_recording_path(base: &str) -> PathBuf {
     p
 }
 
+/// Where `record` and offline `replay` also stream to Rerun.
+#[derive(Debug, Clone, Default, Args)]
+pub struct RerunArgs {
+    /// Stream live to a Rerun viewer over gRPC (default: the viewer's standard
+    /// local address, rerun+http://127.0.0.1:9876/proxy; `host:port` works too).
+    /// If none listens, training goes on with a warning.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::view::DEFAULT_VIEWER)]
+    pub rerun: Option<String>,
+    /// Save the same Rerun stream to an .rrd file.
+    #[arg(long, value_name = "FILE")]
+    pub rrd: Option<PathBuf>,
+}
+
+impl RerunArgs {
+    /// The Rerun targets; an unreachable viewer is dropped with a one-line warning.
+    pub fn targets(&self) -> anyhow::Result<crate::view::Targets> {
+        let mut t = crate::view::Targets {
+            connect: None,
+            rrd: self.rrd.clone(),
+        };
+        if let Some(addr) = &self.rerun {
+            let url = crate::view::viewer_url(addr)?;
+            match crate::view::viewer_listening(&url) {
+                Ok(()) => t.connect = Some(url),
+                Err(why) => eprintln!(
+                    "rsvac: warning: no Rerun viewer at {url} ({why}); training goes on without the live view"
+                ),
+            }
+        }
+        Ok(t)
+    }
+}
+
 /// Runs `trainer` on `source` into a new MCAP file at `out`, with a progress
-/// bar and the host channel (start facts, then wall time and speed).
+/// bar and the host channel (start facts, then wall time and speed), and to
+/// Rerun when `viz` names a target.
 pub fn train_to_file(
     trainer: &mut crate::trainer::Trainer,
     source: &mut dyn crate::source::Source,
@@ -171,6 +208,7 @@ pub fn train_to_file(
     cfg: &Config,
     out: &std::path::Path,
     quiet: bool,
+    viz: &crate::view::Targets,
 ) -> anyhow::Result<crate::trainer::RunSummary> {
     use crate::event::Event;
     use crate::sink::{Background, Fanout, Progress, Sink as _};
@@ -185,13 +223,27 @@ pub fn train_to_file(
     // loses them along with the open chunk.
     let mut mcap = Background::new(mcap, 256);
     let mut progress = Progress::new(cfg.steps, quiet);
+    let mut rerun = match viz.is_empty() {
+        true => None,
+        false => Some(Background::new(
+            crate::view::RerunSink::new(viz, &header)?,
+            256,
+        )),
+    };
     let mut host = host_info();
     mcap.event(&Event::Host(host.clone()))?;
     let summary = {
-        let mut fan = Fanout(vec![&mut mcap, &mut progress]);
+        let mut sinks: Vec<&mut dyn crate::sink::Sink> = vec![&mut mcap, &mut progress];
+        if let Some(r) = rerun.as_mut() {
+            sinks.push(r);
+        }
+        let mut fan = Fanout(sinks);
         trainer.run(source, &mut fan, header)?
     };
     progress.finish()?;
+    if let Some(r) = rerun.as_mut() {
+        r.finish()?;
+    }
     host.wall_secs = progress.elapsed_secs();
     host.steps_per_sec = summary.steps as f64 / host.wall_secs.max(1e-9);
     mcap.event(&Event::Host(host))?;

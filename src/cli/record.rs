@@ -32,6 +32,8 @@ pub struct RecordArgs {
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub viz: super::RerunArgs,
 }
 
 pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
@@ -52,7 +54,8 @@ pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
         Some(p) => p,
         None => default_path(&cfg)?,
     };
-    let summary = record(&cfg, &out, a.quiet)?;
+    let viz = a.viz.targets()?;
+    let summary = record(&cfg, &out, a.quiet, &viz)?;
     println!(
         "recorded {} steps, {} episodes, {} updates to {}",
         summary.steps,
@@ -72,20 +75,32 @@ pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
     println!("  inspect:  rsvac info {}", out.display());
     println!("  verify:   rsvac replay {}", out.display());
     println!(
-        "  open:     rerun {}   (Rerun ≥ 0.36 decodes its protobuf channels; Foxglove opens it too)",
+        "  view:     rsvac view {}   (draws it in a running Rerun viewer; --rrd OUT.rrd for a file)",
         out.display()
     );
+    println!(
+        "  open:     rerun {}   (Rerun ≥ 0.36 plots its protobuf channels; Foxglove opens it too)",
+        out.display()
+    );
+    if let Some(rrd) = &viz.rrd {
+        println!("  rerun:    rerun {}", rrd.display());
+    }
     Ok(0)
 }
 
 /// Records one live run of `cfg` into `out`.
-pub fn record(cfg: &Config, out: &Path, quiet: bool) -> anyhow::Result<crate::trainer::RunSummary> {
+pub fn record(
+    cfg: &Config,
+    out: &Path,
+    quiet: bool,
+    viz: &crate::view::Targets,
+) -> anyhow::Result<crate::trainer::RunSummary> {
     let mut trainer = Trainer::new(cfg, true)?;
     let header = trainer.header(None);
     let mut live = Live {
         env: crate::env::make(cfg, Stream::new(cfg.seed, StreamName::Env)),
     };
-    super::train_to_file(&mut trainer, &mut live, header, cfg, out, quiet)
+    super::train_to_file(&mut trainer, &mut live, header, cfg, out, quiet, viz)
 }
 
 fn default_path(cfg: &Config) -> anyhow::Result<PathBuf> {

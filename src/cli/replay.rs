@@ -37,6 +37,8 @@ pub struct ReplayArgs {
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub viz: super::RerunArgs,
 }
 
 /// Channels replay verification compares: every deterministic one but the
@@ -191,10 +193,18 @@ fn verify(
         )?),
         None => None,
     };
+    let viz = a.viz.targets()?;
+    let mut rerun = match viz.is_empty() {
+        true => None,
+        false => Some(crate::view::RerunSink::new(&viz, &header)?),
+    };
     let summary = {
         let mut sinks: Vec<&mut dyn Sink> = vec![&mut verifier, &mut progress];
         if let Some(m) = mcap.as_mut() {
             sinks.push(m);
+        }
+        if let Some(r) = rerun.as_mut() {
+            sinks.push(r);
         }
         let mut fan = Fanout(sinks);
         let s = trainer.run(&mut source, &mut fan, header)?;
@@ -242,7 +252,9 @@ fn retrain(
         overrides: lines,
     }));
     let mut source = Recorded::new(transitions, false);
-    let summary = super::train_to_file(&mut trainer, &mut source, header, &cfg, &out, a.quiet)?;
+    let viz = a.viz.targets()?;
+    let summary =
+        super::train_to_file(&mut trainer, &mut source, header, &cfg, &out, a.quiet, &viz)?;
     println!(
         "retrained offline: {} steps from {} (sha256 {}), written to {}",
         summary.steps,

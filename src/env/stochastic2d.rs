@@ -39,8 +39,8 @@ pub struct Stochastic2d {
 }
 
 /// Low/medium/high boundaries of Fig. 5, as fractions of the half width (2.8/7, 5.6/7).
-const LOW_FRACTION: f64 = 0.4;
-const MEDIUM_FRACTION: f64 = 0.8;
+pub const LOW_FRACTION: f64 = 0.4;
+pub const MEDIUM_FRACTION: f64 = 0.8;
 
 impl Stochastic2d {
     pub fn new(cfg: Stochastic2dConfig, max_steps: u32, rng: Stream) -> Self {

@@ -169,6 +169,22 @@ impl Recording {
             .collect()
     }
 
+    /// Every message of every known channel, decoded, in recorded order.
+    pub fn all_events(&self) -> Result<Vec<Event>, RecordingError> {
+        self.messages
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                Event::decode(m.channel, &m.data).map_err(|e| RecordingError::Corrupt {
+                    path: self.path.clone(),
+                    index: i,
+                    topic: m.channel.topic.into(),
+                    reason: e.to_string(),
+                })
+            })
+            .collect()
+    }
+
     /// Every recorded transition, in order.
     pub fn transitions(&self) -> Result<Vec<pb::Transition>, RecordingError> {
         Ok(self

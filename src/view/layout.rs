@@ -1,0 +1,112 @@
+//! The viewer layout (a blueprint sent from Rust) and the colours shared by
+//! every view.
+
+use rerun::blueprint::components::PanelState;
+use rerun::blueprint::{
+    Blueprint, BlueprintPanel, Grid, Horizontal, SelectionPanel, Spatial2DView, TextLogView,
+    TimePanel, TimeSeriesView, Vertical,
+};
+
+use crate::pb::ExitRegion;
+
+/// Fig. 5's regions: low green, medium amber, high red; walls dark, top grey.
+pub fn region_color(r: ExitRegion) -> rerun::Color {
+    match r {
+        ExitRegion::Low => rerun::Color::from_rgb(46, 160, 67),
+        ExitRegion::Medium => rerun::Color::from_rgb(230, 160, 20),
+        ExitRegion::High => rerun::Color::from_rgb(215, 40, 40),
+        ExitRegion::Wall => rerun::Color::from_rgb(60, 60, 60),
+        ExitRegion::Top => rerun::Color::from_rgb(150, 150, 150),
+        ExitRegion::None => rerun::Color::from_rgb(90, 90, 90),
+    }
+}
+
+/// One colour per probe action of the field (up, right, down, left), as Fig. 7.
+pub fn action_color(j: usize) -> rerun::Color {
+    const C: [(u8, u8, u8); 4] = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40)];
+    let (r, g, b) = C[j % C.len()];
+    rerun::Color::from_rgb(r, g, b)
+}
+
+/// Names and colours of the time series, logged once as static data.
+pub fn log_series_styles(rec: &rerun::RecordingStream) -> anyhow::Result<()> {
+    for (path, name, color) in [
+        ("eval/exits/low", "low", region_color(ExitRegion::Low)),
+        (
+            "eval/exits/medium",
+            "medium",
+            region_color(ExitRegion::Medium),
+        ),
+        ("eval/exits/high", "high", region_color(ExitRegion::High)),
+        ("eval/exits/wall", "wall", region_color(ExitRegion::Wall)),
+        ("eval/exits/top", "top", region_color(ExitRegion::Top)),
+        (
+            "eval/exits/timeout",
+            "timeout",
+            rerun::Color::from_rgb(120, 80, 200),
+        ),
+    ] {
+        rec.log_static(
+            path,
+            &rerun::SeriesLines::new()
+                .with_names([name])
+                .with_colors([color]),
+        )?;
+    }
+    for (path, name) in [
+        ("train/beta", "β"),
+        ("train/kl/dynamics", "KL(q_d‖p_d)"),
+        ("train/kl/reward", "KL(q_r‖p_r)"),
+        ("train/alpha", "α"),
+        ("env/episode_return", "episode return"),
+        ("eval/return", "evaluation return"),
+    ] {
+        rec.log_static(path, &rerun::SeriesLines::new().with_names([name]))?;
+    }
+    Ok(())
+}
+
+/// The layout a recording opens with: the world and the log on the left; the
+/// variational field beside the prior field, and the time series, on the right.
+pub fn blueprint() -> Blueprint {
+    let world = Spatial2DView::new("2D world: episode, rollouts, evaluation").with_origin("/world");
+    let fields = Horizontal::new([
+        Spatial2DView::new("variational dynamics q_d (E[s′] per action)")
+            .with_origin("/field/variational")
+            .into(),
+        Spatial2DView::new("prior dynamics p_d (E[s′] per action)")
+            .with_origin("/field/prior")
+            .into(),
+    ]);
+    let series = Grid::new([
+        TimeSeriesView::new("losses")
+            .with_origin("/train/loss")
+            .into(),
+        TimeSeriesView::new("β and KL")
+            .with_contents(["/train/beta", "/train/kl/**"])
+            .into(),
+        TimeSeriesView::new("α and entropy")
+            .with_contents(["/train/alpha", "/train/entropy"])
+            .into(),
+        TimeSeriesView::new("returns")
+            .with_contents(["/env/episode_return", "/eval/return"])
+            .into(),
+        TimeSeriesView::new("evaluation exit regions (Fig. 5)")
+            .with_origin("/eval/exits")
+            .into(),
+        TimeSeriesView::new("rollouts and Q")
+            .with_contents(["/train/q_mean", "/train/rollout/**"])
+            .into(),
+    ])
+    .with_grid_columns(3);
+    let left = Vertical::new([
+        world.into(),
+        TextLogView::new("log").with_origin("/log").into(),
+    ])
+    .with_row_shares([3.0, 1.0]);
+    let right = Vertical::new([fields.into(), series.into()]).with_row_shares([1.2, 1.0]);
+    Blueprint::new(Horizontal::new([left.into(), right.into()]).with_column_shares([1.0, 2.0]))
+        .with_time_panel(TimePanel::new().with_timeline("step"))
+        .with_blueprint_panel(BlueprintPanel::from_state(PanelState::Collapsed))
+        .with_selection_panel(SelectionPanel::from_state(PanelState::Collapsed))
+}
