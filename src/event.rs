@@ -21,6 +21,11 @@ pub enum Event {
     /// Parameter hashes, and the weights as safetensors bytes when attached.
     Checkpoint(pb::Checkpoint, Option<Arc<Vec<u8>>>),
     End(pb::RunEnd),
+    /// Tabular experiments (src/tabular).
+    SoftQ(pb::SoftQ),
+    Switch(pb::SwitchPoint),
+    Iteration(pb::TabularIteration),
+    Visits(pb::StateVisits),
 }
 
 /// A recorded channel: its MCAP topic and protobuf message name.
@@ -83,9 +88,32 @@ pub const END: Channel = Channel {
     deterministic: true,
 };
 
-/// Every channel, in the order they are registered in a recording.
-pub const CHANNELS: [Channel; 10] = [
-    HEADER, HOST, TRANSITION, EPISODE, ROLLOUT, FIELD, METRICS, EVAL, CHECKPOINT, END,
+pub const SOFT_Q: Channel = Channel {
+    topic: "/rsvac/tabular/soft_q",
+    schema: "rsvac.v1.SoftQ",
+    deterministic: true,
+};
+pub const SWITCH: Channel = Channel {
+    topic: "/rsvac/tabular/switch",
+    schema: "rsvac.v1.SwitchPoint",
+    deterministic: true,
+};
+pub const ITERATION: Channel = Channel {
+    topic: "/rsvac/tabular/iteration",
+    schema: "rsvac.v1.TabularIteration",
+    deterministic: true,
+};
+pub const VISITS: Channel = Channel {
+    topic: "/rsvac/tabular/visits",
+    schema: "rsvac.v1.StateVisits",
+    deterministic: true,
+};
+
+/// Every channel rsvac knows. A recording registers a channel when its
+/// first message is written, so it holds only the channels it uses.
+pub const CHANNELS: [Channel; 14] = [
+    HEADER, HOST, TRANSITION, EPISODE, ROLLOUT, FIELD, METRICS, EVAL, CHECKPOINT, END, SOFT_Q,
+    SWITCH, ITERATION, VISITS,
 ];
 
 pub fn channel_by_topic(topic: &str) -> Option<Channel> {
@@ -105,6 +133,10 @@ impl Event {
             Event::Eval(_) => EVAL,
             Event::Checkpoint(..) => CHECKPOINT,
             Event::End(_) => END,
+            Event::SoftQ(_) => SOFT_Q,
+            Event::Switch(_) => SWITCH,
+            Event::Iteration(_) => ITERATION,
+            Event::Visits(_) => VISITS,
         }
     }
 
@@ -120,6 +152,10 @@ impl Event {
             Event::Eval(m) => m.step,
             Event::Checkpoint(m, _) => m.step,
             Event::End(m) => m.steps,
+            Event::SoftQ(m) => m.step,
+            Event::Switch(m) => m.step,
+            Event::Iteration(m) => m.step,
+            Event::Visits(m) => m.step,
         }
     }
 
@@ -135,6 +171,10 @@ impl Event {
             Event::Eval(m) => m.encode_to_vec(),
             Event::Checkpoint(m, _) => m.encode_to_vec(),
             Event::End(m) => m.encode_to_vec(),
+            Event::SoftQ(m) => m.encode_to_vec(),
+            Event::Switch(m) => m.encode_to_vec(),
+            Event::Iteration(m) => m.encode_to_vec(),
+            Event::Visits(m) => m.encode_to_vec(),
         }
     }
 
@@ -150,6 +190,10 @@ impl Event {
             t if t == METRICS.topic => Event::Metrics(pb::Metrics::decode(data)?),
             t if t == EVAL.topic => Event::Eval(pb::Evaluation::decode(data)?),
             t if t == CHECKPOINT.topic => Event::Checkpoint(pb::Checkpoint::decode(data)?, None),
+            t if t == SOFT_Q.topic => Event::SoftQ(pb::SoftQ::decode(data)?),
+            t if t == SWITCH.topic => Event::Switch(pb::SwitchPoint::decode(data)?),
+            t if t == ITERATION.topic => Event::Iteration(pb::TabularIteration::decode(data)?),
+            t if t == VISITS.topic => Event::Visits(pb::StateVisits::decode(data)?),
             _ => Event::End(pb::RunEnd::decode(data)?),
         })
     }

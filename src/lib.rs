@@ -23,6 +23,7 @@
 //! | environments | [`env`] |
 //! | recording contract (MCAP, protobuf) | [`recording`], [`event`] |
 //! | the Rerun viewer: live stream, `.rrd`, blueprint | [`view`] |
+//! | exact inference on tabular MDPs (§2.1, §3, §6.1, App. A–C) | [`tabular`] |
 //! | determinism: named random streams | [`rng`] |
 
 pub mod agent;
@@ -39,6 +40,7 @@ pub mod recording;
 pub mod rng;
 pub mod sink;
 pub mod source;
+pub mod tabular;
 pub mod trainer;
 pub mod view;
 

@@ -21,6 +21,7 @@ fn main() -> ExitCode {
         Command::Diff(a) => rsvac::cli::diff::run(a),
         Command::Bench(a) => rsvac::cli::bench::run(a),
         Command::View(a) => rsvac::cli::view::run(a),
+        Command::Tabular(a) => rsvac::cli::tabular::run(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),

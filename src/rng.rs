@@ -65,6 +65,11 @@ impl Stream {
     }
 
     /// A standard normal draw, in f32.
+    /// The generator itself, for code that draws through `rand` directly.
+    pub fn rng(&mut self) -> &mut ChaCha12Rng {
+        &mut self.rng
+    }
+
     pub fn normal(&mut self) -> f32 {
         StandardNormal.sample(&mut self.rng)
     }

@@ -330,6 +330,7 @@ fn rerun_imports_the_mcap_through_its_protobuf_decoder() {
         &["record", "--config", "tiny.toml", "--out", "run.mcap", "-q"],
         d.path(),
     ));
+    let rec = Recording::open(&d.path().join("run.mcap")).unwrap();
     let o = Command::new(rerun_cli())
         .args(["mcap", "convert", "run.mcap", "-o", "imported.rrd"])
         .current_dir(d.path())
@@ -342,8 +343,9 @@ fn rerun_imports_the_mcap_through_its_protobuf_decoder() {
         String::from_utf8_lossy(&o.stderr)
     );
     let s = summarise(&d.path().join("imported.rrd")).unwrap();
-    let rec = Recording::open(&d.path().join("run.mcap")).unwrap();
-    for c in CHANNELS {
+    let used: Vec<_> = CHANNELS.iter().filter(|&&c| rec.count(c) > 0).collect();
+    assert_eq!(used.len(), 10, "a continuous run uses its ten channels");
+    for &c in used {
         let e = s.entities.get(c.topic).unwrap_or_else(|| {
             panic!(
                 "{} missing from the import: {:?}",

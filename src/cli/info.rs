@@ -156,8 +156,8 @@ pub fn render(rec: &Recording) -> anyhow::Result<String> {
         }
     }
     writeln!(s, "channels:")?;
-    for c in event::CHANNELS {
-        writeln!(s, "  {:<24} {:>9}  {}", c.topic, rec.count(c), c.schema)?;
+    for c in event::CHANNELS.iter().filter(|&&c| rec.count(c) > 0) {
+        writeln!(s, "  {:<26} {:>9}  {}", c.topic, rec.count(*c), c.schema)?;
     }
     for t in &rec.unknown_topics {
         writeln!(s, "  {t:<24} (unknown to this version)")?;

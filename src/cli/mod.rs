@@ -7,6 +7,7 @@ pub mod diff;
 pub mod info;
 pub mod record;
 pub mod replay;
+pub mod tabular;
 pub mod view;
 
 use std::path::PathBuf;
@@ -39,6 +40,8 @@ pub enum Command {
     Diff(diff::DiffArgs),
     /// Training speed in env steps/s, with recording on and off.
     Bench(bench::BenchArgs),
+    /// The paper's tabular experiments (Fig. 1–3): exact inference, recorded and plotted.
+    Tabular(tabular::TabularArgs),
     /// Draw a recording in the Rerun viewer (live over gRPC, or into an .rrd file).
     View(view::ViewArgs),
 }

@@ -133,6 +133,9 @@ impl Sink for Verifier {
 pub fn run(a: ReplayArgs) -> anyhow::Result<u8> {
     let rec = Recording::open(&a.file)?;
     rec.require_intact()?;
+    if crate::tabular::experiments::is_tabular(&rec.header.env) {
+        return replay_tabular(&a, &rec);
+    }
     let recorded_cfg = Config::from_toml(&rec.header.config_toml).with_context(|| {
         format!(
             "{}: the recorded config does not parse in this version",
@@ -269,5 +272,74 @@ fn retrain(
             e.exits()
         );
     }
+    Ok(0)
+}
+
+/// A tabular recording holds no training transitions to learn from: its
+/// experiment is re-run from the recorded config and seed, and every message
+/// is compared with the recorded one.
+fn replay_tabular(a: &ReplayArgs, rec: &Recording) -> anyhow::Result<u8> {
+    use crate::tabular::experiments::{self, TabularConfig};
+    if !a.overrides.is_empty() {
+        anyhow::bail!(
+            "{}: a tabular recording is retrained with `rsvac tabular` and a changed config, not replay overrides",
+            a.file.display()
+        );
+    }
+    let cfg = TabularConfig::from_toml(&rec.header.config_toml).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: the recorded config does not parse in this version: {e}",
+            a.file.display()
+        )
+    })?;
+    let mut memory = crate::sink::Memory::default();
+    memory.event(&Event::Header(rec.header.clone()))?;
+    match rec.header.env.as_str() {
+        "three-arms" => {
+            experiments::run_three_arms(&cfg, &mut memory)?;
+        }
+        _ => {
+            experiments::run_cliff(&cfg, &mut memory)?;
+        }
+    }
+    let recorded: Vec<&crate::recording::reader::RecordedMessage> = rec
+        .messages
+        .iter()
+        .filter(|m| m.channel.deterministic)
+        .collect();
+    let emitted: Vec<&Event> = memory
+        .0
+        .iter()
+        .filter(|e| e.channel().deterministic)
+        .collect();
+    for (i, (m, e)) in recorded.iter().zip(&emitted).enumerate() {
+        let bytes = e.encode();
+        if m.channel != e.channel() || m.data != bytes {
+            let what = if m.channel != e.channel() {
+                format!(
+                    "channel expected {}, got {}",
+                    m.channel.topic,
+                    e.channel().topic
+                )
+            } else {
+                let d = first_difference(m.channel.schema, &m.data, &bytes);
+                format!(
+                    "{} field {} expected {}, got {}",
+                    m.channel.topic, d.field, d.expected, d.actual
+                )
+            };
+            println!("diverged at message {i} (step {}): {what}", e.step());
+            return Ok(3);
+        }
+    }
+    if recorded.len() != emitted.len() {
+        println!(
+            "diverged: the recording has {} messages, the re-run {}",
+            recorded.len(),
+            emitted.len()
+        );
+        return Ok(3);
+    }
+    println!("reproduced: {} messages identical", recorded.len());
     Ok(0)
 }

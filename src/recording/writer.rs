@@ -15,7 +15,8 @@ use crate::sink::Sink;
 /// a run killed with `kill -9` loses at most that many steps.
 pub struct McapSink<W: Write + Seek> {
     writer: Option<mcap::Writer<W>>,
-    channel_ids: Vec<u16>,
+    /// Per entry of [`CHANNELS`], its id once its first message registered it.
+    channel_ids: Vec<Option<u16>>,
     sequences: Vec<u32>,
     last_flush_step: u64,
     flush_min_steps: u64,
@@ -24,22 +25,17 @@ pub struct McapSink<W: Write + Seek> {
 
 impl<W: Write + Seek> McapSink<W> {
     pub fn new(out: W, cfg: &RecordingConfig) -> anyhow::Result<Self> {
-        let mut writer = mcap::WriteOptions::new()
+        let writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_threads(0)
             .profile("rsvac")
             .library(concat!("rsvac ", env!("CARGO_PKG_VERSION")))
             .create(out)
             .context("cannot start the MCAP file")?;
-        let mut channel_ids = Vec::new();
-        for c in CHANNELS {
-            let schema = writer.add_schema(c.schema, "protobuf", DESCRIPTOR_SET)?;
-            channel_ids.push(writer.add_channel(schema, c.topic, "protobuf", &BTreeMap::new())?);
-        }
         Ok(McapSink {
             writer: Some(writer),
-            sequences: vec![0; channel_ids.len()],
-            channel_ids,
+            sequences: vec![0; CHANNELS.len()],
+            channel_ids: vec![None; CHANNELS.len()],
             last_flush_step: 0,
             flush_min_steps: cfg.flush_min_steps,
             flush_max_steps: cfg.flush_max_steps,
@@ -69,8 +65,19 @@ impl<W: Write + Seek> Sink for McapSink<W> {
             .expect("every event's channel is in CHANNELS");
         let step = event.step();
         let time = sim_time_ns(step);
+        let channel_id = match self.channel_ids[index] {
+            Some(id) => id,
+            None => {
+                let c = CHANNELS[index];
+                let w = self.writer()?;
+                let schema = w.add_schema(c.schema, "protobuf", DESCRIPTOR_SET)?;
+                let id = w.add_channel(schema, c.topic, "protobuf", &BTreeMap::new())?;
+                self.channel_ids[index] = Some(id);
+                id
+            }
+        };
         let header = mcap::records::MessageHeader {
-            channel_id: self.channel_ids[index],
+            channel_id,
             sequence: self.sequences[index],
             log_time: time,
             publish_time: time,

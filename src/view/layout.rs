@@ -3,8 +3,8 @@
 
 use rerun::blueprint::components::PanelState;
 use rerun::blueprint::{
-    Blueprint, BlueprintPanel, Grid, Horizontal, SelectionPanel, Spatial2DView, TextLogView,
-    TimePanel, TimeSeriesView, Vertical,
+    Blueprint, BlueprintPanel, Grid, Horizontal, SelectionPanel, Spatial2DView, TensorView,
+    TextLogView, TimePanel, TimeSeriesView, Vertical,
 };
 
 use crate::pb::ExitRegion;
@@ -64,6 +64,62 @@ pub fn log_series_styles(rec: &rerun::RecordingStream) -> anyhow::Result<()> {
         rec.log_static(path, &rerun::SeriesLines::new().with_names([name]))?;
     }
     Ok(())
+}
+
+/// The layout for the run's environment.
+pub fn blueprint_for(env: &str) -> Blueprint {
+    match env {
+        "three-arms" => Blueprint::new(Vertical::new([
+            Horizontal::new([
+                TimeSeriesView::new("β > 0: certainty equivalents β·Q_a (Fig. 1 middle)")
+                    .with_contents([
+                        "/three_arms/positive/left",
+                        "/three_arms/positive/down",
+                        "/three_arms/positive/right",
+                    ])
+                    .into(),
+                TimeSeriesView::new("β < 0: certainty equivalents β·Q_a (Fig. 1 right)")
+                    .with_contents([
+                        "/three_arms/negative/left",
+                        "/three_arms/negative/down",
+                        "/three_arms/negative/right",
+                    ])
+                    .into(),
+            ])
+            .into(),
+            Horizontal::new([
+                TimeSeriesView::new("β of the sweep")
+                    .with_contents(["/three_arms/*/beta"])
+                    .into(),
+                TextLogView::new("switch points").with_origin("/log").into(),
+            ])
+            .into(),
+        ]))
+        .with_time_panel(TimePanel::new().with_timeline("beta_index")),
+        "cliff-grid" => Blueprint::new(Vertical::new([
+            Grid::new([
+                TensorView::new("state visits (Fig. 2b–d)")
+                    .with_origin("/visits")
+                    .into(),
+                TensorView::new("values β·V_0").with_origin("/grid").into(),
+            ])
+            .into(),
+            Horizontal::new([
+                TimeSeriesView::new("expected return (Fig. 3a)")
+                    .with_contents(["/curves/*/expected_return"])
+                    .into(),
+                TimeSeriesView::new("β under dual optimisation (Fig. 3b, c)")
+                    .with_contents(["/curves/*/beta"])
+                    .into(),
+                TimeSeriesView::new("KL per transition")
+                    .with_contents(["/curves/*/kl"])
+                    .into(),
+                TextLogView::new("log").with_origin("/log").into(),
+            ])
+            .into(),
+        ])),
+        _ => blueprint(),
+    }
 }
 
 /// The layout a recording opens with: the world and the log on the left; the

@@ -19,6 +19,7 @@
 
 mod layout;
 pub mod rrd;
+mod tabular;
 mod world;
 
 use std::time::Duration;
@@ -112,7 +113,7 @@ impl RerunSink {
         let builder = rerun::RecordingStreamBuilder::new("rsvac")
             .recording_id(recording_id(header))
             .recording_name(recording_name(header))
-            .with_blueprint(blueprint());
+            .with_blueprint(layout::blueprint_for(&header.env));
         let rec = match (&targets.connect, &targets.rrd) {
             (Some(url), Some(path)) => {
                 let uri: rerun::external::re_uri::ProxyUri = url
@@ -357,6 +358,16 @@ impl Sink for RerunSink {
                     ),
                 )
             }
+            Event::SoftQ(m) => tabular::soft_q(&self.rec, m),
+            Event::Switch(m) => self.text(
+                "INFO",
+                format!(
+                    "optimal action changes from {} to {} at β = {:.6} (certainty equivalent {:.6})",
+                    m.from, m.to, m.beta, m.certainty_equivalent
+                ),
+            ),
+            Event::Iteration(m) => tabular::iteration(&self.rec, m),
+            Event::Visits(m) => tabular::visits(&self.rec, m),
             Event::End(end) => {
                 self.at_step(end.steps);
                 self.text(
