@@ -56,9 +56,11 @@ fn three_arms_reports_switch_points_records_replays_plots_and_draws() {
     }
 }
 
-const SMALL: [&str; 8] = [
+const SMALL: [&str; 10] = [
     "--set",
     "seeds=2",
+    "--set",
+    "sampled.episodes=500",
     "--set",
     "qlearning.episodes=4000",
     "--set",

@@ -17,6 +17,8 @@ pub struct TabularConfig {
     pub grid: GridConfig,
     pub rsvac: ExactConfig,
     pub qlearning: QLearningConfig,
+    /// The sample-based rsVAC and VMBPO learners of Fig. 3a.
+    pub sampled: SampledLearnerConfig,
     pub dual: DualConfig,
     /// Episodes per policy for the visit histograms (Fig. 2b–d).
     pub visit_episodes: usize,
@@ -56,6 +58,32 @@ pub struct QLearningConfig {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+pub struct SampledLearnerConfig {
+    /// β of the sample-based rsVAC curve (VMBPO is β = 1 by construction).
+    pub beta: f64,
+    pub episodes: usize,
+    pub lr: f64,
+    pub epsilon: f64,
+    /// Branched one-step rollouts into q_d per visited (s, a).
+    pub rollouts: usize,
+    pub eval_every: usize,
+}
+
+impl Default for SampledLearnerConfig {
+    fn default() -> Self {
+        SampledLearnerConfig {
+            beta: 1.0,
+            episodes: 5_000,
+            lr: 0.1,
+            epsilon: 0.1,
+            rollouts: 1,
+            eval_every: 100,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct DualConfig {
     /// Initial β values (Fig. 3b: β > 0; Fig. 3c: β < 0).
     pub starts: Vec<f64>,
@@ -74,6 +102,7 @@ impl Default for TabularConfig {
             grid: GridConfig::default(),
             rsvac: ExactConfig::default(),
             qlearning: QLearningConfig::default(),
+            sampled: SampledLearnerConfig::default(),
             dual: DualConfig::default(),
             visit_episodes: 1000,
             seeds: 5,
@@ -164,7 +193,13 @@ impl TabularConfig {
 
     pub fn validate(&self) -> Result<(), String> {
         Grid::new(&self.grid)?;
-        for &b in self.rsvac.betas.iter().chain(&self.dual.starts) {
+        for &b in self
+            .rsvac
+            .betas
+            .iter()
+            .chain(&self.dual.starts)
+            .chain(std::iter::once(&self.sampled.beta))
+        {
             crate::beta::Beta::new(b).map_err(|e| e.to_string())?;
         }
         let t = &self.three_arms;
@@ -248,7 +283,8 @@ pub fn run_three_arms(
 pub struct CliffSummary {
     pub visits: Vec<(String, f64, super::gridworld::Visits)>,
     pub dual_ends: Vec<(f64, f64, f64)>,
-    /// Per method, its curve of (iteration, expected return), seed-averaged.
+    /// Per sampled learner, its curve of (episode, expected return of the
+    /// greedy policy under the true model), averaged over seeds (Fig. 3a).
     pub curves: Vec<(String, Vec<(u64, f64)>)>,
 }
 
@@ -354,7 +390,7 @@ pub fn run_cliff(cfg: &TabularConfig, sink: &mut dyn Sink) -> anyhow::Result<Cli
         for ev in events {
             sink.event(&Event::Iteration(ev))?;
         }
-        curves.push((method.clone(), curve));
+        let _ = curve;
         policies.push(("rsvac".into(), beta, pi));
     }
     // Q-learning over seeds (Fig. 2b, Fig. 3a).
@@ -398,7 +434,61 @@ pub fn run_cliff(cfg: &TabularConfig, sink: &mut dyn Sink) -> anyhow::Result<Cli
             policies.insert(0, ("q-learning".into(), f64::NAN, pi));
         }
     }
-    curves.push(("q-learning".into(), sum));
+    curves.push(("Q-learning".into(), sum));
+    // Sample-based rsVAC (learned model) and VMBPO (true model), Fig. 3a.
+    let sc = &cfg.sampled;
+    for (label, learner) in [
+        (
+            format!("rsvac-sampled_beta{}", sc.beta),
+            super::sampled::Learner::Rsvac { beta: sc.beta },
+        ),
+        ("vmbpo".to_string(), super::sampled::Learner::Vmbpo),
+    ] {
+        let mut sum: Vec<(u64, f64)> = Vec::new();
+        for seed in 0..cfg.seeds.max(1) {
+            let mut rng = crate::rng::Stream::new(cfg.seed + seed, crate::rng::StreamName::Model);
+            let mut events = Vec::new();
+            super::sampled::learn(
+                &g.mdp,
+                learner,
+                super::sampled::SampledConfig {
+                    episodes: sc.episodes,
+                    lr: sc.lr,
+                    epsilon: sc.epsilon,
+                    rollouts: sc.rollouts,
+                },
+                rng.rng(),
+                sc.eval_every,
+                |ep, pi| {
+                    let beta = if matches!(learner, super::sampled::Learner::Vmbpo) {
+                        1.0
+                    } else {
+                        sc.beta
+                    };
+                    events.push(iteration_event(
+                        &g,
+                        &format!("{label}_seed{seed}"),
+                        ep as u64,
+                        beta,
+                        pi,
+                        None,
+                        false,
+                        seed,
+                    ))
+                },
+            );
+            for (i, ev) in events.iter().enumerate() {
+                if sum.len() <= i {
+                    sum.push((ev.step, 0.0));
+                }
+                sum[i].1 += ev.expected_return / cfg.seeds.max(1) as f64;
+            }
+            for ev in events {
+                sink.event(&Event::Iteration(ev))?;
+            }
+        }
+        curves.push((label, sum));
+    }
     // Visit histograms, every transition recorded (Fig. 2b–d).
     let cells: String = g.cells.iter().map(|&c| c as char).collect();
     let mut visits = Vec::new();

@@ -203,37 +203,29 @@ pub fn curves(
             .flat_map(|c| c.1.iter().map(|p| p.1))
             .fold((f64::MAX, f64::MIN), |(l, h), y| (l.min(y), h.max(y)));
         let mut chart = ChartBuilder::on(&panels[0])
-            .caption("(a) expected return (true model)", ("sans-serif", 17))
+            .caption(
+                "(a) expected return of the greedy policy",
+                ("sans-serif", 17),
+            )
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(50)
-            .build_cartesian_2d(0.0..xmax, (ymin - 0.1)..(ymax + 0.1))
+            .build_cartesian_2d((50.0..xmax).log_scale(), (ymin - 0.1)..(ymax + 0.1))
             .map_err(err)?;
         chart
             .configure_mesh()
-            .x_desc("EM iteration (rsVAC) / episode (Q-learning, mean of seeds)")
+            .x_desc("episode (log scale; mean over seeds)")
             .draw()
             .map_err(err)?;
         for (i, (name, pts)) in all.iter().enumerate() {
             let c = palette(i);
-            // EM iterations are few: stretch them over the axis as x = iteration × (xmax / n).
-            let n = pts.len().max(1) as f64;
-            let stretch = if name.starts_with("rsvac") {
-                xmax / n
-            } else {
-                1.0
-            };
             chart
                 .draw_series(LineSeries::new(
-                    pts.iter().map(|&(x, y)| (x as f64 * stretch, y)),
+                    pts.iter().map(|&(x, y)| (x as f64, y)),
                     c.stroke_width(2),
                 ))
                 .map_err(err)?
-                .label(if stretch != 1.0 {
-                    format!("{name} (×{stretch:.0} per iteration)")
-                } else {
-                    name.clone()
-                })
+                .label(name.clone())
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
                 });

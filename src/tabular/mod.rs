@@ -9,6 +9,9 @@
 //! | the M-step on the augmented reward (Eq. 11, App. B) | [`exact::m_step`] |
 //! | risky cliff gridworld (Fig. 2a) | [`gridworld`] |
 //! | Q-learning baseline | [`qlearning`] |
+//! | sample-based rsVAC and tabular VMBPO | [`sampled`] |
+//! | dual β (App. C, Eq. 27, 30) | [`exact::solve_dual`] |
+//! | the experiments as event streams; their SVG figures | [`experiments`], [`figures`] |
 //!
 //! Time runs t = 0..T−1 with V_T = 0 (App. A's finite-horizon form), so
 //! tables carry a time index and policies may depend on it.
@@ -22,6 +25,7 @@ pub mod figures;
 pub mod gridworld;
 pub mod mdp;
 pub mod qlearning;
+pub mod sampled;
 pub mod three_arms;
 
 pub use mdp::Mdp;
