@@ -154,9 +154,9 @@ fn cliff_records_every_part_replays_bit_for_bit_and_is_deterministic() {
         d.path(),
     ));
     let s = rsvac::view::rrd::summarise(&d.path().join("a.rrd")).unwrap();
-    assert_eq!(s.rows("/visits/rsvac_beta1"), 1);
-    assert_eq!(s.rows("/visits/q-learning"), 1);
-    assert!(s.rows("/curves/rsvac-dual_from1/beta") == 60);
+    assert_eq!(s.entities["/visits/rsvac_beta1"].static_rows, 1);
+    assert_eq!(s.entities["/visits/q-learning"].static_rows, 1);
+    assert!(s.rows("/curves/beta/rsvac-dual_from1") == 60);
     assert!(
         s.entities["/visits/rsvac_beta-0.5"]
             .components

@@ -66,8 +66,53 @@ pub fn log_series_styles(rec: &rerun::RecordingStream) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The layout for the run's environment.
-pub fn blueprint_for(env: &str) -> Blueprint {
+/// The cliff grid: one heatmap per policy's visits and per rsVAC β's
+/// values (a tensor view shows one tensor), then the curves.
+fn cliff_blueprint(config_toml: &str) -> Blueprint {
+    let cfg = crate::tabular::experiments::TabularConfig::from_toml(config_toml).unwrap_or_default();
+    let mut visits: Vec<rerun::blueprint::ContainerLike> =
+        vec![TensorView::new("visits: Q-learning (Fig. 2b)").with_origin("/visits/q-learning").into()];
+    let mut values: Vec<rerun::blueprint::ContainerLike> = Vec::new();
+    for b in &cfg.rsvac.betas {
+        visits.push(
+            TensorView::new(format!("visits: rsVAC β = {b} (Fig. 2c, d)"))
+                .with_origin(format!("/visits/rsvac_beta{b}"))
+                .into(),
+        );
+        values.push(
+            TensorView::new(format!("β·V_0, rsVAC β = {b}"))
+                .with_origin(format!("/grid/rsvac_beta{b}/value"))
+                .into(),
+        );
+        values.push(
+            TensorView::new(format!("KL(q_d‖p), rsVAC β = {b}"))
+                .with_origin(format!("/grid/rsvac_beta{b}/kl"))
+                .into(),
+        );
+    }
+    Blueprint::new(Vertical::new([
+        Horizontal::new(visits).into(),
+        Horizontal::new(values).into(),
+        Horizontal::new([
+            TimeSeriesView::new("expected return (Fig. 3a)")
+                .with_origin("/curves/expected_return")
+                .into(),
+            TimeSeriesView::new("β under dual optimisation (Fig. 3b, c)")
+                .with_origin("/curves/beta")
+                .into(),
+            TimeSeriesView::new("KL per transition")
+                .with_origin("/curves/kl")
+                .into(),
+            TextLogView::new("log").with_origin("/log").into(),
+        ])
+        .into(),
+    ]))
+    .with_time_panel(TimePanel::new().with_timeline("iteration"))
+    .with_selection_panel(SelectionPanel::from_state(PanelState::Collapsed))
+}
+
+/// The layout for the run's environment (its config, for the tabular runs).
+pub fn blueprint_for(env: &str, config_toml: &str) -> Blueprint {
     match env {
         "three-arms" => Blueprint::new(Vertical::new([
             Horizontal::new([
@@ -96,28 +141,7 @@ pub fn blueprint_for(env: &str) -> Blueprint {
             .into(),
         ]))
         .with_time_panel(TimePanel::new().with_timeline("beta_index")),
-        "cliff-grid" => Blueprint::new(Vertical::new([
-            Grid::new([
-                TensorView::new("state visits (Fig. 2b–d)")
-                    .with_origin("/visits")
-                    .into(),
-                TensorView::new("values β·V_0").with_origin("/grid").into(),
-            ])
-            .into(),
-            Horizontal::new([
-                TimeSeriesView::new("expected return (Fig. 3a)")
-                    .with_contents(["/curves/*/expected_return"])
-                    .into(),
-                TimeSeriesView::new("β under dual optimisation (Fig. 3b, c)")
-                    .with_contents(["/curves/*/beta"])
-                    .into(),
-                TimeSeriesView::new("KL per transition")
-                    .with_contents(["/curves/*/kl"])
-                    .into(),
-                TextLogView::new("log").with_origin("/log").into(),
-            ])
-            .into(),
-        ])),
+        "cliff-grid" => cliff_blueprint(config_toml),
         _ => blueprint(),
     }
 }

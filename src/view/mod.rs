@@ -113,7 +113,7 @@ impl RerunSink {
         let builder = rerun::RecordingStreamBuilder::new("rsvac")
             .recording_id(recording_id(header))
             .recording_name(recording_name(header))
-            .with_blueprint(layout::blueprint_for(&header.env));
+            .with_blueprint(layout::blueprint_for(&header.env, &header.config_toml));
         let rec = match (&targets.connect, &targets.rrd) {
             (Some(url), Some(path)) => {
                 let uri: rerun::external::re_uri::ProxyUri = url

@@ -60,7 +60,7 @@ pub fn iteration(rec: &rerun::RecordingStream, m: &pb::TabularIteration) -> anyh
     ] {
         if v.is_finite() {
             rec.log(
-                format!("curves/{}/{name}", m.method),
+                format!("curves/{name}/{}", m.method),
                 &rerun::Scalars::single(v),
             )?;
         }
@@ -76,7 +76,8 @@ pub fn visits(rec: &rerun::RecordingStream, m: &pb::StateVisits) -> anyhow::Resu
     } else {
         m.method.clone()
     };
-    rec.log(
+    // A final result: static, so it shows whatever the time cursor.
+    rec.log_static(
         format!("visits/{name}"),
         &heat(m.rows, m.cols, m.counts.iter().map(|&c| c as f64))?,
     )?;
