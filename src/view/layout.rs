@@ -69,9 +69,13 @@ pub fn log_series_styles(rec: &rerun::RecordingStream) -> anyhow::Result<()> {
 /// The cliff grid: one heatmap per policy's visits and per rsVAC β's
 /// values (a tensor view shows one tensor), then the curves.
 fn cliff_blueprint(config_toml: &str) -> Blueprint {
-    let cfg = crate::tabular::experiments::TabularConfig::from_toml(config_toml).unwrap_or_default();
-    let mut visits: Vec<rerun::blueprint::ContainerLike> =
-        vec![TensorView::new("visits: Q-learning (Fig. 2b)").with_origin("/visits/q-learning").into()];
+    let cfg =
+        crate::tabular::experiments::TabularConfig::from_toml(config_toml).unwrap_or_default();
+    let mut visits: Vec<rerun::blueprint::ContainerLike> = vec![
+        TensorView::new("visits: Q-learning (Fig. 2b)")
+            .with_origin("/visits/q-learning")
+            .into(),
+    ];
     let mut values: Vec<rerun::blueprint::ContainerLike> = Vec::new();
     for b in &cfg.rsvac.betas {
         visits.push(
