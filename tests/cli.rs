@@ -1,10 +1,13 @@
 //! End-to-end tests: the real `rsvac` binary on tiny runs, one temp dir each.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::sync::Arc;
 
 use prost::Message as _;
+
+mod common;
+use common::{rsvac, text};
 
 const TINY: &str = r#"
 steps = 300
@@ -23,21 +26,6 @@ checkpoint_every = 100
 flush_min_steps = 20
 flush_max_steps = 50
 "#;
-
-fn rsvac(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rsvac"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("the rsvac binary runs")
-}
-
-fn text(o: &Output) -> (String, String) {
-    (
-        String::from_utf8_lossy(&o.stdout).into_owned(),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
-}
 
 struct Dir(tempfile::TempDir);
 

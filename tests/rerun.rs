@@ -4,9 +4,11 @@
 //! importer on our recordings.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+use common::{ok, rsvac};
 use rsvac::recording::Recording;
 use rsvac::view::rrd::{RrdSummary, summarise};
 
@@ -29,21 +31,6 @@ flush_min_steps = 20
 flush_max_steps = 50
 eval_paths = 3
 "#;
-
-fn rsvac(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rsvac"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("the rsvac binary runs")
-}
-
-fn ok(o: &Output) -> (String, String) {
-    let out = String::from_utf8_lossy(&o.stdout).into_owned();
-    let err = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert!(o.status.success(), "rsvac failed: {out}\n{err}");
-    (out, err)
-}
 
 /// The `rerun` CLI installed by `scripts/setup` (the README's test command runs it).
 fn rerun_cli() -> PathBuf {

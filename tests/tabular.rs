@@ -2,29 +2,17 @@
 //! recordings (replayed bit for bit), their figures and their Rerun drawing.
 //! The closed-form and behaviour checks are unit tests in src/tabular.
 
-use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
+mod common;
+use common::rsvac;
 use rsvac::event;
-use rsvac::recording::Recording;
 
-fn rsvac(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rsvac"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("the rsvac binary runs")
-}
-
+/// stdout of a run that must have succeeded.
 fn ok(o: &Output) -> String {
-    let out = String::from_utf8_lossy(&o.stdout).into_owned();
-    assert!(
-        o.status.success(),
-        "rsvac failed: {out}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    out
+    common::ok(o).0
 }
+use rsvac::recording::Recording;
 
 #[test]
 fn three_arms_reports_switch_points_records_replays_plots_and_draws() {

@@ -288,6 +288,16 @@ pub struct CliffSummary {
     pub curves: Vec<(String, Vec<(u64, f64)>)>,
 }
 
+/// Adds one seed's curve to the mean over `seeds` seeds.
+fn add_to_mean(sum: &mut Vec<(u64, f64)>, events: &[pb::TabularIteration], seeds: u64) {
+    for (i, ev) in events.iter().enumerate() {
+        if sum.len() <= i {
+            sum.push((ev.step, 0.0));
+        }
+        sum[i].1 += ev.expected_return / seeds as f64;
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn iteration_event(
     g: &Grid,
@@ -421,12 +431,7 @@ pub fn run_cliff(cfg: &TabularConfig, sink: &mut dyn Sink) -> anyhow::Result<Cli
                 ))
             },
         );
-        for (i, ev) in events.iter().enumerate() {
-            if sum.len() <= i {
-                sum.push((ev.step, 0.0));
-            }
-            sum[i].1 += ev.expected_return / cfg.seeds.max(1) as f64;
-        }
+        add_to_mean(&mut sum, &events, cfg.seeds.max(1));
         for ev in events {
             sink.event(&Event::Iteration(ev))?;
         }
@@ -477,12 +482,7 @@ pub fn run_cliff(cfg: &TabularConfig, sink: &mut dyn Sink) -> anyhow::Result<Cli
                     ))
                 },
             );
-            for (i, ev) in events.iter().enumerate() {
-                if sum.len() <= i {
-                    sum.push((ev.step, 0.0));
-                }
-                sum[i].1 += ev.expected_return / cfg.seeds.max(1) as f64;
-            }
+            add_to_mean(&mut sum, &events, cfg.seeds.max(1));
             for ev in events {
                 sink.event(&Event::Iteration(ev))?;
             }

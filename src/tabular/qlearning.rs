@@ -23,16 +23,6 @@ pub fn learn(
 ) -> (Table, Table) {
     let (ns, na, tt) = (mdp.n_states, mdp.n_actions, mdp.horizon);
     let mut q = vec![0.0; (tt + 1) * ns * na];
-    let max_q = |q: &Table, t: usize, s: usize| -> f64 {
-        if t >= tt || mdp.terminal[s] {
-            return 0.0;
-        }
-        let i = mdp.tsa(t, s, 0);
-        q[i..i + na]
-            .iter()
-            .copied()
-            .fold(f64::NEG_INFINITY, f64::max)
-    };
     for ep in 0..cfg.episodes {
         let mut s = mdp.start;
         for t in 0..tt {
@@ -46,7 +36,7 @@ pub fn learn(
                 super::exact::argmax(&q[i..i + na])
             };
             let (r, s2) = mdp.sample(s, a, rng);
-            let target = r + max_q(&q, t + 1, s2);
+            let target = r + greedy_value(mdp, &q, t + 1, s2);
             q[i + a] += cfg.lr * (target - q[i + a]);
             s = s2;
         }
@@ -56,6 +46,19 @@ pub fn learn(
     }
     let pi = greedy(mdp, &q);
     (q, pi)
+}
+
+/// max_a Q_t(s, a) of a `[t][s][a]` table; 0 past the horizon and in
+/// terminal states.
+pub fn greedy_value(mdp: &Mdp, q: &[f64], t: usize, s: usize) -> f64 {
+    if t >= mdp.horizon || mdp.terminal[s] {
+        return 0.0;
+    }
+    let i = mdp.tsa(t, s, 0);
+    q[i..i + mdp.n_actions]
+        .iter()
+        .copied()
+        .fold(f64::NEG_INFINITY, f64::max)
 }
 
 /// The greedy policy of a `[t][s][a]` table (first best action on ties).

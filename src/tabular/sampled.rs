@@ -50,16 +50,7 @@ pub fn learn(
     let mut counts: Vec<Vec<(usize, f64)>> = vec![Vec::new(); ns * na];
     let mut reward_sum = vec![0.0; ns * na];
     let mut visits = vec![0.0; ns * na];
-    let w = |q: &Table, t: usize, s: usize| -> f64 {
-        if t >= tt || mdp.terminal[s] {
-            return 0.0;
-        }
-        let i = mdp.tsa(t, s, 0);
-        q[i..i + na]
-            .iter()
-            .copied()
-            .fold(f64::NEG_INFINITY, f64::max)
-    };
+    let w = |q: &Table, t: usize, s: usize| super::qlearning::greedy_value(mdp, q, t, s);
     let mut seen: Vec<(usize, usize, usize)> = Vec::new();
     for ep in 0..cfg.episodes {
         // Act in the real MDP.
