@@ -34,7 +34,7 @@ eval_paths = 3
 
 /// The `rerun` CLI installed by `scripts/setup` (the README's test command runs it).
 fn rerun_cli() -> PathBuf {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(".tools/venv/bin/rerun");
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(".tools/bin/rerun");
     assert!(
         p.exists(),
         "{} is missing: run scripts/setup first (the README's test command does)",
