@@ -366,7 +366,6 @@ pub fn run_cliff(cfg: &TabularConfig, sink: &mut dyn Sink) -> anyhow::Result<Cli
     // Exact rsVAC at each β (Fig. 2c, d; Fig. 3a for β > 0).
     for &beta in &cfg.rsvac.betas {
         let method = format!("rsvac_beta{beta}");
-        let mut curve = Vec::new();
         let mut events = Vec::new();
         let (pi, e) = exact::solve(
             &g.mdp,
@@ -386,7 +385,6 @@ pub fn run_cliff(cfg: &TabularConfig, sink: &mut dyn Sink) -> anyhow::Result<Cli
                     0,
                 );
                 ev.policy_change = it.policy_change;
-                curve.push((it.iteration as u64, ev.expected_return));
                 events.push(ev);
             },
         );
@@ -400,7 +398,6 @@ pub fn run_cliff(cfg: &TabularConfig, sink: &mut dyn Sink) -> anyhow::Result<Cli
         for ev in events {
             sink.event(&Event::Iteration(ev))?;
         }
-        let _ = curve;
         policies.push(("rsvac".into(), beta, pi));
     }
     // Q-learning over seeds (Fig. 2b, Fig. 3a).
