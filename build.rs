@@ -37,4 +37,27 @@ fn main() {
     println!("cargo::rustc-env=RSVAC_GIT_COMMIT={commit}");
     println!("cargo::rerun-if-changed=.git/HEAD");
     println!("cargo::rerun-if-changed=.git/index");
+
+    if env::var_os("CARGO_FEATURE_MUJOCO").is_some() {
+        mujoco();
+    }
+}
+
+/// With the `mujoco` feature: the binaries find libmujoco.so.3.17.0 through a
+/// runpath to the directory mujoco-rs linked from (a link-arg printed by
+/// mujoco-rs itself would not reach our binaries), and the environments find
+/// Gymnasium's XML assets where `scripts/setup` links them.
+fn mujoco() {
+    println!("cargo::rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
+    let lib = env::var("MUJOCO_DYNAMIC_LINK_DIR").unwrap_or_default();
+    if lib.is_empty() || !PathBuf::from(&lib).join("libmujoco.so").exists() {
+        panic!(
+            "the `mujoco` feature needs MuJoCo 3.17.0: run scripts/setup (it installs it into \
+             .tools/mujoco), or set MUJOCO_DYNAMIC_LINK_DIR to a directory holding libmujoco.so"
+        );
+    }
+    println!("cargo::rustc-link-arg=-Wl,-rpath,{lib}");
+    let manifest = PathBuf::from(env::var("CARGO_MANIFEST_DIR").expect("cargo sets it"));
+    let assets = manifest.join(".tools/mujoco/assets");
+    println!("cargo::rustc-env=RSVAC_MUJOCO_ASSETS={}", assets.display());
 }

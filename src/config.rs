@@ -24,7 +24,15 @@ pub enum ConfigError {
 }
 
 /// The environments rsvac knows, by their command-line names.
-pub const ENVS: &[&str] = &["stochastic2d"];
+pub const ENVS: &[&str] = &[
+    "stochastic2d",
+    "inverted-pendulum",
+    "half-cheetah",
+    "swimmer",
+    "ant",
+];
+/// The risky MuJoCo environments of §6.3 (the `mujoco` cargo feature).
+pub const MUJOCO_ENVS: &[&str] = &["inverted-pendulum", "half-cheetah", "swimmer", "ant"];
 /// The agents rsvac knows, by their command-line names.
 pub const AGENTS: &[&str] = &["rsvac-sac"];
 
@@ -73,8 +81,11 @@ pub struct EnvConfig {
     /// Environment name, one of [`ENVS`].
     pub name: String,
     /// Episode cap in steps (truncation). The paper is silent; the reference uses 1000.
+    /// Gymnasium's TimeLimit for the MuJoCo environments is also 1000 (the
+    /// authors' MuJoCo runs reset at 500).
     pub max_episode_steps: u32,
     pub stochastic2d: Stochastic2dConfig,
+    pub mujoco: MujocoConfig,
 }
 
 impl Default for EnvConfig {
@@ -83,6 +94,87 @@ impl Default for EnvConfig {
             name: "stochastic2d".into(),
             max_episode_steps: 1000,
             stochastic2d: Stochastic2dConfig::default(),
+            mujoco: MujocoConfig::default(),
+        }
+    }
+}
+
+/// The risky MuJoCo environments (§6.3, after Luo et al. 2024): Gymnasium v5
+/// environments plus N(0, σ²) reward noise wherever x is in a risky region.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MujocoConfig {
+    /// Directory of Gymnasium's MuJoCo XML files; empty = the Gymnasium that
+    /// `scripts/setup` installs (.tools/mujoco/assets).
+    pub assets: String,
+    pub inverted_pendulum: RiskyConfig,
+    pub half_cheetah: RiskyConfig,
+    pub swimmer: RiskyConfig,
+    pub ant: RiskyConfig,
+}
+
+impl Default for MujocoConfig {
+    fn default() -> Self {
+        let above = |threshold| RiskyConfig {
+            threshold,
+            side: RiskySide::Above,
+            noise_std: 10.0,
+        };
+        MujocoConfig {
+            assets: String::new(),
+            inverted_pendulum: above(0.01),
+            // The paper's x > −3; the authors' evaluation code tests x < −3
+            // (`side = "below"`).
+            half_cheetah: above(-3.0),
+            swimmer: above(0.5),
+            ant: above(0.5),
+        }
+    }
+}
+
+impl MujocoConfig {
+    /// The risky region of environment `name` (one of [`MUJOCO_ENVS`]).
+    pub fn risky(&self, name: &str) -> Option<&RiskyConfig> {
+        match name {
+            "inverted-pendulum" => Some(&self.inverted_pendulum),
+            "half-cheetah" => Some(&self.half_cheetah),
+            "swimmer" => Some(&self.swimmer),
+            "ant" => Some(&self.ant),
+            _ => None,
+        }
+    }
+}
+
+/// Which side of `threshold` on the x axis is risky.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RiskySide {
+    /// x > threshold
+    Above,
+    /// x < threshold
+    Below,
+}
+
+/// A risky region on the x axis and the reward noise inside it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RiskyConfig {
+    /// The region's bound on the post-step x-position.
+    pub threshold: f64,
+    /// "above" (x > threshold) or "below" (x < threshold).
+    pub side: RiskySide,
+    /// σ of the extra reward N(0, σ²) on every step in the region (paper: 10;
+    /// 0 = the plain Gymnasium environment).
+    pub noise_std: f64,
+}
+
+impl RiskyConfig {
+    /// Whether `x` lies in the risky region (strict inequalities, as the
+    /// authors' evaluation code tests them).
+    pub fn contains(&self, x: f64) -> bool {
+        match self.side {
+            RiskySide::Above => x > self.threshold,
+            RiskySide::Below => x < self.threshold,
         }
     }
 }
@@ -308,7 +400,8 @@ pub struct RecordingConfig {
     pub flush_min_steps: u64,
     /// ...and in any case after this many steps: a crash loses at most this much.
     pub flush_max_steps: u64,
-    /// Record the visited states of this many evaluation episodes (Fig. 4).
+    /// Record the visited states of this many evaluation episodes (Fig. 4;
+    /// environments with a 2D state only).
     pub eval_paths: u32,
 }
 
@@ -379,6 +472,13 @@ impl Config {
                 ENVS.join(", ")
             ));
         }
+        if MUJOCO_ENVS.contains(&self.env.name.as_str()) && !cfg!(feature = "mujoco") {
+            return bad(format!(
+                "environment {:?} needs MuJoCo, which this binary was built without: run \
+                 scripts/setup, then use `cargo run --release --features mujoco -- ...`",
+                self.env.name
+            ));
+        }
         if !AGENTS.contains(&self.agent.as_str()) {
             return bad(format!(
                 "unknown agent {:?}; valid: {}",
@@ -427,6 +527,19 @@ impl Config {
         let e = &self.env.stochastic2d;
         if e.half_width <= 0.0 || e.noise_std < 0.0 || e.start_noise_std < 0.0 {
             return bad("env.stochastic2d: half_width > 0 and noise std ≥ 0 required".into());
+        }
+        for name in MUJOCO_ENVS {
+            let r = self
+                .env
+                .mujoco
+                .risky(name)
+                .expect("every MuJoCo env has a region");
+            if !(r.threshold.is_finite() && r.noise_std >= 0.0 && r.noise_std.is_finite()) {
+                return bad(format!(
+                    "env.mujoco.{}: threshold must be finite and noise_std ≥ 0",
+                    name.replace('-', "_")
+                ));
+            }
         }
         let r = &self.recording;
         if r.rollout_every == 0 || r.flush_max_steps == 0 || r.field_grid < 2 {
@@ -529,6 +642,17 @@ mod tests {
         };
         assert!(c.validate().is_err());
         c.beta = 1.0;
+        c.env.name = "ant".into();
+        match cfg!(feature = "mujoco") {
+            true => c.validate().unwrap(),
+            false => {
+                let e = c.validate().unwrap_err().to_string();
+                assert!(e.contains("--features mujoco"), "{e}");
+            }
+        }
+        c.env.mujoco.ant.noise_std = -1.0;
+        assert!(c.validate().is_err());
+        c.env.mujoco.ant.noise_std = 10.0;
         c.env.name = "nope".into();
         let e = c.validate().unwrap_err().to_string();
         assert!(e.contains("stochastic2d"), "{e}");

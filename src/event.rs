@@ -202,6 +202,15 @@ impl Event {
 impl pb::Evaluation {
     /// "exits low 40%, medium 60%, …": the exit-region fractions of Fig. 5.
     pub fn exits(&self) -> String {
+        if self.low + self.medium + self.high + self.wall + self.top == 0.0 {
+            // A task without exit regions (the MuJoCo environments).
+            return format!(
+                "terminated {:.0}%, timeout {:.0}%, {:.0}% of steps in the risky region",
+                100.0 * self.terminated,
+                100.0 * self.timeout,
+                100.0 * self.risky_fraction
+            );
+        }
         format!(
             "exits low {:.0}%, medium {:.0}%, high {:.0}%, wall {:.0}%, top {:.0}%, timeout {:.0}%",
             100.0 * self.low,

@@ -20,7 +20,7 @@
 //! | prior and variational models (§4.1, Eq. 12–15) | [`model`] |
 //! | actor-critic (§4.2, Eq. 16, 17) | [`agent`] |
 //! | Algorithm 1 | [`trainer`] |
-//! | environments | [`env`] |
+//! | environments: the 2D world (§6.2), the risky MuJoCo tasks (§6.3, feature `mujoco`) | [`env`] |
 //! | recording contract (MCAP, protobuf) | [`recording`], [`event`] |
 //! | the Rerun viewer: live stream, `.rrd`, blueprint | [`view`] |
 //! | exact inference on tabular MDPs (§2.1, §3, §6.1, App. A–C) | [`tabular`] |

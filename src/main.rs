@@ -20,6 +20,7 @@ fn main() -> ExitCode {
         Command::Info(a) => rsvac::cli::info::run(a),
         Command::Diff(a) => rsvac::cli::diff::run(a),
         Command::Bench(a) => rsvac::cli::bench::run(a),
+        Command::BenchEnv(a) => rsvac::cli::bench_env::run(a),
         Command::View(a) => rsvac::cli::view::run(a),
         Command::Tabular(a) => rsvac::cli::tabular::run(a),
     };

@@ -89,6 +89,11 @@ impl Stream {
         self.rng.random_range(lo..hi)
     }
 
+    /// Uniform in `[lo, hi)`, in f64.
+    pub fn uniform_f64(&mut self, lo: f64, hi: f64) -> f64 {
+        self.rng.random_range(lo..hi)
+    }
+
     /// Uniform index in `0..n`.
     pub fn index(&mut self, n: usize) -> usize {
         self.rng.random_range(0..n)

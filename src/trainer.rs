@@ -88,7 +88,7 @@ impl Trainer {
         let dev = Device::Cpu;
         // The probe is never stepped: it supplies the termination function and
         // the field grid, so its stream is irrelevant.
-        let probe = env::make(cfg, Stream::new(seed, StreamName::EvalEnv));
+        let probe = env::make(cfg, Stream::new(seed, StreamName::EvalEnv))?;
         let (ds, da) = (probe.obs_dim(), probe.action_dim());
         let squash = match cfg.env.name.as_str() {
             "stochastic2d" => Squash::Heading,
@@ -102,7 +102,10 @@ impl Trainer {
             .dual_beta
             .enabled
             .then(|| DualBeta::new(beta, cfg.dual_beta.epsilon, cfg.dual_beta.lr));
-        let eval_env = evaluate.then(|| env::make(cfg, Stream::new(seed, StreamName::EvalEnv)));
+        let eval_env = match evaluate {
+            true => Some(env::make(cfg, Stream::new(seed, StreamName::EvalEnv))?),
+            false => None,
+        };
         Ok(Trainer {
             beta,
             dual,
@@ -486,11 +489,13 @@ impl Trainer {
         let mut returns = Vec::new();
         let mut lengths = 0u64;
         let mut counts = [0u32; 6];
+        let (mut ended, mut risky_steps) = (0u32, 0u64);
         let mut paths = Vec::new();
         for episode in 0..episodes {
             let mut obs = env.reset();
             let mut ret = 0.0;
-            let keep = episode < self.cfg.recording.eval_paths;
+            // Paths are drawn in the plane: only a 2D state is kept.
+            let keep = episode < self.cfg.recording.eval_paths && self.ds == 2;
             let mut path: Vec<f32> = Vec::new();
             loop {
                 let o: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
@@ -501,13 +506,18 @@ impl Trainer {
                 let r = env.step(&a);
                 ret += r.reward;
                 lengths += 1;
+                risky_steps += r.info.in_risky_region as u64;
                 if r.terminated || r.truncated {
-                    let slot = if r.truncated {
-                        0
+                    if r.terminated && r.info.exit_region == pb::ExitRegion::None {
+                        ended += 1;
                     } else {
-                        r.info.exit_region as usize
-                    };
-                    counts[slot] += 1;
+                        let slot = if r.truncated {
+                            0
+                        } else {
+                            r.info.exit_region as usize
+                        };
+                        counts[slot] += 1;
+                    }
                     if keep {
                         path.extend(r.next_obs.iter().map(|&x| x as f32));
                         paths.push(pb::Path {
@@ -540,6 +550,8 @@ impl Trainer {
             top: frac(pb::ExitRegion::Top as usize),
             timeout: frac(0),
             paths,
+            risky_fraction: risky_steps as f64 / lengths.max(1) as f64,
+            terminated: ended as f64 / n,
         })
     }
 

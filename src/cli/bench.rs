@@ -53,7 +53,7 @@ fn once(cfg: &crate::config::Config, record: bool) -> anyhow::Result<f64> {
     let mut trainer = Trainer::new(cfg, false)?;
     let header = trainer.header(None);
     let mut live = Live {
-        env: crate::env::make(cfg, Stream::new(cfg.seed, StreamName::Env)),
+        env: crate::env::make(cfg, Stream::new(cfg.seed, StreamName::Env))?,
     };
     let mut clock = Clock {
         first: None,

@@ -3,6 +3,7 @@
 //! success, 1 error, 2 usage, 3 divergence (replay) or difference (diff).
 
 pub mod bench;
+pub mod bench_env;
 pub mod diff;
 pub mod info;
 pub mod record;
@@ -40,6 +41,8 @@ pub enum Command {
     Diff(diff::DiffArgs),
     /// Training speed in env steps/s, with recording on and off.
     Bench(bench::BenchArgs),
+    /// Environment speed alone: random steps per second.
+    BenchEnv(bench_env::BenchEnvArgs),
     /// The paper's tabular experiments (Fig. 1–3): exact inference, recorded and plotted.
     Tabular(tabular::TabularArgs),
     /// Draw a recording in the Rerun viewer (live over gRPC, or into an .rrd file).

@@ -12,7 +12,8 @@ use crate::trainer::Trainer;
 
 #[derive(Debug, Args)]
 pub struct RecordArgs {
-    /// Environment (valid: stochastic2d).
+    /// Environment (valid: stochastic2d; with the `mujoco` feature also
+    /// inverted-pendulum, half-cheetah, swimmer, ant).
     #[arg(long)]
     pub env: Option<String>,
     /// Agent (valid: rsvac-sac).
@@ -98,7 +99,7 @@ pub fn record(
     let mut trainer = Trainer::new(cfg, true)?;
     let header = trainer.header(None);
     let mut live = Live {
-        env: crate::env::make(cfg, Stream::new(cfg.seed, StreamName::Env)),
+        env: crate::env::make(cfg, Stream::new(cfg.seed, StreamName::Env))?,
     };
     super::train_to_file(&mut trainer, &mut live, header, cfg, out, quiet, viz)
 }

@@ -4,6 +4,8 @@
 //! reward, `terminated`, `truncated` and an [`Info`] record. Every environment
 //! owns its seeded random stream.
 
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 pub mod stochastic2d;
 
 use crate::config::Config;
@@ -55,13 +57,62 @@ pub trait Env: Send + Sync {
 }
 
 /// Builds the environment named in the config, seeded by `stream`.
-pub fn make(config: &Config, stream: Stream) -> Box<dyn Env> {
-    match config.env.name.as_str() {
-        "stochastic2d" => Box::new(stochastic2d::Stochastic2d::new(
+///
+/// The agent acts in [−1, 1]^d: a MuJoCo environment, whose Gymnasium action
+/// box may be wider (InvertedPendulum: ±3), comes wrapped in [`Rescaled`], so
+/// recordings hold the agent's actions.
+pub fn make(config: &Config, stream: Stream) -> anyhow::Result<Box<dyn Env>> {
+    let name = config.env.name.as_str();
+    match name {
+        "stochastic2d" => Ok(Box::new(stochastic2d::Stochastic2d::new(
             config.env.stochastic2d.clone(),
             config.env.max_episode_steps,
             stream,
-        )),
-        other => unreachable!("config validation admits only known envs, got {other:?}"),
+        ))),
+        #[cfg(feature = "mujoco")]
+        _ if crate::config::MUJOCO_ENVS.contains(&name) => {
+            let env = mujoco::MujocoEnv::from_config(config, stream)?;
+            let high = env.action_high();
+            Ok(Box::new(Rescaled {
+                inner: Box::new(env),
+                high,
+            }))
+        }
+        other => anyhow::bail!(
+            "unknown environment {other:?}; valid: {}",
+            crate::config::ENVS.join(", ")
+        ),
+    }
+}
+
+/// Gymnasium's `RescaleAction` for symmetric boxes: the agent's a ∈ [−1, 1]^d
+/// becomes a·high in the wrapped environment.
+pub struct Rescaled {
+    pub inner: Box<dyn Env>,
+    pub high: Vec<f32>,
+}
+
+impl Env for Rescaled {
+    fn obs_dim(&self) -> usize {
+        self.inner.obs_dim()
+    }
+    fn action_dim(&self) -> usize {
+        self.inner.action_dim()
+    }
+    fn reset(&mut self) -> Vec<f64> {
+        self.inner.reset()
+    }
+    fn step(&mut self, action: &[f32]) -> StepResult {
+        let scaled: Vec<f32> = action.iter().zip(&self.high).map(|(a, h)| a * h).collect();
+        self.inner.step(&scaled)
+    }
+    fn is_terminal(&self, next_obs: &[f32]) -> bool {
+        self.inner.is_terminal(next_obs)
+    }
+    fn model_clip(&self) -> Option<f32> {
+        self.inner.model_clip()
+    }
+    fn field_probe(&self, grid: usize) -> Option<FieldProbe> {
+        self.inner.field_probe(grid)
     }
 }

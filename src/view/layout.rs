@@ -146,8 +146,45 @@ pub fn blueprint_for(env: &str, config_toml: &str) -> Blueprint {
         ]))
         .with_time_panel(TimePanel::new().with_timeline("beta_index")),
         "cliff-grid" => cliff_blueprint(config_toml),
+        e if crate::config::MUJOCO_ENVS.contains(&e) => mujoco_blueprint(e),
         _ => blueprint(),
     }
+}
+
+/// A MuJoCo task: the x-position with its risky region on top, then the
+/// returns, the risky fraction of evaluation steps, and the training series.
+fn mujoco_blueprint(env: &str) -> Blueprint {
+    let series = Grid::new([
+        TimeSeriesView::new("returns")
+            .with_contents(["/env/episode_return", "/eval/return"])
+            .into(),
+        TimeSeriesView::new("evaluation: steps in the risky region, terminations")
+            .with_contents(["/eval/risky_fraction", "/eval/exits/terminated"])
+            .into(),
+        TimeSeriesView::new("losses")
+            .with_origin("/train/loss")
+            .into(),
+        TimeSeriesView::new("β and KL")
+            .with_contents(["/train/beta", "/train/kl/**"])
+            .into(),
+        TimeSeriesView::new("α and entropy")
+            .with_contents(["/train/alpha", "/train/entropy"])
+            .into(),
+        TextLogView::new("log").with_origin("/log").into(),
+    ])
+    .with_grid_columns(3);
+    Blueprint::new(
+        Vertical::new([
+            TimeSeriesView::new(format!("{env}: x-position, risky region in red"))
+                .with_origin("/env/x")
+                .into(),
+            series.into(),
+        ])
+        .with_row_shares([1.0, 1.5]),
+    )
+    .with_time_panel(TimePanel::new().with_timeline("step"))
+    .with_blueprint_panel(BlueprintPanel::from_state(PanelState::Collapsed))
+    .with_selection_panel(SelectionPanel::from_state(PanelState::Collapsed))
 }
 
 /// The layout a recording opens with: the world and the log on the left; the

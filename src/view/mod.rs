@@ -13,11 +13,14 @@
 //! | `train/...` | Scalars: losses, β, KL, α, entropy | update |
 //! | `env/episode_return` | Scalars | episode |
 //! | `eval/return`, `eval/exits/<region>` | Scalars (Fig. 5) | evaluation |
+//! | `env/x/position`, `env/x/risky`, `env/x/threshold` | Scalars: MuJoCo tasks' x-position, its risky steps, the region's bound (§6.3) | transition |
+//! | `eval/risky_fraction`, `eval/exits/terminated` | Scalars: MuJoCo tasks' evaluation | evaluation |
 //! | `log` | TextLog: run, evaluations, checkpoints, end | — |
 //!
 //! Timelines: `step` (environment step) on everything, `update` on metrics.
 
 mod layout;
+mod risky;
 pub mod rrd;
 mod tabular;
 mod world;
@@ -100,6 +103,8 @@ pub struct RerunSink {
     rec: rerun::RecordingStream,
     live: bool,
     world: Option<World>,
+    /// The x-position track of a MuJoCo task.
+    risky: Option<risky::RiskyTrack>,
     /// The current episode's visited states (for `world/episode`).
     episode_path: Vec<[f32; 2]>,
     obs_dim: usize,
@@ -140,6 +145,7 @@ impl RerunSink {
             rec,
             live,
             world: None,
+            risky: None,
             episode_path: Vec::new(),
             obs_dim: 0,
         }
@@ -169,6 +175,10 @@ impl RerunSink {
         if let Some(w) = &self.world {
             w.log_static(&self.rec)?;
         }
+        self.risky = cfg.as_ref().and_then(risky::RiskyTrack::for_run);
+        if let Some(r) = &self.risky {
+            r.log_static(&self.rec)?;
+        }
         layout::log_series_styles(&self.rec)?;
         self.at_step(0);
         let mut line = format!(
@@ -183,6 +193,9 @@ impl RerunSink {
 
     fn transition(&mut self, t: &pb::Transition) -> anyhow::Result<()> {
         self.at_step(t.step);
+        if let Some(r) = &self.risky {
+            r.transition(&self.rec, t)?;
+        }
         let Some(w) = &self.world else {
             return Ok(());
         };
@@ -307,6 +320,10 @@ impl RerunSink {
     fn eval(&mut self, e: &pb::Evaluation) -> anyhow::Result<()> {
         self.at_step(e.step);
         self.scalar("eval/return", e.mean_return)?;
+        if self.risky.is_some() {
+            self.scalar("eval/risky_fraction", e.risky_fraction)?;
+            self.scalar("eval/exits/terminated", e.terminated)?;
+        }
         for (region, v) in [
             ("low", e.low),
             ("medium", e.medium),

@@ -1,0 +1,375 @@
+//! The risky MuJoCo environments (feature `mujoco`): conformance with
+//! Gymnasium's own Python environments, the risky reward noise, and a short
+//! recorded rsVAC run per environment that `rsvac replay` verifies.
+//!
+//! Needs `scripts/setup` (the README's test command runs it first): it
+//! installs MuJoCo 3.17.0 and Gymnasium 1.4.0 into .tools/gym.
+
+#![cfg(feature = "mujoco")]
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use rsvac::config::{MUJOCO_ENVS, MujocoConfig, RiskyConfig, RiskySide};
+use rsvac::env::Env;
+use rsvac::env::mujoco::{MujocoEnv, assets_dir};
+use rsvac::rng::{Stream, StreamName};
+use serde::Deserialize;
+
+use common::{ok, rsvac};
+use rsvac::event;
+use rsvac::recording::Recording;
+use rsvac::view::rrd::summarise;
+
+#[derive(Deserialize)]
+struct Trace {
+    env: String,
+    episodes: Vec<Episode>,
+}
+
+#[derive(Deserialize)]
+struct Episode {
+    qpos: Vec<f64>,
+    qvel: Vec<f64>,
+    obs: Vec<f64>,
+    steps: Vec<Step>,
+}
+
+#[derive(Deserialize)]
+struct Step {
+    action: Vec<f32>,
+    obs: Vec<f64>,
+    reward: f64,
+    terminated: bool,
+    truncated: bool,
+    x_position: Option<f64>,
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Gymnasium's trace of `env` (tests/gym_reference.py).
+fn reference(env: &str, steps: usize, kick: f64) -> Trace {
+    let python = root().join(".tools/gym/bin/python");
+    assert!(
+        python.exists(),
+        "{} is missing: run scripts/setup",
+        python.display()
+    );
+    let out = Command::new(&python)
+        .arg(root().join("tests/gym_reference.py"))
+        .args([env, "--steps", &steps.to_string(), "--seed", "7"])
+        .args(["--kick", &kick.to_string()])
+        // MuJoCo's Python bindings append warnings to ./MUJOCO_LOG.TXT.
+        .current_dir(std::env::temp_dir())
+        .output()
+        .expect("python runs");
+    assert!(
+        out.status.success(),
+        "gym_reference.py failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("the trace is JSON")
+}
+
+/// The plain Gymnasium environment: no risky noise.
+fn plain(name: &str, seed: u64) -> MujocoEnv {
+    let mut risky = *MujocoConfig::default().risky(name).unwrap();
+    risky.noise_std = 0.0;
+    MujocoEnv::new(
+        name,
+        &assets_dir(""),
+        risky,
+        1000,
+        Stream::new(seed, StreamName::Env),
+    )
+    .unwrap()
+}
+
+/// Largest |a − b| / max(|a|, |b|) over two vectors (0 where both are 0).
+fn rel(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| {
+            let m = x.abs().max(y.abs());
+            if m == 0.0 { 0.0 } else { (x - y).abs() / m }
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Runs Gymnasium and rsvac from the same states on the same actions; returns
+/// (steps compared, terminations seen, largest relative difference).
+fn conform(name: &str, steps: usize, kick: f64) -> (usize, usize, f64) {
+    let trace = reference(name, steps, kick);
+    let mut env = plain(name, 0);
+    let (mut n, mut ends, mut worst) = (0, 0, 0.0f64);
+    for (e, ep) in trace.episodes.iter().enumerate() {
+        env.reset();
+        let obs = env.set_state(&ep.qpos, &ep.qvel);
+        assert_eq!(obs.len(), ep.obs.len(), "{}: observation size", trace.env);
+        worst = worst.max(rel(&obs, &ep.obs));
+        for (t, s) in ep.steps.iter().enumerate() {
+            let r = env.step(&s.action);
+            let here = format!("{} episode {e} step {t}", trace.env);
+            worst = worst.max(rel(&r.next_obs, &s.obs));
+            worst = worst.max(rel(&[r.reward], &[s.reward]));
+            assert!(
+                rel(&r.next_obs, &s.obs) <= 1e-9,
+                "{here}: observations differ\n rsvac {:?}\n gymnasium {:?}",
+                r.next_obs,
+                s.obs
+            );
+            assert!(
+                rel(&[r.reward], &[s.reward]) <= 1e-9,
+                "{here}: reward {} vs Gymnasium's {}",
+                r.reward,
+                s.reward
+            );
+            assert_eq!(r.terminated, s.terminated, "{here}: termination");
+            assert_eq!(r.truncated, s.truncated, "{here}: truncation");
+            if let Some(x) = s.x_position {
+                assert_eq!(r.info.x_position, x, "{here}: x_position");
+            }
+            n += 1;
+            ends += s.terminated as usize;
+        }
+    }
+    eprintln!(
+        "{}: {n} steps, {ends} terminations, largest relative difference {worst:e}",
+        trace.env
+    );
+    (n, ends, worst)
+}
+
+// Gymnasium and rsvac run the same libmujoco.so.3.17.0 on the same XML, so
+// the physics agree exactly; the rewards do too, because rsvac computes the
+// float32 control cost in NumPy's order. The tests therefore demand exact
+// agreement of everything (relative difference 0); the 1e-9 bound above only
+// shapes the failure message.
+
+#[test]
+fn inverted_pendulum_matches_gymnasium() {
+    let (n, ends, worst) = conform("inverted-pendulum", 600, 0.0);
+    assert!(n >= 600 && ends >= 20, "{n} steps, {ends} terminations");
+    assert_eq!(worst, 0.0);
+}
+
+#[test]
+fn half_cheetah_matches_gymnasium() {
+    let (n, _, worst) = conform("half-cheetah", 600, 0.0);
+    assert_eq!(n, 600);
+    assert_eq!(worst, 0.0);
+}
+
+#[test]
+fn swimmer_matches_gymnasium() {
+    let (n, _, worst) = conform("swimmer", 600, 0.0);
+    assert_eq!(n, 600);
+    assert_eq!(worst, 0.0);
+}
+
+#[test]
+fn ant_matches_gymnasium_through_terminations() {
+    // Every other episode starts with an upward launch of 4 m/s: it ends above
+    // healthy z, so the trace passes through terminations.
+    let (n, ends, worst) = conform("ant", 600, 4.0);
+    assert!(n >= 600 && ends >= 2, "{n} steps, {ends} terminations");
+    assert_eq!(worst, 0.0);
+}
+
+/// Steps a risky and a plain Swimmer from the same state on the same actions
+/// and returns, per step, (in the region, risky reward − plain reward).
+fn risky_noise(seed: u64, steps: usize) -> Vec<(bool, f64)> {
+    // A region around the start, so that many steps fall on either side.
+    let region = RiskyConfig {
+        threshold: 0.0,
+        side: RiskySide::Above,
+        noise_std: 10.0,
+    };
+    let assets = assets_dir("");
+    let mut risky = MujocoEnv::new(
+        "swimmer",
+        &assets,
+        region,
+        1000,
+        Stream::new(seed, StreamName::Env),
+    )
+    .unwrap();
+    let mut plain = plain("swimmer", seed);
+    let mut actions = Stream::new(seed, StreamName::Policy);
+    let mut out = Vec::with_capacity(steps);
+    risky.reset();
+    plain.reset();
+    for _ in 0..steps {
+        let a = [actions.uniform(-1.0, 1.0), actions.uniform(-1.0, 1.0)];
+        let r = risky.step(&a);
+        let p = plain.step(&a);
+        assert_eq!(r.next_obs, p.next_obs, "the noise is in the reward only");
+        assert_eq!(r.info.in_risky_region, r.info.x_position > 0.0);
+        out.push((r.info.in_risky_region, r.reward - p.reward));
+        if r.truncated {
+            // The risky env's stream also drew the noise: start the plain
+            // one from the risky one's new state.
+            let obs = risky.reset();
+            plain.reset();
+            let (qpos, qvel) = (risky.sim().qpos().to_vec(), risky.sim().qvel().to_vec());
+            assert_eq!(plain.set_state(&qpos, &qvel), obs);
+        }
+    }
+    out
+}
+
+#[test]
+fn risky_noise_is_n_0_100_inside_and_zero_outside() {
+    let steps = risky_noise(3, 6000);
+    let inside: Vec<f64> = steps.iter().filter(|s| s.0).map(|s| s.1).collect();
+    let outside: Vec<f64> = steps.iter().filter(|s| !s.0).map(|s| s.1).collect();
+    assert!(
+        inside.len() > 1000 && outside.len() > 1000,
+        "{} inside, {} outside",
+        inside.len(),
+        outside.len()
+    );
+    assert!(
+        outside.iter().all(|&d| d == 0.0),
+        "no noise outside the region"
+    );
+    let n = inside.len() as f64;
+    let mean = inside.iter().sum::<f64>() / n;
+    let sd = (inside.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    eprintln!("inside: {} steps, mean {mean:.3}, sd {sd:.3}", inside.len());
+    // Four standard errors: 10/√n for the mean, about 10/√(2n) for the sd.
+    assert!(mean.abs() < 4.0 * 10.0 / n.sqrt(), "mean {mean}");
+    assert!((sd - 10.0).abs() < 4.0 * 10.0 / (2.0 * n).sqrt(), "sd {sd}");
+    // Seeded: the same seed gives the same noise, another seed other noise.
+    assert_eq!(risky_noise(3, 500), steps[..500].to_vec());
+    assert_ne!(risky_noise(4, 500), steps[..500].to_vec());
+}
+
+#[test]
+fn the_halfcheetah_region_defaults_to_the_papers_side() {
+    let c = MujocoConfig::default();
+    assert!(c.half_cheetah.contains(-2.0) && !c.half_cheetah.contains(-4.0));
+    let authors = RiskyConfig {
+        side: RiskySide::Below,
+        ..c.half_cheetah
+    };
+    assert!(authors.contains(-4.0) && !authors.contains(-2.0));
+}
+
+/// A tiny rsVAC run on `env`: 200 steps, training from step 100.
+const TINY: &str = r#"
+steps = 200
+[schedule]
+start_steps = 100
+epoch_steps = 100
+rollouts = 32
+[model]
+hidden = [32, 32]
+batch_size = 32
+model_buffer = 32
+[sac]
+hidden = [32, 32]
+batch_size = 32
+[eval]
+every = 100
+episodes = 2
+[recording]
+checkpoint_every = 100
+"#;
+
+fn record_and_replay(env: &str, dir: &Path) {
+    std::fs::write(dir.join("tiny.toml"), TINY).unwrap();
+    let (file, rrd) = (format!("{env}.mcap"), format!("{env}.rrd"));
+    ok(&rsvac(
+        &[
+            "record",
+            "--env",
+            env,
+            "--config",
+            "tiny.toml",
+            "--out",
+            &file,
+            "-q",
+            "--rrd",
+            &rrd,
+        ],
+        dir,
+    ));
+    let (out, _) = ok(&rsvac(&["replay", &file], dir));
+    assert!(out.contains("reproduced: 200 steps"), "{env}: {out}");
+    let (info, _) = ok(&rsvac(&["info", &file], dir));
+    assert!(info.contains("intact"), "{env}: {info}");
+
+    // Every transition is recorded with its x-position and risky flag, as
+    // the environment reported them.
+    let rec = Recording::open(&dir.join(&file)).unwrap();
+    let transitions = rec.transitions().unwrap();
+    assert_eq!(transitions.len(), 200);
+    let region = *MujocoConfig::default().risky(env).unwrap();
+    for t in &transitions {
+        let i = t.info.as_ref().expect("every transition carries its info");
+        assert_eq!(
+            i.in_risky_region,
+            region.contains(i.x_position),
+            "{env} step {}",
+            t.step
+        );
+        // Every observation here starts with x = qpos[0].
+        assert_eq!(i.x_position, t.next_obs[0], "{env} step {}", t.step);
+    }
+    let risky = transitions
+        .iter()
+        .filter(|t| t.info.as_ref().unwrap().in_risky_region)
+        .count();
+    let episodes = rec.count(event::EPISODE);
+
+    // The Rerun view: x over time, its risky steps, the bound per episode.
+    let s = summarise(&dir.join(&rrd)).unwrap();
+    assert_eq!(s.rows("/env/x/position"), 200, "{env}");
+    assert_eq!(s.rows("/env/x/risky"), risky, "{env}");
+    assert!(s.rows("/env/x/threshold") >= episodes, "{env}");
+    assert_eq!(
+        s.rows("/eval/risky_fraction"),
+        rec.count(event::EVAL),
+        "{env}"
+    );
+    assert!(s.blueprint_activations >= 1);
+}
+
+#[test]
+fn missing_model_files_are_one_clear_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = rsvac(
+        &[
+            "record",
+            "--env",
+            "swimmer",
+            "--steps",
+            "5",
+            "-q",
+            "--set",
+            "env.mujoco.assets=/nonexistent",
+        ],
+        dir.path(),
+    );
+    let (_, err) = common::text(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("/nonexistent/swimmer.xml") && err.contains("scripts/setup"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_short_rsvac_run_on_each_environment_records_and_replays() {
+    let dir = tempfile::tempdir().unwrap();
+    for env in MUJOCO_ENVS {
+        record_and_replay(env, dir.path());
+    }
+}
