@@ -151,16 +151,9 @@ pub fn blueprint_for(env: &str, config_toml: &str) -> Blueprint {
     }
 }
 
-/// A MuJoCo task: the x-position with its risky region on top, then the
-/// returns, the risky fraction of evaluation steps, and the training series.
-fn mujoco_blueprint(env: &str) -> Blueprint {
-    let series = Grid::new([
-        TimeSeriesView::new("returns")
-            .with_contents(["/env/episode_return", "/eval/return"])
-            .into(),
-        TimeSeriesView::new("evaluation: steps in the risky region, terminations")
-            .with_contents(["/eval/risky_fraction", "/eval/exits/terminated"])
-            .into(),
+/// The views every continuous run has: losses, β and KL, α and entropy, returns.
+fn training_series() -> [rerun::blueprint::ContainerLike; 4] {
+    [
         TimeSeriesView::new("losses")
             .with_origin("/train/loss")
             .into(),
@@ -170,6 +163,24 @@ fn mujoco_blueprint(env: &str) -> Blueprint {
         TimeSeriesView::new("α and entropy")
             .with_contents(["/train/alpha", "/train/entropy"])
             .into(),
+        TimeSeriesView::new("returns")
+            .with_contents(["/env/episode_return", "/eval/return"])
+            .into(),
+    ]
+}
+
+/// A MuJoCo task: the x-position with its risky region on top, then the
+/// returns, the risky fraction of evaluation steps, and the training series.
+fn mujoco_blueprint(env: &str) -> Blueprint {
+    let [losses, beta_kl, alpha, returns] = training_series();
+    let series = Grid::new([
+        returns,
+        TimeSeriesView::new("evaluation: steps in the risky region, terminations")
+            .with_contents(["/eval/risky_fraction", "/eval/exits/terminated"])
+            .into(),
+        losses,
+        beta_kl,
+        alpha,
         TextLogView::new("log").with_origin("/log").into(),
     ])
     .with_grid_columns(3);
@@ -199,19 +210,12 @@ pub fn blueprint() -> Blueprint {
             .with_origin("/field/prior")
             .into(),
     ]);
+    let [losses, beta_kl, alpha, returns] = training_series();
     let series = Grid::new([
-        TimeSeriesView::new("losses")
-            .with_origin("/train/loss")
-            .into(),
-        TimeSeriesView::new("β and KL")
-            .with_contents(["/train/beta", "/train/kl/**"])
-            .into(),
-        TimeSeriesView::new("α and entropy")
-            .with_contents(["/train/alpha", "/train/entropy"])
-            .into(),
-        TimeSeriesView::new("returns")
-            .with_contents(["/env/episode_return", "/eval/return"])
-            .into(),
+        losses,
+        beta_kl,
+        alpha,
+        returns,
         TimeSeriesView::new("evaluation exit regions (Fig. 5)")
             .with_origin("/eval/exits")
             .into(),

@@ -7,7 +7,7 @@
 //! reset noise qpos U(±0.1) (the quaternion too, not renormalised),
 //! qvel 0.1·N(0, 1). x_position is qpos[0].
 
-use super::{Sim, Task, TaskStep, VelocityNoise, ctrl_cost, np_sum};
+use super::{Sim, Spec, Task, TaskStep, VelocityNoise, ctrl_cost, np_sum};
 
 pub struct Ant;
 
@@ -23,16 +23,13 @@ fn healthy(state: impl Iterator<Item = f64> + Clone, z: f64) -> bool {
 }
 
 impl Task for Ant {
-    fn xml(&self) -> &'static str {
-        "ant.xml"
-    }
-
-    fn frame_skip(&self) -> usize {
-        5
-    }
-
-    fn reset_noise(&self) -> (f64, VelocityNoise) {
-        (0.1, VelocityNoise::Normal)
+    fn spec(&self) -> Spec {
+        Spec {
+            xml: "ant.xml",
+            frame_skip: 5,
+            reset_noise: 0.1,
+            velocity_noise: VelocityNoise::Normal,
+        }
     }
 
     fn obs(&self, sim: &Sim) -> Vec<f64> {

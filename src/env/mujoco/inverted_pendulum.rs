@@ -4,7 +4,7 @@
 //! U(±0.01) on qpos and qvel. Gymnasium's v5 info has no x_position: it is
 //! the cart's qpos[0].
 
-use super::{Sim, Task, TaskStep, VelocityNoise};
+use super::{Sim, Spec, Task, TaskStep, VelocityNoise};
 
 pub struct InvertedPendulum;
 
@@ -13,16 +13,13 @@ fn failed(obs: impl Iterator<Item = f64> + Clone, angle: f64) -> bool {
 }
 
 impl Task for InvertedPendulum {
-    fn xml(&self) -> &'static str {
-        "inverted_pendulum.xml"
-    }
-
-    fn frame_skip(&self) -> usize {
-        2
-    }
-
-    fn reset_noise(&self) -> (f64, VelocityNoise) {
-        (0.01, VelocityNoise::Uniform)
+    fn spec(&self) -> Spec {
+        Spec {
+            xml: "inverted_pendulum.xml",
+            frame_skip: 2,
+            reset_noise: 0.01,
+            velocity_noise: VelocityNoise::Uniform,
+        }
     }
 
     fn obs(&self, sim: &Sim) -> Vec<f64> {

@@ -21,9 +21,8 @@
 //! σ = 0 gives the plain Gymnasium environment.
 
 mod ant;
-mod half_cheetah;
 mod inverted_pendulum;
-mod swimmer;
+mod runner;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -122,7 +121,7 @@ impl Sim {
 }
 
 /// How the reset noise of qvel is drawn (qpos is always U(±scale)).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 enum VelocityNoise {
     Uniform,
     /// scale · N(0, 1)
@@ -136,13 +135,21 @@ struct TaskStep {
     x_position: f64,
 }
 
-/// One of Gymnasium's environments: its model, observation, reward and
-/// termination (the four files beside this one).
-trait Task: Send + Sync {
+/// A Gymnasium environment's constants.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Spec {
     /// Gymnasium's XML file.
-    fn xml(&self) -> &'static str;
-    fn frame_skip(&self) -> usize;
-    fn reset_noise(&self) -> (f64, VelocityNoise);
+    xml: &'static str,
+    frame_skip: usize,
+    /// qpos ~ qpos0 + U(±reset_noise); qvel by `velocity_noise` at that scale.
+    reset_noise: f64,
+    velocity_noise: VelocityNoise,
+}
+
+/// One of Gymnasium's environments: its model, observation, reward and
+/// termination (the files beside this one).
+trait Task: Send + Sync {
+    fn spec(&self) -> Spec;
     fn obs(&self, sim: &Sim) -> Vec<f64>;
     /// Applies `action` to `sim` and scores the step (Gymnasium's `step`).
     fn step(&self, sim: &mut Sim, action: &[f32]) -> TaskStep;
@@ -153,8 +160,8 @@ trait Task: Send + Sync {
 fn task(name: &str) -> Option<Box<dyn Task>> {
     Some(match name {
         "inverted-pendulum" => Box::new(inverted_pendulum::InvertedPendulum),
-        "half-cheetah" => Box::new(half_cheetah::HalfCheetah),
-        "swimmer" => Box::new(swimmer::Swimmer),
+        "half-cheetah" => Box::new(runner::HALF_CHEETAH),
+        "swimmer" => Box::new(runner::SWIMMER),
         "ant" => Box::new(ant::Ant),
         _ => return None,
     })
@@ -191,14 +198,15 @@ impl MujocoEnv {
         rng: Stream,
     ) -> anyhow::Result<MujocoEnv> {
         let task = task(name).with_context(|| format!("{name:?} is not a MuJoCo environment"))?;
-        let path = assets.join(task.xml());
+        let spec = task.spec();
+        let path = assets.join(spec.xml);
         if !path.exists() {
             anyhow::bail!(
                 "Gymnasium's MuJoCo model {} is missing: run scripts/setup (or set env.mujoco.assets)",
                 path.display()
             );
         }
-        let sim = Sim::load(&path, task.frame_skip())?;
+        let sim = Sim::load(&path, spec.frame_skip)?;
         Ok(MujocoEnv {
             task,
             sim,
@@ -259,7 +267,11 @@ impl Env for MujocoEnv {
 
     fn reset(&mut self) -> Vec<f64> {
         self.sim.data.reset();
-        let (scale, vel) = self.task.reset_noise();
+        let Spec {
+            reset_noise: scale,
+            velocity_noise: vel,
+            ..
+        } = self.task.spec();
         let qpos: Vec<f64> = self
             .sim
             .init_qpos
