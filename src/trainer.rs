@@ -508,15 +508,11 @@ impl Trainer {
                 lengths += 1;
                 risky_steps += r.info.in_risky_region as u64;
                 if r.terminated || r.truncated {
-                    if r.terminated && r.info.exit_region == pb::ExitRegion::None {
-                        ended += 1;
-                    } else {
-                        let slot = if r.truncated {
-                            0
-                        } else {
-                            r.info.exit_region as usize
-                        };
-                        counts[slot] += 1;
+                    match (r.truncated, r.info.exit_region) {
+                        (true, _) => counts[0] += 1,
+                        // A termination without an exit region (MuJoCo).
+                        (false, pb::ExitRegion::None) => ended += 1,
+                        (false, region) => counts[region as usize] += 1,
                     }
                     if keep {
                         path.extend(r.next_obs.iter().map(|&x| x as f32));

@@ -328,6 +328,19 @@ fn record_and_replay(env: &str, dir: &Path) {
         .count();
     let episodes = rec.count(event::EPISODE);
 
+    // Evaluations: every episode either terminated or timed out (no exit
+    // regions here); the untrained pendulum always falls.
+    for e in rec.events(event::EVAL).unwrap() {
+        let rsvac::event::Event::Eval(e) = e else {
+            unreachable!("the eval channel holds evaluations")
+        };
+        assert!((e.terminated + e.timeout - 1.0).abs() < 1e-12, "{env}: {e:?}");
+        assert!((0.0..=1.0).contains(&e.risky_fraction), "{env}: {e:?}");
+        if env == "inverted-pendulum" {
+            assert_eq!(e.terminated, 1.0, "{env}: {e:?}");
+        }
+    }
+
     // The Rerun view: x over time, its risky steps, the bound per episode.
     let s = summarise(&dir.join(&rrd)).unwrap();
     assert_eq!(s.rows("/env/x/position"), 200, "{env}");
