@@ -334,7 +334,10 @@ fn record_and_replay(env: &str, dir: &Path) {
         let rsvac::event::Event::Eval(e) = e else {
             unreachable!("the eval channel holds evaluations")
         };
-        assert!((e.terminated + e.timeout - 1.0).abs() < 1e-12, "{env}: {e:?}");
+        assert!(
+            (e.terminated + e.timeout - 1.0).abs() < 1e-12,
+            "{env}: {e:?}"
+        );
         assert!((0.0..=1.0).contains(&e.risky_fraction), "{env}: {e:?}");
         if env == "inverted-pendulum" {
             assert_eq!(e.terminated, 1.0, "{env}: {e:?}");
