@@ -207,6 +207,10 @@ impl MujocoEnv {
             );
         }
         let sim = Sim::load(&path, spec.frame_skip)?;
+        // `env::Rescaled` maps [−1, 1] onto ±high: it needs symmetric boxes.
+        if let Some(r) = sim.ctrl_range().iter().find(|r| r[0] != -r[1]) {
+            anyhow::bail!("{}: asymmetric action range {r:?}", path.display());
+        }
         Ok(MujocoEnv {
             task,
             sim,
@@ -235,11 +239,6 @@ impl MujocoEnv {
         self.sim.ctrl_range().iter().map(|r| r[1] as f32).collect()
     }
 
-    /// The lower bounds of Gymnasium's action box.
-    pub fn action_low(&self) -> Vec<f32> {
-        self.sim.ctrl_range().iter().map(|r| r[0] as f32).collect()
-    }
-
     /// Sets the physics state (Gymnasium's `set_state`) and returns the
     /// observation there: how a test starts both implementations from one state.
     pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Vec<f64> {
@@ -249,10 +248,6 @@ impl MujocoEnv {
 
     pub fn sim(&self) -> &Sim {
         &self.sim
-    }
-
-    pub fn risky(&self) -> &RiskyConfig {
-        &self.risky
     }
 }
 
