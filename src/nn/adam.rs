@@ -137,17 +137,67 @@ impl InplaceOp2 for AdamOp<'_> {
         if p.len() != g.len() || m.len() != p.len() {
             bail!("rsvac-adam: parameter and gradient sizes differ");
         }
-        let (b1, b2) = (self.beta1 as f32, self.beta2 as f32);
-        let step = (self.lr / self.bc1) as f32;
-        let inv_bc2 = (1.0 / self.bc2) as f32;
-        let eps = self.eps as f32;
+        let k = AdamStep {
+            b1: self.beta1 as f32,
+            b2: self.beta2 as f32,
+            step: (self.lr / self.bc1) as f32,
+            inv_bc2: (1.0 / self.bc2) as f32,
+            eps: self.eps as f32,
+        };
+        k.run(p, g, m, v);
+        Ok(())
+    }
+}
+
+/// The per-element constants of one Adam step.
+#[derive(Clone, Copy)]
+struct AdamStep {
+    b1: f32,
+    b2: f32,
+    /// lr / (1 − β₁ᵗ)
+    step: f32,
+    /// 1 / (1 − β₂ᵗ)
+    inv_bc2: f32,
+    eps: f32,
+}
+
+impl AdamStep {
+    /// m ← β₁m + (1−β₁)g, v ← β₂v + (1−β₂)g², p ← p − step·m / (√(v/(1−β₂ᵗ)) + ε).
+    ///
+    /// Moments that decay below f32's smallest normal number are set to 0.
+    /// A weight whose gradient is exactly 0 (a dead ReLU unit) has moments
+    /// that shrink geometrically into the subnormal range, and every
+    /// arithmetic instruction on a subnormal takes a microcode assist: 100×
+    /// slower, which made this loop 16% of a training step. The flush cannot
+    /// move a parameter: the update it drops is below |m|·lr/ε < 5·10⁻³⁴, and
+    /// under ε a dropped v cannot change √v + ε.
+    #[inline(always)]
+    fn apply(self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+        let flush = |x: f32| if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x };
         // Zipped iterators carry no bounds checks, so the loop vectorises.
         for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
-            *m = b1 * *m + (1.0 - b1) * g;
-            *v = b2 * *v + (1.0 - b2) * g * g;
-            *p -= step * *m / ((*v * inv_bc2).sqrt() + eps);
+            *m = flush(self.b1 * *m + (1.0 - self.b1) * g);
+            *v = flush(self.b2 * *v + (1.0 - self.b2) * g * g);
+            *p -= self.step * *m / ((*v * self.inv_bc2).sqrt() + self.eps);
         }
-        Ok(())
+    }
+
+    /// The same loop compiled for AVX-512 (16 lanes).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn apply_avx512(self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+        self.apply(p, g, m, v)
+    }
+
+    /// Runs the widest version this CPU has. Every operation is IEEE-rounded
+    /// (no fused multiply-add), so both give the same bits.
+    fn run(self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F, checked just above.
+            return unsafe { self.apply_avx512(p, g, m, v) };
+        }
+        self.apply(p, g, m, v)
     }
 }
 
