@@ -11,6 +11,8 @@
 //!   variational dynamics of Theorem 2 tilt p_d by the reward's soft value
 //!   too: q_d*(s') ∝ p_d(s') · E_{p_r}[exp(r/β) | s, a, s'] · exp(V(s')).
 
+use std::sync::Mutex;
+
 use candle_core::{Device, Result, Tensor};
 
 use crate::config::ModelConfig;
@@ -86,8 +88,10 @@ pub struct Models {
     pub p_r: GaussianNet,
     pub q_d: GaussianNet,
     pub q_r: GaussianNet,
-    opt_p: Adam,
-    opt_q: Adam,
+    /// Behind locks so that the E-step can run on its own thread while the
+    /// main thread reads the models (the rollouts); the trainer orders the two.
+    opt_p: Mutex<Adam>,
+    opt_q: Mutex<Adam>,
 }
 
 /// What the variational dynamics' objective (Eq. 15) needs from the M-step:
@@ -98,6 +102,11 @@ pub struct ValueTarget<'a> {
     pub gamma: f64,
     pub is_terminal: &'a dyn Fn(&[f32]) -> bool,
     pub clip: Option<f32>,
+}
+
+fn lock(m: &Mutex<Adam>) -> Result<std::sync::MutexGuard<'_, Adam>> {
+    m.lock()
+        .map_err(|_| candle_core::Error::Msg("model optimiser poisoned".into()))
 }
 
 /// Clips model states to [−c, c] per coordinate (gradient 0 where clipped).
@@ -132,8 +141,8 @@ impl Models {
         let mut qv = q_d.net.vars();
         qv.extend(q_r.net.vars());
         Ok(Models {
-            opt_p: Adam::new(pv, cfg.lr),
-            opt_q: Adam::new(qv, cfg.lr),
+            opt_p: Mutex::new(Adam::new(pv, cfg.lr)),
+            opt_q: Mutex::new(Adam::new(qv, cfg.lr)),
             p_d,
             p_r,
             q_d,
@@ -147,7 +156,7 @@ impl Models {
 
     /// One step of Eq. 12 on both priors:
     /// J_d(θ) = −E[log p_θ(s'|s, a)], J_r(θ) = −E[log p_θ(r|s, a, s')].
-    pub fn prior_step(&mut self, b: &RealBatch) -> Result<(f32, f32)> {
+    pub fn prior_step(&self, b: &RealBatch) -> Result<(f32, f32)> {
         let sa = cat(&[&b.obs, &b.action])?;
         let (mu_d, ls_d) = self.p_d.dist(&sa)?;
         let delta = (&b.next_obs - &b.obs)?;
@@ -159,7 +168,7 @@ impl Models {
         let nll_r = gaussian::log_prob(&b.reward, &mu_r, &ls_r)?
             .mean_all()?
             .neg()?;
-        self.opt_p.backward_step(&(&nll_d + &nll_r)?)?;
+        lock(&self.opt_p)?.backward_step(&(&nll_d + &nll_r)?)?;
         Ok((nll_d.to_scalar()?, nll_r.to_scalar()?))
     }
 
@@ -168,7 +177,7 @@ impl Models {
     /// `eps_d` [n, ds] and `eps_r` [n, 1] are standard normal noise for the
     /// reparameterised samples. Returns (loss_d, loss_r, KL_d, KL_r) as batch means.
     pub fn variational_step(
-        &mut self,
+        &self,
         b: &RealBatch,
         beta: f64,
         target: &ValueTarget<'_>,
@@ -178,7 +187,7 @@ impl Models {
         let (loss_r, kl_r) = variational_reward_loss(&self.q_r, &self.p_r, b, beta, eps_r)?;
         let (loss_d, kl_d) =
             variational_dynamics_loss(&self.q_d, &self.p_d, &self.p_r, b, beta, target, eps_d)?;
-        self.opt_q.backward_step(&(&loss_d + &loss_r)?)?;
+        lock(&self.opt_q)?.backward_step(&(&loss_d + &loss_r)?)?;
         Ok([
             loss_d.to_scalar()?,
             loss_r.to_scalar()?,
@@ -279,7 +288,7 @@ mod tests {
                 reward_log_std_max: 2.0,
                 ..Default::default()
             };
-            let mut m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
+            let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
             let n = 64;
             let b = |s: &mut Stream| RealBatch {
                 obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
@@ -294,7 +303,7 @@ mod tests {
                 let eps = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
                 let (loss, _) =
                     variational_reward_loss(&m.q_r, &m.p_r, &batch, beta, &eps).unwrap();
-                m.opt_q.backward_step(&loss).unwrap();
+                m.opt_q.lock().unwrap().backward_step(&loss).unwrap();
             }
             let batch = b(&mut noise);
             let sas = cat(&[&batch.obs, &batch.action, &batch.next_obs]).unwrap();
@@ -333,7 +342,7 @@ mod tests {
                 lr: 3e-3,
                 ..Default::default()
             };
-            let mut m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
+            let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
             // V(s') = 2 s': one linear layer.
             let value = Mlp::new("v", &[1, 1], &mut init, &dev).unwrap();
             for (name, var) in value.named_vars() {
@@ -370,7 +379,7 @@ mod tests {
                 let (loss, _) =
                     variational_dynamics_loss(&m.q_d, &m.p_d, &m.p_r, &b, beta, &target, &eps)
                         .unwrap();
-                m.opt_q.backward_step(&loss).unwrap();
+                m.opt_q.lock().unwrap().backward_step(&loss).unwrap();
             }
             let b = batch(&mut noise);
             let sa = cat(&[&b.obs, &b.action]).unwrap();

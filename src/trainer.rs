@@ -13,11 +13,13 @@
 //!
 //! Algorithm 1 generates the rollouts after the model step; here they come
 //! just before it, from the models as the previous step left them. That makes
-//! the E-step and the critic/actor updates independent of each other within a
-//! step, so they run on the two cores at once (`schedule.parallel`); the
-//! difference is one gradient step of q_φ's age, and the E-step still reads V_ψ
-//! before its update, as in Algorithm 1. All noise and minibatches are drawn
-//! before the fork, in a fixed order, so the result does not depend on threads.
+//! the E-step independent of the rollouts' results and of the critic/actor
+//! updates within a step, so it runs on the second core (`schedule.parallel`)
+//! while this thread does the rollouts, the critic and actor updates and V_ψ's
+//! target; V_ψ's step follows. The difference from Algorithm 1 is one gradient
+//! step of q_φ's age, and the E-step still reads V_ψ before its update. All
+//! noise and minibatches are drawn on this thread in a fixed order, so the
+//! result does not depend on threads.
 //!
 //! Every random draw comes from a named stream (src/rng.rs) in a fixed order;
 //! evaluation uses its own environment and stream and a deterministic policy,
@@ -45,6 +47,24 @@ use crate::source::Source;
 
 /// (prior NLLs of dynamics and reward, [variational losses d, r, KLs d, r]).
 type EStepLosses = ((f32, f32), [f32; 4]);
+
+/// What the main thread's side of a training step produces.
+struct MainSide {
+    rollout: Option<pb::RolloutBatch>,
+    stats: SacStats,
+    /// The last SAC batch's start states, where V_ψ is fitted, and its target there.
+    obs: Tensor,
+    v_target: Tensor,
+}
+
+/// The random inputs of one rollout batch, drawn before the fork.
+struct RolloutInputs {
+    starts: Vec<f32>,
+    obs: Tensor,
+    eps_a: Tensor,
+    eps_d: Tensor,
+    eps_r: Tensor,
+}
 
 /// What a finished run did.
 #[derive(Debug, Clone, Default)]
@@ -276,11 +296,18 @@ impl Trainer {
             StreamName::Actor => &mut self.rng_actor,
             other => unreachable!("updates draw noise only from model/actor, not {other:?}"),
         };
-        Ok(Tensor::from_vec(rng.normals(n * d), (n, d), &self.dev)?)
+        normals(rng, n, d, &self.dev)
     }
 
-    /// One training step: rollouts, then the E-step and the M-step side by
-    /// side; emits the metrics (and the rollout batch).
+    /// One training step: the E-step on one core while the rollouts, the
+    /// critic and actor updates and V_ψ's target run on the other; then V_ψ's
+    /// step. Emits the metrics (and the rollout batch).
+    ///
+    /// Dependencies, which fix the result whatever the threads do: the rollouts
+    /// read q_φ (and p_θ with `model.log_ratio_in_reward`) before the E-step
+    /// steps them (a channel orders the two); the critic/actor updates read
+    /// only D_model and their own networks; the E-step reads V_ψ before its
+    /// step. All noise and minibatches are drawn on this thread in a fixed order.
     fn train_step(&mut self, step: u64, sink: &mut dyn Sink) -> anyhow::Result<()> {
         let sched = self.cfg.schedule.clone();
         let since = step - sched.start_steps;
@@ -290,50 +317,55 @@ impl Trainer {
             ..Default::default()
         };
 
-        // 1. Rollouts from the current q_φ and π.
-        if model_turn {
-            let rollout = self.rollouts(step)?;
-            m.rollout_reward_mean = rollout.augmented_reward.iter().sum::<f32>() / rollout.n as f32;
-            m.rollout_done_fraction =
-                rollout.done.iter().filter(|d| **d).count() as f32 / rollout.n as f32;
-            if (since / sched.model_every).is_multiple_of(self.cfg.recording.rollout_every) {
-                sink.event(&Event::Rollout(rollout))?;
-            }
-        }
-
-        // 2. Every batch and all noise, in a fixed order, before the fork.
-        let e_inputs = if model_turn {
+        // 1. The rollouts' and the E-step's draws, in a fixed order.
+        let (r_inputs, e_inputs) = if model_turn {
+            let r = self.rollout_inputs()?;
             let nb = self.cfg.model.batch_size;
             let batch = self.real_batch(nb)?;
             let eps_d = self.noise(StreamName::Model, nb, self.ds)?;
             let eps_r = self.noise(StreamName::Model, nb, 1)?;
-            Some((batch, eps_d, eps_r))
+            (Some(r), Some((batch, eps_d, eps_r)))
         } else {
-            None
+            (None, None)
         };
-        let mut m_inputs = Vec::new();
-        for _ in 0..sched.updates_per_step {
-            m_inputs.push(self.model_batch()?);
-        }
 
-        // 3. E-step ‖ critic and actor updates.
+        // 2. E-step ‖ rollouts, critic and actor updates, V_ψ's target.
         let beta = self.beta().get();
         let gamma = self.cfg.sac.gamma;
         let clip = self.probe.model_clip();
-        let (models, value, sac, probe) = (
-            &mut self.models,
-            &self.value.net,
-            &mut self.sac,
-            &self.probe,
-        );
+        let log_ratio = self.cfg.model.log_ratio_in_reward;
+        let Trainer {
+            cfg,
+            dev,
+            probe,
+            models,
+            sac,
+            value,
+            d_model,
+            rng_actor,
+            rng_buffer,
+            pool,
+            ds,
+            da,
+            ..
+        } = self;
+        let (models, probe, value_net) = (&*models, &**probe, &value.net);
+        // Dropped once the rollouts have read the models.
+        let (read_tx, read_rx) = std::sync::mpsc::channel::<()>();
         let e_step = move || -> candle_core::Result<Option<EStepLosses>> {
             let Some((batch, eps_d, eps_r)) = e_inputs else {
                 return Ok(None);
             };
+            if log_ratio {
+                // The rollouts' log-ratio reads p_θ too.
+                read_rx.recv().ok();
+            }
             let prior = models.prior_step(&batch)?;
+            // The rollouts read q_φ, which this step changes.
+            read_rx.recv().ok();
             let is_terminal = |s: &[f32]| probe.is_terminal(s);
             let target = ValueTarget {
-                value,
+                value: value_net,
                 gamma,
                 is_terminal: &is_terminal,
                 clip,
@@ -341,29 +373,69 @@ impl Trainer {
             let var = models.variational_step(&batch, beta, &target, &eps_d, &eps_r)?;
             Ok(Some((prior, var)))
         };
-        let mut m_step = move || -> candle_core::Result<(SacStats, Tensor)> {
+        let main_side = move || -> anyhow::Result<MainSide> {
+            let rollout = match r_inputs {
+                Some(r) => Some(rollouts(
+                    step, r, &sac.actor, models, beta, log_ratio, probe, d_model,
+                )?),
+                None => None,
+            };
+            drop(read_tx);
+            let g = sac.actor.gaussian_dim;
             let mut stats = SacStats::default();
             let mut last_obs = None;
-            for (batch, eps_next, eps_pi) in &m_inputs {
-                stats = sac.update(batch, eps_next, eps_pi)?;
-                last_obs = Some(batch.obs.clone());
+            for _ in 0..sched.updates_per_step {
+                let (batch, eps_next, eps_pi) = model_batch(
+                    cfg.sac.batch_size,
+                    d_model,
+                    rng_buffer,
+                    rng_actor,
+                    g,
+                    *ds,
+                    *da,
+                    dev,
+                )?;
+                stats = sac.update(&batch, &eps_next, &eps_pi)?;
+                last_obs = Some(batch.obs);
             }
-            Ok((stats, last_obs.expect("updates_per_step ≥ 1 is validated")))
+            // V_ψ is fitted at the real start states of the last batch.
+            let obs = last_obs.expect("updates_per_step ≥ 1 is validated");
+            let v_target = ValueCritic::target(&obs, sac)?;
+            Ok(MainSide {
+                rollout,
+                stats,
+                obs,
+                v_target,
+            })
         };
-        let (e_out, m_out) = if sched.parallel {
-            // Two persistent workers: the E-step on one, the M-step on the other.
-            let pool = self.pool.get_or_insert_with(|| {
+        let (e_out, main_out) = if sched.parallel {
+            // One persistent worker for the E-step; this thread does the rest.
+            // (A worker that is not needed sleeps instead of spinning on the
+            // core this thread works on.)
+            let pool = pool.get_or_insert_with(|| {
                 rayon::ThreadPoolBuilder::new()
-                    .num_threads(2)
-                    .thread_name(|i| format!("rsvac-step-{i}"))
+                    .num_threads(1)
+                    .thread_name(|_| "rsvac-e-step".into())
                     .build()
-                    .expect("a 2-thread pool starts")
+                    .expect("a 1-thread pool starts")
             });
-            pool.install(|| rayon::join(e_step, m_step))
+            let mut e_out = None;
+            let main_out = pool.in_place_scope(|sc| {
+                sc.spawn(|_| e_out = Some(e_step()));
+                main_side()
+            });
+            (e_out.expect("the E-step ran"), main_out)
         } else {
-            (e_step(), m_step())
+            // The main side first: the E-step waits for the rollouts.
+            let main_out = main_side();
+            (e_step(), main_out)
         };
-        let (stats, obs) = m_out?;
+        let MainSide {
+            rollout,
+            stats,
+            obs,
+            v_target,
+        } = main_out?;
         if let Some(((nll_d, nll_r), [loss_d, loss_r, kl_d, kl_r])) = e_out? {
             if let Some(d) = self.dual.as_mut() {
                 d.step((kl_d + kl_r) as f64);
@@ -375,8 +447,16 @@ impl Trainer {
             m.kl_dynamics = kl_d;
             m.kl_reward = kl_r;
         }
-        // 4. V_ψ, after the E-step has read it (real start states of the last batch).
-        m.value_loss = self.value.update(&obs, &self.sac)?;
+        if let Some(rollout) = rollout {
+            m.rollout_reward_mean = rollout.augmented_reward.iter().sum::<f32>() / rollout.n as f32;
+            m.rollout_done_fraction =
+                rollout.done.iter().filter(|d| **d).count() as f32 / rollout.n as f32;
+            if (since / sched.model_every).is_multiple_of(self.cfg.recording.rollout_every) {
+                sink.event(&Event::Rollout(rollout))?;
+            }
+        }
+        // 3. V_ψ, after the E-step has read it.
+        m.value_loss = self.value.fit(&obs, &v_target)?;
         self.updates += sched.updates_per_step as u64;
 
         m.update = self.updates;
@@ -390,92 +470,21 @@ impl Trainer {
         Ok(())
     }
 
-    /// One-step branched rollouts (Janner et al. 2019) from real start states
-    /// under q_φ, into D_model, with r̂ = r − β log(q_d/p_d) − β log(q_r/p_r)
-    /// (Eq. 11) when `model.log_ratio_in_reward`, else r̂ = r (App. E.1).
-    fn rollouts(&mut self, step: u64) -> anyhow::Result<pb::RolloutBatch> {
+    /// The rollouts' draws: start states from D_env and their noise.
+    fn rollout_inputs(&mut self) -> anyhow::Result<RolloutInputs> {
         let n = self.cfg.schedule.rollouts;
-        let (ds, da) = (self.ds, self.da);
-        let starts = self.d_env.sample(&mut self.rng_buffer, n);
-        let obs = Tensor::from_slice(&starts.obs, (n, ds), &self.dev)?;
+        let starts = self.d_env.sample(&mut self.rng_buffer, n).obs;
+        let obs = Tensor::from_slice(&starts, (n, self.ds), &self.dev)?;
         let eps_a = self.noise(StreamName::Actor, n, self.sac.actor.gaussian_dim)?;
-        let action = self.sac.actor.sample(&obs, &eps_a, true)?.action.detach();
-        let sa = cat(&[&obs, &action])?;
-        let (mu_q, ls_q) = self.models.q_d.dist_frozen(&sa)?;
-        let eps_d = self.noise(StreamName::Model, n, ds)?;
-        let next = crate::model::clip_state(
-            ((&obs + &mu_q)? + (ls_q.exp()? * &eps_d)?)?,
-            self.probe.model_clip(),
-        )?;
-        let sas = cat(&[&obs, &action, &next])?;
-        let (mu_qr, ls_qr) = self.models.q_r.dist_frozen(&sas)?;
+        let eps_d = self.noise(StreamName::Model, n, self.ds)?;
         let eps_r = self.noise(StreamName::Model, n, 1)?;
-        let reward = (&mu_qr + (ls_qr.exp()? * &eps_r)?)?;
-        let mut augmented = reward.clone();
-        if self.cfg.model.log_ratio_in_reward {
-            let beta = self.beta().get();
-            let (mu_p, ls_p) = self.models.p_d.dist_frozen(&sa)?;
-            let delta = (&next - &obs)?;
-            let ratio_d = (gaussian::log_prob(&delta, &mu_q, &ls_q)?
-                - gaussian::log_prob(&delta, &mu_p, &ls_p)?)?;
-            let (mu_pr, ls_pr) = self.models.p_r.dist_frozen(&sas)?;
-            let ratio_r = (gaussian::log_prob(&reward, &mu_qr, &ls_qr)?
-                - gaussian::log_prob(&reward, &mu_pr, &ls_pr)?)?;
-            augmented = (augmented - ((ratio_d + ratio_r)? * beta)?)?;
-        }
-        let host = |t: &Tensor| -> anyhow::Result<Vec<f32>> {
-            Ok(t.detach().flatten_all()?.to_vec1::<f32>()?)
-        };
-        let (obs_h, action_h, next_h) = (starts.obs, host(&action)?, host(&next)?);
-        let (reward_h, aug_h) = (host(&reward)?, host(&augmented)?);
-        let done: Vec<bool> = next_h
-            .chunks_exact(ds)
-            .map(|s| self.probe.is_terminal(s))
-            .collect();
-        for i in 0..n {
-            self.d_model.push(
-                &obs_h[i * ds..(i + 1) * ds],
-                &action_h[i * da..(i + 1) * da],
-                aug_h[i],
-                &next_h[i * ds..(i + 1) * ds],
-                done[i],
-            );
-        }
-        Ok(pb::RolloutBatch {
-            step,
-            n: n as u32,
-            obs: obs_h,
-            action: action_h,
-            next_obs: next_h,
-            reward: reward_h,
-            augmented_reward: aug_h,
-            done,
-        })
-    }
-
-    /// A SAC minibatch from D_model with its noise: the whole buffer when the
-    /// batch covers it (Table 1: batch = buffer = 128), else a uniform sample
-    /// with replacement.
-    fn model_batch(&mut self) -> anyhow::Result<(ModelBatch, Tensor, Tensor)> {
-        let bs = self.cfg.sac.batch_size;
-        let rows = if bs >= self.d_model.len() {
-            self.d_model.all()
-        } else {
-            self.d_model.sample(&mut self.rng_buffer, bs)
-        };
-        let n = rows.n;
-        let [obs, action, reward, next_obs, done] = rows.tensors(self.ds, self.da, &self.dev)?;
-        let g = self.sac.actor.gaussian_dim;
-        let eps_next = self.noise(StreamName::Actor, n, g)?;
-        let eps_pi = self.noise(StreamName::Actor, n, g)?;
-        let batch = ModelBatch {
+        Ok(RolloutInputs {
+            starts,
             obs,
-            action,
-            reward,
-            next_obs,
-            done,
-        };
-        Ok((batch, eps_next, eps_pi))
+            eps_a,
+            eps_d,
+            eps_r,
+        })
     }
 
     /// `eval.episodes` episodes of the deterministic policy on the evaluation
@@ -621,4 +630,116 @@ impl Trainer {
             bytes,
         ))
     }
+}
+
+/// Standard normal noise [n, d] from `rng`.
+fn normals(rng: &mut Stream, n: usize, d: usize, dev: &Device) -> anyhow::Result<Tensor> {
+    Ok(Tensor::from_vec(rng.normals(n * d), (n, d), dev)?)
+}
+
+/// One-step branched rollouts (Janner et al. 2019) from real start states
+/// under q_φ, into D_model, with r̂ = r − β log(q_d/p_d) − β log(q_r/p_r)
+/// (Eq. 11) when `log_ratio`, else r̂ = r (App. E.1).
+#[allow(clippy::too_many_arguments)]
+fn rollouts(
+    step: u64,
+    r: RolloutInputs,
+    actor: &crate::agent::actor::Actor,
+    models: &Models,
+    beta: f64,
+    log_ratio: bool,
+    probe: &dyn Env,
+    d_model: &mut Buffer,
+) -> anyhow::Result<pb::RolloutBatch> {
+    let RolloutInputs {
+        starts,
+        obs,
+        eps_a,
+        eps_d,
+        eps_r,
+    } = r;
+    let (n, ds) = obs.dims2()?;
+    let action = actor.sample(&obs, &eps_a, true)?.action.detach();
+    let da = action.dim(1)?;
+    let sa = cat(&[&obs, &action])?;
+    let (mu_q, ls_q) = models.q_d.dist_frozen(&sa)?;
+    let next = crate::model::clip_state(
+        ((&obs + &mu_q)? + (ls_q.exp()? * &eps_d)?)?,
+        probe.model_clip(),
+    )?;
+    let sas = cat(&[&obs, &action, &next])?;
+    let (mu_qr, ls_qr) = models.q_r.dist_frozen(&sas)?;
+    let reward = (&mu_qr + (ls_qr.exp()? * &eps_r)?)?;
+    let mut augmented = reward.clone();
+    if log_ratio {
+        let (mu_p, ls_p) = models.p_d.dist_frozen(&sa)?;
+        let delta = (&next - &obs)?;
+        let ratio_d = (gaussian::log_prob(&delta, &mu_q, &ls_q)?
+            - gaussian::log_prob(&delta, &mu_p, &ls_p)?)?;
+        let (mu_pr, ls_pr) = models.p_r.dist_frozen(&sas)?;
+        let ratio_r = (gaussian::log_prob(&reward, &mu_qr, &ls_qr)?
+            - gaussian::log_prob(&reward, &mu_pr, &ls_pr)?)?;
+        augmented = (augmented - ((ratio_d + ratio_r)? * beta)?)?;
+    }
+    let host = |t: &Tensor| -> anyhow::Result<Vec<f32>> {
+        Ok(t.detach().flatten_all()?.to_vec1::<f32>()?)
+    };
+    let (action_h, next_h) = (host(&action)?, host(&next)?);
+    let (reward_h, aug_h) = (host(&reward)?, host(&augmented)?);
+    let done: Vec<bool> = next_h
+        .chunks_exact(ds)
+        .map(|s| probe.is_terminal(s))
+        .collect();
+    for i in 0..n {
+        d_model.push(
+            &starts[i * ds..(i + 1) * ds],
+            &action_h[i * da..(i + 1) * da],
+            aug_h[i],
+            &next_h[i * ds..(i + 1) * ds],
+            done[i],
+        );
+    }
+    Ok(pb::RolloutBatch {
+        step,
+        n: n as u32,
+        obs: starts,
+        action: action_h,
+        next_obs: next_h,
+        reward: reward_h,
+        augmented_reward: aug_h,
+        done,
+    })
+}
+
+/// A SAC minibatch from D_model with its noise: the whole buffer when the
+/// batch covers it (Table 1: batch = buffer = 128), else a uniform sample
+/// with replacement.
+#[allow(clippy::too_many_arguments)]
+fn model_batch(
+    bs: usize,
+    d_model: &Buffer,
+    rng_buffer: &mut Stream,
+    rng_actor: &mut Stream,
+    g: usize,
+    ds: usize,
+    da: usize,
+    dev: &Device,
+) -> anyhow::Result<(ModelBatch, Tensor, Tensor)> {
+    let rows = if bs >= d_model.len() {
+        d_model.all()
+    } else {
+        d_model.sample(rng_buffer, bs)
+    };
+    let n = rows.n;
+    let [obs, action, reward, next_obs, done] = rows.tensors(ds, da, dev)?;
+    let eps_next = normals(rng_actor, n, g, dev)?;
+    let eps_pi = normals(rng_actor, n, g, dev)?;
+    let batch = ModelBatch {
+        obs,
+        action,
+        reward,
+        next_obs,
+        done,
+    };
+    Ok((batch, eps_next, eps_pi))
 }

@@ -358,29 +358,39 @@ fn print_config_round_trips_as_a_config_file() {
     assert_eq!((c.beta, c.sac.alpha), (-3.0, 0.1));
 }
 
+/// The E-step on its own thread, while the rollouts read the models it steps:
+/// the same bits as one thread, with and without the log-ratio terms (which
+/// make the rollouts read the priors as well).
 #[test]
 fn the_parallel_e_step_gives_the_same_bits_as_the_sequential_one() {
     let d = Dir::new();
-    d.record("par.mcap", &["--set", "schedule.parallel=true"]);
-    d.record("seq.mcap", &["--set", "schedule.parallel=false"]);
-    let a = rsvac::recording::Recording::open(&d.path("par.mcap")).unwrap();
-    let b = rsvac::recording::Recording::open(&d.path("seq.mcap")).unwrap();
-    let body = |r: &rsvac::recording::Recording| -> Vec<(u64, Vec<u8>)> {
-        r.messages
-            .iter()
-            .filter(|m| m.channel.deterministic && m.channel.topic != "/rsvac/run")
-            .map(|m| (m.log_time, m.data.clone()))
-            .collect()
-    };
-    let (x, y) = (body(&a), body(&b));
-    assert!(x.len() > 700, "{}", x.len());
-    assert_eq!(x.len(), y.len());
-    let first = x.iter().zip(&y).position(|(p, q)| p != q);
-    assert!(
-        first.is_none(),
-        "parallel and sequential runs differ from message {first:?} at step {}",
-        x[first.unwrap_or(0)].0 / 1_000_000
-    );
+    for log_ratio in ["false", "true"] {
+        let lr = format!("model.log_ratio_in_reward={log_ratio}");
+        let (par, seq) = (
+            format!("par-{log_ratio}.mcap"),
+            format!("seq-{log_ratio}.mcap"),
+        );
+        d.record(&par, &["--set", "schedule.parallel=true", "--set", &lr]);
+        d.record(&seq, &["--set", "schedule.parallel=false", "--set", &lr]);
+        let a = rsvac::recording::Recording::open(&d.path(&par)).unwrap();
+        let b = rsvac::recording::Recording::open(&d.path(&seq)).unwrap();
+        let body = |r: &rsvac::recording::Recording| -> Vec<(u64, Vec<u8>)> {
+            r.messages
+                .iter()
+                .filter(|m| m.channel.deterministic && m.channel.topic != "/rsvac/run")
+                .map(|m| (m.log_time, m.data.clone()))
+                .collect()
+        };
+        let (x, y) = (body(&a), body(&b));
+        assert!(x.len() > 700, "{}", x.len());
+        assert_eq!(x.len(), y.len());
+        let first = x.iter().zip(&y).position(|(p, q)| p != q);
+        assert!(
+            first.is_none(),
+            "log ratio {log_ratio}: parallel and sequential runs differ from message {first:?} at step {}",
+            x[first.unwrap_or(0)].0 / 1_000_000
+        );
+    }
 }
 
 #[test]

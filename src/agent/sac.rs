@@ -205,10 +205,15 @@ pub struct ValueCritic {
 }
 
 impl ValueCritic {
-    /// One step of V_ψ(s) towards min_j Q_j(s, f_θ(0; s)) at real states `obs`.
-    pub fn update(&mut self, obs: &Tensor, sac: &Sac) -> Result<f32> {
+    /// The regression target of V_ψ at real states `obs`:
+    /// min_j Q_j(s, f_θ(0; s)), from the critics and actor as they are now.
+    pub fn target(obs: &Tensor, sac: &Sac) -> Result<Tensor> {
         let mean_a = sac.actor.mean_action(obs)?;
-        let target = sac.min_q_frozen(&cat(&[obs, &mean_a])?)?.detach();
+        Ok(sac.min_q_frozen(&cat(&[obs, &mean_a])?)?.detach())
+    }
+
+    /// One step of V_ψ(s) towards `target` (from [`ValueCritic::target`]).
+    pub fn fit(&mut self, obs: &Tensor, target: &Tensor) -> Result<f32> {
         let loss = (self.net.forward(obs)? - target)?.sqr()?.mean_all()?;
         self.opt.backward_step(&loss)?;
         loss.to_scalar()
