@@ -43,6 +43,7 @@ pub mod source;
 pub mod tabular;
 pub mod trainer;
 pub mod view;
+pub mod worker;
 
 /// The protobuf types of `proto/rsvac/v1/rsvac.proto`.
 pub mod pb {

@@ -26,6 +26,7 @@
 //! so it never perturbs training, and replay may skip it.
 
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use candle_core::{Device, Tensor};
@@ -44,6 +45,7 @@ use crate::recording::FORMAT_VERSION;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Sink;
 use crate::source::Source;
+use crate::worker::Worker;
 
 /// (prior NLLs of dynamics and reward, [variational losses d, r, KLs d, r]).
 type EStepLosses = ((f32, f32), [f32; 4]);
@@ -55,6 +57,29 @@ struct MainSide {
     /// The last SAC batch's start states, where V_ψ is fitted, and its target there.
     obs: Tensor,
     v_target: Tensor,
+    /// Rollouts, critic and actor updates, V_ψ's target.
+    times: [Duration; 3],
+}
+
+/// Wall time spent in the parts of the training steps so far (what `rsvac
+/// bench` reports; never recorded). In the parallel schedule `e_step` runs on
+/// the second core during `fork`, beside `rollouts`, `critic_actor` and
+/// `value_target`.
+#[derive(Debug, Clone, Default)]
+pub struct StepTimes {
+    pub steps: u64,
+    /// Whole training steps, from the first draw to V_ψ's step.
+    pub total: Duration,
+    pub rollouts: Duration,
+    /// The SAC updates (Eq. 16, 17) and their Polyak step.
+    pub critic_actor: Duration,
+    pub value_target: Duration,
+    /// Priors and variational models (Eq. 12, 14, 15).
+    pub e_step: Duration,
+    /// From the fork to the join of the two sides.
+    pub fork: Duration,
+    /// After the join: V_ψ's step, the dual β step, the rollout event.
+    pub after_join: Duration,
 }
 
 /// The random inputs of one rollout batch, drawn before the fork.
@@ -95,8 +120,9 @@ pub struct Trainer {
     ds: usize,
     da: usize,
     updates: u64,
-    /// Workers for the parallel E-/M-step, started on first use.
-    pool: Option<rayon::ThreadPool>,
+    /// The E-step's worker for the parallel schedule, started on first use.
+    worker: Option<Worker>,
+    times: StepTimes,
 }
 
 impl Trainer {
@@ -143,7 +169,8 @@ impl Trainer {
             ds,
             da,
             updates: 0,
-            pool: None,
+            worker: None,
+            times: StepTimes::default(),
             dev,
             cfg: cfg.clone(),
         })
@@ -166,6 +193,11 @@ impl Trainer {
             obs_dim: self.ds as u32,
             action_dim: self.da as u32,
         }
+    }
+
+    /// Where the training steps' time went so far.
+    pub fn times(&self) -> &StepTimes {
+        &self.times
     }
 
     pub fn beta(&self) -> Beta {
@@ -309,6 +341,7 @@ impl Trainer {
     /// only D_model and their own networks; the E-step reads V_ψ before its
     /// step. All noise and minibatches are drawn on this thread in a fixed order.
     fn train_step(&mut self, step: u64, sink: &mut dyn Sink) -> anyhow::Result<()> {
+        let t_start = Instant::now();
         let sched = self.cfg.schedule.clone();
         let since = step - sched.start_steps;
         let model_turn = since.is_multiple_of(sched.model_every);
@@ -344,7 +377,7 @@ impl Trainer {
             d_model,
             rng_actor,
             rng_buffer,
-            pool,
+            worker,
             ds,
             da,
             ..
@@ -352,9 +385,10 @@ impl Trainer {
         let (models, probe, value_net) = (&*models, &**probe, &value.net);
         // Dropped once the rollouts have read the models.
         let (read_tx, read_rx) = std::sync::mpsc::channel::<()>();
-        let e_step = move || -> candle_core::Result<Option<EStepLosses>> {
+        let e_step = move || -> candle_core::Result<(Option<EStepLosses>, Duration)> {
+            let t0 = Instant::now();
             let Some((batch, eps_d, eps_r)) = e_inputs else {
-                return Ok(None);
+                return Ok((None, Duration::ZERO));
             };
             if log_ratio {
                 // The rollouts' log-ratio reads p_θ too.
@@ -371,9 +405,10 @@ impl Trainer {
                 clip,
             };
             let var = models.variational_step(&batch, beta, &target, &eps_d, &eps_r)?;
-            Ok(Some((prior, var)))
+            Ok((Some((prior, var)), t0.elapsed()))
         };
         let main_side = move || -> anyhow::Result<MainSide> {
+            let t0 = Instant::now();
             let rollout = match r_inputs {
                 Some(r) => Some(rollouts(
                     step, r, &sac.actor, models, beta, log_ratio, probe, d_model,
@@ -381,6 +416,7 @@ impl Trainer {
                 None => None,
             };
             drop(read_tx);
+            let t1 = Instant::now();
             let g = sac.actor.gaussian_dim;
             let mut stats = SacStats::default();
             let mut last_obs = None;
@@ -400,43 +436,40 @@ impl Trainer {
             }
             // V_ψ is fitted at the real start states of the last batch.
             let obs = last_obs.expect("updates_per_step ≥ 1 is validated");
+            let t2 = Instant::now();
             let v_target = ValueCritic::target(&obs, sac)?;
             Ok(MainSide {
                 rollout,
                 stats,
                 obs,
                 v_target,
+                times: [t1 - t0, t2 - t1, t2.elapsed()],
             })
         };
+        let t_fork = Instant::now();
         let (e_out, main_out) = if sched.parallel {
-            // One persistent worker for the E-step; this thread does the rest.
-            // (A worker that is not needed sleeps instead of spinning on the
-            // core this thread works on.)
-            let pool = pool.get_or_insert_with(|| {
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(1)
-                    .thread_name(|_| "rsvac-e-step".into())
-                    .build()
-                    .expect("a 1-thread pool starts")
-            });
-            let mut e_out = None;
-            let main_out = pool.in_place_scope(|sc| {
-                sc.spawn(|_| e_out = Some(e_step()));
-                main_side()
-            });
-            (e_out.expect("the E-step ran"), main_out)
+            // The E-step on the second core's worker; this thread does the rest.
+            let worker = match worker {
+                Some(w) => w,
+                None => worker
+                    .insert(Worker::new("rsvac-e-step").context("starting the E-step's thread")?),
+            };
+            worker.join(e_step, main_side)
         } else {
             // The main side first: the E-step waits for the rollouts.
             let main_out = main_side();
             (e_step(), main_out)
         };
+        let t_joined = Instant::now();
         let MainSide {
             rollout,
             stats,
             obs,
             v_target,
+            times: [t_rollouts, t_critic_actor, t_value_target],
         } = main_out?;
-        if let Some(((nll_d, nll_r), [loss_d, loss_r, kl_d, kl_r])) = e_out? {
+        let (e_losses, t_e_step) = e_out?;
+        if let Some(((nll_d, nll_r), [loss_d, loss_r, kl_d, kl_r])) = e_losses {
             if let Some(d) = self.dual.as_mut() {
                 d.step((kl_d + kl_r) as f64);
             }
@@ -458,6 +491,15 @@ impl Trainer {
         // 3. V_ψ, after the E-step has read it.
         m.value_loss = self.value.fit(&obs, &v_target)?;
         self.updates += sched.updates_per_step as u64;
+        let t = &mut self.times;
+        t.steps += 1;
+        t.rollouts += t_rollouts;
+        t.critic_actor += t_critic_actor;
+        t.value_target += t_value_target;
+        t.e_step += t_e_step;
+        t.fork += t_joined - t_fork;
+        t.after_join += t_joined.elapsed();
+        t.total += t_start.elapsed();
 
         m.update = self.updates;
         m.critic_loss = stats.critic_loss;

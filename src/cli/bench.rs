@@ -12,7 +12,7 @@ use crate::recording::McapSink;
 use crate::rng::{Stream, StreamName};
 use crate::sink::{Fanout, Sink};
 use crate::source::Live;
-use crate::trainer::Trainer;
+use crate::trainer::{StepTimes, Trainer};
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
@@ -49,7 +49,7 @@ impl Sink for Clock {
     }
 }
 
-fn once(cfg: &crate::config::Config, record: bool) -> anyhow::Result<f64> {
+fn once(cfg: &crate::config::Config, record: bool) -> anyhow::Result<(f64, StepTimes)> {
     let mut trainer = Trainer::new(cfg, false)?;
     let header = trainer.header(None);
     let mut live = Live {
@@ -78,7 +78,38 @@ fn once(cfg: &crate::config::Config, record: bool) -> anyhow::Result<f64> {
     let (Some(a), Some(b)) = (clock.first, clock.last) else {
         anyhow::bail!("no training step ran: raise --steps");
     };
-    Ok(b.duration_since(a).as_secs_f64() * 1000.0 / (clock.updates.max(2) - 1) as f64)
+    let ms = b.duration_since(a).as_secs_f64() * 1000.0 / (clock.updates.max(2) - 1) as f64;
+    Ok((ms, trainer.times().clone()))
+}
+
+/// Mean milliseconds per training step of each part, over all `runs`.
+fn breakdown(runs: &[StepTimes], parallel: bool) -> String {
+    let steps: u64 = runs.iter().map(|t| t.steps).sum();
+    let ms = |f: fn(&StepTimes) -> std::time::Duration| {
+        runs.iter().map(|t| f(t).as_secs_f64()).sum::<f64>() * 1000.0 / steps.max(1) as f64
+    };
+    let (r, c, v) = (
+        ms(|t| t.rollouts),
+        ms(|t| t.critic_actor),
+        ms(|t| t.value_target),
+    );
+    let (e, fork, after, total) = (
+        ms(|t| t.e_step),
+        ms(|t| t.fork),
+        ms(|t| t.after_join),
+        ms(|t| t.total),
+    );
+    let sides = if parallel {
+        format!(
+            "main thread: rollouts {r:.2} + critic/actor {c:.2} + V target {v:.2} = {:.2}; second core: E-step {e:.2}",
+            r + c + v
+        )
+    } else {
+        format!("rollouts {r:.2}, critic/actor {c:.2}, V target {v:.2}, E-step {e:.2}")
+    };
+    format!(
+        "  time per training step (ms, recording off): {sides}; fork to join {fork:.2}, V step after it {after:.2}; whole step {total:.2} (the rest of the ms/step: acting, the environment, events)"
+    )
 }
 
 pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
@@ -99,10 +130,15 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
         super::cpu_features()
     );
     let mut results = Vec::new();
+    let mut parts = Vec::new();
     for record in [false, true] {
-        let mut ms: Vec<f64> = (0..a.repeat.max(1))
+        let runs: Vec<(f64, StepTimes)> = (0..a.repeat.max(1))
             .map(|_| once(&cfg, record))
             .collect::<anyhow::Result<_>>()?;
+        if !record {
+            parts = runs.iter().map(|(_, t)| t.clone()).collect();
+        }
+        let mut ms: Vec<f64> = runs.iter().map(|(m, _)| *m).collect();
         ms.sort_by(|x, y| x.total_cmp(y));
         let m = ms[ms.len() / 2];
         println!(
@@ -121,5 +157,6 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
         "  recording overhead: {:+.1}%",
         100.0 * (results[1] / results[0] - 1.0)
     );
+    println!("{}", breakdown(&parts, cfg.schedule.parallel));
     Ok(0)
 }
