@@ -264,6 +264,75 @@ mod tests {
         }
     }
 
+    /// A weight whose gradient turns 0 keeps its value to the bit, and its
+    /// moments end at exactly 0 instead of lingering as subnormals.
+    #[test]
+    fn decayed_moments_are_flushed_without_moving_the_parameter() {
+        let k = AdamStep {
+            b1: 0.9,
+            b2: 0.999,
+            step: 3e-4,
+            inv_bc2: 1.0,
+            eps: 1e-8,
+        };
+        let (mut p, mut m, mut v) = (vec![0.25f32], vec![0.0f32], vec![0.0f32]);
+        k.apply(&mut p, &[1e-3], &mut m, &mut v);
+        let after_first = p[0];
+        let mut flushed_at = None;
+        for i in 0..200_000 {
+            let before = p[0];
+            k.apply(&mut p, &[0.0], &mut m, &mut v);
+            assert!(m[0] == 0.0 || m[0].is_normal(), "m subnormal: {}", m[0]);
+            assert!(v[0] == 0.0 || v[0].is_normal(), "v subnormal: {}", v[0]);
+            if m[0] == 0.0 && v[0] == 0.0 && flushed_at.is_none() {
+                flushed_at = Some(i);
+            }
+            if m[0] < 1e-30 {
+                // Far below anything that moves a parameter of this size.
+                assert_eq!(p[0].to_bits(), before.to_bits(), "step {i}");
+            }
+        }
+        assert!(flushed_at.is_some(), "moments never reached 0");
+        assert!(p[0] < after_first);
+    }
+
+    /// The AVX-512 loop gives the scalar loop's bits, subnormals included.
+    #[test]
+    fn the_avx512_loop_matches_the_portable_one() {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            let mut s = crate::rng::Stream::new(5, crate::rng::StreamName::Init);
+            let n = 1003;
+            let mut g = s.normals(n);
+            for (i, x) in g.iter_mut().enumerate() {
+                if i % 7 == 0 {
+                    *x *= 1e-40; // subnormal gradients
+                } else if i % 11 == 0 {
+                    *x = 0.0;
+                }
+            }
+            let p0 = s.normals(n);
+            let m0: Vec<f32> = s.normals(n).iter().map(|x| x * 1e-37).collect();
+            let v0: Vec<f32> = s.normals(n).iter().map(|x| x.abs() * 1e-36).collect();
+            let k = AdamStep {
+                b1: 0.9,
+                b2: 0.999,
+                step: 3e-4 / 0.1,
+                inv_bc2: 1.0 / 0.001,
+                eps: 1e-8,
+            };
+            let (mut p1, mut m1, mut v1) = (p0.clone(), m0.clone(), v0.clone());
+            let (mut p2, mut m2, mut v2) = (p0, m0, v0);
+            k.apply(&mut p1, &g, &mut m1, &mut v1);
+            // SAFETY: the CPU has AVX-512F, checked above.
+            unsafe { k.apply_avx512(&mut p2, &g, &mut m2, &mut v2) };
+            let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&p1), bits(&p2));
+            assert_eq!(bits(&m1), bits(&m2));
+            assert_eq!(bits(&v1), bits(&v2));
+        }
+    }
+
     #[test]
     fn polyak_mixes_in_place() {
         let t = Var::new(&[0.0f32, 10.0], &Device::Cpu).unwrap();
