@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod bench_env;
 pub mod diff;
+pub mod exact2d;
 pub mod info;
 pub mod record;
 pub mod replay;
@@ -45,6 +46,9 @@ pub enum Command {
     BenchEnv(bench_env::BenchEnvArgs),
     /// The paper's tabular experiments (Fig. 1–3): exact inference, recorded and plotted.
     Tabular(tabular::TabularArgs),
+    /// The exact optimum of the 2D world's entropic objective (value iteration
+    /// on a grid) and where its episodes end, optionally beside a recording's.
+    Exact2d(exact2d::Exact2dArgs),
     /// Draw a recording in the Rerun viewer (live over gRPC, or into an .rrd file).
     View(view::ViewArgs),
 }

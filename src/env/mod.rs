@@ -4,6 +4,7 @@
 //! reward, `terminated`, `truncated` and an [`Info`] record. Every environment
 //! owns its seeded random stream.
 
+pub mod exact2d;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
 pub mod stochastic2d;

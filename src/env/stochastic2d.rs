@@ -55,65 +55,88 @@ impl Stochastic2d {
 
     /// Fig. 5's region of a bottom exit at `x`.
     pub fn bottom_region(&self, x: f64) -> ExitRegion {
-        let ax = x.abs() / self.cfg.half_width;
-        if ax < LOW_FRACTION {
-            ExitRegion::Low
-        } else if ax < MEDIUM_FRACTION {
-            ExitRegion::Medium
-        } else {
-            ExitRegion::High
-        }
+        bottom_region(&self.cfg, x)
     }
+}
 
-    /// The edge the segment `from → to` crosses first, and the crossing point.
-    fn exit(&self, from: [f64; 2], to: [f64; 2]) -> Option<(ExitRegion, [f64; 2])> {
-        let h = self.cfg.half_width;
-        if to[0].abs() <= h && to[1].abs() <= h {
+/// Fig. 5's region of a bottom exit at `x`.
+pub fn bottom_region(cfg: &Stochastic2dConfig, x: f64) -> ExitRegion {
+    let ax = x.abs() / cfg.half_width;
+    if ax < LOW_FRACTION {
+        ExitRegion::Low
+    } else if ax < MEDIUM_FRACTION {
+        ExitRegion::Medium
+    } else {
+        ExitRegion::High
+    }
+}
+
+/// The edge the segment `from → to` crosses first and the crossing point, or
+/// `None` while `to` lies in the square.
+pub fn exit(
+    cfg: &Stochastic2dConfig,
+    from: [f64; 2],
+    to: [f64; 2],
+) -> Option<(ExitRegion, [f64; 2])> {
+    let h = cfg.half_width;
+    if to[0].abs() <= h && to[1].abs() <= h {
+        return None;
+    }
+    let d = [to[0] - from[0], to[1] - from[1]];
+    // Parameter t ∈ [0, 1] at which each edge is crossed, if it is: 0 for a
+    // start on the edge itself, so a step outwards from x = 7 leaves through
+    // the side rather than later through the bottom with a bonus beyond 100.
+    let cross = |coord: usize, bound: f64| -> Option<f64> {
+        let dc = d[coord];
+        if dc == 0.0 {
             return None;
         }
-        let d = [to[0] - from[0], to[1] - from[1]];
-        // Parameter t ∈ (0, 1] at which each edge is crossed, if it is.
-        let cross = |coord: usize, bound: f64| -> Option<f64> {
-            let dc = d[coord];
-            if dc == 0.0 {
-                return None;
-            }
-            let t = (bound - from[coord]) / dc;
-            (t > 0.0 && t <= 1.0 && (to[coord] - bound) * bound.signum() > 0.0).then_some(t)
-        };
-        let mut best: Option<(f64, ExitRegion, usize, f64)> = None;
-        for (coord, bound, region) in [
-            (1, -h, ExitRegion::Low), // bottom; refined below
-            (0, -h, ExitRegion::Wall),
-            (0, h, ExitRegion::Wall),
-            (1, h, ExitRegion::Top),
-        ] {
-            if let Some(t) = cross(coord, bound)
-                && best.is_none_or(|b| t < b.0)
-            {
-                best = Some((t, region, coord, bound));
-            }
+        let t = (bound - from[coord]) / dc;
+        ((0.0..=1.0).contains(&t) && (to[coord] - bound) * bound.signum() > 0.0).then_some(t)
+    };
+    let mut best: Option<(f64, ExitRegion, usize, f64)> = None;
+    for (coord, bound, region) in [
+        (1, -h, ExitRegion::Low), // bottom; refined below
+        (0, -h, ExitRegion::Wall),
+        (0, h, ExitRegion::Wall),
+        (1, h, ExitRegion::Top),
+    ] {
+        if let Some(t) = cross(coord, bound)
+            && best.is_none_or(|b| t < b.0)
+        {
+            best = Some((t, region, coord, bound));
         }
-        // A start state already outside the square (possible only through the
-        // reset noise) counts as leaving through the nearest violated edge.
-        let (t, region, coord, bound) = best.unwrap_or_else(|| {
-            if to[1] < -h {
-                (0.0, ExitRegion::Low, 1, -h)
-            } else if to[1] > h {
-                (0.0, ExitRegion::Top, 1, h)
-            } else {
-                (0.0, ExitRegion::Wall, 0, to[0].signum() * h)
-            }
-        });
-        let mut p = [from[0] + t * d[0], from[1] + t * d[1]];
-        p[coord] = bound;
-        let region = if region == ExitRegion::Low {
-            self.bottom_region(p[0])
-        } else {
-            region
-        };
-        Some((region, p))
     }
+    // A start state already outside the square (possible only through the
+    // reset noise) counts as leaving through the nearest violated edge.
+    let (t, region, coord, bound) = best.unwrap_or_else(|| {
+        if to[1] < -h {
+            (0.0, ExitRegion::Low, 1, -h)
+        } else if to[1] > h {
+            (0.0, ExitRegion::Top, 1, h)
+        } else {
+            (0.0, ExitRegion::Wall, 0, to[0].signum() * h)
+        }
+    });
+    let mut p = [from[0] + t * d[0], from[1] + t * d[1]];
+    p[coord] = bound;
+    let region = if region == ExitRegion::Low {
+        bottom_region(cfg, p[0])
+    } else {
+        region
+    };
+    Some((region, p))
+}
+
+/// The reward of a step that leaves through `region` at `p`: the per-step
+/// reward plus the edge's bonus (the bottom's grows with |x| at the crossing).
+pub fn exit_reward(cfg: &Stochastic2dConfig, region: ExitRegion, p: [f64; 2]) -> f64 {
+    cfg.step_reward
+        + match region {
+            ExitRegion::Wall => cfg.side_reward,
+            ExitRegion::Top => cfg.top_reward,
+            _ => cfg.bottom_reward_per_x * p[0].abs(),
+        }
 }
 
 impl Env for Stochastic2d {
@@ -154,17 +177,9 @@ impl Env for Stochastic2d {
         let to = [from[0] + dir[0] + noise[0], from[1] + dir[1] + noise[1]];
         self.pos = to;
         self.t += 1;
-        let mut reward = self.cfg.step_reward;
-        let (terminated, region) = match self.exit(from, to) {
-            None => (false, ExitRegion::None),
-            Some((region, p)) => {
-                reward += match region {
-                    ExitRegion::Wall => self.cfg.side_reward,
-                    ExitRegion::Top => self.cfg.top_reward,
-                    _ => self.cfg.bottom_reward_per_x * p[0].abs(),
-                };
-                (true, region)
-            }
+        let (reward, terminated, region) = match exit(&self.cfg, from, to) {
+            None => (self.cfg.step_reward, false, ExitRegion::None),
+            Some((region, p)) => (exit_reward(&self.cfg, region, p), true, region),
         };
         let truncated = !terminated && self.t >= self.max_steps;
         StepResult {
@@ -243,22 +258,28 @@ mod tests {
     fn exits_are_classified_by_the_first_edge_crossed() {
         let e = env(0.0);
         // Bottom near the right corner: high region, bonus (100/7)·6.5.
-        let (reg, p) = e.exit([6.5, -6.5], [6.5, -7.5]).unwrap();
+        let (reg, p) = exit(&e.cfg, [6.5, -6.5], [6.5, -7.5]).unwrap();
         assert_eq!(reg, ExitRegion::High);
         assert_eq!(p, [6.5, -7.0]);
         // Crosses the side before the bottom.
-        let (reg, _) = e.exit([6.8, -6.0], [7.8, -7.1]).unwrap();
+        let (reg, _) = exit(&e.cfg, [6.8, -6.0], [7.8, -7.1]).unwrap();
         assert_eq!(reg, ExitRegion::Wall);
         // Crosses the bottom before the side.
-        let (reg, p) = e.exit([6.0, -6.8], [7.1, -7.8]).unwrap();
+        let (reg, p) = exit(&e.cfg, [6.0, -6.8], [7.1, -7.8]).unwrap();
         assert_eq!(reg, ExitRegion::High);
         assert!(p[0] < 7.0);
-        assert_eq!(e.exit([0.0, 6.5], [0.0, 7.5]).unwrap().0, ExitRegion::Top);
         assert_eq!(
-            e.exit([3.0, -6.9], [3.0, -7.1]).unwrap().0,
+            exit(&e.cfg, [0.0, 6.5], [0.0, 7.5]).unwrap().0,
+            ExitRegion::Top
+        );
+        assert_eq!(
+            exit(&e.cfg, [3.0, -6.9], [3.0, -7.1]).unwrap().0,
             ExitRegion::Medium
         );
-        assert!(e.exit([0.0, 0.0], [1.0, 1.0]).is_none());
+        assert!(exit(&e.cfg, [0.0, 0.0], [1.0, 1.0]).is_none());
+        // From the side edge itself, outwards and down: the side, not the bottom.
+        let (reg, p) = exit(&e.cfg, [7.0, -6.5], [7.7, -7.2]).unwrap();
+        assert_eq!((reg, p[0]), (ExitRegion::Wall, 7.0));
     }
 
     #[test]

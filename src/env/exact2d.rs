@@ -1,0 +1,512 @@
+//! The exact optimum of rsVAC's objective on the stochastic 2D world, by value
+//! iteration on a grid: the reference that learned policies are measured against.
+//!
+//! rsVAC's E-step and M-step share one fixed point (Theorem 2 with Eq. 20):
+//! with the optimal variational dynamics and reward, the soft value of Eq. 3–4,
+//! in reward units and with Table 1's discount as the M-step's critic uses it, is
+//!
+//!   V(s) = max_a β log E_{s' ~ p(·|s, a)} exp((r(s, a, s') + γ (1 − done(s')) V(s')) / β),
+//!
+//! the certainty equivalent of one step under the entropic risk of Eq. 1. As
+//! |β| → ∞ it becomes the risk-neutral V(s) = max_a E[r + γ (1 − done) V(s')].
+//! There is no entropy term: this is the optimum a maximum-entropy learner
+//! approaches as α → 0, evaluated with the deterministic policy, as
+//! evaluations are.
+//!
+//! Discretisation: V on a `nodes` × `nodes` grid of the square, bilinear between
+//! nodes; headings θ_k = 2πk/K, a = (cos θ_k, sin θ_k); the Gaussian move noise
+//! by an m-point Gauss–Hermite rule per axis (m² outcomes per action). The
+//! reward and the exit of every outcome come from the environment's own rule
+//! ([`super::stochastic2d::exit`]), so the solver and the environment cannot
+//! disagree on what a step pays.
+
+use crate::config::Stochastic2dConfig;
+use crate::pb::ExitRegion;
+use crate::rng::{Stream, StreamName};
+
+use super::stochastic2d::{Stochastic2d, exit, exit_reward};
+use super::{Env, StepResult};
+
+/// How finely the solver discretises the world.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Resolution {
+    /// Grid nodes per axis, including both edges (141: a spacing of 0.1 on ±7).
+    pub nodes: usize,
+    /// Headings the policy chooses among.
+    pub headings: usize,
+    /// Gauss–Hermite points per noise axis: 3, 5, 7 or 9.
+    pub quadrature: usize,
+}
+
+impl Default for Resolution {
+    fn default() -> Self {
+        Resolution {
+            nodes: 141,
+            headings: 72,
+            quadrature: 9,
+        }
+    }
+}
+
+/// Gauss–Hermite nodes and weights for a standard normal (the physicists'
+/// nodes scaled by √2, weights by 1/√π), for `m` ∈ {3, 5, 7, 9}.
+pub fn gauss_hermite(m: usize) -> Option<Vec<(f64, f64)>> {
+    let (x, w): (&[f64], &[f64]) = match m {
+        3 => (
+            &[0.0, 1.224_744_871_391_589],
+            &[1.181_635_900_603_677_4, 0.295_408_975_150_919_3],
+        ),
+        5 => (
+            &[0.0, 0.958_572_464_613_818_5, 2.020_182_870_456_085_6],
+            &[
+                0.945_308_720_482_941_9,
+                0.393_619_323_152_241_2,
+                0.019_953_242_059_045_9,
+            ],
+        ),
+        7 => (
+            &[
+                0.0,
+                0.816_287_882_858_964_7,
+                1.673_551_628_767_471_4,
+                2.651_961_356_835_233_4,
+            ],
+            &[
+                0.810_264_617_556_807_3,
+                0.425_607_252_610_127_8,
+                0.054_515_582_819_127,
+                0.000_971_781_245_099_5,
+            ],
+        ),
+        9 => (
+            &[
+                0.0,
+                0.723_551_018_752_837_6,
+                1.468_553_289_216_668,
+                2.266_580_584_531_843,
+                3.190_993_201_781_528,
+            ],
+            &[
+                0.720_235_215_606_051,
+                0.432_651_559_002_555_8,
+                0.088_474_527_394_376_57,
+                0.004_943_624_275_536_947,
+                0.000_039_606_977_263_264_38,
+            ],
+        ),
+        _ => return None,
+    };
+    let (sx, sw) = (
+        std::f64::consts::SQRT_2,
+        std::f64::consts::PI.sqrt().recip(),
+    );
+    let mut rule = vec![(0.0, w[0] * sw)];
+    for (xi, wi) in x.iter().zip(w).skip(1) {
+        rule.push((xi * sx, wi * sw));
+        rule.push((-xi * sx, wi * sw));
+    }
+    Some(rule)
+}
+
+/// The solved value function and the greedy policy it defines.
+pub struct Solution {
+    pub env: Stochastic2dConfig,
+    pub gamma: f64,
+    /// β of Eq. 1; infinite for the risk-neutral objective.
+    pub beta: f64,
+    pub resolution: Resolution,
+    /// V at the grid nodes, row-major from (−h, −h), x fastest.
+    pub v: Vec<f64>,
+    /// Sweeps until the largest change fell below the tolerance.
+    pub sweeps: usize,
+    /// The largest change of the last sweep.
+    pub residual: f64,
+    /// 2D noise outcomes: (offset, weight).
+    outcomes: Vec<([f64; 2], f64)>,
+}
+
+/// Why the solver refused its input.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SolveError {
+    #[error("β must be non-zero (infinite for the risk-neutral objective)")]
+    ZeroBeta,
+    #[error("γ must lie in [0, 1) for value iteration to converge (got {0})")]
+    Gamma(f64),
+    #[error("the grid needs at least 3 nodes per axis and 4 headings (got {0} and {1})")]
+    Coarse(usize, usize),
+    #[error("the noise rule has 3, 5, 7 or 9 points per axis (got {0})")]
+    Quadrature(usize),
+}
+
+/// Value iteration to a largest change below `tol`, at most `max_sweeps`
+/// sweeps, on `threads` threads (rows are split between them; the result
+/// does not depend on the split).
+pub fn solve(
+    env: &Stochastic2dConfig,
+    gamma: f64,
+    beta: f64,
+    resolution: Resolution,
+    tol: f64,
+    max_sweeps: usize,
+    threads: usize,
+) -> Result<Solution, SolveError> {
+    if beta == 0.0 || beta.is_nan() {
+        return Err(SolveError::ZeroBeta);
+    }
+    if !(0.0..1.0).contains(&gamma) {
+        return Err(SolveError::Gamma(gamma));
+    }
+    if resolution.nodes < 3 || resolution.headings < 4 {
+        return Err(SolveError::Coarse(resolution.nodes, resolution.headings));
+    }
+    let rule = gauss_hermite(resolution.quadrature)
+        .ok_or(SolveError::Quadrature(resolution.quadrature))?;
+    let sd = env.noise_std;
+    let mut outcomes = Vec::with_capacity(rule.len() * rule.len());
+    for &(zy, wy) in &rule {
+        for &(zx, wx) in &rule {
+            outcomes.push(([sd * zx, sd * zy], wx * wy));
+        }
+    }
+    let n = resolution.nodes;
+    let mut sol = Solution {
+        env: env.clone(),
+        gamma,
+        beta,
+        resolution,
+        v: vec![0.0; n * n],
+        sweeps: 0,
+        residual: f64::INFINITY,
+        outcomes,
+    };
+    let threads = threads.clamp(1, n);
+    let rows_per = n.div_ceil(threads);
+    while sol.sweeps < max_sweeps && sol.residual >= tol {
+        let mut next = vec![0.0; n * n];
+        let residual = std::thread::scope(|scope| {
+            let sol = &sol;
+            let handles: Vec<_> = next
+                .chunks_mut(rows_per * n)
+                .enumerate()
+                .map(|(c, chunk)| {
+                    scope.spawn(move || {
+                        let mut res: f64 = 0.0;
+                        for (r, row) in chunk.chunks_mut(n).enumerate() {
+                            let j = c * rows_per + r;
+                            for (i, out) in row.iter_mut().enumerate() {
+                                let s = sol.node(i, j);
+                                let best = (0..sol.resolution.headings)
+                                    .map(|k| sol.q(s, k))
+                                    .fold(f64::NEG_INFINITY, f64::max);
+                                res = res.max((best - sol.v[j * n + i]).abs());
+                                *out = best;
+                            }
+                        }
+                        res
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("value iteration thread panicked"))
+                .fold(0.0f64, f64::max)
+        });
+        sol.v = next;
+        sol.residual = residual;
+        sol.sweeps += 1;
+    }
+    Ok(sol)
+}
+
+impl Solution {
+    fn spacing(&self) -> f64 {
+        2.0 * self.env.half_width / (self.resolution.nodes - 1) as f64
+    }
+
+    fn node(&self, i: usize, j: usize) -> [f64; 2] {
+        let h = self.env.half_width;
+        let d = self.spacing();
+        [-h + d * i as f64, -h + d * j as f64]
+    }
+
+    /// V at a state of the square, bilinear between grid nodes.
+    pub fn value(&self, s: [f64; 2]) -> f64 {
+        let n = self.resolution.nodes;
+        let h = self.env.half_width;
+        let d = self.spacing();
+        let top = (n - 1) as f64;
+        let fx = ((s[0] + h) / d).clamp(0.0, top);
+        let fy = ((s[1] + h) / d).clamp(0.0, top);
+        let (i, j) = ((fx as usize).min(n - 2), (fy as usize).min(n - 2));
+        let (tx, ty) = (fx - i as f64, fy - j as f64);
+        let g = |i: usize, j: usize| self.v[j * n + i];
+        (1.0 - ty) * ((1.0 - tx) * g(i, j) + tx * g(i + 1, j))
+            + ty * ((1.0 - tx) * g(i, j + 1) + tx * g(i + 1, j + 1))
+    }
+
+    /// The unit action of heading k.
+    pub fn heading(&self, k: usize) -> [f64; 2] {
+        let th = std::f64::consts::TAU * k as f64 / self.resolution.headings as f64;
+        [th.cos(), th.sin()]
+    }
+
+    /// Q(s, a_k) = β log E exp((r + γ (1 − done) V(s'))/β), or E[r + γ (1 − done) V(s')]
+    /// for infinite β, over the noise rule's outcomes.
+    pub fn q(&self, s: [f64; 2], k: usize) -> f64 {
+        let a = self.heading(k);
+        let mut returns = [0.0f64; 81];
+        for (slot, &(z, _)) in returns.iter_mut().zip(&self.outcomes) {
+            let to = [s[0] + a[0] + z[0], s[1] + a[1] + z[1]];
+            *slot = match exit(&self.env, s, to) {
+                Some((region, p)) => exit_reward(&self.env, region, p),
+                None => self.env.step_reward + self.gamma * self.value(to),
+            };
+        }
+        let returns = &returns[..self.outcomes.len()];
+        let weights = self.outcomes.iter().map(|o| o.1);
+        if self.beta.is_infinite() {
+            return returns.iter().zip(weights).map(|(g, w)| g * w).sum();
+        }
+        // β log Σ w exp(g/β), shifted by the largest exponent.
+        let top = returns
+            .iter()
+            .map(|g| g / self.beta)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let sum: f64 = returns
+            .iter()
+            .zip(weights)
+            .map(|(g, w)| w * (g / self.beta - top).exp())
+            .sum();
+        self.beta * (top + sum.ln())
+    }
+
+    /// The greedy heading at `s` (the first of equal ones).
+    pub fn best_heading(&self, s: [f64; 2]) -> usize {
+        let mut best = (0, f64::NEG_INFINITY);
+        for k in 0..self.resolution.headings {
+            let q = self.q(s, k);
+            if q > best.1 {
+                best = (k, q);
+            }
+        }
+        best.0
+    }
+
+    /// The greedy policy's action at `s`, as the environment takes it.
+    pub fn action(&self, s: [f64; 2]) -> [f32; 2] {
+        let a = self.heading(self.best_heading(s));
+        [a[0] as f32, a[1] as f32]
+    }
+}
+
+/// How the greedy policy's episodes end on the real environment (Fig. 5).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Outcomes {
+    pub episodes: usize,
+    /// Fractions of episodes: low, medium, high, wall, top, timeout.
+    pub low: f64,
+    pub medium: f64,
+    pub high: f64,
+    pub wall: f64,
+    pub top: f64,
+    pub timeout: f64,
+    /// Mean undiscounted return.
+    pub mean_return: f64,
+    /// Mean |x| where the bottom exits crossed y = −h (NaN if none).
+    pub mean_bottom_x: f64,
+}
+
+/// Runs `episodes` episodes of the greedy policy on the environment itself
+/// (its own noise, seeded from `seed`'s evaluation stream).
+pub fn evaluate(sol: &Solution, episodes: usize, max_steps: u32, seed: u64) -> Outcomes {
+    let mut env = Stochastic2d::new(
+        sol.env.clone(),
+        max_steps,
+        Stream::new(seed, StreamName::EvalEnv),
+    );
+    let mut counts = [0usize; 6];
+    let (mut total, mut bottom_x, mut bottoms) = (0.0, 0.0, 0usize);
+    for _ in 0..episodes {
+        let mut obs = env.reset();
+        loop {
+            let StepResult {
+                next_obs,
+                reward,
+                terminated,
+                truncated,
+                info,
+            } = env.step(&sol.action([obs[0], obs[1]]));
+            total += reward;
+            if terminated {
+                let slot = match info.exit_region {
+                    ExitRegion::Low => 0,
+                    ExitRegion::Medium => 1,
+                    ExitRegion::High => 2,
+                    ExitRegion::Wall => 3,
+                    _ => 4,
+                };
+                if slot < 3 {
+                    // Where it crossed y = −h: the bonus over its rate.
+                    bottom_x += (reward - sol.env.step_reward) / sol.env.bottom_reward_per_x;
+                    bottoms += 1;
+                }
+                counts[slot] += 1;
+                break;
+            }
+            if truncated {
+                counts[5] += 1;
+                break;
+            }
+            obs = next_obs;
+        }
+    }
+    let f = |c: usize| c as f64 / episodes.max(1) as f64;
+    Outcomes {
+        episodes,
+        low: f(counts[0]),
+        medium: f(counts[1]),
+        high: f(counts[2]),
+        wall: f(counts[3]),
+        top: f(counts[4]),
+        timeout: f(counts[5]),
+        mean_return: total / episodes.max(1) as f64,
+        mean_bottom_x: bottom_x / bottoms as f64,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gauss_hermite_rules_integrate_the_normal_moments() {
+        let mut last_error = f64::INFINITY;
+        for m in [3, 5, 7, 9] {
+            let rule = gauss_hermite(m).unwrap();
+            assert_eq!(rule.len(), m);
+            let moment = |p: i32| rule.iter().map(|(x, w)| w * x.powi(p)).sum::<f64>();
+            assert!((moment(0) - 1.0).abs() < 1e-12, "m {m}: mass {}", moment(0));
+            assert!(
+                (moment(2) - 1.0).abs() < 1e-12,
+                "m {m}: variance {}",
+                moment(2)
+            );
+            assert!(
+                (moment(4) - 3.0).abs() < 1e-10,
+                "m {m}: fourth moment {}",
+                moment(4)
+            );
+            // exp(t·z) has mean exp(t²/2); m points are exact to degree 2m − 1.
+            let mgf: f64 = rule.iter().map(|(x, w)| w * (0.8 * x).exp()).sum();
+            let error = (mgf - (0.32f64).exp()).abs();
+            assert!(
+                error < 3e-3 && error < last_error / 10.0,
+                "m {m}: mgf {mgf}"
+            );
+            last_error = error;
+        }
+        assert!(gauss_hermite(4).is_none());
+    }
+
+    /// Without noise the objective is deterministic, so every β gives the
+    /// same optimum: from (6, −6.5) with 8 headings the best step is the
+    /// diagonal one, which crosses the bottom at x = 6.5 and pays
+    /// −0.1 + (100/7)·6.5; from (6, −5.5) it is straight down, then that
+    /// diagonal: −0.1 + γ·(that).
+    #[test]
+    fn without_noise_the_optimum_is_the_best_deterministic_path() {
+        let env = Stochastic2dConfig {
+            noise_std: 0.0,
+            ..Default::default()
+        };
+        let res = Resolution {
+            nodes: 29,
+            headings: 8,
+            quadrature: 3,
+        };
+        let one = -0.1 + env.bottom_reward_per_x * 6.5;
+        for beta in [4.0, -4.0, f64::INFINITY] {
+            let sol = solve(&env, 0.9, beta, res, 1e-10, 200, 2).unwrap();
+            assert!(sol.residual < 1e-10, "β {beta}: converged");
+            let v = sol.value([6.0, -6.5]);
+            assert!(
+                (v - one).abs() < 1e-9,
+                "β {beta}: V(6, −6.5) = {v}, want {one}"
+            );
+            assert_eq!(
+                sol.best_heading([6.0, -6.5]),
+                7,
+                "β {beta}: the down-right diagonal"
+            );
+            let two = -0.1 + 0.9 * one;
+            let v = sol.value([6.0, -5.5]);
+            assert!(
+                (v - two).abs() < 1e-9,
+                "β {beta}: V(6, −5.5) = {v}, want {two}"
+            );
+        }
+    }
+
+    /// With noise, Q is the certainty equivalent of a lottery, so by Jensen's
+    /// inequality it orders with β: risk-seeking above neutral above
+    /// risk-averse, and both tend to the neutral value as |β| grows.
+    #[test]
+    fn the_certainty_equivalent_orders_with_beta_and_tends_to_the_mean() {
+        let env = Stochastic2dConfig::default();
+        let res = Resolution {
+            nodes: 15,
+            headings: 8,
+            quadrature: 7,
+        };
+        // No sweeps: V = 0, so Q is the one-step lottery alone.
+        let q = |beta: f64| {
+            solve(&env, 0.9, beta, res, 0.0, 0, 1)
+                .unwrap()
+                .q([6.0, -6.5], 7)
+        };
+        let neutral = q(f64::INFINITY);
+        let (seek, averse) = (q(4.0), q(-4.0));
+        assert!(
+            seek > neutral + 1.0 && neutral > averse + 1.0,
+            "{seek} {neutral} {averse}"
+        );
+        assert!((q(1e6) - neutral).abs() < 1e-2 && (q(-1e6) - neutral).abs() < 1e-2);
+        // The wall is in reach, so the lottery is wide: the risk-averse value
+        // lies far below the mean.
+        assert!(neutral - averse > 10.0, "{neutral} {averse}");
+    }
+
+    #[test]
+    fn bad_settings_are_refused() {
+        let env = Stochastic2dConfig::default();
+        let r = Resolution::default();
+        assert_eq!(
+            solve(&env, 0.9, 0.0, r, 1e-3, 10, 1).err(),
+            Some(SolveError::ZeroBeta)
+        );
+        assert_eq!(
+            solve(&env, 1.0, 1.0, r, 1e-3, 10, 1).err(),
+            Some(SolveError::Gamma(1.0))
+        );
+        let q = Resolution { quadrature: 4, ..r };
+        assert_eq!(
+            solve(&env, 0.9, 1.0, q, 1e-3, 10, 1).err(),
+            Some(SolveError::Quadrature(4))
+        );
+    }
+
+    /// The split of rows between threads does not change a single bit.
+    #[test]
+    fn threads_do_not_change_the_solution() {
+        let env = Stochastic2dConfig::default();
+        let res = Resolution {
+            nodes: 29,
+            headings: 12,
+            quadrature: 3,
+        };
+        let a = solve(&env, 0.9, 8.0, res, 1e-6, 30, 1).unwrap();
+        let b = solve(&env, 0.9, 8.0, res, 1e-6, 30, 3).unwrap();
+        assert_eq!(a.v, b.v);
+        assert_eq!(a.sweeps, b.sweeps);
+    }
+}

@@ -1,0 +1,113 @@
+//! The exact optimum of the 2D world's objective (value iteration on a grid):
+//! what the paper's claims about β (§6.2, Fig. 5) mean for the objective
+//! itself, free of any learning error, and the `rsvac exact2d` command.
+//!
+//! A coarse grid (71 nodes, 36 headings, 5×5 noise points) keeps each solve
+//! near a second; `rsvac exact2d` at its default resolution gives the same
+//! ordering with the figures quoted in datasets/README.md.
+
+use rsvac::config::Stochastic2dConfig;
+use rsvac::env::exact2d::{Outcomes, Resolution, Solution, evaluate, solve};
+
+mod common;
+use common::{ok, rsvac, text};
+
+const COARSE: Resolution = Resolution {
+    nodes: 71,
+    headings: 36,
+    quadrature: 5,
+};
+
+fn optimum(beta: f64) -> (Solution, Outcomes) {
+    let env = Stochastic2dConfig::default();
+    let sol = solve(&env, 0.9, beta, COARSE, 1e-4, 500, 2).unwrap();
+    assert!(
+        sol.residual < 1e-4,
+        "β {beta}: converged in {} sweeps",
+        sol.sweeps
+    );
+    let o = evaluate(&sol, 600, 1000, 7);
+    (sol, o)
+}
+
+/// Fig. 5 for the optimum: risk-averse β exits mostly low and never at the
+/// wall; small positive β exits mostly high and pays with the wall; the
+/// risk-neutral optimum seldom hits the wall; smaller positive β hits it more.
+#[test]
+fn the_optimum_moves_from_the_centre_to_the_corners_as_beta_goes_from_negative_to_small_positive() {
+    let (averse, a) = optimum(-3.0);
+    let (neutral, n) = optimum(f64::INFINITY);
+    let (seeking, s) = optimum(8.0);
+    let (very, v) = optimum(2.0);
+    let msg = format!("β −3 {a:?}\nneutral {n:?}\nβ 8 {s:?}\nβ 2 {v:?}");
+    assert!(a.low > 0.5 && a.wall == 0.0 && a.high == 0.0, "{msg}");
+    assert!(n.wall < 0.1 && n.high > n.medium && n.low == 0.0, "{msg}");
+    assert!(s.high > 0.5 && s.wall > n.wall + 0.1, "{msg}");
+    assert!(v.wall > s.wall, "{msg}");
+    // Where the bottom exits cross: inward for β < 0, outward for small β > 0.
+    assert!(
+        a.mean_bottom_x < 3.0 && s.mean_bottom_x > n.mean_bottom_x,
+        "{msg}"
+    );
+    // The entropic value at the start orders with β (Jensen): smaller
+    // positive β values the lottery more, negative β less than its mean.
+    let v0 = |s: &Solution| s.value([0.0, 0.0]);
+    assert!(
+        v0(&very) > v0(&seeking) && v0(&seeking) > v0(&neutral) && v0(&neutral) > v0(&averse),
+        "V(0,0): β 2 {}, β 8 {}, neutral {}, β −3 {}",
+        v0(&very),
+        v0(&seeking),
+        v0(&neutral),
+        v0(&averse)
+    );
+}
+
+/// The command prints one row per β and, with `--against`, the recording's
+/// learned policy beside the optimum of the recording's own world and β.
+#[test]
+fn exact2d_prints_the_optimum_beside_a_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let data = root.join("datasets/stochastic2d_beta8_seed0.mcap");
+    let args = [
+        "exact2d",
+        "--against",
+        data.to_str().unwrap(),
+        "--nodes",
+        "41",
+        "--headings",
+        "24",
+        "--quadrature",
+        "3",
+        "--episodes",
+        "100",
+    ];
+    let (out, _) = ok(&rsvac(&args, dir.path()));
+    let rows: Vec<&str> = out.lines().collect();
+    assert!(
+        rows.iter().any(|l| l.trim_start().starts_with("8 ")),
+        "{out}"
+    );
+    assert!(
+        rows.iter().any(|l| l.trim_start().starts_with("learned")),
+        "{out}"
+    );
+}
+
+#[test]
+fn exact2d_refuses_bad_input_with_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    for args in [
+        &["exact2d", "--beta", "0"][..],
+        &["exact2d", "--quadrature", "4"],
+        &["exact2d", "--set", "sac.gamma=1.0"],
+        &["exact2d", "--set", "env.name=half_cheetah"],
+        &["exact2d", "--against", "no-such-file.mcap"],
+    ] {
+        let o = rsvac(args, dir.path());
+        let (out, err) = text(&o);
+        assert!(!o.status.success(), "{args:?}: {out}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+    }
+}
