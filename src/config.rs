@@ -279,6 +279,11 @@ pub struct ModelConfig {
     /// Keep the log-ratio terms −β log q/p in the augmented reward of Eq. 11.
     /// Off by default: App. E.1 removes them for the continuous experiments.
     pub log_ratio_in_reward: bool,
+    /// With `log_ratio_in_reward`, also keep the reward model's term
+    /// −β log q_r/p_r (else only the dynamics' −β log q_d/p_d). Where the
+    /// reward is deterministic p_r's σ sits at e^(reward_log_std_min), and the
+    /// per-sample ratio of a q_r that tracks p_r to within SGD noise is huge.
+    pub log_ratio_reward_term: bool,
 }
 
 impl Default for ModelConfig {
@@ -295,6 +300,7 @@ impl Default for ModelConfig {
             reward_log_std_max: 1.0,
             variational_from_prior: true,
             log_ratio_in_reward: false,
+            log_ratio_reward_term: true,
         }
     }
 }

@@ -367,6 +367,7 @@ impl Trainer {
         let gamma = self.cfg.sac.gamma;
         let clip = self.probe.model_clip();
         let log_ratio = self.cfg.model.log_ratio_in_reward;
+        let reward_term = self.cfg.model.log_ratio_reward_term;
         let Trainer {
             cfg,
             dev,
@@ -411,7 +412,17 @@ impl Trainer {
             let t0 = Instant::now();
             let rollout = match r_inputs {
                 Some(r) => Some(rollouts(
-                    step, r, &sac.actor, models, beta, log_ratio, probe, d_model,
+                    step,
+                    r,
+                    &sac.actor,
+                    models,
+                    beta,
+                    LogRatio {
+                        dynamics: log_ratio,
+                        reward: log_ratio && reward_term,
+                    },
+                    probe,
+                    d_model,
                 )?),
                 None => None,
             };
@@ -679,9 +690,16 @@ fn normals(rng: &mut Stream, n: usize, d: usize, dev: &Device) -> anyhow::Result
     Ok(Tensor::from_vec(rng.normals(n * d), (n, d), dev)?)
 }
 
+/// Which log-ratio terms of Eq. 11 the augmented reward keeps.
+#[derive(Debug, Clone, Copy)]
+struct LogRatio {
+    dynamics: bool,
+    reward: bool,
+}
+
 /// One-step branched rollouts (Janner et al. 2019) from real start states
 /// under q_φ, into D_model, with r̂ = r − β log(q_d/p_d) − β log(q_r/p_r)
-/// (Eq. 11) when `log_ratio`, else r̂ = r (App. E.1).
+/// (Eq. 11) with the terms `log_ratio` keeps; r̂ = r with none (App. E.1).
 #[allow(clippy::too_many_arguments)]
 fn rollouts(
     step: u64,
@@ -689,7 +707,7 @@ fn rollouts(
     actor: &crate::agent::actor::Actor,
     models: &Models,
     beta: f64,
-    log_ratio: bool,
+    log_ratio: LogRatio,
     probe: &dyn Env,
     d_model: &mut Buffer,
 ) -> anyhow::Result<pb::RolloutBatch> {
@@ -713,15 +731,18 @@ fn rollouts(
     let (mu_qr, ls_qr) = models.q_r.dist_frozen(&sas)?;
     let reward = (&mu_qr + (ls_qr.exp()? * &eps_r)?)?;
     let mut augmented = reward.clone();
-    if log_ratio {
+    if log_ratio.dynamics {
         let (mu_p, ls_p) = models.p_d.dist_frozen(&sa)?;
         let delta = (&next - &obs)?;
-        let ratio_d = (gaussian::log_prob(&delta, &mu_q, &ls_q)?
+        let mut ratio = (gaussian::log_prob(&delta, &mu_q, &ls_q)?
             - gaussian::log_prob(&delta, &mu_p, &ls_p)?)?;
-        let (mu_pr, ls_pr) = models.p_r.dist_frozen(&sas)?;
-        let ratio_r = (gaussian::log_prob(&reward, &mu_qr, &ls_qr)?
-            - gaussian::log_prob(&reward, &mu_pr, &ls_pr)?)?;
-        augmented = (augmented - ((ratio_d + ratio_r)? * beta)?)?;
+        if log_ratio.reward {
+            let (mu_pr, ls_pr) = models.p_r.dist_frozen(&sas)?;
+            let ratio_r = (gaussian::log_prob(&reward, &mu_qr, &ls_qr)?
+                - gaussian::log_prob(&reward, &mu_pr, &ls_pr)?)?;
+            ratio = (ratio + ratio_r)?;
+        }
+        augmented = (augmented - (ratio * beta)?)?;
     }
     let host = |t: &Tensor| -> anyhow::Result<Vec<f32>> {
         Ok(t.detach().flatten_all()?.to_vec1::<f32>()?)

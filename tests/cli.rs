@@ -358,6 +358,49 @@ fn print_config_round_trips_as_a_config_file() {
     assert_eq!((c.beta, c.sac.alpha), (-3.0, 0.1));
 }
 
+/// `model.log_ratio_reward_term=false` keeps only the dynamics' −β log q_d/p_d.
+/// Both runs agree until q_φ first leaves p_θ (r̂ = r while q = p); in that
+/// rollout batch they sample the same rewards, and the one-term r̂ differs
+/// from both r and the two-term r̂.
+#[test]
+fn the_reward_log_ratio_term_can_be_left_out() {
+    let d = Dir::new();
+    let rollouts = |name: &str, extra: &[&str]| -> Vec<rsvac::pb::RolloutBatch> {
+        let path = d.record(name, extra);
+        let rec = rsvac::recording::Recording::open(&path).unwrap();
+        rec.all_events()
+            .unwrap()
+            .into_iter()
+            .filter_map(|e| match e {
+                rsvac::event::Event::Rollout(r) => Some(r),
+                _ => None,
+            })
+            .collect()
+    };
+    let both = rollouts("both.mcap", &["--set", "model.log_ratio_in_reward=true"]);
+    let dynamics = rollouts(
+        "dyn.mcap",
+        &[
+            "--set",
+            "model.log_ratio_in_reward=true",
+            "--set",
+            "model.log_ratio_reward_term=false",
+        ],
+    );
+    let i = both
+        .iter()
+        .position(|b| b.augmented_reward != b.reward)
+        .expect("q_φ leaves p_θ");
+    assert!(i > 0, "the first batch has q = p, so r̂ = r");
+    for j in 0..i {
+        assert_eq!(both[j], dynamics[j], "batch {j}: r̂ = r in both");
+    }
+    let (b, d) = (&both[i], &dynamics[i]);
+    assert_eq!(b.reward, d.reward);
+    assert_ne!(d.augmented_reward, d.reward);
+    assert_ne!(d.augmented_reward, b.augmented_reward);
+}
+
 /// The E-step on its own thread, while the rollouts read the models it steps:
 /// the same bits as one thread, with and without the log-ratio terms (which
 /// make the rollouts read the priors as well).
