@@ -63,7 +63,8 @@ fn the_optimum_moves_from_the_centre_to_the_corners_as_beta_goes_from_negative_t
 }
 
 /// The command prints one row per β and, with `--against`, the recording's
-/// learned policy beside the optimum of the recording's own world and β.
+/// learned policy (its evaluations and its final weights) beside the optimum
+/// of the recording's own world and β.
 #[test]
 fn exact2d_prints_the_optimum_beside_a_recording() {
     let dir = tempfile::tempdir().unwrap();
@@ -92,6 +93,14 @@ fn exact2d_prints_the_optimum_beside_a_recording() {
         rows.iter().any(|l| l.trim_start().starts_with("learned")),
         "{out}"
     );
+    // The final weights, loaded from the attachment: their own episodes and
+    // their distance from the optimum's headings.
+    assert!(
+        rows.iter().any(|l| l.trim_start().starts_with("final")),
+        "{out}"
+    );
+    assert!(out.contains("weights-000029999.safetensors"), "{out}");
+    assert!(out.contains("mean |Δθ|"), "{out}");
 }
 
 #[test]

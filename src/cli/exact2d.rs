@@ -1,8 +1,10 @@
 //! `rsvac exact2d`: the exact optimum of the entropic objective on the
 //! stochastic 2D world (value iteration on a grid, `env::exact2d`), and how
 //! its greedy policy's episodes end (Fig. 5's regions), for one or more β.
-//! With `--against FILE.mcap` the world, γ and β are the recording's, and the
-//! learned policy's last evaluations are printed beside the optimum.
+//! With `--against FILE.mcap` the world, γ and β are the recording's; the
+//! learned policy's last evaluations are printed beside the optimum, and so
+//! is its final policy (the weights attachment), run for as many episodes as
+//! the optimum and compared with the optimum's headings state by state.
 
 use std::path::PathBuf;
 
@@ -107,6 +109,7 @@ pub fn run(a: Exact2dArgs) -> anyhow::Result<u8> {
         "return",
         "bottom|x|"
     );
+    let mut recorded_optimum = None;
     for beta in betas {
         let sol = exact2d::solve(
             &cfg.env.stochastic2d,
@@ -127,6 +130,9 @@ pub fn run(a: Exact2dArgs) -> anyhow::Result<u8> {
                 &o
             )
         );
+        if beta == cfg.beta && recorded_optimum.is_none() {
+            recorded_optimum = Some(sol);
+        }
     }
     if let Some(rec) = recorded {
         let evals: Vec<_> = rec
@@ -162,8 +168,144 @@ pub fn run(a: Exact2dArgs) -> anyhow::Result<u8> {
                 o.episodes
             );
         }
+        if let Some(learned) = final_networks(&rec, &cfg)? {
+            let policy = |s: [f64; 2]| learned.action(s);
+            let o = exact2d::evaluate_policy(
+                &cfg.env.stochastic2d,
+                policy,
+                a.episodes,
+                cfg.env.max_episode_steps,
+                a.seed,
+            );
+            println!(
+                "{}\n  (the recording's final weights, {}: its deterministic policy for {} episodes)",
+                row(
+                    "final",
+                    &format!("{:8.2}", learned.value([0.0, 0.0])),
+                    &format!("{:>6}", ""),
+                    &o
+                ),
+                learned.attachment,
+                a.episodes
+            );
+            if let Some(sol) = &recorded_optimum {
+                let (mean, share) = heading_gap(sol, &learned);
+                println!(
+                    "  final policy against the optimum's greedy heading over a {GAP_GRID}×{GAP_GRID} grid \
+                     of |x|, |y| ≤ {GAP_EXTENT}: mean |Δθ| {mean:.1}°, {:.0}% of states beyond 45°; \
+                     the V(0,0) column of `final` is V_ψ's (the learner's critic)",
+                    100.0 * share
+                );
+            }
+        }
     }
     Ok(0)
+}
+
+/// The recording's last weights: its actor and V_ψ, on the CPU.
+struct Learned {
+    attachment: String,
+    sac: crate::agent::sac::Sac,
+    value: crate::nn::Mlp,
+}
+
+impl Learned {
+    fn input(s: [f64; 2]) -> candle_core::Result<candle_core::Tensor> {
+        candle_core::Tensor::from_vec(
+            vec![s[0] as f32, s[1] as f32],
+            (1, 2),
+            &candle_core::Device::Cpu,
+        )
+    }
+
+    /// The deterministic action f_θ(0; s), as evaluations take it.
+    fn action(&self, s: [f64; 2]) -> [f32; 2] {
+        let a = self
+            .sac
+            .actor
+            .act(&[s[0] as f32, s[1] as f32], None, &candle_core::Device::Cpu)
+            .expect("a loaded actor runs on the CPU");
+        [a[0], a[1]]
+    }
+
+    fn value(&self, s: [f64; 2]) -> f64 {
+        Self::input(s)
+            .and_then(|x| self.value.forward_frozen(&x))
+            .and_then(|v| v.flatten_all()?.to_vec1::<f32>())
+            .map(|v| v[0] as f64)
+            .unwrap_or(f64::NAN)
+    }
+}
+
+/// Loads the last `weights-*.safetensors` attachment into networks built from
+/// the recording's config; `None` when the recording has no weights.
+fn final_networks(rec: &Recording, cfg: &Config) -> anyhow::Result<Option<Learned>> {
+    let Some((name, _)) = rec
+        .attachments()
+        .into_iter()
+        .filter(|(n, _)| n.starts_with("weights-") && n.ends_with(".safetensors"))
+        .max()
+    else {
+        return Ok(None);
+    };
+    let bytes = rec
+        .attachment(&name)
+        .with_context(|| format!("{}: cannot read attachment {name}", rec.path.display()))?;
+    let dev = candle_core::Device::Cpu;
+    let tensors = candle_core::safetensors::load_buffer(&bytes, &dev)
+        .with_context(|| format!("{}: {name} is not a safetensors file", rec.path.display()))?;
+    let mut init = crate::rng::Stream::new(0, crate::rng::StreamName::Init);
+    let (sac, value) = crate::agent::sac::Sac::new(
+        2,
+        2,
+        crate::agent::actor::Squash::Heading,
+        &cfg.sac,
+        &mut init,
+        &dev,
+    )?;
+    for (key, var) in sac
+        .actor
+        .net
+        .named_vars()
+        .into_iter()
+        .chain(value.net.named_vars())
+    {
+        let t = tensors
+            .get(&key)
+            .with_context(|| format!("{}: {name} has no tensor {key}", rec.path.display()))?;
+        var.set(t).with_context(|| {
+            format!("{}: {name}: {key} has the wrong shape", rec.path.display())
+        })?;
+    }
+    Ok(Some(Learned {
+        attachment: name,
+        sac,
+        value: value.net,
+    }))
+}
+
+const GAP_GRID: usize = 14;
+const GAP_EXTENT: f64 = 6.5;
+
+/// Mean angle between the learned and the optimal heading, in degrees, and the
+/// share of states where it exceeds 45°, over a grid of interior states.
+fn heading_gap(sol: &exact2d::Solution, learned: &Learned) -> (f64, f64) {
+    let mut gaps = Vec::with_capacity(GAP_GRID * GAP_GRID);
+    for j in 0..GAP_GRID {
+        for i in 0..GAP_GRID {
+            let t = |k: usize| -GAP_EXTENT + 2.0 * GAP_EXTENT * k as f64 / (GAP_GRID - 1) as f64;
+            let s = [t(i), t(j)];
+            let want = sol.heading(sol.best_heading(s));
+            let got = learned.action(s);
+            let dot = want[0] * got[0] as f64 + want[1] * got[1] as f64;
+            gaps.push(dot.clamp(-1.0, 1.0).acos().to_degrees());
+        }
+    }
+    let n = gaps.len() as f64;
+    (
+        gaps.iter().sum::<f64>() / n,
+        gaps.iter().filter(|g| **g > 45.0).count() as f64 / n,
+    )
 }
 
 fn row(label: &str, v: &str, sweeps: &str, o: &Outcomes) -> String {

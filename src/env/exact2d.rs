@@ -319,8 +319,20 @@ pub struct Outcomes {
 /// Runs `episodes` episodes of the greedy policy on the environment itself
 /// (its own noise, seeded from `seed`'s evaluation stream).
 pub fn evaluate(sol: &Solution, episodes: usize, max_steps: u32, seed: u64) -> Outcomes {
+    evaluate_policy(&sol.env, |s| sol.action(s), episodes, max_steps, seed)
+}
+
+/// Runs `episodes` episodes of a deterministic `policy` on the environment
+/// `env` (its own noise, seeded from `seed`'s evaluation stream).
+pub fn evaluate_policy(
+    env_cfg: &Stochastic2dConfig,
+    mut policy: impl FnMut([f64; 2]) -> [f32; 2],
+    episodes: usize,
+    max_steps: u32,
+    seed: u64,
+) -> Outcomes {
     let mut env = Stochastic2d::new(
-        sol.env.clone(),
+        env_cfg.clone(),
         max_steps,
         Stream::new(seed, StreamName::EvalEnv),
     );
@@ -335,7 +347,7 @@ pub fn evaluate(sol: &Solution, episodes: usize, max_steps: u32, seed: u64) -> O
                 terminated,
                 truncated,
                 info,
-            } = env.step(&sol.action([obs[0], obs[1]]));
+            } = env.step(&policy([obs[0], obs[1]]));
             total += reward;
             if terminated {
                 let slot = match info.exit_region {
@@ -347,7 +359,7 @@ pub fn evaluate(sol: &Solution, episodes: usize, max_steps: u32, seed: u64) -> O
                 };
                 if slot < 3 {
                     // Where it crossed y = −h: the bonus over its rate.
-                    bottom_x += (reward - sol.env.step_reward) / sol.env.bottom_reward_per_x;
+                    bottom_x += (reward - env_cfg.step_reward) / env_cfg.bottom_reward_per_x;
                     bottoms += 1;
                 }
                 counts[slot] += 1;
