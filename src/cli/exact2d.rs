@@ -169,7 +169,11 @@ pub fn run(a: Exact2dArgs) -> anyhow::Result<u8> {
             );
         }
         if let Some(learned) = final_networks(&rec, &cfg)? {
-            let policy = |s: [f64; 2]| learned.action(s);
+            let mut visited = Vec::new();
+            let policy = |s: [f64; 2]| {
+                visited.push(s);
+                learned.action(s)
+            };
             let o = exact2d::evaluate_policy(
                 &cfg.env.stochastic2d,
                 policy,
@@ -189,11 +193,12 @@ pub fn run(a: Exact2dArgs) -> anyhow::Result<u8> {
                 a.episodes
             );
             if let Some(sol) = &recorded_optimum {
-                let (mean, share) = heading_gap(sol, &learned);
+                let (mean, share) = heading_gap(sol, &learned, &visited);
                 println!(
-                    "  final policy against the optimum's greedy heading over a {GAP_GRID}×{GAP_GRID} grid \
-                     of |x|, |y| ≤ {GAP_EXTENT}: mean |Δθ| {mean:.1}°, {:.0}% of states beyond 45°; \
+                    "  final policy against the optimum's greedy heading at the {} states its \
+                     episodes visited: mean |Δθ| {mean:.1}°, {:.0}% of them beyond 45°; \
                      the V(0,0) column of `final` is V_ψ's (the learner's critic)",
+                    visited.len(),
                     100.0 * share
                 );
             }
@@ -284,23 +289,19 @@ fn final_networks(rec: &Recording, cfg: &Config) -> anyhow::Result<Option<Learne
     }))
 }
 
-const GAP_GRID: usize = 14;
-const GAP_EXTENT: f64 = 6.5;
-
 /// Mean angle between the learned and the optimal heading, in degrees, and the
-/// share of states where it exceeds 45°, over a grid of interior states.
-fn heading_gap(sol: &exact2d::Solution, learned: &Learned) -> (f64, f64) {
-    let mut gaps = Vec::with_capacity(GAP_GRID * GAP_GRID);
-    for j in 0..GAP_GRID {
-        for i in 0..GAP_GRID {
-            let t = |k: usize| -GAP_EXTENT + 2.0 * GAP_EXTENT * k as f64 / (GAP_GRID - 1) as f64;
-            let s = [t(i), t(j)];
+/// share of states where it exceeds 45°, over `states` (those the learned
+/// policy's own episodes visit: elsewhere its heading matters to no one).
+fn heading_gap(sol: &exact2d::Solution, learned: &Learned, states: &[[f64; 2]]) -> (f64, f64) {
+    let gaps: Vec<f64> = states
+        .iter()
+        .map(|&s| {
             let want = sol.heading(sol.best_heading(s));
             let got = learned.action(s);
             let dot = want[0] * got[0] as f64 + want[1] * got[1] as f64;
-            gaps.push(dot.clamp(-1.0, 1.0).acos().to_degrees());
-        }
-    }
+            dot.clamp(-1.0, 1.0).acos().to_degrees()
+        })
+        .collect();
     let n = gaps.len() as f64;
     (
         gaps.iter().sum::<f64>() / n,
