@@ -16,10 +16,15 @@
 //! the E-step independent of the rollouts' results and of the critic/actor
 //! updates within a step, so it runs on the second core (`schedule.parallel`)
 //! while this thread does the rollouts, the critic and actor updates and V_ψ's
-//! target; V_ψ's step follows. The difference from Algorithm 1 is one gradient
-//! step of q_φ's age, and the E-step still reads V_ψ before its update. All
-//! noise and minibatches are drawn on this thread in a fixed order, so the
-//! result does not depend on threads.
+//! target. V_ψ's step, which needs that target, waits on the second core for
+//! the next step's fork and runs there just before the E-step that reads it,
+//! while this thread acts in the environment; the step's metrics, which carry
+//! V_ψ's loss, and every event after them are held back until it has run, so
+//! a recording's events keep the order of a sequential run. The difference from
+//! Algorithm 1 is one gradient step of q_φ's age, and the E-step still reads
+//! V_ψ after its update from the previous step's target. All noise and
+//! minibatches are drawn on this thread in a fixed order, so the result does
+//! not depend on threads.
 //!
 //! Every random draw comes from a named stream (src/rng.rs) in a fixed order;
 //! evaluation uses its own environment and stream and a deterministic policy,
@@ -61,6 +66,15 @@ struct MainSide {
     times: [Duration; 3],
 }
 
+/// What the second core's side of a training step produces.
+struct ESide {
+    losses: Option<EStepLosses>,
+    /// The previous step's V_ψ loss, if its step was pending.
+    value_loss: Option<f32>,
+    /// V_ψ's step, the E-step.
+    times: [Duration; 2],
+}
+
 /// Wall time spent in the parts of the training steps so far (what `rsvac
 /// bench` reports; never recorded). In the parallel schedule `e_step` runs on
 /// the second core during `fork`, beside `rollouts`, `critic_actor` and
@@ -76,9 +90,11 @@ pub struct StepTimes {
     pub value_target: Duration,
     /// Priors and variational models (Eq. 12, 14, 15).
     pub e_step: Duration,
+    /// V_ψ's step: on the second core, before the E-step, in the parallel schedule.
+    pub value_step: Duration,
     /// From the fork to the join of the two sides.
     pub fork: Duration,
-    /// After the join: V_ψ's step, the dual β step, the rollout event.
+    /// After the join: the dual β step, the rollout and metrics events.
     pub after_join: Duration,
 }
 
@@ -122,6 +138,11 @@ pub struct Trainer {
     updates: u64,
     /// The E-step's worker for the parallel schedule, started on first use.
     worker: Option<Worker>,
+    /// V_ψ's step not yet taken: the last training step's states and target.
+    pending_value: Option<(Tensor, Tensor)>,
+    /// Events held back while `pending_value` is set; the first is that
+    /// step's metrics, whose `value_loss` the step fills in.
+    held: Vec<Event>,
     times: StepTimes,
 }
 
@@ -170,6 +191,8 @@ impl Trainer {
             da,
             updates: 0,
             worker: None,
+            pending_value: None,
+            held: Vec::new(),
             times: StepTimes::default(),
             dev,
             cfg: cfg.clone(),
@@ -219,7 +242,7 @@ impl Trainer {
         sink: &mut dyn Sink,
         header: pb::RunHeader,
     ) -> anyhow::Result<RunSummary> {
-        sink.event(&Event::Header(header))?;
+        self.emit(sink, Event::Header(header))?;
         let mut summary = RunSummary::default();
         let mut obs = source.reset()?;
         let (mut episode, mut t, mut ep_return) = (0u64, 0u32, 0.0f64);
@@ -236,22 +259,25 @@ impl Trainer {
             let (r, action) = source.step(step, &proposed)?;
             let next32: Vec<f32> = r.next_obs.iter().map(|&x| x as f32).collect();
             ep_return += r.reward;
-            sink.event(&Event::Transition(pb::Transition {
-                step,
-                episode,
-                t,
-                obs: obs.clone(),
-                action: action.clone(),
-                reward: r.reward,
-                next_obs: r.next_obs.clone(),
-                terminated: r.terminated,
-                truncated: r.truncated,
-                info: Some(pb::Info {
-                    x_position: r.info.x_position,
-                    in_risky_region: r.info.in_risky_region,
-                    exit_region: r.info.exit_region as i32,
+            self.emit(
+                sink,
+                Event::Transition(pb::Transition {
+                    step,
+                    episode,
+                    t,
+                    obs: obs.clone(),
+                    action: action.clone(),
+                    reward: r.reward,
+                    next_obs: r.next_obs.clone(),
+                    terminated: r.terminated,
+                    truncated: r.truncated,
+                    info: Some(pb::Info {
+                        x_position: r.info.x_position,
+                        in_risky_region: r.info.in_risky_region,
+                        exit_region: r.info.exit_region as i32,
+                    }),
                 }),
-            }))?;
+            )?;
             // Truncation is not termination: a timed-out s' is bootstrapped.
             self.d_env
                 .push(&obs32, &action, r.reward as f32, &next32, r.terminated);
@@ -262,14 +288,17 @@ impl Trainer {
             }
 
             if r.terminated || r.truncated {
-                sink.event(&Event::Episode(pb::Episode {
-                    step,
-                    episode,
-                    length: t,
-                    episode_return: ep_return,
-                    exit_region: r.info.exit_region as i32,
-                    truncated: r.truncated,
-                }))?;
+                self.emit(
+                    sink,
+                    Event::Episode(pb::Episode {
+                        step,
+                        episode,
+                        length: t,
+                        episode_return: ep_return,
+                        exit_region: r.info.exit_region as i32,
+                        truncated: r.truncated,
+                    }),
+                )?;
                 episode += 1;
                 t = 0;
                 ep_return = 0.0;
@@ -284,17 +313,19 @@ impl Trainer {
             let every = |n: u64| n > 0 && done.is_multiple_of(n);
             if self.eval_env.is_some() && every(cfg.eval.every) {
                 let e = self.evaluate(step)?;
-                sink.event(&Event::Eval(e.clone()))?;
+                self.emit(sink, Event::Eval(e.clone()))?;
                 summary.last_eval = Some(e);
             }
             if every(cfg.recording.field_every)
                 && let Some(f) = self.field(step)?
             {
-                sink.event(&Event::Field(f))?;
+                self.emit(sink, Event::Field(f))?;
             }
             let last = done == cfg.steps;
             if every(cfg.recording.checkpoint_every) || last {
                 let weights = last || cfg.recording.weights_every_checkpoint;
+                // The checkpoint hashes V_ψ: its step must have been taken.
+                self.settle_value(sink)?;
                 let (c, w) = self.checkpoint(step, weights)?;
                 sink.event(&Event::Checkpoint(c, w))?;
                 summary.checkpoints += 1;
@@ -303,12 +334,44 @@ impl Trainer {
         summary.steps = cfg.steps;
         summary.episodes = episode;
         summary.updates = self.updates;
+        self.settle_value(sink)?;
         sink.event(&Event::End(pb::RunEnd {
             steps: summary.steps,
             episodes: summary.episodes,
             updates: summary.updates,
         }))?;
         Ok(summary)
+    }
+
+    /// Passes `event` to `sink`, or holds it back while V_ψ's step is pending.
+    fn emit(&mut self, sink: &mut dyn Sink, event: Event) -> anyhow::Result<()> {
+        if self.pending_value.is_some() {
+            self.held.push(event);
+            Ok(())
+        } else {
+            sink.event(&event)
+        }
+    }
+
+    /// Fills the held metrics in with V_ψ's loss and passes on the held events.
+    fn release(&mut self, sink: &mut dyn Sink, value_loss: f32) -> anyhow::Result<()> {
+        if let Some(Event::Metrics(m)) = self.held.first_mut() {
+            m.value_loss = value_loss;
+        }
+        for event in std::mem::take(&mut self.held) {
+            sink.event(&event)?;
+        }
+        Ok(())
+    }
+
+    /// Takes a pending V_ψ step now, on this thread, and passes on the held
+    /// events: before anything that reads V_ψ (a checkpoint) and at the end.
+    fn settle_value(&mut self, sink: &mut dyn Sink) -> anyhow::Result<()> {
+        if let Some((obs, target)) = self.pending_value.take() {
+            let loss = self.value.fit(&obs, &target)?;
+            self.release(sink, loss)?;
+        }
+        Ok(())
     }
 
     fn real_batch(&mut self, n: usize) -> anyhow::Result<RealBatch> {
@@ -368,6 +431,7 @@ impl Trainer {
         let clip = self.probe.model_clip();
         let log_ratio = self.cfg.model.log_ratio_in_reward;
         let reward_term = self.cfg.model.log_ratio_reward_term;
+        let pending_value = self.pending_value.take();
         let Trainer {
             cfg,
             dev,
@@ -383,13 +447,24 @@ impl Trainer {
             da,
             ..
         } = self;
-        let (models, probe, value_net) = (&*models, &**probe, &value.net);
+        let (models, probe) = (&*models, &**probe);
         // Dropped once the rollouts have read the models.
         let (read_tx, read_rx) = std::sync::mpsc::channel::<()>();
-        let e_step = move || -> candle_core::Result<(Option<EStepLosses>, Duration)> {
+        let e_step = move || -> candle_core::Result<ESide> {
+            // The last step's V_ψ step, which this E-step reads.
+            let t0 = Instant::now();
+            let value_loss = match pending_value {
+                Some((obs, target)) => Some(value.fit(&obs, &target)?),
+                None => None,
+            };
+            let t_value = t0.elapsed();
             let t0 = Instant::now();
             let Some((batch, eps_d, eps_r)) = e_inputs else {
-                return Ok((None, Duration::ZERO));
+                return Ok(ESide {
+                    losses: None,
+                    value_loss,
+                    times: [t_value, Duration::ZERO],
+                });
             };
             if log_ratio {
                 // The rollouts' log-ratio reads p_θ too.
@@ -400,13 +475,17 @@ impl Trainer {
             read_rx.recv().ok();
             let is_terminal = |s: &[f32]| probe.is_terminal(s);
             let target = ValueTarget {
-                value: value_net,
+                value: &value.net,
                 gamma,
                 is_terminal: &is_terminal,
                 clip,
             };
             let var = models.variational_step(&batch, beta, &target, &eps_d, &eps_r)?;
-            Ok((Some((prior, var)), t0.elapsed()))
+            Ok(ESide {
+                losses: Some((prior, var)),
+                value_loss,
+                times: [t_value, t0.elapsed()],
+            })
         };
         let main_side = move || -> anyhow::Result<MainSide> {
             let t0 = Instant::now();
@@ -479,7 +558,15 @@ impl Trainer {
             v_target,
             times: [t_rollouts, t_critic_actor, t_value_target],
         } = main_out?;
-        let (e_losses, t_e_step) = e_out?;
+        let ESide {
+            losses: e_losses,
+            value_loss,
+            times: [t_value_step, t_e_step],
+        } = e_out?;
+        // The last step's metrics and what followed them can go now.
+        if let Some(loss) = value_loss {
+            self.release(sink, loss)?;
+        }
         if let Some(((nll_d, nll_r), [loss_d, loss_r, kl_d, kl_r])) = e_losses {
             if let Some(d) = self.dual.as_mut() {
                 d.step((kl_d + kl_r) as f64);
@@ -499,8 +586,8 @@ impl Trainer {
                 sink.event(&Event::Rollout(rollout))?;
             }
         }
-        // 3. V_ψ, after the E-step has read it.
-        m.value_loss = self.value.fit(&obs, &v_target)?;
+        // 3. V_ψ's step waits for the next step's E-step (or `settle_value`).
+        self.pending_value = Some((obs, v_target));
         self.updates += sched.updates_per_step as u64;
         let t = &mut self.times;
         t.steps += 1;
@@ -508,6 +595,7 @@ impl Trainer {
         t.critic_actor += t_critic_actor;
         t.value_target += t_value_target;
         t.e_step += t_e_step;
+        t.value_step += t_value_step;
         t.fork += t_joined - t_fork;
         t.after_join += t_joined.elapsed();
         t.total += t_start.elapsed();
@@ -519,7 +607,8 @@ impl Trainer {
         m.entropy = stats.entropy;
         m.q_mean = stats.q_mean;
         m.beta = self.beta().get() as f32;
-        sink.event(&Event::Metrics(m))?;
+        // Held back until V_ψ's step fills in `value_loss`.
+        self.emit(sink, Event::Metrics(m))?;
         Ok(())
     }
 

@@ -93,7 +93,8 @@ fn breakdown(runs: &[StepTimes], parallel: bool) -> String {
         ms(|t| t.critic_actor),
         ms(|t| t.value_target),
     );
-    let (e, fork, after, total) = (
+    let (vs, e, fork, after, total) = (
+        ms(|t| t.value_step),
         ms(|t| t.e_step),
         ms(|t| t.fork),
         ms(|t| t.after_join),
@@ -101,14 +102,17 @@ fn breakdown(runs: &[StepTimes], parallel: bool) -> String {
     );
     let sides = if parallel {
         format!(
-            "main thread: rollouts {r:.2} + critic/actor {c:.2} + V target {v:.2} = {:.2}; second core: E-step {e:.2}",
-            r + c + v
+            "main thread: rollouts {r:.2} + critic/actor {c:.2} + V target {v:.2} = {:.2}; second core: last step's V step {vs:.2} + E-step {e:.2} = {:.2}",
+            r + c + v,
+            vs + e
         )
     } else {
-        format!("rollouts {r:.2}, critic/actor {c:.2}, V target {v:.2}, E-step {e:.2}")
+        format!(
+            "rollouts {r:.2}, critic/actor {c:.2}, V target {v:.2}, V step {vs:.2}, E-step {e:.2}"
+        )
     };
     format!(
-        "  time per training step (ms, recording off): {sides}; fork to join {fork:.2}, V step after it {after:.2}; whole step {total:.2} (the rest of the ms/step: acting, the environment, events)"
+        "  time per training step (ms, recording off): {sides}; fork to join {fork:.2}, after it {after:.2}; whole step {total:.2} (the rest of the ms/step: acting, the environment, events)"
     )
 }
 
