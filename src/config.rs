@@ -330,6 +330,10 @@ pub struct SacConfig {
     /// world is an angle, so its σ is kept below ~1.6 rad).
     pub log_std_min: f64,
     pub log_std_max: f64,
+    /// Combine the twin critics by their minimum (clipped double Q, as SAC
+    /// does) in the critic's target, the actor's objective and V_ψ's target;
+    /// false takes their mean instead, which removes the minimum's downward bias.
+    pub twin_min: bool,
 }
 
 impl Default for SacConfig {
@@ -345,6 +349,7 @@ impl Default for SacConfig {
             target_entropy: -1.0,
             log_std_min: -5.0,
             log_std_max: 0.5,
+            twin_min: true,
         }
     }
 }

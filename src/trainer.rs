@@ -16,21 +16,21 @@
 //! the E-step independent of the rollouts' results and of the critic/actor
 //! updates within a step, so it runs on the second core (`schedule.parallel`)
 //! while this thread does the rollouts, the critic and actor updates and V_ψ's
-//! target. V_ψ's step, which needs that target, waits on the second core for
-//! the next step's fork and runs there just before the E-step that reads it,
-//! while this thread acts in the environment; the step's metrics, which carry
-//! V_ψ's loss, and every event after them are held back until it has run, so
-//! a recording's events keep the order of a sequential run. The difference from
-//! Algorithm 1 is one gradient step of q_φ's age, and the E-step still reads
-//! V_ψ after its update from the previous step's target. All noise and
-//! minibatches are drawn on this thread in a fixed order, so the result does
-//! not depend on threads.
+//! target. V_ψ's step, which needs that target, then runs on the second core
+//! while this thread acts in the environment and draws the next step's inputs,
+//! and the next E-step, which reads V_ψ, runs after it on the same core. The
+//! step's metrics, which carry V_ψ's loss, and every event after them are held
+//! back until that step has run, so a recording's events keep the order of a
+//! sequential run. The difference from Algorithm 1 is one gradient step of
+//! q_φ's age, and the E-step still reads V_ψ after its update from the previous
+//! step's target. All noise and minibatches are drawn on this thread in a fixed
+//! order, so the result does not depend on threads.
 //!
 //! Every random draw comes from a named stream (src/rng.rs) in a fixed order;
 //! evaluation uses its own environment and stream and a deterministic policy,
 //! so it never perturbs training, and replay may skip it.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
@@ -50,7 +50,7 @@ use crate::recording::FORMAT_VERSION;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Sink;
 use crate::source::Source;
-use crate::worker::Worker;
+use crate::worker::{Spawned, Worker};
 
 /// (prior NLLs of dynamics and reward, [variational losses d, r, KLs d, r]).
 type EStepLosses = ((f32, f32), [f32; 4]);
@@ -64,15 +64,6 @@ struct MainSide {
     v_target: Tensor,
     /// Rollouts, critic and actor updates, V_ψ's target.
     times: [Duration; 3],
-}
-
-/// What the second core's side of a training step produces.
-struct ESide {
-    losses: Option<EStepLosses>,
-    /// The previous step's V_ψ loss, if its step was pending.
-    value_loss: Option<f32>,
-    /// V_ψ's step, the E-step.
-    times: [Duration; 2],
 }
 
 /// Wall time spent in the parts of the training steps so far (what `rsvac
@@ -90,7 +81,8 @@ pub struct StepTimes {
     pub value_target: Duration,
     /// Priors and variational models (Eq. 12, 14, 15).
     pub e_step: Duration,
-    /// V_ψ's step: on the second core, before the E-step, in the parallel schedule.
+    /// V_ψ's step: on the second core, beside the next step's acting, in the
+    /// parallel schedule.
     pub value_step: Duration,
     /// From the fork to the join of the two sides.
     pub fork: Duration,
@@ -126,7 +118,11 @@ pub struct Trainer {
     eval_env: Option<Box<dyn Env>>,
     models: Models,
     sac: Sac,
-    value: ValueCritic,
+    /// Shared with the second core, which steps it (`pending_value`) and reads
+    /// it (the E-step); the worker runs those in order.
+    value: Arc<Mutex<ValueCritic>>,
+    /// The same network (its parameters are shared), for checkpoints.
+    value_net: Mlp,
     d_env: Buffer,
     d_model: Buffer,
     rng_policy: Stream,
@@ -138,8 +134,9 @@ pub struct Trainer {
     updates: u64,
     /// The E-step's worker for the parallel schedule, started on first use.
     worker: Option<Worker>,
-    /// V_ψ's step not yet taken: the last training step's states and target.
-    pending_value: Option<(Tensor, Tensor)>,
+    /// V_ψ's step of the last training step, running on the worker: its loss
+    /// and its duration.
+    pending_value: Option<Spawned<candle_core::Result<(f32, Duration)>>>,
     /// Events held back while `pending_value` is set; the first is that
     /// step's metrics, whose `value_loss` the step fills in.
     held: Vec<Event>,
@@ -180,7 +177,8 @@ impl Trainer {
             eval_env,
             models,
             sac,
-            value,
+            value_net: value.net.clone(),
+            value: Arc::new(Mutex::new(value)),
             d_env: Buffer::new(cfg.model.env_buffer, ds, da),
             d_model: Buffer::new(cfg.model.model_buffer, ds, da),
             rng_policy: Stream::new(seed, StreamName::Policy),
@@ -231,7 +229,7 @@ impl Trainer {
     pub fn nets(&self) -> Vec<&Mlp> {
         let mut v: Vec<&Mlp> = self.models.nets().into_iter().collect();
         v.extend(self.sac.nets());
-        v.push(&self.value.net);
+        v.push(&self.value_net);
         v
     }
 
@@ -364,11 +362,16 @@ impl Trainer {
         Ok(())
     }
 
-    /// Takes a pending V_ψ step now, on this thread, and passes on the held
-    /// events: before anything that reads V_ψ (a checkpoint) and at the end.
+    /// Waits for a pending V_ψ step and passes on the held events: after a
+    /// join, before anything that reads V_ψ (a checkpoint) and at the end.
     fn settle_value(&mut self, sink: &mut dyn Sink) -> anyhow::Result<()> {
-        if let Some((obs, target)) = self.pending_value.take() {
-            let loss = self.value.fit(&obs, &target)?;
+        if let Some(job) = self.pending_value.take() {
+            let worker = self
+                .worker
+                .as_ref()
+                .context("a pending V_ψ step without its worker")?;
+            let (loss, took) = worker.wait(job)?;
+            self.times.value_step += took;
             self.release(sink, loss)?;
         }
         Ok(())
@@ -431,7 +434,6 @@ impl Trainer {
         let clip = self.probe.model_clip();
         let log_ratio = self.cfg.model.log_ratio_in_reward;
         let reward_term = self.cfg.model.log_ratio_reward_term;
-        let pending_value = self.pending_value.take();
         let Trainer {
             cfg,
             dev,
@@ -447,24 +449,13 @@ impl Trainer {
             da,
             ..
         } = self;
-        let (models, probe) = (&*models, &**probe);
+        let (models, probe, value) = (&*models, &**probe, &**value);
         // Dropped once the rollouts have read the models.
         let (read_tx, read_rx) = std::sync::mpsc::channel::<()>();
-        let e_step = move || -> candle_core::Result<ESide> {
-            // The last step's V_ψ step, which this E-step reads.
-            let t0 = Instant::now();
-            let value_loss = match pending_value {
-                Some((obs, target)) => Some(value.fit(&obs, &target)?),
-                None => None,
-            };
-            let t_value = t0.elapsed();
+        let e_step = move || -> candle_core::Result<(Option<EStepLosses>, Duration)> {
             let t0 = Instant::now();
             let Some((batch, eps_d, eps_r)) = e_inputs else {
-                return Ok(ESide {
-                    losses: None,
-                    value_loss,
-                    times: [t_value, Duration::ZERO],
-                });
+                return Ok((None, Duration::ZERO));
             };
             if log_ratio {
                 // The rollouts' log-ratio reads p_θ too.
@@ -474,6 +465,8 @@ impl Trainer {
             // The rollouts read q_φ, which this step changes.
             read_rx.recv().ok();
             let is_terminal = |s: &[f32]| probe.is_terminal(s);
+            // The last step's V_ψ step ran before this, on the same thread.
+            let value = lock_value(value)?;
             let target = ValueTarget {
                 value: &value.net,
                 gamma,
@@ -481,11 +474,7 @@ impl Trainer {
                 clip,
             };
             let var = models.variational_step(&batch, beta, &target, &eps_d, &eps_r)?;
-            Ok(ESide {
-                losses: Some((prior, var)),
-                value_loss,
-                times: [t_value, t0.elapsed()],
-            })
+            Ok((Some((prior, var)), t0.elapsed()))
         };
         let main_side = move || -> anyhow::Result<MainSide> {
             let t0 = Instant::now();
@@ -558,15 +547,10 @@ impl Trainer {
             v_target,
             times: [t_rollouts, t_critic_actor, t_value_target],
         } = main_out?;
-        let ESide {
-            losses: e_losses,
-            value_loss,
-            times: [t_value_step, t_e_step],
-        } = e_out?;
-        // The last step's metrics and what followed them can go now.
-        if let Some(loss) = value_loss {
-            self.release(sink, loss)?;
-        }
+        let (e_losses, t_e_step) = e_out?;
+        // The last step's V_ψ step ran before this E-step: its metrics and
+        // what followed them can go now.
+        self.settle_value(sink)?;
         if let Some(((nll_d, nll_r), [loss_d, loss_r, kl_d, kl_r])) = e_losses {
             if let Some(d) = self.dual.as_mut() {
                 d.step((kl_d + kl_r) as f64);
@@ -586,8 +570,23 @@ impl Trainer {
                 sink.event(&Event::Rollout(rollout))?;
             }
         }
-        // 3. V_ψ's step waits for the next step's E-step (or `settle_value`).
-        self.pending_value = Some((obs, v_target));
+        // 3. V_ψ's step: on the worker while this thread goes on to the next
+        // environment step, or here in the sequential schedule.
+        match self.worker.as_mut().filter(|_| sched.parallel) {
+            Some(worker) => {
+                let value = self.value.clone();
+                self.pending_value = Some(worker.spawn(move || {
+                    let t0 = Instant::now();
+                    let loss = lock_value(&value)?.fit(&obs, &v_target)?;
+                    Ok((loss, t0.elapsed()))
+                }));
+            }
+            None => {
+                let t0 = Instant::now();
+                m.value_loss = lock_value(&self.value)?.fit(&obs, &v_target)?;
+                self.times.value_step += t0.elapsed();
+            }
+        }
         self.updates += sched.updates_per_step as u64;
         let t = &mut self.times;
         t.steps += 1;
@@ -595,7 +594,6 @@ impl Trainer {
         t.critic_actor += t_critic_actor;
         t.value_target += t_value_target;
         t.e_step += t_e_step;
-        t.value_step += t_value_step;
         t.fork += t_joined - t_fork;
         t.after_join += t_joined.elapsed();
         t.total += t_start.elapsed();
@@ -772,6 +770,14 @@ impl Trainer {
             bytes,
         ))
     }
+}
+
+/// V_ψ, locked: uncontended, as the worker runs its users one at a time.
+fn lock_value(
+    v: &Mutex<ValueCritic>,
+) -> candle_core::Result<std::sync::MutexGuard<'_, ValueCritic>> {
+    v.lock()
+        .map_err(|_| candle_core::Error::Msg("V_ψ poisoned by a panic".into()))
 }
 
 /// Standard normal noise [n, d] from `rng`.

@@ -8,6 +8,7 @@
 //! a 5–6 ms step). Here both sides wait by spinning for a while (yielding, so
 //! the recorder's thread still gets the core) and sleep only after that.
 
+use std::collections::VecDeque;
 use std::panic::{AssertUnwindSafe, catch_unwind, resume_unwind};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
@@ -22,7 +23,8 @@ const SPIN: Duration = Duration::from_millis(3);
 const NAP: Duration = Duration::from_millis(1);
 
 struct Shared {
-    job: Mutex<Option<Job>>,
+    /// Jobs in the order they were posted; the worker runs them one by one.
+    jobs: Mutex<VecDeque<Job>>,
     posted: AtomicU64,
     finished: AtomicU64,
     stop: AtomicBool,
@@ -63,7 +65,7 @@ pub struct Worker {
 impl Worker {
     pub fn new(name: &str) -> std::io::Result<Worker> {
         let shared = Arc::new(Shared {
-            job: Mutex::new(None),
+            jobs: Mutex::new(VecDeque::new()),
             posted: AtomicU64::new(0),
             finished: AtomicU64::new(0),
             stop: AtomicBool::new(false),
@@ -82,9 +84,9 @@ impl Worker {
                     if s.posted.load(Ordering::Acquire) == done {
                         return; // stopped, nothing pending
                     }
-                    let job = s.job.lock().unwrap_or_else(|e| e.into_inner()).take();
+                    let job = s.jobs.lock().unwrap_or_else(|e| e.into_inner()).pop_front();
                     if let Some(job) = job {
-                        job(); // never unwinds: `join` wraps it in catch_unwind
+                        job(); // never unwinds: `join` and `spawn` wrap it in catch_unwind
                     }
                     done += 1;
                     s.finished.store(done, Ordering::Release);
@@ -97,9 +99,9 @@ impl Worker {
         })
     }
 
-    /// Runs `a` on the worker and `b` on this thread; returns both results
-    /// once both have finished. A panic on either side is re-raised here,
-    /// after both have finished.
+    /// Runs `a` on the worker, after any job [`Worker::spawn`] queued, and `b`
+    /// on this thread; returns both results once both have finished. A panic
+    /// on either side is re-raised here, after both have finished.
     pub fn join<A, RA, B, RB>(&mut self, a: A, b: B) -> (RA, RB)
     where
         A: FnOnce() -> RA + Send,
@@ -117,10 +119,8 @@ impl Worker {
         // end: the wait below sees `finished` reach this job's number only
         // after the job has returned. The job itself cannot unwind.
         let job: Job = unsafe { std::mem::transmute::<Box<dyn FnOnce() + Send + '_>, Job>(job) };
+        let n = self.post(job);
         let s = &self.shared;
-        *s.job.lock().unwrap_or_else(|e| e.into_inner()) = Some(job);
-        let n = s.posted.fetch_add(1, Ordering::AcqRel) + 1;
-        s.ring();
         let rb = catch_unwind(AssertUnwindSafe(b));
         s.wait(|| s.finished.load(Ordering::Acquire) >= n);
         let ra = slot
@@ -132,6 +132,61 @@ impl Worker {
             (Err(p), _) | (_, Err(p)) => resume_unwind(p),
         }
     }
+}
+
+impl Worker {
+    /// Queues `job` and wakes the worker; returns the job's number.
+    fn post(&self, job: Job) -> u64 {
+        let s = &self.shared;
+        // Numbered under the queue's lock, so numbers follow the queue's order.
+        let mut jobs = s.jobs.lock().unwrap_or_else(|e| e.into_inner());
+        jobs.push_back(job);
+        let n = s.posted.fetch_add(1, Ordering::AcqRel) + 1;
+        drop(jobs);
+        s.ring();
+        n
+    }
+
+    /// Queues `f` on the worker and returns at once: the caller goes on with
+    /// its own work while the worker runs it. `f` owns what it uses. The next
+    /// [`Worker::join`] runs its side after `f`; [`Worker::wait`] returns
+    /// `f`'s result (or re-raises its panic).
+    pub fn spawn<R, F>(&mut self, f: F) -> Spawned<R>
+    where
+        F: FnOnce() -> R + Send + 'static,
+        R: Send + 'static,
+    {
+        let slot: Arc<Mutex<Option<std::thread::Result<R>>>> = Arc::new(Mutex::new(None));
+        let out = slot.clone();
+        let n = self.post(Box::new(move || {
+            let r = catch_unwind(AssertUnwindSafe(f));
+            *out.lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
+        }));
+        Spawned { slot, n }
+    }
+
+    /// Waits for a job from [`Worker::spawn`] to finish and returns its result.
+    pub fn wait<R>(&self, job: Spawned<R>) -> R {
+        let s = &self.shared;
+        s.wait(|| s.finished.load(Ordering::Acquire) >= job.n);
+        let r = job
+            .slot
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .take()
+            .expect("a finished job has stored its result");
+        match r {
+            Ok(r) => r,
+            Err(p) => resume_unwind(p),
+        }
+    }
+}
+
+/// A job queued by [`Worker::spawn`]; [`Worker::wait`] gives its result.
+#[must_use = "wait for the job to get its result"]
+pub struct Spawned<R> {
+    slot: Arc<Mutex<Option<std::thread::Result<R>>>>,
+    n: u64,
 }
 
 impl Drop for Worker {
@@ -160,6 +215,30 @@ mod tests {
             assert_eq!(a, 499_500 * round);
             assert_eq!(b, 1000 + round);
         }
+    }
+
+    /// A spawned job runs before the next join's worker side, and its result
+    /// (or its panic) comes back through `wait`.
+    #[test]
+    fn spawned_jobs_run_in_order_before_the_next_join() {
+        let mut w = Worker::new("test-worker").unwrap();
+        let log = Arc::new(Mutex::new(Vec::new()));
+        for round in 0..100u64 {
+            let l = log.clone();
+            let job = w.spawn(move || {
+                std::thread::sleep(Duration::from_micros(50));
+                l.lock().unwrap().push(2 * round);
+                round
+            });
+            let (_, b) = w.join(|| log.lock().unwrap().push(2 * round + 1), || round);
+            assert_eq!(b, round);
+            assert_eq!(w.wait(job), round);
+        }
+        let log = log.lock().unwrap();
+        assert_eq!(*log, (0..200).collect::<Vec<u64>>());
+        let job = w.spawn(|| -> u8 { panic!("spawned") });
+        assert!(catch_unwind(AssertUnwindSafe(|| w.wait(job))).is_err());
+        assert_eq!(w.join(|| 1, || 2), (1, 2));
     }
 
     #[test]

@@ -3,7 +3,8 @@
 //!
 //! - Critic (Eq. 16): J_Q(ψ) = E_{D_model}[(Q_ψ(s, a) − r̂ − γ(1 − d) V'(s'))²]
 //!   for each of the twin critics, with V'(s') = min_j Q'_j(s', a') − α log π(a'|s'),
-//!   a' ~ π(·|s') one sample, Q' the Polyak-averaged targets.
+//!   a' ~ π(·|s') one sample, Q' the Polyak-averaged targets (the mean of the
+//!   twins instead of their minimum, here and below, with `sac.twin_min = false`).
 //! - Actor (Eq. 17): maximise E_{s ~ D_env}[min_j Q_j(s, f_θ(ε; s)) − α log π],
 //!   with s the rollouts' real start states.
 //! - [`ValueCritic`]: V_ψ(s) regressed on min_j Q_j(s, f_θ(0; s)) at real
@@ -132,11 +133,19 @@ impl Sac {
         ]
     }
 
-    /// min_j Q_j(s, a), frozen (gradients reach `a` only).
+    /// min_j Q_j(s, a) (or their mean without `twin_min`), frozen: gradients
+    /// reach `a` only.
     pub fn min_q_frozen(&self, sa: &Tensor) -> Result<Tensor> {
-        self.q1
-            .forward_frozen(sa)?
-            .minimum(&self.q2.forward_frozen(sa)?)
+        self.twins(&self.q1.forward_frozen(sa)?, &self.q2.forward_frozen(sa)?)
+    }
+
+    /// The twin critics' values combined: min_j Q_j, or their mean.
+    fn twins(&self, a: &Tensor, b: &Tensor) -> Result<Tensor> {
+        if self.cfg.twin_min {
+            a.minimum(b)
+        } else {
+            (a + b)? * 0.5
+        }
     }
 
     /// One critic, actor (and α) update, then the Polyak step.
@@ -153,10 +162,10 @@ impl Sac {
         // Critic, Eq. 16.
         let next = self.actor.sample(&b.next_obs, eps_next, true)?;
         let sa_next = cat(&[&b.next_obs, &next.action])?;
-        let q_next = self
-            .q1_target
-            .forward_frozen(&sa_next)?
-            .minimum(&self.q2_target.forward_frozen(&sa_next)?)?;
+        let q_next = self.twins(
+            &self.q1_target.forward_frozen(&sa_next)?,
+            &self.q2_target.forward_frozen(&sa_next)?,
+        )?;
         let v_next = (q_next - (next.log_pi * alpha)?)?;
         let not_done = (b.done.neg()? + 1.0)?;
         let y = (&b.reward + ((v_next * not_done)? * gamma)?)?.detach();
@@ -217,5 +226,37 @@ impl ValueCritic {
         let loss = (self.net.forward(obs)? - target)?.sqr()?.mean_all()?;
         self.opt.backward_step(&loss)?;
         loss.to_scalar()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::StreamName;
+
+    /// `twin_min` picks between the twins' minimum and their mean, row by row.
+    #[test]
+    fn twin_critics_combine_by_minimum_or_mean() {
+        let dev = Device::Cpu;
+        for twin_min in [true, false] {
+            let cfg = SacConfig {
+                hidden: vec![8],
+                twin_min,
+                ..Default::default()
+            };
+            let mut init = Stream::new(5, StreamName::Init);
+            let (sac, _) = Sac::new(2, 2, Squash::Heading, &cfg, &mut init, &dev).unwrap();
+            let mut s = Stream::new(5, StreamName::Model);
+            let sa = Tensor::from_vec(s.normals(16 * 4), (16, 4), &dev).unwrap();
+            let rows = |t: Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let q1 = rows(sac.q1.forward(&sa).unwrap());
+            let q2 = rows(sac.q2.forward(&sa).unwrap());
+            let got = rows(sac.min_q_frozen(&sa).unwrap());
+            assert!(q1.iter().zip(&q2).any(|(a, b)| a != b), "twins differ");
+            for ((a, b), g) in q1.iter().zip(&q2).zip(&got) {
+                let want = if twin_min { a.min(*b) } else { (a + b) * 0.5 };
+                assert_eq!(*g, want, "twin_min={twin_min}");
+            }
+        }
     }
 }

@@ -102,7 +102,7 @@ fn breakdown(runs: &[StepTimes], parallel: bool) -> String {
     );
     let sides = if parallel {
         format!(
-            "main thread: rollouts {r:.2} + critic/actor {c:.2} + V target {v:.2} = {:.2}; second core: last step's V step {vs:.2} + E-step {e:.2} = {:.2}",
+            "main thread: rollouts {r:.2} + critic/actor {c:.2} + V target {v:.2} = {:.2}; second core: V step (beside the next step's acting) {vs:.2} + E-step {e:.2} = {:.2}",
             r + c + v,
             vs + e
         )

@@ -50,6 +50,10 @@ impl Default for Resolution {
 
 /// Gauss–Hermite nodes and weights for a standard normal (the physicists'
 /// nodes scaled by √2, weights by 1/√π), for `m` ∈ {3, 5, 7, 9}.
+/// The largest rule [`gauss_hermite`] offers: [`Solution::q`]'s outcome
+/// buffer holds `MAX_RULE²` returns.
+pub const MAX_RULE: usize = 9;
+
 pub fn gauss_hermite(m: usize) -> Option<Vec<(f64, f64)>> {
     let (x, w): (&[f64], &[f64]) = match m {
         3 => (
@@ -162,6 +166,10 @@ pub fn solve(
     let rule = gauss_hermite(resolution.quadrature)
         .ok_or(SolveError::Quadrature(resolution.quadrature))?;
     let sd = env.noise_std;
+    assert!(
+        rule.len() <= MAX_RULE,
+        "gauss_hermite offers at most {MAX_RULE} points"
+    );
     let mut outcomes = Vec::with_capacity(rule.len() * rule.len());
     for &(zy, wy) in &rule {
         for &(zx, wx) in &rule {
@@ -254,7 +262,8 @@ impl Solution {
     /// for infinite β, over the noise rule's outcomes.
     pub fn q(&self, s: [f64; 2], k: usize) -> f64 {
         let a = self.heading(k);
-        let mut returns = [0.0f64; 81];
+        // `solve` builds at most MAX_RULE² outcomes (asserted there).
+        let mut returns = [0.0f64; MAX_RULE * MAX_RULE];
         for (slot, &(z, _)) in returns.iter_mut().zip(&self.outcomes) {
             let to = [s[0] + a[0] + z[0], s[1] + a[1] + z[1]];
             *slot = match exit(&self.env, s, to) {
@@ -393,7 +402,9 @@ mod tests {
     #[test]
     fn gauss_hermite_rules_integrate_the_normal_moments() {
         let mut last_error = f64::INFINITY;
-        for m in [3, 5, 7, 9] {
+        // Solution::q's buffer is sized by MAX_RULE: no larger rule exists.
+        assert!(gauss_hermite(MAX_RULE + 1).is_none() && gauss_hermite(MAX_RULE + 2).is_none());
+        for m in [3, 5, 7, MAX_RULE] {
             let rule = gauss_hermite(m).unwrap();
             assert_eq!(rule.len(), m);
             let moment = |p: i32| rule.iter().map(|(x, w)| w * x.powi(p)).sum::<f64>();
