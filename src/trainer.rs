@@ -73,7 +73,8 @@ struct MainSide {
 #[derive(Debug, Clone, Default)]
 pub struct StepTimes {
     pub steps: u64,
-    /// Whole training steps, from the first draw to V_ψ's step.
+    /// Whole training steps, from the first draw to the metrics event (in the
+    /// parallel schedule V_ψ's step runs on after it, on the second core).
     pub total: Duration,
     pub rollouts: Duration,
     /// The SAC updates (Eq. 16, 17) and their Polyak step.
