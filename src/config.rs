@@ -284,6 +284,18 @@ pub struct ModelConfig {
     /// reward is deterministic p_r's σ sits at e^(reward_log_std_min), and the
     /// per-sample ratio of a q_r that tracks p_r to within SGD noise is huge.
     pub log_ratio_reward_term: bool,
+    /// Rollout rewards from the environment's own reward function of the model
+    /// transition s → s' (where it has one: the 2D world) instead of a q_r
+    /// sample, as the authors' 2D code does. A diagnostic: it isolates what the
+    /// learned reward costs the M-step. The E-step (p_r, q_r, q_d's tilt) is
+    /// unchanged. Off by default: the paper learns p_θ(r|s, a).
+    pub known_reward: bool,
+    /// The reward models read the known termination indicator done(s') as a
+    /// fourth input block: [s, a, s', done(s')] (`Models::reward_input`).
+    pub reward_sees_done: bool,
+    /// q_r in closed form from p_r, N(μ_p + σ_p²/β, σ_p²) (Lemma 4), instead
+    /// of a network trained on Eq. 14 (`Models::variational_reward`).
+    pub closed_form_q_r: bool,
 }
 
 impl Default for ModelConfig {
@@ -301,6 +313,9 @@ impl Default for ModelConfig {
             variational_from_prior: true,
             log_ratio_in_reward: false,
             log_ratio_reward_term: true,
+            known_reward: false,
+            reward_sees_done: false,
+            closed_form_q_r: false,
         }
     }
 }

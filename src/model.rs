@@ -69,6 +69,8 @@ pub struct RealBatch {
     pub action: Tensor,
     pub reward: Tensor,
     pub next_obs: Tensor,
+    /// 1 where the transition terminated, else 0, [n, 1].
+    pub done: Tensor,
 }
 
 /// Losses and KLs of one model step.
@@ -92,6 +94,11 @@ pub struct Models {
     /// main thread reads the models (the rollouts); the trainer orders the two.
     opt_p: Mutex<Adam>,
     opt_q: Mutex<Adam>,
+    /// `model.reward_sees_done`: the reward models also read done(s').
+    reward_sees_done: bool,
+    /// `model.closed_form_q_r`: q_r is Lemma 4's optimum given p_r, not a
+    /// trained network.
+    closed_form_q_r: bool,
 }
 
 /// What the variational dynamics' objective (Eq. 15) needs from the M-step:
@@ -129,9 +136,10 @@ impl Models {
         let (dlo, dhi) = (cfg.dynamics_log_std_min, cfg.dynamics_log_std_max);
         let (rlo, rhi) = (cfg.reward_log_std_min, cfg.reward_log_std_max);
         let p_d = GaussianNet::new("p_d", ds + da, ds, h, dlo, dhi, init, dev)?;
-        let p_r = GaussianNet::new("p_r", 2 * ds + da, 1, h, rlo, rhi, init, dev)?;
+        let r_in = 2 * ds + da + usize::from(cfg.reward_sees_done);
+        let p_r = GaussianNet::new("p_r", r_in, 1, h, rlo, rhi, init, dev)?;
         let q_d = GaussianNet::new("q_d", ds + da, ds, h, dlo, dhi, init, dev)?;
-        let q_r = GaussianNet::new("q_r", 2 * ds + da, 1, h, rlo, rhi, init, dev)?;
+        let q_r = GaussianNet::new("q_r", r_in, 1, h, rlo, rhi, init, dev)?;
         if cfg.variational_from_prior {
             q_d.net.copy_from(&p_d.net)?;
             q_r.net.copy_from(&p_r.net)?;
@@ -147,7 +155,43 @@ impl Models {
             p_r,
             q_d,
             q_r,
+            reward_sees_done: cfg.reward_sees_done,
+            closed_form_q_r: cfg.closed_form_q_r,
         })
+    }
+
+    /// q_r's (mean, log σ) at the reward input `sas`, without gradients to
+    /// the models: the trained network's, or with `model.closed_form_q_r` the
+    /// maximiser of Eq. 14 for the Gaussian prior (Lemma 4, Eq. 20),
+    /// N(μ_p + σ_p²/β, σ_p²), which is exact and never lags p_r.
+    pub fn variational_reward(&self, sas: &Tensor, beta: f64) -> Result<(Tensor, Tensor)> {
+        if self.closed_form_q_r {
+            let (mu_p, ls_p) = self.p_r.dist_frozen(sas)?;
+            let shift = ((&ls_p * 2.0)?.exp()? / beta)?;
+            Ok(((mu_p + shift)?, ls_p))
+        } else {
+            self.q_r.dist_frozen(sas)
+        }
+    }
+
+    /// The reward models' input: [s, a, s'], or [s, a, s', done(s')] with
+    /// `model.reward_sees_done` (`done` is [n, 1], 1 at a terminal s'). The
+    /// known termination indicator is a function of s', so p(r|s, a, s') is
+    /// the same distribution either way; as an input it lets the network
+    /// switch between the per-step reward and the exit rewards at the edge of
+    /// the square, a step in s' that an MLP on (s, a, s') alone blurs.
+    pub fn reward_input(
+        &self,
+        obs: &Tensor,
+        action: &Tensor,
+        next: &Tensor,
+        done: &Tensor,
+    ) -> Result<Tensor> {
+        if self.reward_sees_done {
+            cat(&[obs, action, next, done])
+        } else {
+            cat(&[obs, action, next])
+        }
     }
 
     pub fn nets(&self) -> [&Mlp; 4] {
@@ -163,7 +207,7 @@ impl Models {
         let nll_d = gaussian::log_prob(&delta, &mu_d, &ls_d)?
             .mean_all()?
             .neg()?;
-        let sas = cat(&[&b.obs, &b.action, &b.next_obs])?;
+        let sas = self.reward_input(&b.obs, &b.action, &b.next_obs, &b.done)?;
         let (mu_r, ls_r) = self.p_r.dist(&sas)?;
         let nll_r = gaussian::log_prob(&b.reward, &mu_r, &ls_r)?
             .mean_all()?
@@ -184,10 +228,23 @@ impl Models {
         eps_d: &Tensor,
         eps_r: &Tensor,
     ) -> Result<[f32; 4]> {
-        let (loss_r, kl_r) = variational_reward_loss(&self.q_r, &self.p_r, b, beta, eps_r)?;
-        let (loss_d, kl_d) =
-            variational_dynamics_loss(&self.q_d, &self.p_d, &self.p_r, b, beta, target, eps_d)?;
-        lock(&self.opt_q)?.backward_step(&(&loss_d + &loss_r)?)?;
+        let sas = self.reward_input(&b.obs, &b.action, &b.next_obs, &b.done)?;
+        let (loss_r, kl_r) = if self.closed_form_q_r {
+            // Nothing to train: Eq. 14's optimum, its value log E_p[exp(r/β)]
+            // = μ_p/β + σ_p²/(2β²) and its KL σ_p²/(2β²), for the metrics.
+            let (mu_p, ls_p) = self.p_r.dist_frozen(&sas)?;
+            let kl = ((ls_p * 2.0)?.exp()? / (2.0 * beta * beta))?;
+            let value = ((mu_p / beta)? + &kl)?;
+            (value.mean_all()?.neg()?.detach(), kl.mean_all()?.detach())
+        } else {
+            variational_reward_loss(&self.q_r, &self.p_r, &sas, beta, eps_r)?
+        };
+        let (loss_d, kl_d) = variational_dynamics_loss(self, b, beta, target, eps_d)?;
+        if self.closed_form_q_r {
+            lock(&self.opt_q)?.backward_step(&loss_d)?;
+        } else {
+            lock(&self.opt_q)?.backward_step(&(&loss_d + &loss_r)?)?;
+        }
         Ok([
             loss_d.to_scalar()?,
             loss_r.to_scalar()?,
@@ -202,16 +259,16 @@ impl Models {
 /// which has the same expectation as the single-sample estimate and less
 /// variance. Its maximiser is q_r = N(μ_p + σ_p²/β, σ_p²) (Lemma 4).
 /// Returns (loss, mean KL(q_r ‖ p_r)).
+/// `sas` is the reward models' input ([`Models::reward_input`]).
 pub fn variational_reward_loss(
     q_r: &GaussianNet,
     p_r: &GaussianNet,
-    b: &RealBatch,
+    sas: &Tensor,
     beta: f64,
     eps: &Tensor,
 ) -> Result<(Tensor, Tensor)> {
-    let sas = cat(&[&b.obs, &b.action, &b.next_obs])?;
-    let (mu_q, ls_q) = q_r.dist(&sas)?;
-    let (mu_p, ls_p) = p_r.dist_frozen(&sas)?;
+    let (mu_q, ls_q) = q_r.dist(sas)?;
+    let (mu_p, ls_p) = p_r.dist_frozen(sas)?;
     let (mu_p, ls_p) = (mu_p.detach(), ls_p.detach());
     let r = (&mu_q + (ls_q.exp()? * eps)?)?;
     let kl = gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?;
@@ -229,22 +286,21 @@ pub fn variational_reward_loss(
 /// Gradients flow through p_r and V_ψ into s̃' but only q_d is stepped.
 /// Returns (loss, mean KL(q_d ‖ p_d)).
 pub fn variational_dynamics_loss(
-    q_d: &GaussianNet,
-    p_d: &GaussianNet,
-    p_r: &GaussianNet,
+    m: &Models,
     b: &RealBatch,
     beta: f64,
     target: &ValueTarget<'_>,
     eps: &Tensor,
 ) -> Result<(Tensor, Tensor)> {
     let sa = cat(&[&b.obs, &b.action])?;
-    let (mu_q, ls_q) = q_d.dist(&sa)?;
-    let (mu_p, ls_p) = p_d.dist_frozen(&sa)?;
+    let (mu_q, ls_q) = m.q_d.dist(&sa)?;
+    let (mu_p, ls_p) = m.p_d.dist_frozen(&sa)?;
     let (mu_p, ls_p) = (mu_p.detach(), ls_p.detach());
     let next = clip_state(((&b.obs + &mu_q)? + (ls_q.exp()? * eps)?)?, target.clip)?;
-    let (mu_r, ls_r) = p_r.dist_frozen(&cat(&[&b.obs, &b.action, &next])?)?;
-    let soft_reward = ((&mu_r / beta)? + ((ls_r * 2.0)?.exp()? / (2.0 * beta * beta))?)?;
     let alive = alive_mask(&next, target.is_terminal)?;
+    let sas = m.reward_input(&b.obs, &b.action, &next, &alive.affine(-1.0, 1.0)?)?;
+    let (mu_r, ls_r) = m.p_r.dist_frozen(&sas)?;
+    let soft_reward = ((&mu_r / beta)? + ((ls_r * 2.0)?.exp()? / (2.0 * beta * beta))?)?;
     let v = target.value.forward_frozen(&next)?;
     let future = ((v * alive)? * (target.gamma / beta))?;
     let kl = gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?;
@@ -296,13 +352,16 @@ mod tests {
                 next_obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
                 // Rewards N(1, 0.5²), independent of the input.
                 reward: tensor((0..n).map(|_| 1.0 + 0.5 * s.normal()).collect(), n),
+                done: tensor(vec![0.0; n], n),
             };
             for _ in 0..3000 {
                 let batch = b(&mut noise);
                 m.prior_step(&batch).unwrap();
                 let eps = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
-                let (loss, _) =
-                    variational_reward_loss(&m.q_r, &m.p_r, &batch, beta, &eps).unwrap();
+                let sas = m
+                    .reward_input(&batch.obs, &batch.action, &batch.next_obs, &batch.done)
+                    .unwrap();
+                let (loss, _) = variational_reward_loss(&m.q_r, &m.p_r, &sas, beta, &eps).unwrap();
                 m.opt_q.lock().unwrap().backward_step(&loss).unwrap();
             }
             let batch = b(&mut noise);
@@ -370,15 +429,14 @@ mod tests {
                     action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
                     next_obs: tensor(next, n),
                     reward: tensor(vec![0.0; n], n),
+                    done: tensor(vec![0.0; n], n),
                 }
             };
             for _ in 0..3000 {
                 let b = batch(&mut noise);
                 m.prior_step(&b).unwrap();
                 let eps = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
-                let (loss, _) =
-                    variational_dynamics_loss(&m.q_d, &m.p_d, &m.p_r, &b, beta, &target, &eps)
-                        .unwrap();
+                let (loss, _) = variational_dynamics_loss(&m, &b, beta, &target, &eps).unwrap();
                 m.opt_q.lock().unwrap().backward_step(&loss).unwrap();
             }
             let b = batch(&mut noise);
@@ -403,5 +461,130 @@ mod tests {
             );
             assert!((sq - sp).abs() < 0.03, "beta {beta}: q std {sq} vs {sp}");
         }
+    }
+
+    /// `model.closed_form_q_r`: q_r is N(μ_p + σ_p²/β, σ_p²) of the current
+    /// p_r at every input, for both signs of β, and the E-step leaves q_r's
+    /// network untouched.
+    #[test]
+    fn closed_form_q_r_is_lemma_4_of_the_current_prior() {
+        let dev = Device::Cpu;
+        let mut init = Stream::new(5, StreamName::Init);
+        let mut noise = Stream::new(5, StreamName::Model);
+        let cfg = ModelConfig {
+            hidden: vec![16],
+            closed_form_q_r: true,
+            ..Default::default()
+        };
+        let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
+        let never = |_: &[f32]| false;
+        let value = Mlp::new("v", &[1, 8, 1], &mut init, &dev).unwrap();
+        let target = ValueTarget {
+            value: &value,
+            gamma: 0.5,
+            is_terminal: &never,
+            clip: None,
+        };
+        let n = 32;
+        let q_r_before = m.q_r.net.vars()[0]
+            .as_tensor()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        for beta in [4.0f64, -2.0] {
+            let b = RealBatch {
+                obs: tensor((0..n).map(|_| noise.uniform(-1.0, 1.0)).collect(), n),
+                action: tensor((0..n).map(|_| noise.uniform(-1.0, 1.0)).collect(), n),
+                next_obs: tensor((0..n).map(|_| noise.uniform(-1.0, 1.0)).collect(), n),
+                reward: tensor((0..n).map(|_| noise.normal()).collect(), n),
+                done: tensor(vec![0.0; n], n),
+            };
+            m.prior_step(&b).unwrap();
+            let eps_d = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
+            let eps_r = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
+            let [_, _, _, kl_r] = m
+                .variational_step(&b, beta, &target, &eps_d, &eps_r)
+                .unwrap();
+            let sas = m
+                .reward_input(&b.obs, &b.action, &b.next_obs, &b.done)
+                .unwrap();
+            let (mq, lq) = m.variational_reward(&sas, beta).unwrap();
+            let (mp, lp) = m.p_r.dist(&sas).unwrap();
+            let v = |t: Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let (mq, lq, mp, lp) = (v(mq), v(lq), v(mp), v(lp));
+            let mut kl = 0.0;
+            for i in 0..n {
+                let var = (2.0 * lp[i] as f64).exp();
+                assert!((mq[i] as f64 - (mp[i] as f64 + var / beta)).abs() < 1e-5);
+                assert_eq!(lq[i], lp[i]);
+                kl += gaussian::kl_scalar(mq[i] as f64, var.sqrt(), mp[i] as f64, var.sqrt())
+                    / n as f64;
+            }
+            assert!(
+                (kl_r as f64 - kl).abs() < 1e-4,
+                "reported KL {kl_r}, closed form {kl}"
+            );
+        }
+        let q_r_after = m.q_r.net.vars()[0]
+            .as_tensor()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        assert_eq!(q_r_before, q_r_after, "q_r's network is not trained");
+    }
+
+    /// `model.reward_sees_done`: a reward that is a step at the edge of the
+    /// region (−0.1 inside |s'| < 1, 10|s'| outside, as the 2D world's exits)
+    /// is fitted far better when the network also reads done(s').
+    #[test]
+    fn the_done_input_sharpens_the_reward_fit_at_the_edge() {
+        let fit = |sees_done: bool| -> f64 {
+            let dev = Device::Cpu;
+            let mut init = Stream::new(8, StreamName::Init);
+            let mut noise = Stream::new(8, StreamName::Model);
+            let cfg = ModelConfig {
+                hidden: vec![32, 32],
+                lr: 3e-3,
+                reward_sees_done: sees_done,
+                ..Default::default()
+            };
+            let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
+            let n = 64;
+            let batch = |s: &mut Stream| {
+                let next: Vec<f32> = (0..n).map(|_| s.uniform(-1.5, 1.5)).collect();
+                let done: Vec<f32> = next
+                    .iter()
+                    .map(|x| f32::from(u8::from(x.abs() >= 1.0)))
+                    .collect();
+                let reward: Vec<f32> = next
+                    .iter()
+                    .map(|x| if x.abs() >= 1.0 { 10.0 * x.abs() } else { -0.1 })
+                    .collect();
+                RealBatch {
+                    obs: tensor(vec![0.0; n], n),
+                    action: tensor(vec![0.0; n], n),
+                    next_obs: tensor(next, n),
+                    reward: tensor(reward, n),
+                    done: tensor(done, n),
+                }
+            };
+            for _ in 0..1500 {
+                m.prior_step(&batch(&mut noise)).unwrap();
+            }
+            let b = batch(&mut noise);
+            let sas = m
+                .reward_input(&b.obs, &b.action, &b.next_obs, &b.done)
+                .unwrap();
+            let (mu, _) = m.p_r.dist(&sas).unwrap();
+            let err = (mu - &b.reward).unwrap().abs().unwrap().mean_all().unwrap();
+            err.to_scalar::<f32>().unwrap() as f64
+        };
+        let (with, without) = (fit(true), fit(false));
+        assert!(
+            with < 0.5 * without,
+            "mean |μ − r|: {with} with done(s'), {without} without"
+        );
     }
 }

@@ -155,6 +155,12 @@ impl Trainer {
         // the field grid, so its stream is irrelevant.
         let probe = env::make(cfg, Stream::new(seed, StreamName::EvalEnv))?;
         let (ds, da) = (probe.obs_dim(), probe.action_dim());
+        if cfg.model.known_reward && probe.known_reward(&vec![0.0; ds], &vec![0.0; ds]).is_none() {
+            anyhow::bail!(
+                "model.known_reward: environment {:?} has no known reward function (only the 2D world has)",
+                cfg.env.name
+            );
+        }
         let squash = match cfg.env.name.as_str() {
             "stochastic2d" => Squash::Heading,
             _ => Squash::Tanh,
@@ -380,12 +386,13 @@ impl Trainer {
 
     fn real_batch(&mut self, n: usize) -> anyhow::Result<RealBatch> {
         let rows = self.d_env.sample(&mut self.rng_buffer, n);
-        let [obs, action, reward, next_obs, _] = rows.tensors(self.ds, self.da, &self.dev)?;
+        let [obs, action, reward, next_obs, done] = rows.tensors(self.ds, self.da, &self.dev)?;
         Ok(RealBatch {
             obs,
             action,
             reward,
             next_obs,
+            done,
         })
     }
 
@@ -435,6 +442,7 @@ impl Trainer {
         let clip = self.probe.model_clip();
         let log_ratio = self.cfg.model.log_ratio_in_reward;
         let reward_term = self.cfg.model.log_ratio_reward_term;
+        let known = self.cfg.model.known_reward;
         let Trainer {
             cfg,
             dev,
@@ -486,9 +494,10 @@ impl Trainer {
                     &sac.actor,
                     models,
                     beta,
-                    LogRatio {
+                    RewardRule {
+                        known,
                         dynamics: log_ratio,
-                        reward: log_ratio && reward_term,
+                        reward: log_ratio && reward_term && !known,
                     },
                     probe,
                     d_model,
@@ -786,9 +795,13 @@ fn normals(rng: &mut Stream, n: usize, d: usize, dev: &Device) -> anyhow::Result
     Ok(Tensor::from_vec(rng.normals(n * d), (n, d), dev)?)
 }
 
-/// Which log-ratio terms of Eq. 11 the augmented reward keeps.
+/// Where a rollout's reward comes from and which log-ratio terms of Eq. 11
+/// the augmented reward keeps.
 #[derive(Debug, Clone, Copy)]
-struct LogRatio {
+struct RewardRule {
+    /// The environment's reward of s → s' instead of a q_r sample
+    /// (`model.known_reward`; then there is no reward log-ratio).
+    known: bool,
     dynamics: bool,
     reward: bool,
 }
@@ -803,7 +816,7 @@ fn rollouts(
     actor: &crate::agent::actor::Actor,
     models: &Models,
     beta: f64,
-    log_ratio: LogRatio,
+    rule: RewardRule,
     probe: &dyn Env,
     d_model: &mut Buffer,
 ) -> anyhow::Result<pb::RolloutBatch> {
@@ -815,6 +828,9 @@ fn rollouts(
         eps_r,
     } = r;
     let (n, ds) = obs.dims2()?;
+    let host = |t: &Tensor| -> anyhow::Result<Vec<f32>> {
+        Ok(t.detach().flatten_all()?.to_vec1::<f32>()?)
+    };
     let action = actor.sample(&obs, &eps_a, true)?.action.detach();
     let da = action.dim(1)?;
     let sa = cat(&[&obs, &action])?;
@@ -823,16 +839,28 @@ fn rollouts(
         ((&obs + &mu_q)? + (ls_q.exp()? * &eps_d)?)?,
         probe.model_clip(),
     )?;
-    let sas = cat(&[&obs, &action, &next])?;
-    let (mu_qr, ls_qr) = models.q_r.dist_frozen(&sas)?;
+    let next_h = host(&next)?;
+    let done: Vec<bool> = next_h
+        .chunks_exact(ds)
+        .map(|s| probe.is_terminal(s))
+        .collect();
+    let done_t = Tensor::from_vec(
+        done.iter()
+            .map(|&d| f32::from(u8::from(d)))
+            .collect::<Vec<f32>>(),
+        (n, 1),
+        obs.device(),
+    )?;
+    let sas = models.reward_input(&obs, &action, &next, &done_t)?;
+    let (mu_qr, ls_qr) = models.variational_reward(&sas, beta)?;
     let reward = (&mu_qr + (ls_qr.exp()? * &eps_r)?)?;
     let mut augmented = reward.clone();
-    if log_ratio.dynamics {
+    if rule.dynamics {
         let (mu_p, ls_p) = models.p_d.dist_frozen(&sa)?;
         let delta = (&next - &obs)?;
         let mut ratio = (gaussian::log_prob(&delta, &mu_q, &ls_q)?
             - gaussian::log_prob(&delta, &mu_p, &ls_p)?)?;
-        if log_ratio.reward {
+        if rule.reward {
             let (mu_pr, ls_pr) = models.p_r.dist_frozen(&sas)?;
             let ratio_r = (gaussian::log_prob(&reward, &mu_qr, &ls_qr)?
                 - gaussian::log_prob(&reward, &mu_pr, &ls_pr)?)?;
@@ -840,15 +868,21 @@ fn rollouts(
         }
         augmented = (augmented - (ratio * beta)?)?;
     }
-    let host = |t: &Tensor| -> anyhow::Result<Vec<f32>> {
-        Ok(t.detach().flatten_all()?.to_vec1::<f32>()?)
-    };
-    let (action_h, next_h) = (host(&action)?, host(&next)?);
-    let (reward_h, aug_h) = (host(&reward)?, host(&augmented)?);
-    let done: Vec<bool> = next_h
-        .chunks_exact(ds)
-        .map(|s| probe.is_terminal(s))
-        .collect();
+    let action_h = host(&action)?;
+    let (mut reward_h, mut aug_h) = (host(&reward)?, host(&augmented)?);
+    if rule.known {
+        // r̂ = r_env − β log(q_d/p_d): the q_r sample's place taken by the
+        // environment's reward, the dynamics' term (if kept) carried over.
+        for i in 0..n {
+            let r_env = probe
+                .known_reward(&starts[i * ds..(i + 1) * ds], &next_h[i * ds..(i + 1) * ds])
+                .ok_or_else(|| {
+                    anyhow::anyhow!("model.known_reward: this environment has no known reward")
+                })?;
+            aug_h[i] = r_env + (aug_h[i] - reward_h[i]);
+            reward_h[i] = r_env;
+        }
+    }
     for i in 0..n {
         d_model.push(
             &starts[i * ds..(i + 1) * ds],

@@ -144,6 +144,53 @@ fn variational_field_is_pessimistic_for_negative_and_optimistic_for_positive_bet
     );
 }
 
+/// `rsvac info --rewards` checks the final reward models against the last
+/// 10,000 recorded transitions: one row per way a step ended, whose counts
+/// add up to those transitions, with the exits the evaluations report.
+#[test]
+fn info_checks_the_reward_models_against_the_recorded_rewards() {
+    let o = Command::new(env!("CARGO_BIN_EXE_rsvac"))
+        .args(["info", path(SEEKING).to_str().unwrap(), "--rewards"])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let table: Vec<&str> = out
+        .lines()
+        .skip_while(|l| !l.starts_with("reward models"))
+        .skip(2)
+        .collect();
+    let rows: Vec<(String, u64, Vec<f64>)> = table
+        .iter()
+        .map(|l| {
+            let (name, rest) = l.trim().split_at(14);
+            let mut f = rest.split_whitespace();
+            let n = f.next().unwrap().parse().unwrap();
+            (
+                name.trim().to_string(),
+                n,
+                f.map(|v| v.parse().unwrap()).collect(),
+            )
+        })
+        .collect();
+    let names: Vec<&str> = rows.iter().map(|r| r.0.as_str()).collect();
+    assert!(
+        names.starts_with(&["not terminal"])
+            && names.contains(&"exit high")
+            && names.contains(&"exit wall"),
+        "{out}"
+    );
+    assert_eq!(rows.iter().map(|r| r.1).sum::<u64>(), 10_000, "{out}");
+    for (name, _, v) in &rows {
+        assert_eq!(v.len(), 4, "{out}");
+        assert!(v[0] >= v[1].abs() && v[2] > 0.0, "{name}: {out}");
+    }
+}
+
 /// A live risk-averse run with a fixed seed, as long as CI allows (12,000 steps).
 #[test]
 fn live_risk_averse_run_learns_to_exit_low() {

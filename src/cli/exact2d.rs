@@ -245,20 +245,10 @@ impl Learned {
 /// Loads the last `weights-*.safetensors` attachment into networks built from
 /// the recording's config; `None` when the recording has no weights.
 fn final_networks(rec: &Recording, cfg: &Config) -> anyhow::Result<Option<Learned>> {
-    let Some((name, _)) = rec
-        .attachments()
-        .into_iter()
-        .filter(|(n, _)| n.starts_with("weights-") && n.ends_with(".safetensors"))
-        .max()
-    else {
+    let Some((name, tensors)) = crate::recording::weights::final_weights(rec)? else {
         return Ok(None);
     };
-    let bytes = rec
-        .attachment(&name)
-        .with_context(|| format!("{}: cannot read attachment {name}", rec.path.display()))?;
     let dev = candle_core::Device::Cpu;
-    let tensors = candle_core::safetensors::load_buffer(&bytes, &dev)
-        .with_context(|| format!("{}: {name} is not a safetensors file", rec.path.display()))?;
     let mut init = crate::rng::Stream::new(0, crate::rng::StreamName::Init);
     let (sac, value) = crate::agent::sac::Sac::new(
         2,
@@ -268,20 +258,7 @@ fn final_networks(rec: &Recording, cfg: &Config) -> anyhow::Result<Option<Learne
         &mut init,
         &dev,
     )?;
-    for (key, var) in sac
-        .actor
-        .net
-        .named_vars()
-        .into_iter()
-        .chain(value.net.named_vars())
-    {
-        let t = tensors
-            .get(&key)
-            .with_context(|| format!("{}: {name} has no tensor {key}", rec.path.display()))?;
-        var.set(t).with_context(|| {
-            format!("{}: {name}: {key} has the wrong shape", rec.path.display())
-        })?;
-    }
+    crate::recording::weights::load_into(rec, &name, &tensors, &[&sac.actor.net, &value.net])?;
     Ok(Some(Learned {
         attachment: name,
         sac,

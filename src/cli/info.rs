@@ -21,6 +21,10 @@ pub struct InfoArgs {
     /// Also list training metrics averaged over windows of this many updates.
     #[arg(long, value_name = "UPDATES")]
     pub metrics: Option<usize>,
+    /// Also check the final reward models (the weights attachment) against
+    /// the rewards of the last 10,000 recorded transitions, by exit region.
+    #[arg(long)]
+    pub rewards: bool,
 }
 
 pub fn run(a: InfoArgs) -> anyhow::Result<u8> {
@@ -35,7 +39,142 @@ pub fn run(a: InfoArgs) -> anyhow::Result<u8> {
     if let Some(w) = a.metrics {
         print!("{}", render_metrics(&rec, w.max(1))?);
     }
+    if a.rewards {
+        print!("{}", render_rewards(&rec, REWARD_CHECK_STEPS)?);
+    }
     Ok(0)
+}
+
+/// How many of the last transitions `--rewards` checks.
+pub const REWARD_CHECK_STEPS: usize = 10_000;
+
+/// The final p_r against the recorded rewards of the last `last` transitions,
+/// grouped by how the step ended: the prior's mean error |μ_p − r| and bias
+/// μ_p − r, its σ_p, and how far q_r's mean sits from p_r's (q_r as the run
+/// used it: its network, or Lemma 4's closed form), at the recording's β.
+pub fn render_rewards(rec: &Recording, last: usize) -> anyhow::Result<String> {
+    use candle_core::{Device, Tensor};
+    let cfg = crate::config::Config::from_toml(&rec.header.config_toml)?;
+    let Some((name, tensors)) = crate::recording::weights::final_weights(rec)? else {
+        anyhow::bail!(
+            "{}: no weights attachment (the run did not finish), so no reward models to check",
+            rec.path.display()
+        );
+    };
+    let all = rec.transitions()?;
+    let rows = &all[all.len().saturating_sub(last)..];
+    let Some(first) = rows.first() else {
+        anyhow::bail!(
+            "{}: no transitions to check the reward models on",
+            rec.path.display()
+        );
+    };
+    let (ds, da) = (first.obs.len(), first.action.len());
+    let dev = Device::Cpu;
+    let mut init = crate::rng::Stream::new(0, crate::rng::StreamName::Init);
+    let models = crate::model::Models::new(ds, da, &cfg.model, &mut init, &dev)?;
+    crate::recording::weights::load_into(
+        rec,
+        &name,
+        &tensors,
+        &[&models.p_r.net, &models.q_r.net],
+    )?;
+    let n = rows.len();
+    let flat = |f: &dyn Fn(&crate::pb::Transition) -> Vec<f32>, w: usize| {
+        Tensor::from_vec(rows.iter().flat_map(f).collect::<Vec<f32>>(), (n, w), &dev)
+    };
+    let obs = flat(&|t| t.obs.iter().map(|&v| v as f32).collect(), ds)?;
+    let action = flat(&|t| t.action.clone(), da)?;
+    let next = flat(&|t| t.next_obs.iter().map(|&v| v as f32).collect(), ds)?;
+    let done = flat(&|t| vec![f32::from(u8::from(t.terminated))], 1)?;
+    let sas = models.reward_input(&obs, &action, &next, &done)?;
+    let (mu_p, ls_p) = models.p_r.dist_frozen(&sas)?;
+    let (mu_q, _) = models.variational_reward(&sas, rec.header.beta)?;
+    let host = |t: Tensor| t.flatten_all().and_then(|t| t.to_vec1::<f32>());
+    let (mu_p, ls_p, mu_q) = (host(mu_p)?, host(ls_p)?, host(mu_q)?);
+    let two_d = rows.iter().any(|t| {
+        t.info
+            .as_ref()
+            .is_some_and(|i| i.exit_region != crate::pb::ExitRegion::None as i32)
+    });
+    // (n, Σ|μ_p − r|, Σ(μ_p − r), Σσ_p, Σ(μ_q − μ_p)) per group, in table order.
+    let mut groups: Vec<(String, [f64; 5])> = Vec::new();
+    for (i, t) in rows.iter().enumerate() {
+        let key = if !t.terminated {
+            if t.truncated {
+                "truncated"
+            } else {
+                "not terminal"
+            }
+            .to_string()
+        } else if two_d {
+            let r = t.info.as_ref().map_or(0, |i| i.exit_region);
+            crate::pb::ExitRegion::try_from(r)
+                .map(|r| format!("exit {}", region_name(r)))
+                .unwrap_or_else(|_| "exit ?".into())
+        } else {
+            "terminated".into()
+        };
+        let at = match groups.iter().position(|(k, _)| *k == key) {
+            Some(at) => at,
+            None => {
+                groups.push((key, [0.0; 5]));
+                groups.len() - 1
+            }
+        };
+        let g = &mut groups[at].1;
+        let err = mu_p[i] as f64 - t.reward;
+        g[0] += 1.0;
+        g[1] += err.abs();
+        g[2] += err;
+        g[3] += (ls_p[i] as f64).exp();
+        g[4] += (mu_q[i] - mu_p[i]) as f64;
+    }
+    let order = |k: &str| {
+        [
+            "not terminal",
+            "truncated",
+            "exit low",
+            "exit medium",
+            "exit high",
+            "exit wall",
+            "exit top",
+        ]
+        .iter()
+        .position(|o| *o == k)
+        .unwrap_or(usize::MAX)
+    };
+    groups.sort_by_key(|(k, _)| order(k));
+    let mut s = format!(
+        "reward models ({name}) on the last {n} transitions, at β = {}:\n  {:<14} {:>6} {:>10} {:>10} {:>8} {:>11}\n",
+        rec.header.beta, "step", "n", "|μ_p − r|", "μ_p − r", "σ_p", "μ_q − μ_p"
+    );
+    for (k, g) in &groups {
+        let c = g[0];
+        writeln!(
+            s,
+            "  {:<14} {:>6} {:>10.3} {:>10.3} {:>8.3} {:>11.3}",
+            k,
+            c as u64,
+            g[1] / c,
+            g[2] / c,
+            g[3] / c,
+            g[4] / c
+        )?;
+    }
+    Ok(s)
+}
+
+fn region_name(r: crate::pb::ExitRegion) -> &'static str {
+    use crate::pb::ExitRegion as E;
+    match r {
+        E::None => "none",
+        E::Low => "low",
+        E::Medium => "medium",
+        E::High => "high",
+        E::Wall => "wall",
+        E::Top => "top",
+    }
 }
 
 /// Training metrics, averaged over windows of `window` updates.

@@ -53,6 +53,11 @@ pub trait Env: Send + Sync {
     fn model_clip(&self) -> Option<f32> {
         None
     }
+    /// The environment's reward for a model transition `obs → next_obs`, if
+    /// it is a function of the two states (`model.known_reward`).
+    fn known_reward(&self, _obs: &[f32], _next_obs: &[f32]) -> Option<f32> {
+        None
+    }
     /// Where to draw the dynamics field (Fig. 7), if the environment has one.
     fn field_probe(&self, grid: usize) -> Option<FieldProbe>;
 }

@@ -200,6 +200,15 @@ impl Env for Stochastic2d {
         next_obs[0].abs() > h || next_obs[1].abs() > h
     }
 
+    fn known_reward(&self, obs: &[f32], next_obs: &[f32]) -> Option<f32> {
+        let from = [obs[0] as f64, obs[1] as f64];
+        let to = [next_obs[0] as f64, next_obs[1] as f64];
+        Some(match exit(&self.cfg, from, to) {
+            Some((region, p)) => exit_reward(&self.cfg, region, p),
+            None => self.cfg.step_reward,
+        } as f32)
+    }
+
     fn model_clip(&self) -> Option<f32> {
         (self.cfg.model_clip > 0.0).then_some(self.cfg.model_clip as f32)
     }
@@ -234,6 +243,36 @@ mod tests {
             ..Default::default()
         };
         Stochastic2d::new(cfg, 1000, Stream::new(1, StreamName::Env))
+    }
+
+    /// `model.known_reward`: the reward the learner computes for a transition
+    /// s → s' is the one the environment paid for it.
+    #[test]
+    fn known_reward_is_the_environments_reward_of_the_transition() {
+        let mut e = env(0.5);
+        let mut rng = Stream::new(3, StreamName::Policy);
+        let (mut exits, mut steps) = (0, 0);
+        let mut obs = e.reset();
+        while exits < 200 {
+            let th = rng.uniform(-3.2, 3.2);
+            let r = e.step(&[th.cos(), th.sin()]);
+            let s: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
+            let s2: Vec<f32> = r.next_obs.iter().map(|&v| v as f32).collect();
+            let known = e.known_reward(&s, &s2).unwrap();
+            assert!(
+                (known as f64 - r.reward).abs() < 1e-3,
+                "{known} vs {}",
+                r.reward
+            );
+            steps += 1;
+            obs = if r.terminated || r.truncated {
+                exits += 1;
+                e.reset()
+            } else {
+                r.next_obs
+            };
+        }
+        assert!(steps > exits);
     }
 
     #[test]

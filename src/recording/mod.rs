@@ -3,6 +3,7 @@
 //! simulated time only.
 
 pub mod reader;
+pub mod weights;
 pub mod writer;
 
 pub use reader::{Recording, RecordingError};
