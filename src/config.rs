@@ -296,6 +296,13 @@ pub struct ModelConfig {
     /// q_r in closed form from p_r, N(μ_p + σ_p²/β, σ_p²) (Lemma 4), instead
     /// of a network trained on Eq. 14 (`Models::variational_reward`).
     pub closed_form_q_r: bool,
+    /// How Eq. 15's expectation over s' ~ q_d is differentiated. 0 (the
+    /// default): one reparameterised sample, the gradient flowing through
+    /// p_r and V_ψ into s'. K ≥ 2: the score-function (likelihood-ratio)
+    /// gradient from K samples per state with a leave-one-out baseline, which
+    /// needs no gradient of the reward, so with `known_reward` the tilt uses
+    /// the environment's own reward, exit steps and all.
+    pub tilt_samples: usize,
 }
 
 impl Default for ModelConfig {
@@ -316,6 +323,7 @@ impl Default for ModelConfig {
             known_reward: false,
             reward_sees_done: false,
             closed_form_q_r: false,
+            tilt_samples: 0,
         }
     }
 }
@@ -498,6 +506,12 @@ impl Config {
                 ENVS.join(", ")
             ));
         }
+        if self.model.known_reward && self.env.name != "stochastic2d" {
+            return bad(format!(
+                "model.known_reward: environment {:?} has no known reward function (only stochastic2d has)",
+                self.env.name
+            ));
+        }
         if MUJOCO_ENVS.contains(&self.env.name.as_str()) && !cfg!(feature = "mujoco") {
             return bad(format!(
                 "environment {:?} needs MuJoCo, which this binary was built without: run \
@@ -533,6 +547,12 @@ impl Config {
             || m.reward_log_std_min >= m.reward_log_std_max
         {
             return bad("model log-std bounds must satisfy min < max".into());
+        }
+        if m.tilt_samples == 1 {
+            return bad(
+                "model.tilt_samples must be 0 (reparameterised) or at least 2 (score function)"
+                    .into(),
+            );
         }
         let sac = &self.sac;
         if sac.batch_size == 0 || sac.hidden.is_empty() {

@@ -99,6 +99,8 @@ pub struct Models {
     /// `model.closed_form_q_r`: q_r is Lemma 4's optimum given p_r, not a
     /// trained network.
     closed_form_q_r: bool,
+    /// `model.tilt_samples`: 0 reparameterised, K ≥ 2 score function.
+    tilt_samples: usize,
 }
 
 /// What the variational dynamics' objective (Eq. 15) needs from the M-step:
@@ -109,7 +111,13 @@ pub struct ValueTarget<'a> {
     pub gamma: f64,
     pub is_terminal: &'a dyn Fn(&[f32]) -> bool,
     pub clip: Option<f32>,
+    /// The environment's reward of s → s' (`model.known_reward`): with
+    /// `model.tilt_samples` ≥ 2 the tilt uses it in place of p_r's.
+    pub known_reward: Option<&'a KnownReward<'a>>,
 }
+
+/// The environment's reward of a transition s → s', if it has one.
+pub type KnownReward<'a> = dyn Fn(&[f32], &[f32]) -> Option<f32> + 'a;
 
 fn lock(m: &Mutex<Adam>) -> Result<std::sync::MutexGuard<'_, Adam>> {
     m.lock()
@@ -157,6 +165,7 @@ impl Models {
             q_r,
             reward_sees_done: cfg.reward_sees_done,
             closed_form_q_r: cfg.closed_form_q_r,
+            tilt_samples: cfg.tilt_samples,
         })
     }
 
@@ -239,7 +248,11 @@ impl Models {
         } else {
             variational_reward_loss(&self.q_r, &self.p_r, &sas, beta, eps_r)?
         };
-        let (loss_d, kl_d) = variational_dynamics_loss(self, b, beta, target, eps_d)?;
+        let (loss_d, kl_d) = if self.tilt_samples >= 2 {
+            variational_dynamics_loss_score(self, b, beta, target, eps_d)?
+        } else {
+            variational_dynamics_loss(self, b, beta, target, eps_d)?
+        };
         if self.closed_form_q_r {
             lock(&self.opt_q)?.backward_step(&loss_d)?;
         } else {
@@ -306,6 +319,77 @@ pub fn variational_dynamics_loss(
     let kl = gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?;
     let objective = ((soft_reward + future)? - &kl)?;
     Ok((objective.mean_all()?.neg()?, kl.mean_all()?))
+}
+
+/// Eq. 15 as [`variational_dynamics_loss`], differentiated by the score
+/// function instead of the reparameterisation:
+/// ∇_φ E_q[f(s')] = E_q[(f(s') − b) ∇_φ log q_φ(s'|s, a)], with
+/// f(s') = soft reward + γ (1 − done(s')) V_ψ(s'), in units of β, from K
+/// samples per state (`eps` is [K·n, ds], sample j of row i at j·n + i) and
+/// the leave-one-out baseline b = mean of the other K − 1 samples' f. f needs
+/// no gradient, so with [`ValueTarget::known_reward`] the reward is the
+/// environment's, r(s, s')/β, discontinuous at the edges as it is; otherwise
+/// p_r's soft reward μ_r/β + σ_r²/(2β²). The KL stays in closed form. The
+/// returned loss has the value −(mean f − mean KL) and the surrogate's gradient.
+pub fn variational_dynamics_loss_score(
+    m: &Models,
+    b: &RealBatch,
+    beta: f64,
+    target: &ValueTarget<'_>,
+    eps: &Tensor,
+) -> Result<(Tensor, Tensor)> {
+    let (n, ds) = b.obs.dims2()?;
+    let k = eps.dim(0)? / n;
+    if k < 2 || k * n != eps.dim(0)? {
+        candle_core::bail!(
+            "score-function tilt: {} noise rows for {n} states",
+            eps.dim(0)?
+        );
+    }
+    let sa = cat(&[&b.obs, &b.action])?;
+    let (mu_q, ls_q) = m.q_d.dist(&sa)?;
+    let (mu_p, ls_p) = m.p_d.dist_frozen(&sa)?;
+    let (mu_p, ls_p) = (mu_p.detach(), ls_p.detach());
+    let (mu_k, ls_k) = (mu_q.repeat((k, 1))?, ls_q.repeat((k, 1))?);
+    let obs_k = b.obs.repeat((k, 1))?;
+    let delta = (mu_k.detach() + (ls_k.detach().exp()? * eps)?)?;
+    let next = clip_state((&obs_k + &delta)?, target.clip)?.detach();
+    let alive = alive_mask(&next, target.is_terminal)?;
+    let reward = match target.known_reward {
+        Some(r) => {
+            let s = obs_k.flatten_all()?.to_vec1::<f32>()?;
+            let s2 = next.flatten_all()?.to_vec1::<f32>()?;
+            let mut v = Vec::with_capacity(k * n);
+            for i in 0..k * n {
+                let at = i * ds..(i + 1) * ds;
+                let r = r(&s[at.clone()], &s2[at]).ok_or_else(|| {
+                    candle_core::Error::Msg("model.known_reward: no known reward".into())
+                })?;
+                v.push((r as f64 / beta) as f32);
+            }
+            Tensor::from_vec(v, (k * n, 1), b.obs.device())?
+        }
+        None => {
+            let act_k = b.action.repeat((k, 1))?;
+            let sas = m.reward_input(&obs_k, &act_k, &next, &alive.affine(-1.0, 1.0)?)?;
+            let (mu_r, ls_r) = m.p_r.dist_frozen(&sas)?;
+            ((&mu_r / beta)? + ((ls_r * 2.0)?.exp()? / (2.0 * beta * beta))?)?
+        }
+    };
+    let v = target.value.forward_frozen(&next)?;
+    let f = (reward + ((v * alive)? * (target.gamma / beta))?)?.detach();
+    let sum = f
+        .reshape((k, n))?
+        .sum_keepdim(0)?
+        .repeat((k, 1))?
+        .reshape((k * n, 1))?;
+    let baseline = ((sum - &f)? / (k as f64 - 1.0))?;
+    let advantage = (&f - baseline)?.detach();
+    let log_q = gaussian::log_prob(&delta, &mu_k, &ls_k)?;
+    let surrogate = (advantage * log_q)?.mean_all()?;
+    let kl = gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?;
+    let objective = ((f.mean_all()? + (&surrogate - surrogate.detach())?)? - kl.mean_all()?)?;
+    Ok((objective.neg()?, kl.mean_all()?))
 }
 
 /// 1 − done(s') per row, as an [n, 1] constant.
@@ -389,11 +473,13 @@ mod tests {
 
     /// Optimising Eq. 15 with a linear value V(s') = c·s' (and a reward that
     /// does not depend on s') drives q_d to the closed-form tilt of
-    /// Theorem 2: p_d = N(μ, σ²) gives q_d* ∝ p_d·exp(γ c s'/β) = N(μ + γ c σ²/β, σ²).
+    /// Theorem 2: p_d = N(μ, σ²) gives q_d* ∝ p_d·exp(γ c s'/β) = N(μ + γ c σ²/β, σ²),
+    /// here μ ± 0.09 for β = ±1, by the reparameterised gradient and by the
+    /// score function (`model.tilt_samples` = 8) alike.
     #[test]
     fn variational_dynamics_converge_to_the_value_tilted_gaussian() {
         let dev = Device::Cpu;
-        for beta in [4.0f64, -4.0] {
+        for (k, beta) in [(0usize, 1.0f64), (0, -1.0), (8, 1.0), (8, -1.0)] {
             let mut init = Stream::new(12, StreamName::Init);
             let mut noise = Stream::new(12, StreamName::Model);
             let cfg = ModelConfig {
@@ -419,6 +505,7 @@ mod tests {
                 gamma: 0.5,
                 is_terminal: &never,
                 clip: None,
+                known_reward: None,
             };
             let n = 64;
             let batch = |s: &mut Stream| {
@@ -432,34 +519,50 @@ mod tests {
                     done: tensor(vec![0.0; n], n),
                 }
             };
-            for _ in 0..3000 {
+            // The fixed point, averaged over the last 500 of 3000 steps (the
+            // iterates jitter around it, the score function's more).
+            let (steps, tail) = (3000, 500);
+            let mut avg = [0.0f64; 4];
+            for it in 0..steps {
                 let b = batch(&mut noise);
                 m.prior_step(&b).unwrap();
-                let eps = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
-                let (loss, _) = variational_dynamics_loss(&m, &b, beta, &target, &eps).unwrap();
+                let rows = n * k.max(1);
+                let eps = Tensor::from_vec(noise.normals(rows), (rows, 1), &dev).unwrap();
+                let (loss, _) = if k == 0 {
+                    variational_dynamics_loss(&m, &b, beta, &target, &eps).unwrap()
+                } else {
+                    variational_dynamics_loss_score(&m, &b, beta, &target, &eps).unwrap()
+                };
                 m.opt_q.lock().unwrap().backward_step(&loss).unwrap();
+                if it >= steps - tail {
+                    let sa = cat(&[&b.obs, &b.action]).unwrap();
+                    let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
+                    let (mp, lp) = m.p_d.dist_frozen(&sa).unwrap();
+                    let (mq, lq) = m.q_d.dist_frozen(&sa).unwrap();
+                    for (a, v) in avg.iter_mut().zip([
+                        mean(mp),
+                        mean(lp.exp().unwrap()),
+                        mean(mq),
+                        mean(lq.exp().unwrap()),
+                    ]) {
+                        *a += v / tail as f64;
+                    }
+                }
             }
-            let b = batch(&mut noise);
-            let sa = cat(&[&b.obs, &b.action]).unwrap();
-            let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
-            let (mp, lp) = m.p_d.dist(&sa).unwrap();
-            let (mq, lq) = m.q_d.dist(&sa).unwrap();
-            let (mp, sp, mq, sq) = (
-                mean(mp),
-                mean(lp.exp().unwrap()),
-                mean(mq),
-                mean(lq.exp().unwrap()),
-            );
+            let [mp, sp, mq, sq] = avg;
             assert!(
                 (mp - 0.5).abs() < 0.05 && (sp - 0.3).abs() < 0.05,
                 "prior {mp} {sp}"
             );
             let want = mp + 0.5 * 2.0 * sp * sp / beta;
             assert!(
-                (mq - want).abs() < 0.03,
-                "beta {beta}: q mean {mq}, want {want}"
+                (mq - want).abs() < 0.01,
+                "K {k}, beta {beta}: q mean {mq}, want {want}"
             );
-            assert!((sq - sp).abs() < 0.03, "beta {beta}: q std {sq} vs {sp}");
+            assert!(
+                (sq - sp).abs() < 0.01,
+                "K {k}, beta {beta}: q std {sq} vs {sp}"
+            );
         }
     }
 
@@ -484,6 +587,7 @@ mod tests {
             gamma: 0.5,
             is_terminal: &never,
             clip: None,
+            known_reward: None,
         };
         let n = 32;
         let q_r_before = m.q_r.net.vars()[0]

@@ -155,12 +155,6 @@ impl Trainer {
         // the field grid, so its stream is irrelevant.
         let probe = env::make(cfg, Stream::new(seed, StreamName::EvalEnv))?;
         let (ds, da) = (probe.obs_dim(), probe.action_dim());
-        if cfg.model.known_reward && probe.known_reward(&vec![0.0; ds], &vec![0.0; ds]).is_none() {
-            anyhow::bail!(
-                "model.known_reward: environment {:?} has no known reward function (only the 2D world has)",
-                cfg.env.name
-            );
-        }
         let squash = match cfg.env.name.as_str() {
             "stochastic2d" => Squash::Heading,
             _ => Squash::Tanh,
@@ -429,7 +423,8 @@ impl Trainer {
             let r = self.rollout_inputs()?;
             let nb = self.cfg.model.batch_size;
             let batch = self.real_batch(nb)?;
-            let eps_d = self.noise(StreamName::Model, nb, self.ds)?;
+            let k = self.cfg.model.tilt_samples.max(1);
+            let eps_d = self.noise(StreamName::Model, nb * k, self.ds)?;
             let eps_r = self.noise(StreamName::Model, nb, 1)?;
             (Some(r), Some((batch, eps_d, eps_r)))
         } else {
@@ -474,6 +469,7 @@ impl Trainer {
             // The rollouts read q_φ, which this step changes.
             read_rx.recv().ok();
             let is_terminal = |s: &[f32]| probe.is_terminal(s);
+            let env_reward = |s: &[f32], s2: &[f32]| probe.known_reward(s, s2);
             // The last step's V_ψ step ran before this, on the same thread.
             let value = lock_value(value)?;
             let target = ValueTarget {
@@ -481,6 +477,7 @@ impl Trainer {
                 gamma,
                 is_terminal: &is_terminal,
                 clip,
+                known_reward: known.then_some(&env_reward as &crate::model::KnownReward<'_>),
             };
             let var = models.variational_step(&batch, beta, &target, &eps_d, &eps_r)?;
             Ok((Some((prior, var)), t0.elapsed()))

@@ -214,6 +214,26 @@ fn bad_input_gets_one_clear_line_and_a_nonzero_exit() {
         "no such config field",
     );
     one_line_error(
+        &["record", "--set", "model.tilt_samples=1"],
+        r,
+        1,
+        "model.tilt_samples must be 0",
+    );
+    if cfg!(feature = "mujoco") {
+        one_line_error(
+            &[
+                "record",
+                "--env",
+                "half-cheetah",
+                "--set",
+                "model.known_reward=true",
+            ],
+            r,
+            1,
+            "has no known reward function",
+        );
+    }
+    one_line_error(
         &["record", "--config", "missing.toml"],
         r,
         1,
