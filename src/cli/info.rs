@@ -54,6 +54,13 @@ pub const REWARD_CHECK_STEPS: usize = 10_000;
 /// used it: its network, or Lemma 4's closed form), at the recording's β.
 pub fn render_rewards(rec: &Recording, last: usize) -> anyhow::Result<String> {
     use candle_core::{Device, Tensor};
+    if crate::tabular::experiments::is_tabular(&rec.header.env) {
+        anyhow::bail!(
+            "{}: a tabular recording ({}) has exact models, no learned reward models to check",
+            rec.path.display(),
+            rec.header.env
+        );
+    }
     let cfg = crate::config::Config::from_toml(&rec.header.config_toml)?;
     let Some((name, tensors)) = crate::recording::weights::final_weights(rec)? else {
         anyhow::bail!(
