@@ -12,6 +12,9 @@ use rsvac::recording::Recording;
 
 const AVERSE: &str = "datasets/stochastic2d_beta-3_seed1.mcap";
 const SEEKING: &str = "datasets/stochastic2d_beta8_seed0.mcap";
+/// β = 4 with the environment's reward in the rollouts and the score-function
+/// tilt (`model.known_reward`, `model.tilt_samples=8`).
+const SEEKING_KNOWN: &str = "datasets/stochastic2d_beta4_seed1_known_reward.mcap";
 
 fn path(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
@@ -120,6 +123,28 @@ fn risk_seeking_policy_exits_mostly_in_the_high_risk_region() {
     let msg = format!("low {low}, medium {medium}, high {high}, wall {wall}, top {top}");
     assert!(high > medium && high > low && high > wall, "{msg}");
     assert!(high + wall >= 0.5 && low <= 0.15, "{msg}");
+}
+
+#[test]
+fn risk_seeking_dataset_with_the_known_reward_replays_bit_for_bit() {
+    replays(SEEKING_KNOWN);
+}
+
+/// Fig. 5 with the authors' analytic reward in the rollouts and Eq. 15 by the
+/// score function: small positive β ends most evaluation episodes in the
+/// high-risk region (last ten evaluations), the rest mostly at the walls
+/// beside it, and q_d pushes towards the bottom.
+#[test]
+fn risk_seeking_policy_with_the_known_reward_exits_mostly_high() {
+    let rec = Recording::open(&path(SEEKING_KNOWN)).unwrap();
+    let cfg = rsvac::config::Config::from_toml(&rec.header.config_toml).unwrap();
+    assert!(rec.header.beta > 0.0 && cfg.model.known_reward && cfg.model.tilt_samples >= 2);
+    let [low, medium, high, wall, top] = last_fractions(&rec, 10);
+    let msg = format!("low {low}, medium {medium}, high {high}, wall {wall}, top {top}");
+    assert!(high > 0.5, "{msg}");
+    assert!(high + wall >= 0.8 && low <= 0.05, "{msg}");
+    let field = last_field_shift(&rec);
+    assert!(field.down > 0.1, "{field:?}");
 }
 
 /// App. D.1: for β < 0 the variational dynamics push towards the side walls
