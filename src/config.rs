@@ -303,6 +303,19 @@ pub struct ModelConfig {
     /// needs no gradient of the reward, so with `known_reward` the tilt uses
     /// the environment's own reward, exit steps and all.
     pub tilt_samples: usize,
+    /// The exact E-step in place of the learned q_φ in the rollouts (2D world
+    /// only, fixed β, with `known_reward`): 0 (the default) off; K ≥ 2 draws
+    /// each rollout's s' from Theorem 2's optimal variational dynamics
+    /// q*(s'|s, a) ∝ p(s'|s, a) exp((r + γ (1 − done) V*(s'))/β), V* solved on
+    /// `rsvac exact2d`'s default grid at the start of the run, by resampling K
+    /// moves of the true dynamics. A diagnostic that isolates the M-step: the
+    /// E-step's networks still train, but no rollout reads q_d.
+    pub exact_q_d: usize,
+    /// Eq. 15's tilt reads the exact optimum's V* (solved as for
+    /// `exact_q_d`; 2D world only, fixed β) instead of V_ψ, with either
+    /// estimator (`tilt_samples`). A diagnostic that separates V_ψ's error
+    /// from the learned Gaussian q_d's.
+    pub exact_value: bool,
 }
 
 impl Default for ModelConfig {
@@ -324,6 +337,8 @@ impl Default for ModelConfig {
             reward_sees_done: false,
             closed_form_q_r: false,
             tilt_samples: 0,
+            exact_q_d: 0,
+            exact_value: false,
         }
     }
 }
@@ -553,6 +568,30 @@ impl Config {
                 "model.tilt_samples must be 0 (reparameterised) or at least 2 (score function)"
                     .into(),
             );
+        }
+        if m.exact_q_d == 1 {
+            return bad(
+                "model.exact_q_d must be 0 (off) or at least 2 (candidate moves per draw)".into(),
+            );
+        }
+        if m.exact_q_d >= 2 && !m.known_reward {
+            return bad("model.exact_q_d needs model.known_reward=true: the exact E-step's reward is the environment's".into());
+        }
+        for (on, key) in [
+            (m.exact_q_d >= 2, "exact_q_d"),
+            (m.exact_value, "exact_value"),
+        ] {
+            if on && self.env.name != "stochastic2d" {
+                return bad(format!(
+                    "model.{key}: the exact optimum is solved for the 2D world only, not {:?}",
+                    self.env.name
+                ));
+            }
+            if on && self.dual_beta.enabled {
+                return bad(format!(
+                    "model.{key} needs a fixed β: the exact optimum is solved once, for β, at the start (turn dual_beta off)"
+                ));
+            }
         }
         let sac = &self.sac;
         if sac.batch_size == 0 || sac.hidden.is_empty() {

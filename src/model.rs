@@ -11,11 +11,12 @@
 //!   variational dynamics of Theorem 2 tilt p_d by the reward's soft value
 //!   too: q_d*(s') ∝ p_d(s') · E_{p_r}[exp(r/β) | s, a, s'] · exp(V(s')).
 
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
-use candle_core::{Device, Result, Tensor};
+use candle_core::{CpuStorage, CustomOp1, Device, Layout, Result, Shape, Tensor};
 
 use crate::config::ModelConfig;
+use crate::env::exact2d::Solution;
 use crate::nn::{Adam, Mlp, cat, gaussian};
 use crate::rng::Stream;
 
@@ -114,6 +115,70 @@ pub struct ValueTarget<'a> {
     /// The environment's reward of s → s' (`model.known_reward`): with
     /// `model.tilt_samples` ≥ 2 the tilt uses it in place of p_r's.
     pub known_reward: Option<&'a KnownReward<'a>>,
+    /// The exact optimum's V* in place of V_ψ (`model.exact_value`), with
+    /// its gradient for the reparameterised tilt.
+    pub exact_value: Option<&'a Arc<Solution>>,
+}
+
+impl ValueTarget<'_> {
+    /// The value the tilt reads at the model states `next` [n, ds]: V_ψ
+    /// (frozen), or V* interpolated on the exact solution's grid.
+    pub fn value_at(&self, next: &Tensor) -> Result<Tensor> {
+        match self.exact_value {
+            Some(sol) => next.apply_op1_arc(Arc::new(Box::new(ExactValue(sol.clone())))),
+            None => self.value.forward_frozen(next),
+        }
+    }
+}
+
+/// V*(s') [n, 1] of an exact solution at states [n, 2], as a candle op whose
+/// backward is the bilinear interpolant's gradient ([`Solution::value_grad`]).
+struct ExactValue(Arc<Solution>);
+
+impl ExactValue {
+    fn states(t: &Tensor) -> Result<Vec<[f64; 2]>> {
+        let (_, d) = t.dims2()?;
+        if d != 2 {
+            candle_core::bail!("exact V*: states must be [n, 2], got {:?}", t.shape());
+        }
+        let h = t.detach().flatten_all()?.to_vec1::<f32>()?;
+        Ok(h.chunks_exact(2)
+            .map(|s| [s[0] as f64, s[1] as f64])
+            .collect())
+    }
+}
+
+impl CustomOp1 for ExactValue {
+    fn name(&self) -> &'static str {
+        "rsvac-exact-value"
+    }
+
+    fn cpu_fwd(&self, st: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (n, d) = l.shape().dims2()?;
+        let data = match (st, l.contiguous_offsets()) {
+            (CpuStorage::F32(v), Some((a, b))) if d == 2 => &v[a..b],
+            _ => candle_core::bail!("exact V*: contiguous f32 states [n, 2] only"),
+        };
+        let v = data
+            .chunks_exact(2)
+            .map(|s| self.0.value([s[0] as f64, s[1] as f64]) as f32)
+            .collect();
+        Ok((CpuStorage::F32(v), Shape::from((n, 1))))
+    }
+
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        let states = Self::states(arg)?;
+        let n = states.len();
+        let dv: Vec<f32> = states
+            .iter()
+            .flat_map(|&s| {
+                let (_, g) = self.0.value_grad(s);
+                [g[0] as f32, g[1] as f32]
+            })
+            .collect();
+        let dv = Tensor::from_vec(dv, (n, 2), arg.device())?;
+        Ok(Some(dv.broadcast_mul(grad)?))
+    }
 }
 
 /// The environment's reward of a transition s → s', if it has one.
@@ -184,7 +249,8 @@ impl Models {
     }
 
     /// The reward models' input: [s, a, s'], or [s, a, s', done(s')] with
-    /// `model.reward_sees_done` (`done` is [n, 1], 1 at a terminal s'). The
+    /// `model.reward_sees_done` (`done` is [n, 1], 1 at a terminal s'; callers
+    /// build it only when [`Models::reward_sees_done`] says it is read). The
     /// known termination indicator is a function of s', so p(r|s, a, s') is
     /// the same distribution either way; as an input it lets the network
     /// switch between the per-step reward and the exit rewards at the edge of
@@ -194,13 +260,18 @@ impl Models {
         obs: &Tensor,
         action: &Tensor,
         next: &Tensor,
-        done: &Tensor,
+        done: Option<&Tensor>,
     ) -> Result<Tensor> {
-        if self.reward_sees_done {
-            cat(&[obs, action, next, done])
-        } else {
-            cat(&[obs, action, next])
+        match (self.reward_sees_done, done) {
+            (true, Some(done)) => cat(&[obs, action, next, done]),
+            (true, None) => candle_core::bail!("model.reward_sees_done: no done(s') given"),
+            (false, _) => cat(&[obs, action, next]),
         }
+    }
+
+    /// Whether the reward models read done(s') (`model.reward_sees_done`).
+    pub fn reward_sees_done(&self) -> bool {
+        self.reward_sees_done
     }
 
     pub fn nets(&self) -> [&Mlp; 4] {
@@ -216,7 +287,7 @@ impl Models {
         let nll_d = gaussian::log_prob(&delta, &mu_d, &ls_d)?
             .mean_all()?
             .neg()?;
-        let sas = self.reward_input(&b.obs, &b.action, &b.next_obs, &b.done)?;
+        let sas = self.reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))?;
         let (mu_r, ls_r) = self.p_r.dist(&sas)?;
         let nll_r = gaussian::log_prob(&b.reward, &mu_r, &ls_r)?
             .mean_all()?
@@ -237,7 +308,7 @@ impl Models {
         eps_d: &Tensor,
         eps_r: &Tensor,
     ) -> Result<[f32; 4]> {
-        let sas = self.reward_input(&b.obs, &b.action, &b.next_obs, &b.done)?;
+        let sas = self.reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))?;
         let (loss_r, kl_r) = if self.closed_form_q_r {
             // Nothing to train: Eq. 14's optimum, its value log E_p[exp(r/β)]
             // = μ_p/β + σ_p²/(2β²) and its KL σ_p²/(2β²), for the metrics.
@@ -311,10 +382,11 @@ pub fn variational_dynamics_loss(
     let (mu_p, ls_p) = (mu_p.detach(), ls_p.detach());
     let next = clip_state(((&b.obs + &mu_q)? + (ls_q.exp()? * eps)?)?, target.clip)?;
     let alive = alive_mask(&next, target.is_terminal)?;
-    let sas = m.reward_input(&b.obs, &b.action, &next, &alive.affine(-1.0, 1.0)?)?;
+    let dead = dead_flags(m, &alive)?;
+    let sas = m.reward_input(&b.obs, &b.action, &next, dead.as_ref())?;
     let (mu_r, ls_r) = m.p_r.dist_frozen(&sas)?;
     let soft_reward = ((&mu_r / beta)? + ((ls_r * 2.0)?.exp()? / (2.0 * beta * beta))?)?;
-    let v = target.value.forward_frozen(&next)?;
+    let v = target.value_at(&next)?;
     let future = ((v * alive)? * (target.gamma / beta))?;
     let kl = gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?;
     let objective = ((soft_reward + future)? - &kl)?;
@@ -371,12 +443,13 @@ pub fn variational_dynamics_loss_score(
         }
         None => {
             let act_k = b.action.repeat((k, 1))?;
-            let sas = m.reward_input(&obs_k, &act_k, &next, &alive.affine(-1.0, 1.0)?)?;
+            let dead = dead_flags(m, &alive)?;
+            let sas = m.reward_input(&obs_k, &act_k, &next, dead.as_ref())?;
             let (mu_r, ls_r) = m.p_r.dist_frozen(&sas)?;
             ((&mu_r / beta)? + ((ls_r * 2.0)?.exp()? / (2.0 * beta * beta))?)?
         }
     };
-    let v = target.value.forward_frozen(&next)?;
+    let v = target.value_at(&next)?;
     let f = (reward + ((v * alive)? * (target.gamma / beta))?)?.detach();
     let sum = f
         .reshape((k, n))?
@@ -390,6 +463,13 @@ pub fn variational_dynamics_loss_score(
     let kl = gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?;
     let objective = ((f.mean_all()? + (&surrogate - surrogate.detach())?)? - kl.mean_all()?)?;
     Ok((objective.neg()?, kl.mean_all()?))
+}
+
+/// done(s') = 1 − alive, where the reward models read it.
+fn dead_flags(m: &Models, alive: &Tensor) -> Result<Option<Tensor>> {
+    m.reward_sees_done()
+        .then(|| alive.affine(-1.0, 1.0))
+        .transpose()
 }
 
 /// 1 − done(s') per row, as an [n, 1] constant.
@@ -415,6 +495,64 @@ mod tests {
 
     /// Optimising Eq. 14 alone drives q_r to the closed form of Lemma 4 for a
     /// Gaussian prior: N(μ + σ²/β, σ²), for both signs of β.
+    /// `model.exact_value`: the tilt reads V* and its gradient flows back
+    /// to the model states as the interpolant's slope.
+    #[test]
+    fn the_exact_value_op_has_the_interpolants_gradient() {
+        let env = crate::config::Stochastic2dConfig::default();
+        let res = crate::env::exact2d::Resolution {
+            nodes: 15,
+            headings: 8,
+            quadrature: 3,
+        };
+        let sol = Arc::new(crate::env::exact2d::solve(&env, 0.9, 4.0, res, 1e-6, 500, 2).unwrap());
+        let net = Mlp::new(
+            "v",
+            &[2, 4, 1],
+            &mut Stream::new(1, crate::rng::StreamName::Init),
+            &Device::Cpu,
+        )
+        .unwrap();
+        let never = |_: &[f32]| false;
+        let target = ValueTarget {
+            value: &net,
+            gamma: 0.9,
+            is_terminal: &never,
+            clip: None,
+            known_reward: None,
+            exact_value: Some(&sol),
+        };
+        let pts = [[1.23f32, -4.56], [-6.1, -6.7], [0.3, 2.2]];
+        let x = candle_core::Var::from_tensor(
+            &Tensor::from_vec(pts.concat(), (3, 2), &Device::Cpu).unwrap(),
+        )
+        .unwrap();
+        let v = target.value_at(x.as_tensor()).unwrap();
+        let w = Tensor::from_vec(vec![1.0f32, 2.0, -1.0], (3, 1), &Device::Cpu).unwrap();
+        let g = (v.clone() * &w)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let dx = g
+            .get(&x)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let v = v.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        for (i, p) in pts.iter().enumerate() {
+            let (want, grad) = sol.value_grad([p[0] as f64, p[1] as f64]);
+            assert!((v[i] as f64 - want).abs() < 1e-4 * (1.0 + want.abs()));
+            let k = [1.0, 2.0, -1.0][i];
+            for a in 0..2 {
+                assert!((dx[2 * i + a] as f64 - k * grad[a]).abs() < 1e-4 * (1.0 + grad[a].abs()));
+            }
+        }
+    }
+
     #[test]
     fn variational_reward_converges_to_the_tilted_gaussian() {
         for beta in [2.0f64, -2.0] {
@@ -443,7 +581,12 @@ mod tests {
                 m.prior_step(&batch).unwrap();
                 let eps = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
                 let sas = m
-                    .reward_input(&batch.obs, &batch.action, &batch.next_obs, &batch.done)
+                    .reward_input(
+                        &batch.obs,
+                        &batch.action,
+                        &batch.next_obs,
+                        Some(&batch.done),
+                    )
                     .unwrap();
                 let (loss, _) = variational_reward_loss(&m.q_r, &m.p_r, &sas, beta, &eps).unwrap();
                 m.opt_q.lock().unwrap().backward_step(&loss).unwrap();
@@ -506,6 +649,7 @@ mod tests {
                 is_terminal: &never,
                 clip: None,
                 known_reward: None,
+                exact_value: None,
             };
             let n = 64;
             let batch = |s: &mut Stream| {
@@ -588,6 +732,7 @@ mod tests {
             is_terminal: &never,
             clip: None,
             known_reward: None,
+            exact_value: None,
         };
         let n = 32;
         let q_r_before = m.q_r.net.vars()[0]
@@ -611,7 +756,7 @@ mod tests {
                 .variational_step(&b, beta, &target, &eps_d, &eps_r)
                 .unwrap();
             let sas = m
-                .reward_input(&b.obs, &b.action, &b.next_obs, &b.done)
+                .reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))
                 .unwrap();
             let (mq, lq) = m.variational_reward(&sas, beta).unwrap();
             let (mp, lp) = m.p_r.dist(&sas).unwrap();
@@ -679,7 +824,7 @@ mod tests {
             }
             let b = batch(&mut noise);
             let sas = m
-                .reward_input(&b.obs, &b.action, &b.next_obs, &b.done)
+                .reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))
                 .unwrap();
             let (mu, _) = m.p_r.dist(&sas).unwrap();
             let err = (mu - &b.reward).unwrap().abs().unwrap().mean_all().unwrap();

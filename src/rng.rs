@@ -29,6 +29,9 @@ pub enum StreamName {
     Actor,
     /// Minibatch and rollout start-state indices.
     Buffer,
+    /// The exact E-step's candidate moves and resampling draws
+    /// (`model.exact_q_d`), apart so that they shift no other draw.
+    ExactEStep,
 }
 
 impl StreamName {
@@ -41,6 +44,7 @@ impl StreamName {
             StreamName::Model => "model",
             StreamName::Actor => "actor",
             StreamName::Buffer => "buffer",
+            StreamName::ExactEStep => "exact_e_step",
         }
     }
 }

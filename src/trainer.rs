@@ -41,7 +41,7 @@ use crate::agent::sac::{ModelBatch, Sac, SacStats, ValueCritic};
 use crate::beta::{Beta, DualBeta};
 use crate::buffer::Buffer;
 use crate::config::Config;
-use crate::env::{self, Env};
+use crate::env::{self, Env, exact2d};
 use crate::event::Event;
 use crate::model::{Models, RealBatch, ValueTarget};
 use crate::nn::{Mlp, cat, gaussian};
@@ -98,6 +98,9 @@ struct RolloutInputs {
     eps_a: Tensor,
     eps_d: Tensor,
     eps_r: Tensor,
+    /// With `model.exact_q_d` = K: 2K standard normals per rollout (its K
+    /// candidate moves) and one uniform (the resampling draw).
+    exact: Option<(Vec<f64>, Vec<f64>)>,
 }
 
 /// What a finished run did.
@@ -130,6 +133,10 @@ pub struct Trainer {
     rng_model: Stream,
     rng_actor: Stream,
     rng_buffer: Stream,
+    /// The exact optimum for this run's β (`model.exact_q_d`,
+    /// `model.exact_value`), and the exact E-step's own stream (`exact_q_d`).
+    exact: Option<Arc<exact2d::Solution>>,
+    rng_exact: Option<Stream>,
     ds: usize,
     da: usize,
     updates: u64,
@@ -167,6 +174,25 @@ impl Trainer {
             .dual_beta
             .enabled
             .then(|| DualBeta::new(beta, cfg.dual_beta.epsilon, cfg.dual_beta.lr));
+        let exact = match cfg.model.exact_q_d >= 2 || cfg.model.exact_value {
+            false => None,
+            true => {
+                let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+                let sol = exact2d::solve(
+                    &cfg.env.stochastic2d,
+                    cfg.sac.gamma,
+                    beta.get(),
+                    exact2d::Resolution::default(),
+                    1e-4,
+                    2000,
+                    threads,
+                )
+                .context("solving the exact optimum (model.exact_q_d, model.exact_value)")?;
+                Some(Arc::new(sol))
+            }
+        };
+        let rng_exact =
+            (cfg.model.exact_q_d >= 2).then(|| Stream::new(seed, StreamName::ExactEStep));
         let eval_env = match evaluate {
             true => Some(env::make(cfg, Stream::new(seed, StreamName::EvalEnv))?),
             false => None,
@@ -186,6 +212,8 @@ impl Trainer {
             rng_model: Stream::new(seed, StreamName::Model),
             rng_actor: Stream::new(seed, StreamName::Actor),
             rng_buffer: Stream::new(seed, StreamName::Buffer),
+            exact,
+            rng_exact,
             ds,
             da,
             updates: 0,
@@ -449,10 +477,13 @@ impl Trainer {
             rng_actor,
             rng_buffer,
             worker,
+            exact,
             ds,
             da,
             ..
         } = self;
+        let exact_value = exact.as_ref().filter(|_| cfg.model.exact_value);
+        let exact = exact.as_deref().filter(|_| cfg.model.exact_q_d >= 2);
         let (models, probe, value) = (&*models, &**probe, &**value);
         // Dropped once the rollouts have read the models.
         let (read_tx, read_rx) = std::sync::mpsc::channel::<()>();
@@ -478,6 +509,7 @@ impl Trainer {
                 is_terminal: &is_terminal,
                 clip,
                 known_reward: known.then_some(&env_reward as &crate::model::KnownReward<'_>),
+                exact_value,
             };
             let var = models.variational_step(&batch, beta, &target, &eps_d, &eps_r)?;
             Ok((Some((prior, var)), t0.elapsed()))
@@ -497,6 +529,7 @@ impl Trainer {
                         reward: log_ratio && reward_term && !known,
                     },
                     probe,
+                    exact,
                     d_model,
                 )?),
                 None => None,
@@ -625,12 +658,19 @@ impl Trainer {
         let eps_a = self.noise(StreamName::Actor, n, self.sac.actor.gaussian_dim)?;
         let eps_d = self.noise(StreamName::Model, n, self.ds)?;
         let eps_r = self.noise(StreamName::Model, n, 1)?;
+        let k = self.cfg.model.exact_q_d;
+        let exact = self.rng_exact.as_mut().map(|rng| {
+            let moves = (0..n * k * 2).map(|_| rng.normal_f64()).collect();
+            let picks = (0..n).map(|_| rng.uniform_f64(0.0, 1.0)).collect();
+            (moves, picks)
+        });
         Ok(RolloutInputs {
             starts,
             obs,
             eps_a,
             eps_d,
             eps_r,
+            exact,
         })
     }
 
@@ -806,6 +846,8 @@ struct RewardRule {
 /// One-step branched rollouts (Janner et al. 2019) from real start states
 /// under q_φ, into D_model, with r̂ = r − β log(q_d/p_d) − β log(q_r/p_r)
 /// (Eq. 11) with the terms `log_ratio` keeps; r̂ = r with none (App. E.1).
+/// With `exact` (`model.exact_q_d`) s' is a draw of the exact E-step's q*
+/// instead, and log(q_d/p_d) is q*'s against the true dynamics.
 #[allow(clippy::too_many_arguments)]
 fn rollouts(
     step: u64,
@@ -815,6 +857,7 @@ fn rollouts(
     beta: f64,
     rule: RewardRule,
     probe: &dyn Env,
+    exact: Option<&exact2d::Solution>,
     d_model: &mut Buffer,
 ) -> anyhow::Result<pb::RolloutBatch> {
     let RolloutInputs {
@@ -823,6 +866,7 @@ fn rollouts(
         eps_a,
         eps_d,
         eps_r,
+        exact: exact_draws,
     } = r;
     let (n, ds) = obs.dims2()?;
     let host = |t: &Tensor| -> anyhow::Result<Vec<f32>> {
@@ -832,31 +876,60 @@ fn rollouts(
     let da = action.dim(1)?;
     let sa = cat(&[&obs, &action])?;
     let (mu_q, ls_q) = models.q_d.dist_frozen(&sa)?;
-    let next = crate::model::clip_state(
-        ((&obs + &mu_q)? + (ls_q.exp()? * &eps_d)?)?,
-        probe.model_clip(),
-    )?;
-    let next_h = host(&next)?;
+    let (next, next_h, exact_ratio) = match (exact, exact_draws) {
+        (Some(sol), Some((moves, picks))) => {
+            let action_h = host(&action)?;
+            let k = moves.len() / (2 * n);
+            let (mut next_h, mut ratio) = (Vec::with_capacity(n * ds), Vec::with_capacity(n));
+            for i in 0..n {
+                let s = [starts[i * ds] as f64, starts[i * ds + 1] as f64];
+                let a = [action_h[i * da] as f64, action_h[i * da + 1] as f64];
+                let (to, lr) =
+                    sol.sample_tilted(s, a, &moves[i * 2 * k..(i + 1) * 2 * k], picks[i]);
+                next_h.extend([to[0] as f32, to[1] as f32]);
+                ratio.push(lr as f32);
+            }
+            let next = Tensor::from_slice(&next_h, (n, ds), obs.device())?;
+            (
+                next,
+                next_h,
+                Some(Tensor::from_vec(ratio, (n, 1), obs.device())?),
+            )
+        }
+        _ => {
+            let next = crate::model::clip_state(
+                ((&obs + &mu_q)? + (ls_q.exp()? * &eps_d)?)?,
+                probe.model_clip(),
+            )?;
+            let next_h = host(&next)?;
+            (next, next_h, None)
+        }
+    };
     let done: Vec<bool> = next_h
         .chunks_exact(ds)
         .map(|s| probe.is_terminal(s))
         .collect();
-    let done_t = Tensor::from_vec(
-        done.iter()
-            .map(|&d| f32::from(u8::from(d)))
-            .collect::<Vec<f32>>(),
-        (n, 1),
-        obs.device(),
-    )?;
-    let sas = models.reward_input(&obs, &action, &next, &done_t)?;
+    let done_t = models
+        .reward_sees_done()
+        .then(|| {
+            let flags = done.iter().map(|&d| f32::from(u8::from(d))).collect();
+            Tensor::from_vec(flags, (n, 1), obs.device())
+        })
+        .transpose()?;
+    let sas = models.reward_input(&obs, &action, &next, done_t.as_ref())?;
     let (mu_qr, ls_qr) = models.variational_reward(&sas, beta)?;
     let reward = (&mu_qr + (ls_qr.exp()? * &eps_r)?)?;
     let mut augmented = reward.clone();
     if rule.dynamics {
-        let (mu_p, ls_p) = models.p_d.dist_frozen(&sa)?;
-        let delta = (&next - &obs)?;
-        let mut ratio = (gaussian::log_prob(&delta, &mu_q, &ls_q)?
-            - gaussian::log_prob(&delta, &mu_p, &ls_p)?)?;
+        let mut ratio = match exact_ratio {
+            Some(ratio) => ratio,
+            None => {
+                let (mu_p, ls_p) = models.p_d.dist_frozen(&sa)?;
+                let delta = (&next - &obs)?;
+                (gaussian::log_prob(&delta, &mu_q, &ls_q)?
+                    - gaussian::log_prob(&delta, &mu_p, &ls_p)?)?
+            }
+        };
         if rule.reward {
             let (mu_pr, ls_pr) = models.p_r.dist_frozen(&sas)?;
             let ratio_r = (gaussian::log_prob(&reward, &mu_qr, &ls_qr)?

@@ -219,6 +219,32 @@ fn bad_input_gets_one_clear_line_and_a_nonzero_exit() {
         1,
         "model.tilt_samples must be 0",
     );
+    one_line_error(
+        &["record", "--set", "model.exact_q_d=1"],
+        r,
+        1,
+        "model.exact_q_d must be 0",
+    );
+    one_line_error(
+        &["record", "--set", "model.exact_q_d=64"],
+        r,
+        1,
+        "model.exact_q_d needs model.known_reward=true",
+    );
+    one_line_error(
+        &[
+            "record",
+            "--set",
+            "model.exact_q_d=64",
+            "--set",
+            "model.known_reward=true",
+            "--set",
+            "dual_beta.enabled=true",
+        ],
+        r,
+        1,
+        "model.exact_q_d needs a fixed β",
+    );
     if cfg!(feature = "mujoco") {
         one_line_error(
             &[
@@ -419,6 +445,48 @@ fn the_reward_log_ratio_term_can_be_left_out() {
     assert_eq!(b.reward, d.reward);
     assert_ne!(d.augmented_reward, d.reward);
     assert_ne!(d.augmented_reward, b.augmented_reward);
+}
+
+/// `model.exact_q_d`: the rollouts' moves come from the exact E-step's q*,
+/// which at β = 2 pulls them down towards the bottom's payoff (the learned
+/// q_φ starts as a copy of p_θ, which has no such pull), their log q*/p is
+/// a KL estimate (≥ 0 on average), and the run replays bit for bit.
+#[test]
+fn the_exact_e_step_tilts_the_rollouts_and_replays() {
+    let d = Dir::new();
+    let path = d.record(
+        "exact.mcap",
+        &[
+            "--beta",
+            "2",
+            "--set",
+            "model.known_reward=true",
+            "--set",
+            "model.exact_q_d=64",
+            "--set",
+            "model.log_ratio_in_reward=true",
+        ],
+    );
+    let rec = rsvac::recording::Recording::open(&path).unwrap();
+    let (mut down, mut ratio, mut n) = (0.0f64, 0.0f64, 0usize);
+    for e in rec.all_events().unwrap() {
+        if let rsvac::event::Event::Rollout(b) = e {
+            for i in 0..b.n as usize {
+                // The move's noise: s' − s − a.
+                down += (b.next_obs[2 * i + 1] - b.obs[2 * i + 1] - b.action[2 * i + 1]) as f64;
+                ratio += ((b.reward[i] - b.augmented_reward[i]) / 2.0) as f64;
+                n += 1;
+            }
+        }
+    }
+    assert!(n >= 200 * 128, "{n} rollouts");
+    let (down, ratio) = (down / n as f64, ratio / n as f64);
+    assert!(down < -0.1, "mean vertical noise of the moves {down}");
+    assert!(ratio > 0.1, "mean log q*/p {ratio}");
+    let o = rsvac(&["replay", "exact.mcap", "-q"], d.root());
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
 }
 
 /// The E-step on its own thread, while the rollouts read the models it steps:

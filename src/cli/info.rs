@@ -94,7 +94,7 @@ pub fn render_rewards(rec: &Recording, last: usize) -> anyhow::Result<String> {
     let action = flat(&|t| t.action.clone(), da)?;
     let next = flat(&|t| t.next_obs.iter().map(|&v| v as f32).collect(), ds)?;
     let done = flat(&|t| vec![f32::from(u8::from(t.terminated))], 1)?;
-    let sas = models.reward_input(&obs, &action, &next, &done)?;
+    let sas = models.reward_input(&obs, &action, &next, Some(&done))?;
     let (mu_p, ls_p) = models.p_r.dist_frozen(&sas)?;
     let (mu_q, _) = models.variational_reward(&sas, rec.header.beta)?;
     let host = |t: Tensor| t.flatten_all().and_then(|t| t.to_vec1::<f32>());

@@ -252,6 +252,33 @@ impl Solution {
             + ty * ((1.0 - tx) * g(i, j + 1) + tx * g(i + 1, j + 1))
     }
 
+    /// V and its gradient at a state of the square: the bilinear
+    /// interpolant's, which is 0 across an axis where `s` lies beyond the
+    /// grid (V is held at its edge value there).
+    pub fn value_grad(&self, s: [f64; 2]) -> (f64, [f64; 2]) {
+        let n = self.resolution.nodes;
+        let h = self.env.half_width;
+        let d = self.spacing();
+        let top = (n - 1) as f64;
+        let (rx, ry) = ((s[0] + h) / d, (s[1] + h) / d);
+        let (fx, fy) = (rx.clamp(0.0, top), ry.clamp(0.0, top));
+        let (i, j) = ((fx as usize).min(n - 2), (fy as usize).min(n - 2));
+        let (tx, ty) = (fx - i as f64, fy - j as f64);
+        let g = |i: usize, j: usize| self.v[j * n + i];
+        let (g00, g10, g01, g11) = (g(i, j), g(i + 1, j), g(i, j + 1), g(i + 1, j + 1));
+        let v = (1.0 - ty) * ((1.0 - tx) * g00 + tx * g10) + ty * ((1.0 - tx) * g01 + tx * g11);
+        let inside = |r: f64| {
+            if (0.0..=top).contains(&r) {
+                1.0 / d
+            } else {
+                0.0
+            }
+        };
+        let dx = ((1.0 - ty) * (g10 - g00) + ty * (g11 - g01)) * inside(rx);
+        let dy = ((1.0 - tx) * (g01 - g00) + tx * (g11 - g10)) * inside(ry);
+        (v, [dx, dy])
+    }
+
     /// The unit action of heading k.
     pub fn heading(&self, k: usize) -> [f64; 2] {
         let th = std::f64::consts::TAU * k as f64 / self.resolution.headings as f64;
@@ -261,15 +288,15 @@ impl Solution {
     /// Q(s, a_k) = β log E exp((r + γ (1 − done) V(s'))/β), or E[r + γ (1 − done) V(s')]
     /// for infinite β, over the noise rule's outcomes.
     pub fn q(&self, s: [f64; 2], k: usize) -> f64 {
-        let a = self.heading(k);
+        self.q_action(s, self.heading(k))
+    }
+
+    /// Q(s, a) as [`Solution::q`], for any action a.
+    pub fn q_action(&self, s: [f64; 2], a: [f64; 2]) -> f64 {
         // `solve` builds at most MAX_RULE² outcomes (asserted there).
         let mut returns = [0.0f64; MAX_RULE * MAX_RULE];
         for (slot, &(z, _)) in returns.iter_mut().zip(&self.outcomes) {
-            let to = [s[0] + a[0] + z[0], s[1] + a[1] + z[1]];
-            *slot = match exit(&self.env, s, to) {
-                Some((region, p)) => exit_reward(&self.env, region, p),
-                None => self.env.step_reward + self.gamma * self.value(to),
-            };
+            *slot = self.backup(s, [s[0] + a[0] + z[0], s[1] + a[1] + z[1]]);
         }
         let returns = &returns[..self.outcomes.len()];
         let weights = self.outcomes.iter().map(|o| o.1);
@@ -287,6 +314,62 @@ impl Solution {
             .map(|(g, w)| w * (g / self.beta - top).exp())
             .sum();
         self.beta * (top + sum.ln())
+    }
+
+    /// The return of one move s → s' under the solved V: the environment's
+    /// reward of the move, plus γ V(s') where s' is inside the square.
+    pub fn backup(&self, s: [f64; 2], to: [f64; 2]) -> f64 {
+        match exit(&self.env, s, to) {
+            Some((region, p)) => exit_reward(&self.env, region, p),
+            None => self.env.step_reward + self.gamma * self.value(to),
+        }
+    }
+
+    /// One draw from the exact E-step's variational dynamics (Theorem 2 with
+    /// Eq. 20; App. A): q*(s'|s, a) ∝ p(s'|s, a) exp((r + γ (1 − done) V(s'))/β),
+    /// by sampling-importance-resampling. `noise` holds 2K standard normals,
+    /// K candidate moves s' = s + a + σξ of the true dynamics p; one is kept
+    /// with probability ∝ exp(backup/β), chosen by `u` ∈ [0, 1). Returns it
+    /// and log q*/p there, (backup − Q(s, a))/β, whose normaliser
+    /// log E_p exp(backup/β) = Q(s, a)/β comes from the noise rule, not from
+    /// the K draws: a rare outcome of large weight (the wall for β < 0) would
+    /// bias their mean. 0 for infinite β, where q* = p.
+    pub fn sample_tilted(
+        &self,
+        s: [f64; 2],
+        a: [f64; 2],
+        noise: &[f64],
+        u: f64,
+    ) -> ([f64; 2], f64) {
+        let sd = self.env.noise_std;
+        let k = noise.len() / 2;
+        assert!(k >= 1, "sample_tilted needs at least one candidate");
+        let cand = |j: usize| {
+            [
+                s[0] + a[0] + sd * noise[2 * j],
+                s[1] + a[1] + sd * noise[2 * j + 1],
+            ]
+        };
+        if self.beta.is_infinite() {
+            let j = ((u * k as f64) as usize).min(k - 1);
+            return (cand(j), 0.0);
+        }
+        let logw: Vec<f64> = (0..k)
+            .map(|j| self.backup(s, cand(j)) / self.beta)
+            .collect();
+        let top = logw.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let w: Vec<f64> = logw.iter().map(|l| (l - top).exp()).collect();
+        let total: f64 = w.iter().sum();
+        let mut pick = k - 1;
+        let mut acc = 0.0;
+        for (j, wj) in w.iter().enumerate() {
+            acc += wj;
+            if u * total < acc {
+                pick = j;
+                break;
+            }
+        }
+        (cand(pick), logw[pick] - self.q_action(s, a) / self.beta)
     }
 
     /// The greedy heading at `s` (the first of equal ones).
@@ -468,6 +551,88 @@ mod tests {
                 "β {beta}: V(6, −5.5) = {v}, want {two}"
             );
         }
+    }
+
+    /// Where V is linear, V(s) = c·y, and no move can leave the square, the
+    /// exact E-step's q* ∝ p·exp(γ c y'/β) is p shifted by σ²γc/β in y, with
+    /// KL(q*‖p) = σ²(γc/β)²/2: the resampled draws and their log-ratios find
+    /// both, for either sign of β; for infinite β, q* = p.
+    #[test]
+    fn sample_tilted_draws_the_exact_variational_dynamics() {
+        let env = Stochastic2dConfig::default();
+        let res = Resolution {
+            nodes: 15,
+            headings: 8,
+            quadrature: 9,
+        };
+        let (gamma, c) = (0.9, 4.0);
+        let mut rng = Stream::new(5, StreamName::Model);
+        for beta in [2.0, -2.0, f64::INFINITY] {
+            let mut sol = solve(&env, gamma, beta, res, 0.0, 0, 1).unwrap();
+            for j in 0..res.nodes {
+                for i in 0..res.nodes {
+                    sol.v[j * res.nodes + i] = c * sol.node(i, j)[1];
+                }
+            }
+            let (s, a) = ([0.5, -0.5], [0.6, 0.8]);
+            let draws = 20_000;
+            let (mut mx, mut my, mut lr) = (0.0, 0.0, 0.0);
+            for _ in 0..draws {
+                let noise: Vec<f64> = (0..128).map(|_| rng.normal_f64()).collect();
+                let (to, ratio) = sol.sample_tilted(s, a, &noise, rng.uniform_f64(0.0, 1.0));
+                mx += to[0] / draws as f64;
+                my += to[1] / draws as f64;
+                lr += ratio / draws as f64;
+            }
+            let sd2 = env.noise_std * env.noise_std;
+            let shift = sd2 * gamma * c / beta;
+            let kl = sd2 * (gamma * c / beta).powi(2) / 2.0;
+            assert!((mx - (s[0] + a[0])).abs() < 0.02, "β {beta}: x mean {mx}");
+            assert!(
+                (my - (s[1] + a[1] + shift)).abs() < 0.02,
+                "β {beta}: y mean {my}, want {}",
+                s[1] + a[1] + shift
+            );
+            assert!(
+                (lr - kl).abs() < 0.04,
+                "β {beta}: mean log q*/p {lr}, KL {kl}"
+            );
+        }
+    }
+
+    /// The gradient of the interpolated V is its central difference between
+    /// grid lines, and 0 across an axis beyond the grid.
+    #[test]
+    fn value_grad_is_the_interpolants_slope() {
+        let env = Stochastic2dConfig::default();
+        let res = Resolution {
+            nodes: 15,
+            headings: 8,
+            quadrature: 3,
+        };
+        let sol = solve(&env, 0.9, 4.0, res, 1e-6, 500, 2).unwrap();
+        let mut rng = Stream::new(9, StreamName::Model);
+        let e = 1e-6;
+        for _ in 0..200 {
+            let s = [rng.uniform_f64(-6.9, 6.9), rng.uniform_f64(-6.9, 6.9)];
+            let (v, g) = sol.value_grad(s);
+            assert_eq!(v, sol.value(s));
+            let dx = (sol.value([s[0] + e, s[1]]) - sol.value([s[0] - e, s[1]])) / (2.0 * e);
+            let dy = (sol.value([s[0], s[1] + e]) - sol.value([s[0], s[1] - e])) / (2.0 * e);
+            assert!(
+                (g[0] - dx).abs() < 1e-4 * (1.0 + dx.abs()),
+                "{s:?}: {} vs {dx}",
+                g[0]
+            );
+            assert!(
+                (g[1] - dy).abs() < 1e-4 * (1.0 + dy.abs()),
+                "{s:?}: {} vs {dy}",
+                g[1]
+            );
+        }
+        let (_, g) = sol.value_grad([8.0, -3.0]);
+        assert_eq!(g[0], 0.0);
+        assert!(g[1] != 0.0);
     }
 
     /// With noise, Q is the certainty equivalent of a lottery, so by Jensen's
