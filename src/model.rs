@@ -493,8 +493,6 @@ mod tests {
         Tensor::from_vec(v, (n, d), &Device::Cpu).unwrap()
     }
 
-    /// Optimising Eq. 14 alone drives q_r to the closed form of Lemma 4 for a
-    /// Gaussian prior: N(μ + σ²/β, σ²), for both signs of β.
     /// `model.exact_value`: the tilt reads V* and its gradient flows back
     /// to the model states as the interpolant's slope.
     #[test]
@@ -553,6 +551,8 @@ mod tests {
         }
     }
 
+    /// Optimising Eq. 14 alone drives q_r to the closed form of Lemma 4 for a
+    /// Gaussian prior: N(μ + σ²/β, σ²), for both signs of β.
     #[test]
     fn variational_reward_converges_to_the_tilted_gaussian() {
         for beta in [2.0f64, -2.0] {
