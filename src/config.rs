@@ -238,6 +238,33 @@ pub struct ScheduleConfig {
     /// Run the E-step on a second thread while the critic and actor update.
     /// An execution detail: results are bit-identical either way.
     pub parallel: bool,
+    /// The gemm micro-kernels of the dense layers (`crate::nn::gemm`):
+    /// `native` (default) runs the widest this CPU has, AVX-512 where present,
+    /// and its recordings replay bit for bit where the same kernels run;
+    /// `portable` runs gemm's AVX2+FMA kernels on every x86-64 CPU that has
+    /// them, so that its recordings replay bit for bit on any such CPU (on an
+    /// AVX2 CPU the two are the same bits).
+    pub kernels: Kernels,
+}
+
+/// Which gemm micro-kernels the dense layers run (`schedule.kernels`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Kernels {
+    /// AVX2+FMA on every x86-64 CPU that has them: the same bits on all of them.
+    Portable,
+    /// The widest kernels this CPU has (gemm's own dispatch).
+    Native,
+}
+
+impl Kernels {
+    /// The config value's spelling.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Kernels::Portable => "portable",
+            Kernels::Native => "native",
+        }
+    }
 }
 
 impl Default for ScheduleConfig {
@@ -250,6 +277,7 @@ impl Default for ScheduleConfig {
             rollout_length: 1,
             updates_per_step: 1,
             parallel: true,
+            kernels: Kernels::Native,
         }
     }
 }

@@ -156,6 +156,7 @@ impl Trainer {
     /// trainer its own evaluation environment (replay verification has none).
     pub fn new(cfg: &Config, evaluate: bool) -> anyhow::Result<Trainer> {
         cfg.validate()?;
+        crate::nn::gemm::select(cfg.schedule.kernels);
         let seed = cfg.seed;
         let dev = Device::Cpu;
         // The probe is never stepped: it supplies the termination function and

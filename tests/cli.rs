@@ -214,6 +214,12 @@ fn bad_input_gets_one_clear_line_and_a_nonzero_exit() {
         "no such config field",
     );
     one_line_error(
+        &["record", "--set", "schedule.kernels=fast"],
+        r,
+        1,
+        "expected `portable` or `native`",
+    );
+    one_line_error(
         &["record", "--set", "model.tilt_samples=1"],
         r,
         1,
@@ -521,6 +527,50 @@ fn the_parallel_e_step_gives_the_same_bits_as_the_sequential_one() {
             "log ratio {log_ratio}: parallel and sequential runs differ from message {first:?} at step {}",
             x[first.unwrap_or(0)].0 / 1_000_000
         );
+    }
+}
+
+/// `schedule.kernels=portable` runs gemm's AVX2+FMA kernels (where the CPU
+/// has them), says so in the host record, and replays bit for bit. On a CPU
+/// without AVX-512 gemm's own dispatch picks those kernels too, so there the
+/// two choices give the same bits.
+#[test]
+fn portable_kernels_are_named_in_the_recording_and_replay() {
+    let d = Dir::new();
+    d.record("portable.mcap", &["--set", "schedule.kernels=portable"]);
+    d.record("native.mcap", &["--set", "schedule.kernels=native"]);
+    let o = rsvac(&["replay", "portable.mcap", "-q"], d.root());
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
+    let host = |name: &str| -> rsvac::pb::Host {
+        let r = rsvac::recording::Recording::open(&d.path(name)).unwrap();
+        match r.events(rsvac::event::HOST).unwrap().remove(0) {
+            rsvac::event::Event::Host(h) => h,
+            _ => unreachable!("the host channel holds host records"),
+        }
+    };
+    let (p, n) = (host("portable.mcap"), host("native.mcap"));
+    let fma = p.cpu_features.contains("avx2") && p.cpu_features.contains("fma");
+    if p.arch == "x86_64" && fma {
+        assert_eq!(p.gemm_kernels, "x86_64 avx2+fma");
+    }
+    let o = rsvac(&["info", "portable.mcap"], d.root());
+    let (out, _) = text(&o);
+    assert!(
+        out.contains(&format!("kernels:    gemm {}", p.gemm_kernels)),
+        "{out}"
+    );
+    if p.gemm_kernels == n.gemm_kernels {
+        let body = |name: &str| -> Vec<Vec<u8>> {
+            let r = rsvac::recording::Recording::open(&d.path(name)).unwrap();
+            r.messages
+                .iter()
+                .filter(|m| m.channel.deterministic && m.channel.topic != "/rsvac/run")
+                .map(|m| m.data.clone())
+                .collect()
+        };
+        assert!(body("portable.mcap") == body("native.mcap"));
     }
 }
 

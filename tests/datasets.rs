@@ -67,15 +67,48 @@ fn last_field_shift(rec: &Recording) -> rsvac::cli::info::FieldShift {
     }
 }
 
+/// Replays `rel` and expects every step and checkpoint reproduced, where this
+/// host runs the gemm kernels the recording ran on. Elsewhere the last bits
+/// differ by design (`schedule.kernels`, src/nn/gemm.rs): the shipped
+/// recordings ran gemm's AVX-512 kernels, which a CPU without AVX-512 cannot
+/// run. There the test checks only that replay warns up front and ends with a
+/// verdict, not a crash. (tests/cli.rs records and replays on every host, with
+/// both kernel choices.)
 fn replays(rel: &str) {
+    let rec = Recording::open(&path(rel)).unwrap();
+    let cfg = rsvac::config::Config::from_toml(&rec.header.config_toml).unwrap();
+    let host = rec
+        .events(event::HOST)
+        .unwrap()
+        .into_iter()
+        .find_map(|e| match e {
+            Event::Host(h) => Some(h),
+            _ => None,
+        })
+        .expect("the recording names its host");
+    let (then, now) = (
+        rsvac::nn::gemm::recorded_kernels(&host),
+        rsvac::nn::gemm::kernel_name(cfg.schedule.kernels),
+    );
     let o = Command::new(env!("CARGO_BIN_EXE_rsvac"))
         .args(["replay", path(rel).to_str().unwrap(), "-q"])
         .output()
         .unwrap();
     let out = String::from_utf8_lossy(&o.stdout);
     let err = String::from_utf8_lossy(&o.stderr);
+    if then != now {
+        // The replay runs, warns up front, and reports where the bits part.
+        eprintln!("{rel}: recorded on gemm kernels {then}, this host runs {now}: not bit for bit");
+        assert!(
+            err.contains(&format!(
+                "recorded on gemm kernels {then}, replaying on {now}"
+            )),
+            "{rel}: {err}"
+        );
+        assert!(matches!(o.status.code(), Some(0 | 3)), "{rel}: {out}{err}");
+        return;
+    }
     assert!(o.status.success(), "{rel}: {out}{err}");
-    let rec = Recording::open(&path(rel)).unwrap();
     let want = format!(
         "reproduced: {} steps, {} checkpoints identical",
         rec.header.total_steps,

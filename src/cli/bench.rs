@@ -125,13 +125,15 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
     lines.extend(a.set.iter().cloned());
     let cfg = build_config(None, None, &lines)?;
     println!(
-        "rsvac bench: {} env, Table 1 settings, {} timed steps after {} warm-up, median of {}; {} gemm thread(s), cpu [{}]",
+        "rsvac bench: {} env, Table 1 settings, {} timed steps after {} warm-up, median of {}; {} gemm thread(s), cpu [{}], kernels {} ({})",
         cfg.env.name,
         a.steps,
         a.warmup,
         a.repeat,
         candle_core::utils::get_num_threads(),
-        super::cpu_features()
+        super::cpu_features(),
+        cfg.schedule.kernels.as_str(),
+        crate::nn::gemm::kernel_name(cfg.schedule.kernels)
     );
     let mut results = Vec::new();
     let mut parts = Vec::new();

@@ -293,6 +293,9 @@ pub fn render(rec: &Recording) -> anyhow::Result<String> {
             "host:       {} ({} {}, cpu [{}], {} gemm threads)",
             host.hostname, host.os, host.arch, host.cpu_features, host.threads
         )?;
+        if !host.gemm_kernels.is_empty() {
+            writeln!(s, "kernels:    gemm {}", host.gemm_kernels)?;
+        }
         if host.wall_secs > 0.0 {
             writeln!(
                 s,

@@ -116,8 +116,8 @@ pub fn build_config(
     Ok(cfg)
 }
 
-/// Facts about this host for the `/rsvac/host` channel.
-pub fn host_info() -> crate::pb::Host {
+/// Facts about this host for the `/rsvac/host` channel, for a run on `kernels`.
+pub fn host_info(kernels: crate::config::Kernels) -> crate::pb::Host {
     let hostname = std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|s| s.trim().to_string())
         .unwrap_or_default();
@@ -133,6 +133,7 @@ pub fn host_info() -> crate::pb::Host {
         steps_per_sec: 0.0,
         os: std::env::consts::OS.into(),
         arch: std::env::consts::ARCH.into(),
+        gemm_kernels: crate::nn::gemm::kernel_name(kernels),
     }
 }
 
@@ -240,7 +241,7 @@ pub fn train_to_file(
             256,
         )),
     };
-    let mut host = host_info();
+    let mut host = host_info(cfg.schedule.kernels);
     mcap.event(&Event::Host(host.clone()))?;
     let summary = {
         let mut sinks: Vec<&mut dyn crate::sink::Sink> = vec![&mut mcap, &mut progress];

@@ -15,7 +15,7 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 use clap::Args;
 
-use super::{Overrides, build_config, cpu_features};
+use super::{Overrides, build_config};
 use crate::compare::first_difference;
 use crate::config::Config;
 use crate::event::{self, Channel, Event};
@@ -150,7 +150,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<u8> {
     }
 }
 
-fn warn_host(rec: &Recording) -> anyhow::Result<()> {
+fn warn_host(rec: &Recording, cfg: &Config) -> anyhow::Result<()> {
     let here = env!("RSVAC_GIT_COMMIT");
     if rec.header.git_commit != here {
         eprintln!(
@@ -161,11 +161,14 @@ fn warn_host(rec: &Recording) -> anyhow::Result<()> {
         );
     }
     if let Some(Event::Host(h)) = rec.events(event::HOST)?.into_iter().next() {
-        let here = cpu_features();
-        if h.cpu_features != here {
+        let (then, now) = (
+            crate::nn::gemm::recorded_kernels(&h),
+            crate::nn::gemm::kernel_name(cfg.schedule.kernels),
+        );
+        if then != now {
             eprintln!(
-                "rsvac: warning: recorded on a CPU with [{}], replaying on [{}]: gemm may pick other kernels and the last bits can differ",
-                h.cpu_features, here
+                "rsvac: warning: recorded on gemm kernels {then}, replaying on {now} (schedule.kernels = {}): the last bits can differ; `--set schedule.kernels=portable` records runs that replay on every x86-64 CPU with AVX2+FMA",
+                cfg.schedule.kernels.as_str()
             );
         }
     }
@@ -178,7 +181,7 @@ fn verify(
     cfg: Config,
     transitions: Vec<pb::Transition>,
 ) -> anyhow::Result<u8> {
-    warn_host(rec)?;
+    warn_host(rec, &cfg)?;
     let mut trainer = Trainer::new(&cfg, false)?;
     let header = trainer.header(rec.header.source.clone());
     // An offline recording's actions are its source's, not its policy's: only

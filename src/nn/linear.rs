@@ -7,13 +7,16 @@
 //! place, and on the way back computes only the gradients that are needed:
 //! dx only if x is tracked, dW and db only if W and b are (a frozen network is
 //! called with detached weights). Weights are stored `[in, out]`, so no
-//! transposes are copied. All gemm calls are single-threaded (`Parallelism::None`),
-//! which is both faster for 128-row matrices and bit-stable.
+//! transposes are copied. Every product runs single-threaded on the kernels
+//! `schedule.kernels` selects ([`super::gemm`]), which is both faster for
+//! 128-row matrices and bit-stable.
 //!
 //! On a non-CPU device [`linear`] falls back to candle's own ops, so a CUDA
 //! device needs no redesign.
 
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor, bail};
+
+use super::gemm::gemm_into;
 
 /// `act(x · w + b)` for x `[n, in]`, w `[in, out]`, b `[out]`.
 pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor, relu: bool) -> Result<Tensor> {
@@ -34,52 +37,6 @@ fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]>
     match l.contiguous_offsets() {
         Some((a, b)) => Ok(&data[a..b]),
         None => bail!("{what}: input must be contiguous"),
-    }
-}
-
-/// dst[m×n] = (read_dst ? dst : 0) + lhs[m×k] · rhs[k×n], with explicit strides.
-#[allow(clippy::too_many_arguments)]
-fn gemm_into(
-    dst: &mut [f32],
-    m: usize,
-    n: usize,
-    k: usize,
-    read_dst: bool,
-    lhs: &[f32],
-    lhs_rs: usize,
-    lhs_cs: usize,
-    rhs: &[f32],
-    rhs_rs: usize,
-    rhs_cs: usize,
-) {
-    assert!(dst.len() >= m * n, "gemm_into: dst too small");
-    assert!(m == 0 || k == 0 || lhs.len() > (m - 1) * lhs_rs + (k - 1) * lhs_cs);
-    assert!(n == 0 || k == 0 || rhs.len() > (k - 1) * rhs_rs + (n - 1) * rhs_cs);
-    // SAFETY: the asserts above bound every index gemm touches: dst rows of
-    // length n with row stride n, lhs (i, p) at i*lhs_rs + p*lhs_cs and rhs
-    // (p, j) at p*rhs_rs + j*rhs_cs for i < m, j < n, p < k.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            n as isize,
-            read_dst,
-            lhs.as_ptr(),
-            lhs_cs as isize,
-            lhs_rs as isize,
-            rhs.as_ptr(),
-            rhs_cs as isize,
-            rhs_rs as isize,
-            1.0,
-            1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        );
     }
 }
 

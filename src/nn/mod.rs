@@ -11,6 +11,7 @@
 
 pub mod adam;
 pub mod gaussian;
+pub mod gemm;
 pub mod linear;
 
 pub use adam::Adam;
