@@ -35,11 +35,13 @@ pub fn selected() -> Kernels {
     }
 }
 
-/// Whether this CPU runs gemm's AVX2+FMA kernels.
+/// Whether this CPU runs gemm's AVX2+FMA kernels: every feature their SIMD
+/// token asks for (AVX2, FMA, F16C and the SSE levels below them).
 fn has_fma() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        use gemm_common::simd::{MixedSimd, V3};
+        <V3 as MixedSimd<f32, f32, f32, f32>>::try_new().is_some()
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
