@@ -27,7 +27,7 @@ pub fn select(k: Kernels) {
     NATIVE.store(k == Kernels::Native, Ordering::Relaxed);
 }
 
-/// The kernels selected now.
+/// The kernels selected now: what the dense layers' products run.
 pub fn selected() -> Kernels {
     match NATIVE.load(Ordering::Relaxed) {
         true => Kernels::Native,
@@ -50,7 +50,8 @@ fn has_fma() -> bool {
 }
 
 /// The micro-kernels `k` runs on this CPU, by name, for the host record: two
-/// hosts whose names agree compute the same bits.
+/// hosts whose names agree compute the same bits (with `native`, for products
+/// up to 512 deep; deeper, gemm's blocking follows the L1 cache).
 pub fn kernel_name(k: Kernels) -> String {
     let arch = std::env::consts::ARCH;
     #[cfg(target_arch = "x86_64")]
@@ -94,32 +95,11 @@ pub fn recorded_kernels(host: &crate::pb::Host) -> String {
 }
 
 /// dst[m×n] (row-major) = (read_dst ? dst : 0) + lhs[m×k] · rhs[k×n], with
-/// explicit strides, on the [`select`]ed kernels.
+/// explicit strides, on `kernels` (the dense layers pass [`selected`]): the
+/// portable kernels where this CPU has them, otherwise gemm's dispatch.
 #[allow(clippy::too_many_arguments)]
 pub fn gemm_into(
-    dst: &mut [f32],
-    m: usize,
-    n: usize,
-    k: usize,
-    read_dst: bool,
-    lhs: &[f32],
-    lhs_rs: usize,
-    lhs_cs: usize,
-    rhs: &[f32],
-    rhs_rs: usize,
-    rhs_cs: usize,
-) {
-    let portable = !NATIVE.load(Ordering::Relaxed);
-    product(
-        portable, dst, m, n, k, read_dst, lhs, lhs_rs, lhs_cs, rhs, rhs_rs, rhs_cs,
-    );
-}
-
-/// [`gemm_into`] on the portable kernels (where this CPU has them) or gemm's
-/// dispatch.
-#[allow(clippy::too_many_arguments)]
-fn product(
-    portable: bool,
+    kernels: Kernels,
     dst: &mut [f32],
     m: usize,
     n: usize,
@@ -135,7 +115,7 @@ fn product(
     assert!(dst.len() >= m * n, "gemm_into: dst too small");
     assert!(m == 0 || k == 0 || lhs.len() > (m - 1) * lhs_rs + (k - 1) * lhs_cs);
     assert!(n == 0 || k == 0 || rhs.len() > (k - 1) * rhs_rs + (n - 1) * rhs_cs);
-    let portable = portable && has_fma();
+    let portable = kernels == Kernels::Portable && has_fma();
     // SAFETY: the asserts above bound every index gemm touches: dst rows of
     // length n with row stride n, lhs (i, p) at i*lhs_rs + p*lhs_cs and rhs
     // (p, j) at p*rhs_rs + j*rhs_cs for i < m, j < n, p < k. `fma_gemm` runs
@@ -316,14 +296,14 @@ mod tests {
                 })
                 .collect();
             let mut outs = Vec::new();
-            for portable in [true, false] {
+            for kernels in [Kernels::Portable, Kernels::Native] {
                 for layout in 0..3 {
                     let mut d = c0.clone();
-                    let p = portable;
+                    let g = kernels;
                     match layout {
-                        0 => product(p, &mut d, m, n, k, true, &a, k, 1, &b, n, 1),
-                        1 => product(p, &mut d, m, n, k, true, &a, k, 1, &bt, 1, k),
-                        _ => product(p, &mut d, m, n, k, true, &at, 1, m, &b, n, 1),
+                        0 => gemm_into(g, &mut d, m, n, k, true, &a, k, 1, &b, n, 1),
+                        1 => gemm_into(g, &mut d, m, n, k, true, &a, k, 1, &bt, 1, k),
+                        _ => gemm_into(g, &mut d, m, n, k, true, &at, 1, m, &b, n, 1),
                     }
                     for (x, w) in d.iter().zip(&want) {
                         assert!((*x as f64 - w).abs() < 1e-3 * (1.0 + w.abs()), "{x} {w}");

@@ -16,7 +16,7 @@
 
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor, bail};
 
-use super::gemm::gemm_into;
+use super::gemm::{gemm_into, selected};
 
 /// `act(x · w + b)` for x `[n, in]`, w `[in, out]`, b `[out]`.
 pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor, relu: bool) -> Result<Tensor> {
@@ -75,7 +75,20 @@ impl CustomOp3 for LinearOp {
         for _ in 0..n {
             y.extend_from_slice(b);
         }
-        gemm_into(&mut y, n, d_out, d_in, true, x, d_in, 1, w, d_out, 1);
+        gemm_into(
+            selected(),
+            &mut y,
+            n,
+            d_out,
+            d_in,
+            true,
+            x,
+            d_in,
+            1,
+            w,
+            d_out,
+            1,
+        );
         if self.relu {
             for v in y.iter_mut() {
                 *v = v.max(0.0);
@@ -167,7 +180,7 @@ impl CustomOp2 for MatMulNT {
         let a = f32_slice(sa, la, "matmul-nt a")?;
         let b = f32_slice(sb, lb, "matmul-nt b")?;
         let mut out = vec![0.0f32; m * n];
-        gemm_into(&mut out, m, n, k, false, a, k, 1, b, 1, k);
+        gemm_into(selected(), &mut out, m, n, k, false, a, k, 1, b, 1, k);
         Ok((CpuStorage::F32(out), Shape::from((m, n))))
     }
 }
@@ -195,7 +208,7 @@ impl CustomOp2 for MatMulTN {
         let a = f32_slice(sa, la, "matmul-tn a")?;
         let b = f32_slice(sb, lb, "matmul-tn b")?;
         let mut out = vec![0.0f32; m * n];
-        gemm_into(&mut out, m, n, k, false, a, 1, m, b, n, 1);
+        gemm_into(selected(), &mut out, m, n, k, false, a, 1, m, b, n, 1);
         Ok((CpuStorage::F32(out), Shape::from((m, n))))
     }
 }
