@@ -10,8 +10,8 @@ use rsvac::event::{self, Event};
 use rsvac::pb;
 use rsvac::recording::Recording;
 
-const AVERSE: &str = "datasets/stochastic2d_beta-3_seed1.mcap";
-const SEEKING: &str = "datasets/stochastic2d_beta8_seed0.mcap";
+const AVERSE: &str = "datasets/stochastic2d_beta-3_seed2.mcap";
+const SEEKING: &str = "datasets/stochastic2d_beta8_seed2.mcap";
 /// β = 4 with the environment's reward in the rollouts and the score-function
 /// tilt (`model.known_reward`, `model.tilt_samples=8`).
 const SEEKING_KNOWN: &str = "datasets/stochastic2d_beta4_seed1_known_reward.mcap";
@@ -29,6 +29,18 @@ fn evals(rec: &Recording) -> Vec<pb::Evaluation> {
             _ => None,
         })
         .collect()
+}
+
+/// The recording's host record (machine, CPU features, gemm kernels).
+fn host(rec: &Recording) -> pb::Host {
+    rec.events(event::HOST)
+        .unwrap()
+        .into_iter()
+        .find_map(|e| match e {
+            Event::Host(h) => Some(h),
+            _ => None,
+        })
+        .expect("the recording names its host")
 }
 
 /// Exit-region fractions averaged over the last `k` evaluations (20 episodes each).
@@ -68,26 +80,18 @@ fn last_field_shift(rec: &Recording) -> rsvac::cli::info::FieldShift {
 }
 
 /// Replays `rel` and expects every step and checkpoint reproduced, where this
-/// host runs the gemm kernels the recording ran on. Elsewhere the last bits
-/// differ by design (`schedule.kernels`, src/nn/gemm.rs): the shipped
-/// recordings ran gemm's AVX-512 kernels, which a CPU without AVX-512 cannot
-/// run. There the test checks only that replay warns up front and ends with a
-/// verdict, not a crash. (tests/cli.rs records and replays on every host, with
-/// both kernel choices.)
+/// host runs the gemm kernels the recording ran on. The shipped recordings
+/// ran gemm's AVX2+FMA kernels by name (`schedule.kernels=portable`,
+/// src/nn/gemm.rs), which every x86-64 CPU with AVX2 and FMA runs, so on such
+/// a host (an AVX-512 Xeon and an AVX2 EPYC alike) they replay bit for bit.
+/// On a CPU without them the last bits differ by design; there the test checks
+/// only that replay warns up front and ends with a verdict, not a crash.
+/// (tests/cli.rs records and replays on every host, with both kernel choices.)
 fn replays(rel: &str) {
     let rec = Recording::open(&path(rel)).unwrap();
     let cfg = rsvac::config::Config::from_toml(&rec.header.config_toml).unwrap();
-    let host = rec
-        .events(event::HOST)
-        .unwrap()
-        .into_iter()
-        .find_map(|e| match e {
-            Event::Host(h) => Some(h),
-            _ => None,
-        })
-        .expect("the recording names its host");
     let (then, now) = (
-        rsvac::nn::gemm::recorded_kernels(&host),
+        rsvac::nn::gemm::recorded_kernels(&host(&rec)),
         rsvac::nn::gemm::kernel_name(cfg.schedule.kernels),
     );
     let o = Command::new(env!("CARGO_BIN_EXE_rsvac"))
@@ -115,6 +119,23 @@ fn replays(rel: &str) {
         rec.count(event::CHECKPOINT)
     );
     assert_eq!(out.trim(), want);
+}
+
+/// Every shipped recording ran the portable kernels, so that CI replays it
+/// bit for bit on whichever kind of x86-64 host it gets.
+#[test]
+fn shipped_datasets_ran_the_portable_kernels() {
+    for rel in [AVERSE, SEEKING, SEEKING_KNOWN] {
+        let rec = Recording::open(&path(rel)).unwrap();
+        let cfg = rsvac::config::Config::from_toml(&rec.header.config_toml).unwrap();
+        assert_eq!(
+            cfg.schedule.kernels,
+            rsvac::config::Kernels::Portable,
+            "{rel}"
+        );
+        let kernels = rsvac::nn::gemm::recorded_kernels(&host(&rec));
+        assert_eq!(kernels, "x86_64 avx2+fma", "{rel}");
+    }
 }
 
 #[test]

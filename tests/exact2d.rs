@@ -70,7 +70,7 @@ fn the_optimum_moves_from_the_centre_to_the_corners_as_beta_goes_from_negative_t
 fn exact2d_prints_the_optimum_beside_a_recording() {
     let dir = tempfile::tempdir().unwrap();
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let data = root.join("datasets/stochastic2d_beta8_seed0.mcap");
+    let data = root.join("datasets/stochastic2d_beta8_seed2.mcap");
     let args = [
         "exact2d",
         "--against",

@@ -181,7 +181,7 @@ fn view_draws_a_truncated_recording_up_to_its_last_chunk() {
 #[test]
 fn view_of_a_shipped_dataset_draws_its_fields_and_evaluations() {
     let d = tempfile::tempdir().unwrap();
-    let ds = Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/stochastic2d_beta-3_seed1.mcap");
+    let ds = Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/stochastic2d_beta-3_seed2.mcap");
     let ds = ds.to_str().unwrap();
     ok(&rsvac(&["view", ds, "--rrd", "ds.rrd"], d.path()));
     let s = summarise(&d.path().join("ds.rrd")).unwrap();
