@@ -396,6 +396,16 @@ pub struct SacConfig {
     /// world is an angle, so its σ is kept below ~1.6 rad).
     pub log_std_min: f64,
     pub log_std_max: f64,
+    /// How the actor's raw output is held in [log_std_min, log_std_max]:
+    /// `clamp` (pranz24's SAC, the reference) cuts it, so an output past a
+    /// bound gets no gradient and stays there; `tanh` (CleanRL, Spinning Up)
+    /// maps it smoothly, lo + (hi − lo)(tanh(raw) + 1)/2, so it always has one.
+    pub log_std_bound: LogStdBound,
+    /// The density log π of the 2D world's heading policy (`crate::agent::actor`):
+    /// `wrapped`, the density of the heading on the circle (the wrapped normal),
+    /// whose entropy is bounded by log 2π; or `line`, the Gaussian density of
+    /// the unwrapped angle, whose entropy grows with log σ without bound.
+    pub heading_density: HeadingDensity,
     /// Combine the twin critics by their minimum (clipped double Q, as SAC
     /// does) in the critic's target, the actor's objective and V_ψ's target;
     /// false takes their mean instead, which removes the minimum's downward bias.
@@ -415,9 +425,38 @@ impl Default for SacConfig {
             target_entropy: -1.0,
             log_std_min: -5.0,
             log_std_max: 0.5,
+            log_std_bound: LogStdBound::Tanh,
+            heading_density: HeadingDensity::Wrapped,
             twin_min: true,
         }
     }
+}
+
+/// Fields added since recording format v1 whose default changed the
+/// arithmetic, with the value the code before them ran: (section, key, value).
+pub const RECORDED_BEFORE: &[(&str, &str, &str)] = &[
+    ("sac", "log_std_bound", "clamp"),
+    ("sac", "heading_density", "line"),
+];
+
+/// How the actor's log σ is bounded (`sac.log_std_bound`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogStdBound {
+    /// min(max(raw, lo), hi): no gradient past either bound.
+    Clamp,
+    /// lo + (hi − lo)(tanh(raw) + 1)/2: a gradient everywhere.
+    Tanh,
+}
+
+/// The density of the heading policy's actions (`sac.heading_density`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HeadingDensity {
+    /// The wrapped normal: the density of the heading on the circle.
+    Wrapped,
+    /// The Gaussian density of the unwrapped angle on the line.
+    Line,
 }
 
 /// Dual optimisation of β (App. C, Eq. 27 and Eq. 30).
@@ -501,6 +540,23 @@ impl Config {
     /// Parses a TOML document (missing fields take their defaults).
     pub fn from_toml(text: &str) -> Result<Config, ConfigError> {
         toml::from_str(text).map_err(|e| ConfigError::Parse(e.message().to_string()))
+    }
+
+    /// Parses the config a recording's header holds. A recording stores the
+    /// whole tree, so a field missing from it was added after the recording was
+    /// made: it takes the value that reproduces the code that made it
+    /// ([`RECORDED_BEFORE`]), not today's default.
+    pub fn from_recorded_toml(text: &str) -> Result<Config, ConfigError> {
+        let mut tree: toml::Table =
+            toml::from_str(text).map_err(|e| ConfigError::Parse(e.message().to_string()))?;
+        for (section, key, value) in RECORDED_BEFORE {
+            if let Some(toml::Value::Table(t)) = tree.get_mut(*section) {
+                t.entry(key.to_string())
+                    .or_insert_with(|| toml::Value::String(value.to_string()));
+            }
+        }
+        let text = toml::to_string(&tree).expect("a toml table serialises");
+        Config::from_toml(&text)
     }
 
     /// The full tree as TOML.
@@ -717,6 +773,26 @@ mod tests {
         let c = Config::default();
         assert_eq!(Config::from_toml(&c.to_toml()).unwrap(), c);
         c.validate().unwrap();
+    }
+
+    /// A recorded config without a field added later reads as the code that
+    /// wrote it ran; one that has the field keeps its value.
+    #[test]
+    fn recorded_configs_fill_later_fields_with_their_old_behaviour() {
+        let mut c = Config::default();
+        c.sac.log_std_bound = LogStdBound::Tanh;
+        c.sac.heading_density = HeadingDensity::Wrapped;
+        assert_eq!(Config::from_recorded_toml(&c.to_toml()).unwrap(), c);
+        let old: String = c
+            .to_toml()
+            .lines()
+            .filter(|l| !l.starts_with("log_std_bound") && !l.starts_with("heading_density"))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let r = Config::from_recorded_toml(&old).unwrap();
+        assert_eq!(r.sac.log_std_bound, LogStdBound::Clamp);
+        assert_eq!(r.sac.heading_density, HeadingDensity::Line);
+        assert_eq!(r.sac.lr, c.sac.lr);
     }
 
     #[test]

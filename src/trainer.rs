@@ -164,7 +164,7 @@ impl Trainer {
         let probe = env::make(cfg, Stream::new(seed, StreamName::EvalEnv))?;
         let (ds, da) = (probe.obs_dim(), probe.action_dim());
         let squash = match cfg.env.name.as_str() {
-            "stochastic2d" => Squash::Heading,
+            "stochastic2d" => Squash::Heading(cfg.sac.heading_density),
             _ => Squash::Tanh,
         };
         let mut init = Stream::new(seed, StreamName::Init);

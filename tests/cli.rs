@@ -545,10 +545,7 @@ fn portable_kernels_are_named_in_the_recording_and_replay() {
     assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
     let host = |name: &str| -> rsvac::pb::Host {
         let r = rsvac::recording::Recording::open(&d.path(name)).unwrap();
-        match r.events(rsvac::event::HOST).unwrap().remove(0) {
-            rsvac::event::Event::Host(h) => h,
-            _ => unreachable!("the host channel holds host records"),
-        }
+        r.host().unwrap().expect("the recording names its host")
     };
     let (p, n) = (host("portable.mcap"), host("native.mcap"));
     let fma = p.cpu_features.contains("avx2") && p.cpu_features.contains("fma");

@@ -33,14 +33,7 @@ fn evals(rec: &Recording) -> Vec<pb::Evaluation> {
 
 /// The recording's host record (machine, CPU features, gemm kernels).
 fn host(rec: &Recording) -> pb::Host {
-    rec.events(event::HOST)
-        .unwrap()
-        .into_iter()
-        .find_map(|e| match e {
-            Event::Host(h) => Some(h),
-            _ => None,
-        })
-        .expect("the recording names its host")
+    rec.host().unwrap().expect("the recording names its host")
 }
 
 /// Exit-region fractions averaged over the last `k` evaluations (20 episodes each).
@@ -89,7 +82,7 @@ fn last_field_shift(rec: &Recording) -> rsvac::cli::info::FieldShift {
 /// (tests/cli.rs records and replays on every host, with both kernel choices.)
 fn replays(rel: &str) {
     let rec = Recording::open(&path(rel)).unwrap();
-    let cfg = rsvac::config::Config::from_toml(&rec.header.config_toml).unwrap();
+    let cfg = rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap();
     let (then, now) = (
         rsvac::nn::gemm::recorded_kernels(&host(&rec)),
         rsvac::nn::gemm::kernel_name(cfg.schedule.kernels),
@@ -127,7 +120,7 @@ fn replays(rel: &str) {
 fn shipped_datasets_ran_the_portable_kernels() {
     for rel in [AVERSE, SEEKING, SEEKING_KNOWN] {
         let rec = Recording::open(&path(rel)).unwrap();
-        let cfg = rsvac::config::Config::from_toml(&rec.header.config_toml).unwrap();
+        let cfg = rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap();
         assert_eq!(
             cfg.schedule.kernels,
             rsvac::config::Kernels::Portable,
@@ -191,7 +184,7 @@ fn risk_seeking_dataset_with_the_known_reward_replays_bit_for_bit() {
 #[test]
 fn risk_seeking_policy_with_the_known_reward_exits_mostly_high() {
     let rec = Recording::open(&path(SEEKING_KNOWN)).unwrap();
-    let cfg = rsvac::config::Config::from_toml(&rec.header.config_toml).unwrap();
+    let cfg = rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap();
     assert!(rec.header.beta > 0.0 && cfg.model.known_reward && cfg.model.tilt_samples >= 2);
     let [low, medium, high, wall, top] = last_fractions(&rec, 10);
     let msg = format!("low {low}, medium {medium}, high {high}, wall {wall}, top {top}");
@@ -270,14 +263,17 @@ fn info_checks_the_reward_models_against_the_recorded_rewards() {
     }
 }
 
-/// A live risk-averse run with a fixed seed, as long as CI allows (12,000 steps).
+/// A live risk-averse run with a fixed seed, as long as CI allows (14,000 steps,
+/// 9,000 of them training), on the portable kernels, so that it is the same run
+/// on every x86-64 host with AVX2+FMA: its last two evaluations (12k, 14k steps)
+/// exit mostly low. Measured with today's defaults: 100% low in both.
 #[test]
 fn live_risk_averse_run_learns_to_exit_low() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("live.mcap");
     let o = Command::new(env!("CARGO_BIN_EXE_rsvac"))
         .args([
-            "record", "--beta", "-10", "--seed", "0", "--steps", "12000", "--out",
+            "record", "--beta", "-3", "--seed", "1", "--steps", "14000", "--out",
         ])
         .arg(&out)
         .args([
@@ -285,6 +281,8 @@ fn live_risk_averse_run_learns_to_exit_low() {
             "recording.rollout_every=100",
             "--set",
             "eval.every=2000",
+            "--set",
+            "schedule.kernels=portable",
             "-q",
         ])
         .output()

@@ -3,21 +3,29 @@
 //! Two squashings:
 //! - [`Squash::Heading`] for the 2D world, whose actions are unit directions
 //!   (‖a‖₂ = 1): the Gaussian is over one heading angle θ and a = (cos θ, sin θ).
-//!   log π is the Gaussian log-density of θ; the map from θ to the circle is
-//!   locally an isometry, so no Jacobian term arises. It ignores the
-//!   wrapping of θ by 2π, which is why log σ is capped (`sac.log_std_max`)
-//!   well below the scale where the wrapped density differs.
+//!   The map from θ to the circle is locally an isometry, so no Jacobian term
+//!   arises, but it is not one-to-one: θ and θ + 2πk give the same action. The
+//!   action's density on the circle is therefore the wrapped normal
+//!   Σ_k N(θ + 2πk; μ, σ²) ([`wrapped_normal_log_prob`],
+//!   `sac.heading_density = "wrapped"`), whose entropy is bounded by log 2π.
+//!   `"line"` keeps only the k = 0 term, the Gaussian density of the angle:
+//!   its entropy log σ + ½ log 2πe grows without bound although the actions
+//!   taken stop changing beyond σ ≈ 2 rad, so Eq. 17's entropy bonus always
+//!   pays for a wider policy (at σ = e^0.5, `sac.log_std_max`, it already
+//!   exceeds the circle's log 2π).
 //! - [`Squash::Tanh`] for box actions in [−1, 1]^d: a = tanh(u), with the usual
 //!   SAC correction −Σ log(1 − a² + 1e-6).
 
 use candle_core::{D, Device, Result, Tensor};
 
+use crate::config::{HeadingDensity, LogStdBound};
 use crate::nn::{Mlp, gaussian};
 use crate::rng::Stream;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Squash {
-    Heading,
+    /// A heading angle, with the density log π is taken in.
+    Heading(HeadingDensity),
     Tanh,
 }
 
@@ -25,10 +33,67 @@ impl Squash {
     /// Width of the Gaussian for an environment action of width `action_dim`.
     pub fn gaussian_dim(self, action_dim: usize) -> usize {
         match self {
-            Squash::Heading => 1,
+            Squash::Heading(_) => 1,
             Squash::Tanh => action_dim,
         }
     }
+}
+
+/// The actor's log σ from its raw output, held in [lo, hi] (`sac.log_std_bound`):
+/// cut by a clamp, whose gradient is zero past either bound, or mapped by
+/// lo + (hi − lo)(tanh(raw) + 1)/2, whose gradient is never zero short of f32's
+/// saturation of tanh (|raw| ≳ 9).
+pub fn bound_log_std(raw: &Tensor, lo: f64, hi: f64, bound: LogStdBound) -> Result<Tensor> {
+    match bound {
+        LogStdBound::Clamp => raw.clamp(lo as f32, hi as f32),
+        LogStdBound::Tanh => raw.tanh()?.affine(0.5 * (hi - lo), 0.5 * (hi + lo)),
+    }
+}
+
+/// The smallest K for which the terms |k| > K of the wrapped normal's sum are
+/// below e^−30 of the k = 0 term for every σ ≤ `std_max`, with the angle
+/// folded into [−π, π] (the nearest omitted term is then 2π²K(K + 1)/σ² down).
+pub fn wrapped_terms(std_max: f64) -> usize {
+    let pi2 = std::f64::consts::PI * std::f64::consts::PI;
+    (1..)
+        .find(|&k| 2.0 * pi2 * (k * (k + 1)) as f64 / (std_max * std_max) >= 30.0)
+        .unwrap()
+}
+
+/// log of the wrapped normal density Σ_{k=−K..K} N(μ + x + 2πk; μ, σ²) of the
+/// heading μ + x on the circle, for offsets `x` [n, 1] from the mean and
+/// `log_std` [n, 1]: with d = x folded into [−π, π] (the fold is a constant
+/// shift per row, so gradients pass unchanged),
+/// log π = −d²/2σ² − log σ − ½ log 2π + log(1 + Σ_{k≠0} e^{−2πk(d + πk)/σ²}).
+/// The k = 0 term is the largest, so the correction is a log of a sum ≥ 1.
+pub fn wrapped_normal_log_prob(x: &Tensor, log_std: &Tensor, terms: usize) -> Result<Tensor> {
+    let two_pi = 2.0 * std::f64::consts::PI;
+    let fold = (x.detach() / two_pi)?.round()?.detach();
+    let d = (x - (fold * two_pi)?)?;
+    let inv_var = (log_std * -2.0)?.exp()?;
+    let ks: Vec<f32> = (1..=terms as i64)
+        .flat_map(|k| [k as f32, -(k as f32)])
+        .collect();
+    let n = ks.len();
+    let two_pi_k = Tensor::from_vec(
+        ks.iter().map(|&k| k * two_pi as f32).collect::<Vec<_>>(),
+        (1, n),
+        x.device(),
+    )?;
+    let two_pi2_k2 = Tensor::from_vec(
+        ks.iter()
+            .map(|&k| (k * k) as f64 * two_pi * std::f64::consts::PI)
+            .map(|v| v as f32)
+            .collect::<Vec<_>>(),
+        (1, n),
+        x.device(),
+    )?;
+    // 2πk(d + πk) = 2πk·d + 2π²k², scaled by −1/σ².
+    let expo = d.broadcast_mul(&two_pi_k)?.broadcast_add(&two_pi2_k2)?;
+    let expo = expo.broadcast_mul(&inv_var)?.neg()?;
+    let corr = (expo.exp()?.sum_keepdim(D::Minus1)? + 1.0)?.log()?;
+    let main = ((d.sqr()? * inv_var)? * -0.5)?;
+    (main - log_std)?.affine(1.0, -gaussian::HALF_LN_2PI)? + corr
 }
 
 pub struct Actor {
@@ -38,6 +103,9 @@ pub struct Actor {
     pub action_dim: usize,
     log_std_min: f64,
     log_std_max: f64,
+    log_std_bound: LogStdBound,
+    /// Terms each side of the wrapped normal's sum (`Heading(Wrapped)`).
+    wrapped_terms: usize,
 }
 
 /// A reparameterised sample: the action and log π(a|s), [n, 1].
@@ -53,7 +121,7 @@ impl Actor {
         action_dim: usize,
         squash: Squash,
         hidden: &[usize],
-        log_std: (f64, f64),
+        log_std: (f64, f64, LogStdBound),
         init: &mut Stream,
         dev: &Device,
     ) -> Result<Actor> {
@@ -68,6 +136,8 @@ impl Actor {
             action_dim,
             log_std_min: log_std.0,
             log_std_max: log_std.1,
+            log_std_bound: log_std.2,
+            wrapped_terms: wrapped_terms(log_std.1.exp()),
         })
     }
 
@@ -77,12 +147,15 @@ impl Actor {
         } else {
             self.net.forward(obs)?
         };
-        gaussian::mean_log_std(&h, self.gaussian_dim, self.log_std_min, self.log_std_max)
+        let g = self.gaussian_dim;
+        let raw = h.narrow(1, g, g)?;
+        let log_std = bound_log_std(&raw, self.log_std_min, self.log_std_max, self.log_std_bound)?;
+        Ok((h.narrow(1, 0, g)?, log_std))
     }
 
     fn squash_action(&self, u: &Tensor) -> Result<Tensor> {
         match self.squash {
-            Squash::Heading => Tensor::cat(&[u.cos()?, u.sin()?], 1),
+            Squash::Heading(_) => Tensor::cat(&[u.cos()?, u.sin()?], 1),
             Squash::Tanh => u.tanh(),
         }
     }
@@ -91,11 +164,17 @@ impl Actor {
     /// `frozen` stops gradients into the actor (targets, rollouts).
     pub fn sample(&self, obs: &Tensor, eps: &Tensor, frozen: bool) -> Result<ActionSample> {
         let (mean, log_std) = self.head(obs, frozen)?;
-        let u = (&mean + (log_std.exp()? * eps)?)?;
-        // log N(u; μ, σ) at u = μ + σε is −ε²/2 − log σ − ½ log 2π, exactly.
-        let mut log_pi = ((eps.sqr()? * -0.5)? - &log_std)?
-            .affine(1.0, -gaussian::HALF_LN_2PI)?
-            .sum_keepdim(D::Minus1)?;
+        let x = (log_std.exp()? * eps)?;
+        let u = (&mean + &x)?;
+        let mut log_pi = match self.squash {
+            Squash::Heading(HeadingDensity::Wrapped) => {
+                wrapped_normal_log_prob(&x, &log_std, self.wrapped_terms)?
+            }
+            // log N(u; μ, σ) at u = μ + σε is −ε²/2 − log σ − ½ log 2π, exactly.
+            _ => ((eps.sqr()? * -0.5)? - &log_std)?
+                .affine(1.0, -gaussian::HALF_LN_2PI)?
+                .sum_keepdim(D::Minus1)?,
+        };
         let action = self.squash_action(&u)?;
         if self.squash == Squash::Tanh {
             let corr = (action.sqr()?.neg()? + (1.0 + 1e-6))?
@@ -130,7 +209,7 @@ impl Actor {
     /// A uniformly random action (warm-up): a uniform heading, or uniform in the box.
     pub fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
         match self.squash {
-            Squash::Heading => {
+            Squash::Heading(_) => {
                 let th = rng.uniform(-std::f32::consts::PI, std::f32::consts::PI);
                 vec![th.cos(), th.sin()]
             }
@@ -145,14 +224,30 @@ impl Actor {
 mod tests {
     use super::*;
     use crate::rng::StreamName;
+    use gaussian::HALF_LN_2PI;
+
+    /// A small heading actor with the 2D world's log σ bounds.
+    fn heading_actor(density: HeadingDensity, init: &mut Stream) -> Actor {
+        let b = (-5.0, 0.5, LogStdBound::Clamp);
+        Actor::new(2, 2, Squash::Heading(density), &[8], b, init, &Device::Cpu).unwrap()
+    }
 
     #[test]
     fn heading_actions_are_unit_vectors_and_tanh_actions_lie_in_the_box() {
         let dev = Device::Cpu;
         let mut init = Stream::new(1, StreamName::Init);
         let mut rng = Stream::new(1, StreamName::Policy);
-        let h = Actor::new(2, 2, Squash::Heading, &[8], (-5.0, 0.5), &mut init, &dev).unwrap();
-        let t = Actor::new(2, 3, Squash::Tanh, &[8], (-5.0, 2.0), &mut init, &dev).unwrap();
+        let h = heading_actor(HeadingDensity::Line, &mut init);
+        let t = Actor::new(
+            2,
+            3,
+            Squash::Tanh,
+            &[8],
+            (-5.0, 2.0, LogStdBound::Clamp),
+            &mut init,
+            &dev,
+        )
+        .unwrap();
         for _ in 0..20 {
             let obs = [rng.uniform(-7.0, 7.0), rng.uniform(-7.0, 7.0)];
             let a = h.act(&obs, Some(&mut rng), &dev).unwrap();
@@ -166,8 +261,7 @@ mod tests {
     #[test]
     fn heading_log_pi_is_the_angle_density() {
         let dev = Device::Cpu;
-        let mut init = Stream::new(2, StreamName::Init);
-        let h = Actor::new(2, 2, Squash::Heading, &[8], (-5.0, 0.5), &mut init, &dev).unwrap();
+        let h = heading_actor(HeadingDensity::Line, &mut Stream::new(2, StreamName::Init));
         let obs = Tensor::from_slice(&[0.5f32, -0.5], (1, 2), &dev).unwrap();
         let eps = Tensor::from_slice(&[0.7f32], (1, 1), &dev).unwrap();
         let (mean, log_std) = h.head(&obs, true).unwrap();
@@ -176,5 +270,136 @@ mod tests {
         let want = gaussian::log_prob(&u, &mean, &log_std).unwrap();
         let d = (s.log_pi - want).unwrap().abs().unwrap().sum_all().unwrap();
         assert!(d.to_scalar::<f32>().unwrap() < 1e-5);
+    }
+
+    /// The wrapped normal of `wrapped_normal_log_prob` against its defining
+    /// sum taken far (|k| ≤ 40, f64), at offsets inside and outside [−π, π].
+    #[test]
+    fn wrapped_log_prob_matches_the_full_sum_and_is_periodic() {
+        let dev = Device::Cpu;
+        let std_max = 0.5f64.exp();
+        let k = wrapped_terms(std_max);
+        assert_eq!(k, 2);
+        for log_std in [-3.0f64, -1.0, 0.0, 0.3, 0.5] {
+            let s = log_std.exp();
+            let xs: Vec<f32> = (-30..=30).map(|i| i as f32 * 0.37).collect();
+            let n = xs.len();
+            let x = Tensor::from_slice(&xs, (n, 1), &dev).unwrap();
+            let ls = Tensor::full(log_std as f32, (n, 1), &dev).unwrap();
+            let got = wrapped_normal_log_prob(&x, &ls, k).unwrap();
+            let got = got.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            for (xv, g) in xs.iter().zip(&got) {
+                // log Σ_j N(x + 2πj; 0, σ²), as a log-sum-exp (tiny σ underflows).
+                let logs: Vec<f64> = (-40..=40)
+                    .map(|j| {
+                        let z = (*xv as f64 + 2.0 * std::f64::consts::PI * j as f64) / s;
+                        -0.5 * z * z - s.ln() - HALF_LN_2PI
+                    })
+                    .collect();
+                let m = logs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                let want = m + logs.iter().map(|l| (l - m).exp()).sum::<f64>().ln();
+                let tol = 1e-4 * want.abs().max(1.0);
+                assert!(
+                    (*g as f64 - want).abs() < tol,
+                    "σ={s} x={xv}: {g} vs {want}"
+                );
+            }
+        }
+    }
+
+    /// The wrapped density integrates to one over the circle, and its entropy
+    /// stays below the uniform's log 2π where the line's Gaussian passes it.
+    #[test]
+    fn wrapped_density_is_normalised_and_its_entropy_bounded() {
+        let dev = Device::Cpu;
+        let n = 4000;
+        let h = 2.0 * std::f64::consts::PI / n as f64;
+        let xs: Vec<f32> = (0..n)
+            .map(|i| (-std::f64::consts::PI + (i as f64 + 0.5) * h) as f32)
+            .collect();
+        let x = Tensor::from_slice(&xs, (n, 1), &dev).unwrap();
+        for log_std in [-1.0f32, 0.0, 0.5] {
+            let ls = Tensor::full(log_std, (n, 1), &dev).unwrap();
+            let lp = wrapped_normal_log_prob(&x, &ls, wrapped_terms(0.5f64.exp()))
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            let mass: f64 = lp.iter().map(|l| (*l as f64).exp() * h).sum();
+            let entropy: f64 = lp
+                .iter()
+                .map(|l| -(*l as f64) * (*l as f64).exp() * h)
+                .sum();
+            assert!((mass - 1.0).abs() < 1e-4, "σ=e^{log_std}: mass {mass}");
+            let line =
+                log_std as f64 + 0.5 * (2.0 * std::f64::consts::PI * std::f64::consts::E).ln();
+            let circle = (2.0 * std::f64::consts::PI).ln();
+            assert!(
+                entropy < circle && entropy <= line + 1e-4,
+                "σ=e^{log_std}: {entropy}"
+            );
+            if log_std == 0.5 {
+                assert!(line > circle, "the line's entropy passes log 2π at the cap");
+            }
+        }
+    }
+
+    /// With `heading_density = wrapped`, `sample`'s log π is the wrapped
+    /// density at the sampled offset, and gradients reach the actor through it.
+    #[test]
+    fn wrapped_heading_sample_uses_the_circle_density() {
+        let dev = Device::Cpu;
+        let mut init = Stream::new(3, StreamName::Init);
+        let h = heading_actor(HeadingDensity::Wrapped, &mut init);
+        let obs = Tensor::from_slice(&[0.5f32, -0.5, 3.0, 1.0], (2, 2), &dev).unwrap();
+        let eps = Tensor::from_slice(&[0.7f32, -2.5], (2, 1), &dev).unwrap();
+        let (_, log_std) = h.head(&obs, true).unwrap();
+        let s = h.sample(&obs, &eps, false).unwrap();
+        let x = (log_std.exp().unwrap() * &eps).unwrap();
+        let want = wrapped_normal_log_prob(&x, &log_std, 2).unwrap();
+        let d = (&s.log_pi - want)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .sum_all()
+            .unwrap();
+        assert!(d.to_scalar::<f32>().unwrap() < 1e-6);
+        let grads = s.log_pi.sum_all().unwrap().backward().unwrap();
+        let reached = h
+            .net
+            .vars()
+            .iter()
+            .filter(|v| grads.get(v.as_tensor()).is_some())
+            .count();
+        assert_eq!(reached, h.net.vars().len());
+    }
+
+    /// Both bounds keep log σ in [lo, hi]; past the cap the clamp passes no
+    /// gradient (the trap of a policy pinned at its widest), the tanh map does.
+    #[test]
+    fn log_std_bounds_hold_and_only_the_tanh_map_passes_gradients_past_the_cap() {
+        let dev = Device::Cpu;
+        let raws = [-8.0f32, -1.0, 0.0, 0.4, 3.0, 8.0];
+        for bound in [LogStdBound::Clamp, LogStdBound::Tanh] {
+            let raw = candle_core::Var::from_slice(&raws, (raws.len(), 1), &dev).unwrap();
+            let ls = bound_log_std(raw.as_tensor(), -5.0, 0.5, bound).unwrap();
+            let v = ls.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            assert!(
+                v.iter().all(|x| (-5.0..=0.5).contains(x)),
+                "{bound:?}: {v:?}"
+            );
+            assert!(
+                v.windows(2).all(|w| w[0] <= w[1]),
+                "{bound:?}: monotone {v:?}"
+            );
+            let g = ls.sum_all().unwrap().backward().unwrap();
+            let g = g.get(raw.as_tensor()).unwrap().flatten_all().unwrap();
+            let g = g.to_vec1::<f32>().unwrap();
+            match bound {
+                LogStdBound::Clamp => assert_eq!(&g[4..], &[0.0, 0.0], "{g:?}"),
+                LogStdBound::Tanh => assert!(g.iter().all(|x| *x > 0.0), "{g:?}"),
+            }
+        }
     }
 }

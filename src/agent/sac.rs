@@ -73,7 +73,7 @@ impl Sac {
             da,
             squash,
             h,
-            (cfg.log_std_min, cfg.log_std_max),
+            (cfg.log_std_min, cfg.log_std_max, cfg.log_std_bound),
             init,
             dev,
         )?;
@@ -245,7 +245,15 @@ mod tests {
                 ..Default::default()
             };
             let mut init = Stream::new(5, StreamName::Init);
-            let (sac, _) = Sac::new(2, 2, Squash::Heading, &cfg, &mut init, &dev).unwrap();
+            let (sac, _) = Sac::new(
+                2,
+                2,
+                Squash::Heading(cfg.heading_density),
+                &cfg,
+                &mut init,
+                &dev,
+            )
+            .unwrap();
             let mut s = Stream::new(5, StreamName::Model);
             let sa = Tensor::from_vec(s.normals(16 * 4), (16, 4), &dev).unwrap();
             let rows = |t: Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();

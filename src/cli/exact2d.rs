@@ -57,7 +57,7 @@ pub fn run(a: Exact2dArgs) -> anyhow::Result<u8> {
     let cfg = match &a.against {
         Some(path) => {
             let rec = Recording::open(path).map_err(anyhow::Error::msg)?;
-            let base = Config::from_toml(&rec.header.config_toml).with_context(|| {
+            let base = Config::from_recorded_toml(&rec.header.config_toml).with_context(|| {
                 format!(
                     "{}: the recorded config does not parse in this version",
                     path.display()
@@ -253,7 +253,7 @@ fn final_networks(rec: &Recording, cfg: &Config) -> anyhow::Result<Option<Learne
     let (sac, value) = crate::agent::sac::Sac::new(
         2,
         2,
-        crate::agent::actor::Squash::Heading,
+        crate::agent::actor::Squash::Heading(cfg.sac.heading_density),
         &cfg.sac,
         &mut init,
         &dev,

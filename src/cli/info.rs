@@ -61,7 +61,7 @@ pub fn render_rewards(rec: &Recording, last: usize) -> anyhow::Result<String> {
             rec.header.env
         );
     }
-    let cfg = crate::config::Config::from_toml(&rec.header.config_toml)?;
+    let cfg = crate::config::Config::from_recorded_toml(&rec.header.config_toml)?;
     let Some((name, tensors)) = crate::recording::weights::final_weights(rec)? else {
         anyhow::bail!(
             "{}: no weights attachment (the run did not finish), so no reward models to check",
@@ -287,7 +287,7 @@ pub fn render(rec: &Recording) -> anyhow::Result<String> {
             h.rollout_every
         )?;
     }
-    if let Some(Event::Host(host)) = rec.events(event::HOST)?.into_iter().last() {
+    if let Some(host) = rec.host()? {
         writeln!(
             s,
             "host:       {} ({} {}, cpu [{}], {} gemm threads)",
@@ -377,7 +377,8 @@ pub fn field_shift(f: &crate::pb::DynamicsField, half_width: f32) -> Option<Fiel
 
 /// One line per dynamics field with its [`FieldShift`].
 pub fn render_fields(rec: &Recording) -> anyhow::Result<String> {
-    let cfg = crate::config::Config::from_toml(&rec.header.config_toml).unwrap_or_default();
+    let cfg =
+        crate::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap_or_default();
     let h = cfg.env.stochastic2d.half_width as f32;
     let mut s = String::from(
         "dynamics fields (q_d − p_d, mean over interior grid states and actions):\n     steps  outward     down  |shift|\n",

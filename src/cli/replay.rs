@@ -136,7 +136,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<u8> {
     if crate::tabular::experiments::is_tabular(&rec.header.env) {
         return replay_tabular(&a, &rec);
     }
-    let recorded_cfg = Config::from_toml(&rec.header.config_toml).with_context(|| {
+    let recorded_cfg = Config::from_recorded_toml(&rec.header.config_toml).with_context(|| {
         format!(
             "{}: the recorded config does not parse in this version",
             a.file.display()
@@ -160,7 +160,7 @@ fn warn_host(rec: &Recording, cfg: &Config) -> anyhow::Result<()> {
             env!("CARGO_PKG_VERSION")
         );
     }
-    if let Some(Event::Host(h)) = rec.events(event::HOST)?.into_iter().next() {
+    if let Some(h) = rec.host()? {
         let (then, now) = (
             crate::nn::gemm::recorded_kernels(&h),
             crate::nn::gemm::kernel_name(cfg.schedule.kernels),

@@ -185,16 +185,32 @@ impl Recording {
             .collect()
     }
 
+    /// The messages of one channel, in order, unwrapped by `pick`.
+    fn payloads<T>(
+        &self,
+        channel: Channel,
+        pick: impl FnMut(Event) -> Option<T>,
+    ) -> Result<Vec<T>, RecordingError> {
+        Ok(self.events(channel)?.into_iter().filter_map(pick).collect())
+    }
+
+    /// Where the run ran: the last host record (the one written at the end adds
+    /// the wall time and speed), or the start's in a truncated file; `None` in
+    /// a recording without one.
+    pub fn host(&self) -> Result<Option<pb::Host>, RecordingError> {
+        let hosts = self.payloads(event::HOST, |e| match e {
+            Event::Host(h) => Some(h),
+            _ => None,
+        })?;
+        Ok(hosts.into_iter().last())
+    }
+
     /// Every recorded transition, in order.
     pub fn transitions(&self) -> Result<Vec<pb::Transition>, RecordingError> {
-        Ok(self
-            .events(event::TRANSITION)?
-            .into_iter()
-            .filter_map(|e| match e {
-                Event::Transition(t) => Some(t),
-                _ => None,
-            })
-            .collect())
+        self.payloads(event::TRANSITION, |e| match e {
+            Event::Transition(t) => Some(t),
+            _ => None,
+        })
     }
 
     pub fn count(&self, channel: Channel) -> usize {

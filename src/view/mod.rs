@@ -170,7 +170,7 @@ impl RerunSink {
 
     fn header(&mut self, h: &pb::RunHeader) -> anyhow::Result<()> {
         self.obs_dim = h.obs_dim as usize;
-        let cfg = crate::config::Config::from_toml(&h.config_toml).ok();
+        let cfg = crate::config::Config::from_recorded_toml(&h.config_toml).ok();
         self.world = cfg.as_ref().and_then(World::for_run);
         if let Some(w) = &self.world {
             w.log_static(&self.rec)?;
