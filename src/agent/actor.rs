@@ -6,7 +6,7 @@
 //!   The map from θ to the circle is locally an isometry, so no Jacobian term
 //!   arises, but it is not one-to-one: θ and θ + 2πk give the same action. The
 //!   action's density on the circle is therefore the wrapped normal
-//!   Σ_k N(θ + 2πk; μ, σ²) ([`wrapped_normal_log_prob`],
+//!   Σ_k N(θ + 2πk; μ, σ²) ([`WrappedNormal`],
 //!   `sac.heading_density = "wrapped"`), whose entropy is bounded by log 2π.
 //!   `"line"` keeps only the k = 0 term, the Gaussian density of the angle:
 //!   its entropy log σ + ½ log 2πe grows without bound although the actions
@@ -60,40 +60,51 @@ pub fn wrapped_terms(std_max: f64) -> usize {
         .unwrap()
 }
 
-/// log of the wrapped normal density Σ_{k=−K..K} N(μ + x + 2πk; μ, σ²) of the
-/// heading μ + x on the circle, for offsets `x` [n, 1] from the mean and
-/// `log_std` [n, 1]: with d = x folded into [−π, π] (the fold is a constant
-/// shift per row, so gradients pass unchanged),
-/// log π = −d²/2σ² − log σ − ½ log 2π + log(1 + Σ_{k≠0} e^{−2πk(d + πk)/σ²}).
-/// The k = 0 term is the largest, so the correction is a log of a sum ≥ 1.
-pub fn wrapped_normal_log_prob(x: &Tensor, log_std: &Tensor, terms: usize) -> Result<Tensor> {
-    let two_pi = 2.0 * std::f64::consts::PI;
-    let fold = (x.detach() / two_pi)?.round()?.detach();
-    let d = (x - (fold * two_pi)?)?;
-    let inv_var = (log_std * -2.0)?.exp()?;
-    let ks: Vec<f32> = (1..=terms as i64)
-        .flat_map(|k| [k as f32, -(k as f32)])
-        .collect();
-    let n = ks.len();
-    let two_pi_k = Tensor::from_vec(
-        ks.iter().map(|&k| k * two_pi as f32).collect::<Vec<_>>(),
-        (1, n),
-        x.device(),
-    )?;
-    let two_pi2_k2 = Tensor::from_vec(
-        ks.iter()
-            .map(|&k| (k * k) as f64 * two_pi * std::f64::consts::PI)
-            .map(|v| v as f32)
-            .collect::<Vec<_>>(),
-        (1, n),
-        x.device(),
-    )?;
-    // 2πk(d + πk) = 2πk·d + 2π²k², scaled by −1/σ².
-    let expo = d.broadcast_mul(&two_pi_k)?.broadcast_add(&two_pi2_k2)?;
-    let expo = expo.broadcast_mul(&inv_var)?.neg()?;
-    let corr = (expo.exp()?.sum_keepdim(D::Minus1)? + 1.0)?.log()?;
-    let main = ((d.sqr()? * inv_var)? * -0.5)?;
-    (main - log_std)?.affine(1.0, -gaussian::HALF_LN_2PI)? + corr
+/// The wrapped normal density Σ_{k=−K..K} N(μ + x + 2πk; μ, σ²) of a heading
+/// μ + x on the circle, with its per-term constants built once per actor.
+pub struct WrappedNormal {
+    /// 2πk for k = ±1, …, ±K, [1, 2K].
+    two_pi_k: Tensor,
+    /// 2π²k² for the same k, [1, 2K].
+    two_pi2_k2: Tensor,
+}
+
+impl WrappedNormal {
+    /// The sum for every σ ≤ `std_max`, with [`wrapped_terms`] terms each side.
+    pub fn new(std_max: f64, dev: &Device) -> Result<WrappedNormal> {
+        let pi = std::f64::consts::PI;
+        let ks: Vec<f64> = (1..=wrapped_terms(std_max) as i64)
+            .flat_map(|k| [k as f64, -(k as f64)])
+            .collect();
+        let row = |f: &dyn Fn(f64) -> f64| {
+            let v: Vec<f32> = ks.iter().map(|&k| f(k) as f32).collect();
+            Tensor::from_vec(v, (1, ks.len()), dev)
+        };
+        Ok(WrappedNormal {
+            two_pi_k: row(&|k| k * (2.0 * pi) as f32 as f64)?,
+            two_pi2_k2: row(&|k| k * k * 2.0 * pi * pi)?,
+        })
+    }
+
+    /// log π for offsets `x` [n, 1] from the mean and `log_std` [n, 1]: with
+    /// d = x folded into [−π, π] (the fold is a constant shift per row, so
+    /// gradients pass unchanged),
+    /// log π = −d²/2σ² − log σ − ½ log 2π + log(1 + Σ_{k≠0} e^{−2πk(d + πk)/σ²}).
+    /// The k = 0 term is the largest, so the correction is a log of a sum ≥ 1.
+    pub fn log_prob(&self, x: &Tensor, log_std: &Tensor) -> Result<Tensor> {
+        let two_pi = 2.0 * std::f64::consts::PI;
+        let fold = (x.detach() / two_pi)?.round()?;
+        let d = (x - (fold * two_pi)?)?;
+        let inv_var = (log_std * -2.0)?.exp()?;
+        // 2πk(d + πk) = 2πk·d + 2π²k², scaled by −1/σ².
+        let expo = d
+            .broadcast_mul(&self.two_pi_k)?
+            .broadcast_add(&self.two_pi2_k2)?;
+        let expo = expo.broadcast_mul(&inv_var)?.neg()?;
+        let corr = (expo.exp()?.sum_keepdim(D::Minus1)? + 1.0)?.log()?;
+        let main = ((d.sqr()? * inv_var)? * -0.5)?;
+        (main - log_std)?.affine(1.0, -gaussian::HALF_LN_2PI)? + corr
+    }
 }
 
 pub struct Actor {
@@ -104,8 +115,8 @@ pub struct Actor {
     log_std_min: f64,
     log_std_max: f64,
     log_std_bound: LogStdBound,
-    /// Terms each side of the wrapped normal's sum (`Heading(Wrapped)`).
-    wrapped_terms: usize,
+    /// log π of `Heading(Wrapped)`.
+    wrapped: WrappedNormal,
 }
 
 /// A reparameterised sample: the action and log π(a|s), [n, 1].
@@ -137,7 +148,7 @@ impl Actor {
             log_std_min: log_std.0,
             log_std_max: log_std.1,
             log_std_bound: log_std.2,
-            wrapped_terms: wrapped_terms(log_std.1.exp()),
+            wrapped: WrappedNormal::new(log_std.1.exp(), dev)?,
         })
     }
 
@@ -167,9 +178,7 @@ impl Actor {
         let x = (log_std.exp()? * eps)?;
         let u = (&mean + &x)?;
         let mut log_pi = match self.squash {
-            Squash::Heading(HeadingDensity::Wrapped) => {
-                wrapped_normal_log_prob(&x, &log_std, self.wrapped_terms)?
-            }
+            Squash::Heading(HeadingDensity::Wrapped) => self.wrapped.log_prob(&x, &log_std)?,
             // log N(u; μ, σ) at u = μ + σε is −ε²/2 − log σ − ½ log 2π, exactly.
             _ => ((eps.sqr()? * -0.5)? - &log_std)?
                 .affine(1.0, -gaussian::HALF_LN_2PI)?
@@ -272,21 +281,21 @@ mod tests {
         assert!(d.to_scalar::<f32>().unwrap() < 1e-5);
     }
 
-    /// The wrapped normal of `wrapped_normal_log_prob` against its defining
+    /// [`WrappedNormal::log_prob`] against its defining
     /// sum taken far (|k| ≤ 40, f64), at offsets inside and outside [−π, π].
     #[test]
     fn wrapped_log_prob_matches_the_full_sum_and_is_periodic() {
         let dev = Device::Cpu;
         let std_max = 0.5f64.exp();
-        let k = wrapped_terms(std_max);
-        assert_eq!(k, 2);
+        assert_eq!(wrapped_terms(std_max), 2);
+        let wrapped = WrappedNormal::new(std_max, &dev).unwrap();
         for log_std in [-3.0f64, -1.0, 0.0, 0.3, 0.5] {
             let s = log_std.exp();
             let xs: Vec<f32> = (-30..=30).map(|i| i as f32 * 0.37).collect();
             let n = xs.len();
             let x = Tensor::from_slice(&xs, (n, 1), &dev).unwrap();
             let ls = Tensor::full(log_std as f32, (n, 1), &dev).unwrap();
-            let got = wrapped_normal_log_prob(&x, &ls, k).unwrap();
+            let got = wrapped.log_prob(&x, &ls).unwrap();
             let got = got.flatten_all().unwrap().to_vec1::<f32>().unwrap();
             for (xv, g) in xs.iter().zip(&got) {
                 // log Σ_j N(x + 2πj; 0, σ²), as a log-sum-exp (tiny σ underflows).
@@ -320,7 +329,9 @@ mod tests {
         let x = Tensor::from_slice(&xs, (n, 1), &dev).unwrap();
         for log_std in [-1.0f32, 0.0, 0.5] {
             let ls = Tensor::full(log_std, (n, 1), &dev).unwrap();
-            let lp = wrapped_normal_log_prob(&x, &ls, wrapped_terms(0.5f64.exp()))
+            let lp = WrappedNormal::new(0.5f64.exp(), &dev)
+                .unwrap()
+                .log_prob(&x, &ls)
                 .unwrap()
                 .flatten_all()
                 .unwrap()
@@ -357,7 +368,10 @@ mod tests {
         let (_, log_std) = h.head(&obs, true).unwrap();
         let s = h.sample(&obs, &eps, false).unwrap();
         let x = (log_std.exp().unwrap() * &eps).unwrap();
-        let want = wrapped_normal_log_prob(&x, &log_std, 2).unwrap();
+        let want = WrappedNormal::new(0.5f64.exp(), &dev)
+            .unwrap()
+            .log_prob(&x, &log_std)
+            .unwrap();
         let d = (&s.log_pi - want)
             .unwrap()
             .abs()
