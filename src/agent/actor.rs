@@ -115,8 +115,8 @@ pub struct Actor {
     log_std_min: f64,
     log_std_max: f64,
     log_std_bound: LogStdBound,
-    /// log π of `Heading(Wrapped)`.
-    wrapped: WrappedNormal,
+    /// log π of `Heading(Wrapped)`; `None` for the other densities.
+    wrapped: Option<WrappedNormal>,
 }
 
 /// A reparameterised sample: the action and log π(a|s), [n, 1].
@@ -148,7 +148,12 @@ impl Actor {
             log_std_min: log_std.0,
             log_std_max: log_std.1,
             log_std_bound: log_std.2,
-            wrapped: WrappedNormal::new(log_std.1.exp(), dev)?,
+            wrapped: match squash {
+                Squash::Heading(HeadingDensity::Wrapped) => {
+                    Some(WrappedNormal::new(log_std.1.exp(), dev)?)
+                }
+                _ => None,
+            },
         })
     }
 
@@ -177,10 +182,10 @@ impl Actor {
         let (mean, log_std) = self.head(obs, frozen)?;
         let x = (log_std.exp()? * eps)?;
         let u = (&mean + &x)?;
-        let mut log_pi = match self.squash {
-            Squash::Heading(HeadingDensity::Wrapped) => self.wrapped.log_prob(&x, &log_std)?,
+        let mut log_pi = match &self.wrapped {
+            Some(wrapped) => wrapped.log_prob(&x, &log_std)?,
             // log N(u; μ, σ) at u = μ + σε is −ε²/2 − log σ − ½ log 2π, exactly.
-            _ => ((eps.sqr()? * -0.5)? - &log_std)?
+            None => ((eps.sqr()? * -0.5)? - &log_std)?
                 .affine(1.0, -gaussian::HALF_LN_2PI)?
                 .sum_keepdim(D::Minus1)?,
         };
