@@ -410,6 +410,10 @@ pub struct SacConfig {
     /// does) in the critic's target, the actor's objective and V_ψ's target;
     /// false takes their mean instead, which removes the minimum's downward bias.
     pub twin_min: bool,
+    /// Polyak rate of the copy of V_ψ that Eq. 15's tilt reads: 1 reads V_ψ
+    /// itself (the paper, the reference); τ < 1 a slow copy, θ' ← τθ + (1 − τ)θ'
+    /// after each of V_ψ's steps, as the target critics are to the critics.
+    pub value_tau: f64,
 }
 
 impl Default for SacConfig {
@@ -428,6 +432,7 @@ impl Default for SacConfig {
             log_std_bound: LogStdBound::Tanh,
             heading_density: HeadingDensity::Wrapped,
             twin_min: true,
+            value_tau: 1.0,
         }
     }
 }
@@ -683,6 +688,12 @@ impl Config {
         }
         if !(0.0..=1.0).contains(&sac.gamma) || !(0.0..=1.0).contains(&sac.tau) {
             return bad("sac.gamma and sac.tau must lie in [0, 1]".into());
+        }
+        if !(sac.value_tau > 0.0 && sac.value_tau <= 1.0) {
+            return bad(format!(
+                "sac.value_tau must lie in (0, 1], got {}",
+                sac.value_tau
+            ));
         }
         if sac.alpha < 0.0 || sac.lr <= 0.0 || m.lr <= 0.0 {
             return bad("learning rates must be > 0 and sac.alpha ≥ 0".into());

@@ -505,7 +505,7 @@ impl Trainer {
             // The last step's V_ψ step ran before this, on the same thread.
             let value = lock_value(value)?;
             let target = ValueTarget {
-                value: &value.net,
+                value: value.tilt_net(),
                 gamma,
                 is_terminal: &is_terminal,
                 clip,

@@ -90,6 +90,12 @@ impl Sac {
         let value = Mlp::new("value", &v_dims, init, dev)?;
         let value = ValueCritic {
             opt: Adam::new(value.vars(), cfg.lr),
+            slow: if cfg.value_tau < 1.0 {
+                Some(value.copied("value_slow")?)
+            } else {
+                None
+            },
+            tau: cfg.value_tau,
             net: value,
         };
         let q1_target = Mlp::new("q1_target", &q_dims, init, dev)?;
@@ -211,6 +217,9 @@ impl Sac {
 pub struct ValueCritic {
     pub net: Mlp,
     opt: Adam,
+    /// The Polyak-averaged copy that Eq. 15's tilt reads (`sac.value_tau` < 1).
+    slow: Option<Mlp>,
+    tau: f64,
 }
 
 impl ValueCritic {
@@ -221,11 +230,20 @@ impl ValueCritic {
         Ok(sac.min_q_frozen(&cat(&[obs, &mean_a])?)?.detach())
     }
 
-    /// One step of V_ψ(s) towards `target` (from [`ValueCritic::target`]).
+    /// One step of V_ψ(s) towards `target` (from [`ValueCritic::target`]),
+    /// then the slow copy's Polyak step (`sac.value_tau` < 1).
     pub fn fit(&mut self, obs: &Tensor, target: &Tensor) -> Result<f32> {
         let loss = (self.net.forward(obs)? - target)?.sqr()?.mean_all()?;
         self.opt.backward_step(&loss)?;
+        if let Some(slow) = &self.slow {
+            slow.polyak_from(&self.net, self.tau)?;
+        }
         loss.to_scalar()
+    }
+
+    /// The value Eq. 15's tilt reads: V_ψ, or its slow copy with `sac.value_tau` < 1.
+    pub fn tilt_net(&self) -> &Mlp {
+        self.slow.as_ref().unwrap_or(&self.net)
     }
 }
 
@@ -233,6 +251,48 @@ impl ValueCritic {
 mod tests {
     use super::*;
     use crate::rng::StreamName;
+
+    /// With `value_tau` < 1 the tilt reads a copy that starts at V_ψ and then
+    /// follows it by θ' ← τθ + (1 − τ)θ' per step; with 1 it reads V_ψ itself.
+    #[test]
+    fn the_tilt_reads_v_psi_or_its_polyak_copy() {
+        let dev = Device::Cpu;
+        let obs = Tensor::from_vec(vec![0.5f32, -1.0, 2.0, 0.25], (2, 2), &dev).unwrap();
+        let target = Tensor::from_vec(vec![3.0f32, -2.0], (2, 1), &dev).unwrap();
+        let params = |m: &Mlp| -> Vec<f32> {
+            m.vars()
+                .iter()
+                .flat_map(|v| v.flatten_all().unwrap().to_vec1::<f32>().unwrap())
+                .collect()
+        };
+        for tau in [1.0, 0.25] {
+            let cfg = SacConfig {
+                hidden: vec![8],
+                value_tau: tau,
+                ..Default::default()
+            };
+            let mut init = Stream::new(5, StreamName::Init);
+            let heading = Squash::Heading(cfg.heading_density);
+            let (_, mut value) = Sac::new(2, 2, heading, &cfg, &mut init, &dev).unwrap();
+            assert_eq!(params(value.tilt_net()), params(&value.net));
+            let before = params(&value.net);
+            value.fit(&obs, &target).unwrap();
+            let (now, tilt) = (params(&value.net), params(value.tilt_net()));
+            assert_ne!(now, before, "V_ψ stepped");
+            if tau == 1.0 {
+                assert_eq!(tilt, now);
+            } else {
+                for ((t, b), n) in tilt.iter().zip(&before).zip(&now) {
+                    let want = 0.25 * n + 0.75 * b;
+                    assert!(
+                        (t - want).abs() <= 1e-6 * want.abs().max(1.0),
+                        "{t} vs {want}"
+                    );
+                }
+                assert_ne!(tilt, now);
+            }
+        }
+    }
 
     /// `twin_min` picks between the twins' minimum and their mean, row by row.
     #[test]

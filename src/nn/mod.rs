@@ -107,6 +107,25 @@ impl Mlp {
         self.vars().iter().map(|v| v.elem_count()).sum()
     }
 
+    /// A network `name` with fresh parameters equal to this one's (no draws
+    /// from any stream), e.g. the starting point of a Polyak-averaged copy.
+    pub fn copied(&self, name: &str) -> Result<Mlp> {
+        let layers = self
+            .layers
+            .iter()
+            .map(|l| {
+                Ok(Dense {
+                    weight: Var::from_tensor(&l.weight.as_detached_tensor().copy()?)?,
+                    bias: Var::from_tensor(&l.bias.as_detached_tensor().copy()?)?,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Mlp {
+            name: name.to_string(),
+            layers,
+        })
+    }
+
     /// Copies all parameters of `other` (same shapes) into this network.
     pub fn copy_from(&self, other: &Mlp) -> Result<()> {
         for (a, b) in self.vars().iter().zip(other.vars()) {
