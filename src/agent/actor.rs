@@ -81,6 +81,8 @@ impl WrappedNormal {
             Tensor::from_vec(v, (1, ks.len()), dev)
         };
         Ok(WrappedNormal {
+            // 2π rounded to f32 first: the f32 products of the first version,
+            // which recordings made with it replay.
             two_pi_k: row(&|k| k * (2.0 * pi) as f32 as f64)?,
             two_pi2_k2: row(&|k| k * k * 2.0 * pi * pi)?,
         })

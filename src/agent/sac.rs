@@ -91,11 +91,10 @@ impl Sac {
         let value = ValueCritic {
             opt: Adam::new(value.vars(), cfg.lr),
             slow: if cfg.value_tau < 1.0 {
-                Some(value.copied("value_slow")?)
+                Some((value.copied("value_slow")?, cfg.value_tau))
             } else {
                 None
             },
-            tau: cfg.value_tau,
             net: value,
         };
         let q1_target = Mlp::new("q1_target", &q_dims, init, dev)?;
@@ -217,9 +216,9 @@ impl Sac {
 pub struct ValueCritic {
     pub net: Mlp,
     opt: Adam,
-    /// The Polyak-averaged copy that Eq. 15's tilt reads (`sac.value_tau` < 1).
-    slow: Option<Mlp>,
-    tau: f64,
+    /// The Polyak-averaged copy that Eq. 15's tilt reads and its τ
+    /// (`sac.value_tau` < 1).
+    slow: Option<(Mlp, f64)>,
 }
 
 impl ValueCritic {
@@ -235,15 +234,15 @@ impl ValueCritic {
     pub fn fit(&mut self, obs: &Tensor, target: &Tensor) -> Result<f32> {
         let loss = (self.net.forward(obs)? - target)?.sqr()?.mean_all()?;
         self.opt.backward_step(&loss)?;
-        if let Some(slow) = &self.slow {
-            slow.polyak_from(&self.net, self.tau)?;
+        if let Some((slow, tau)) = &self.slow {
+            slow.polyak_from(&self.net, *tau)?;
         }
         loss.to_scalar()
     }
 
     /// The value Eq. 15's tilt reads: V_ψ, or its slow copy with `sac.value_tau` < 1.
     pub fn tilt_net(&self) -> &Mlp {
-        self.slow.as_ref().unwrap_or(&self.net)
+        self.slow.as_ref().map_or(&self.net, |(slow, _)| slow)
     }
 }
 
