@@ -344,6 +344,14 @@ pub struct ModelConfig {
     /// estimator (`tilt_samples`). A diagnostic that separates V_ψ's error
     /// from the learned Gaussian q_d's.
     pub exact_value: bool,
+    /// Rollouts draw s' from Theorem 2's optimal variational dynamics with
+    /// the learned models, q*(s'|s, a) ∝ p_θ(s'|s, a) exp((soft reward +
+    /// γ (1 − done(s')) V_ψ(s'))/β), by resampling K candidate moves of p_θ
+    /// (`model::resample_tilted`), instead of from the Gaussian q_φ: 0 (the
+    /// default) off; K ≥ 2 candidates per rollout. The soft reward is p_r's
+    /// (Lemma 4), or the environment's with `known_reward`; q_φ still trains
+    /// (Eq. 15) and is what the recorded field shows. Any environment.
+    pub resampled_q_d: usize,
 }
 
 impl Default for ModelConfig {
@@ -367,6 +375,7 @@ impl Default for ModelConfig {
             tilt_samples: 0,
             exact_q_d: 0,
             exact_value: false,
+            resampled_q_d: 0,
         }
     }
 }
@@ -661,6 +670,18 @@ impl Config {
         if m.exact_q_d == 1 {
             return bad(
                 "model.exact_q_d must be 0 (off) or at least 2 (candidate moves per draw)".into(),
+            );
+        }
+        if m.resampled_q_d == 1 {
+            return bad(
+                "model.resampled_q_d must be 0 (off) or at least 2 (candidate moves per draw)"
+                    .into(),
+            );
+        }
+        if m.resampled_q_d >= 2 && m.exact_q_d >= 2 {
+            return bad(
+                "model.resampled_q_d and model.exact_q_d both choose the rollouts' s': set one"
+                    .into(),
             );
         }
         if m.exact_q_d >= 2 && !m.known_reward {

@@ -410,7 +410,7 @@ pub fn variational_dynamics_loss_score(
     target: &ValueTarget<'_>,
     eps: &Tensor,
 ) -> Result<(Tensor, Tensor)> {
-    let (n, ds) = b.obs.dims2()?;
+    let (n, _) = b.obs.dims2()?;
     let k = eps.dim(0)? / n;
     if k < 2 || k * n != eps.dim(0)? {
         candle_core::bail!(
@@ -426,31 +426,8 @@ pub fn variational_dynamics_loss_score(
     let obs_k = b.obs.repeat((k, 1))?;
     let delta = (mu_k.detach() + (ls_k.detach().exp()? * eps)?)?;
     let next = clip_state((&obs_k + &delta)?, target.clip)?.detach();
-    let alive = alive_mask(&next, target.is_terminal)?;
-    let reward = match target.known_reward {
-        Some(r) => {
-            let s = obs_k.flatten_all()?.to_vec1::<f32>()?;
-            let s2 = next.flatten_all()?.to_vec1::<f32>()?;
-            let mut v = Vec::with_capacity(k * n);
-            for i in 0..k * n {
-                let at = i * ds..(i + 1) * ds;
-                let r = r(&s[at.clone()], &s2[at]).ok_or_else(|| {
-                    candle_core::Error::Msg("model.known_reward: no known reward".into())
-                })?;
-                v.push((r as f64 / beta) as f32);
-            }
-            Tensor::from_vec(v, (k * n, 1), b.obs.device())?
-        }
-        None => {
-            let act_k = b.action.repeat((k, 1))?;
-            let dead = dead_flags(m, &alive)?;
-            let sas = m.reward_input(&obs_k, &act_k, &next, dead.as_ref())?;
-            let (mu_r, ls_r) = m.p_r.dist_frozen(&sas)?;
-            ((&mu_r / beta)? + ((ls_r * 2.0)?.exp()? / (2.0 * beta * beta))?)?
-        }
-    };
-    let v = target.value_at(&next)?;
-    let f = (reward + ((v * alive)? * (target.gamma / beta))?)?.detach();
+    let act_k = b.action.repeat((k, 1))?;
+    let f = log_tilt(m, &obs_k, &act_k, &next, beta, target)?;
     let sum = f
         .reshape((k, n))?
         .sum_keepdim(0)?
@@ -463,6 +440,105 @@ pub fn variational_dynamics_loss_score(
     let kl = gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?;
     let objective = ((f.mean_all()? + (&surrogate - surrogate.detach())?)? - kl.mean_all()?)?;
     Ok((objective.neg()?, kl.mean_all()?))
+}
+
+/// The tilt's exponent of Theorem 2 at model transitions s → s' (rows of
+/// `obs`, `action`, `next`), in units of β: f(s') = soft reward + γ (1 −
+/// done(s')) V(s') / β, so that q*(s'|s, a) ∝ p(s'|s, a) exp f(s'). The soft
+/// reward is the environment's r(s, s')/β with [`ValueTarget::known_reward`],
+/// else p_r's log E[exp(r/β)] = μ_r/β + σ_r²/(2β²) (Lemma 4). Constant [n, 1].
+fn log_tilt(
+    m: &Models,
+    obs: &Tensor,
+    action: &Tensor,
+    next: &Tensor,
+    beta: f64,
+    target: &ValueTarget<'_>,
+) -> Result<Tensor> {
+    let (n, ds) = obs.dims2()?;
+    let alive = alive_mask(next, target.is_terminal)?;
+    let reward = match target.known_reward {
+        Some(r) => {
+            let s = obs.flatten_all()?.to_vec1::<f32>()?;
+            let s2 = next.flatten_all()?.to_vec1::<f32>()?;
+            let mut v = Vec::with_capacity(n);
+            for i in 0..n {
+                let at = i * ds..(i + 1) * ds;
+                let r = r(&s[at.clone()], &s2[at]).ok_or_else(|| {
+                    candle_core::Error::Msg("model.known_reward: no known reward".into())
+                })?;
+                v.push((r as f64 / beta) as f32);
+            }
+            Tensor::from_vec(v, (n, 1), obs.device())?
+        }
+        None => {
+            let dead = dead_flags(m, &alive)?;
+            let sas = m.reward_input(obs, action, next, dead.as_ref())?;
+            let (mu_r, ls_r) = m.p_r.dist_frozen(&sas)?;
+            ((&mu_r / beta)? + ((ls_r * 2.0)?.exp()? / (2.0 * beta * beta))?)?
+        }
+    };
+    let v = target.value_at(next)?;
+    Ok((reward + ((v * alive)? * (target.gamma / beta))?)?.detach())
+}
+
+/// Draws s' from Theorem 2's optimal variational dynamics with the learned
+/// models in place of the true ones (`model.resampled_q_d`):
+/// q*(s'|s, a) ∝ p_θ(s'|s, a) exp f(s') with f of [`log_tilt`], by
+/// self-normalised importance resampling of K candidate moves of p_θ
+/// (`eps` is [K·n, ds], candidate j of row i at j·n + i; `picks` one uniform
+/// per row). Unlike the Gaussian q_φ it can take any shape, e.g. the
+/// truncation of p_θ where a wall cuts its mass off (App. D.1). Returns the
+/// drawn states [n, ds] and log q*(s')/p_θ(s') = f(s') − log Z, with log Z
+/// estimated by log (1/K) Σ_j exp f(s'_j), for Eq. 11's log-ratio.
+pub fn resample_tilted(
+    m: &Models,
+    obs: &Tensor,
+    action: &Tensor,
+    beta: f64,
+    target: &ValueTarget<'_>,
+    eps: &Tensor,
+    picks: &[f64],
+) -> Result<(Vec<f32>, Vec<f32>)> {
+    let (n, ds) = obs.dims2()?;
+    let k = eps.dim(0)? / n;
+    if k < 2 || k * n != eps.dim(0)? || picks.len() != n {
+        candle_core::bail!(
+            "resampled q_d: {} noise rows and {} picks for {n} states",
+            eps.dim(0)?,
+            picks.len()
+        );
+    }
+    let sa = cat(&[obs, action])?;
+    let (mu_p, ls_p) = m.p_d.dist_frozen(&sa)?;
+    let (mu_k, ls_k) = (mu_p.repeat((k, 1))?, ls_p.repeat((k, 1))?);
+    let obs_k = obs.repeat((k, 1))?;
+    let act_k = action.repeat((k, 1))?;
+    let delta = (mu_k + (ls_k.exp()? * eps)?)?;
+    let next = clip_state((&obs_k + delta)?, target.clip)?.detach();
+    let f = log_tilt(m, &obs_k, &act_k, &next, beta, target)?
+        .flatten_all()?
+        .to_vec1::<f32>()?;
+    let cand = next.flatten_all()?.to_vec1::<f32>()?;
+    let (mut drawn, mut ratio) = (Vec::with_capacity(n * ds), Vec::with_capacity(n));
+    for (i, &u) in picks.iter().enumerate() {
+        let w = |j: usize| f[j * n + i] as f64;
+        let top = (0..k).map(w).fold(f64::NEG_INFINITY, f64::max);
+        let mass: Vec<f64> = (0..k).map(|j| (w(j) - top).exp()).collect();
+        let total: f64 = mass.iter().sum();
+        let (mut pick, mut acc) = (k - 1, 0.0);
+        for (j, mj) in mass.iter().enumerate() {
+            acc += mj;
+            if u * total < acc {
+                pick = j;
+                break;
+            }
+        }
+        let row = pick * n + i;
+        drawn.extend_from_slice(&cand[row * ds..(row + 1) * ds]);
+        ratio.push((w(pick) - top - (total / k as f64).ln()) as f32);
+    }
+    Ok((drawn, ratio))
 }
 
 /// done(s') = 1 − alive, where the reward models read it.
@@ -548,6 +624,89 @@ mod tests {
             for a in 0..2 {
                 assert!((dx[2 * i + a] as f64 - k * grad[a]).abs() < 1e-4 * (1.0 + grad[a].abs()));
             }
+        }
+    }
+
+    /// `model.resampled_q_d`: for a value linear in y, V(s') = c·y', Theorem
+    /// 2's q* of a Gaussian p_θ is p_θ shifted by σ_y² γ c/β in y, and the
+    /// mean of log q*/p_θ is their KL, σ_y² (γ c/β)²/2; the resampler's draws
+    /// and ratios match both, for both signs of β, with p_θ as initialised.
+    #[test]
+    fn resampling_draws_theorem_2s_tilt_of_the_prior() {
+        let dev = Device::Cpu;
+        let env = crate::config::Stochastic2dConfig::default();
+        let res = crate::env::exact2d::Resolution {
+            nodes: 15,
+            headings: 8,
+            quadrature: 3,
+        };
+        let cfg = ModelConfig {
+            hidden: vec![16],
+            ..ModelConfig::default()
+        };
+        let m = Models::new(2, 2, &cfg, &mut Stream::new(3, StreamName::Init), &dev).unwrap();
+        let (n, k, gamma) = (4000, 64, 0.9);
+        let (s, a) = ([0.5f32, -0.5], [0.6f32, 0.8]);
+        let obs = tensor(s.repeat(n), n);
+        let action = tensor(a.repeat(n), n);
+        let (mu_p, ls_p) = m.p_d.dist_frozen(&cat(&[&obs, &action]).unwrap()).unwrap();
+        let mu_p = mu_p.to_vec2::<f32>().unwrap()[0].clone();
+        let sd_y = ls_p.to_vec2::<f32>().unwrap()[0][1].exp() as f64;
+        let never = |_: &[f32]| false;
+        let zero = |_: &[f32], _: &[f32]| Some(0.0f32);
+        let mut rng = Stream::new(3, StreamName::Model);
+        for beta in [2.0f64, -2.0] {
+            // c makes the shift one σ_y, up for β > 0 and down for β < 0:
+            // SNIS with K = 64 resolves it well.
+            let c = 2.0 / (gamma * sd_y);
+            let mut sol = crate::env::exact2d::solve(&env, gamma, beta, res, 0.0, 0, 1).unwrap();
+            for j in 0..res.nodes {
+                for i in 0..res.nodes {
+                    sol.v[j * res.nodes + i] = c * sol.node(i, j)[1];
+                }
+            }
+            let sol = Arc::new(sol);
+            let net =
+                Mlp::new("v", &[2, 4, 1], &mut Stream::new(1, StreamName::Init), &dev).unwrap();
+            let target = ValueTarget {
+                value: &net,
+                gamma,
+                is_terminal: &never,
+                clip: None,
+                known_reward: Some(&zero),
+                exact_value: Some(&sol),
+            };
+            let eps = Tensor::from_vec(rng.normals(n * k * 2), (n * k, 2), &dev).unwrap();
+            let picks: Vec<f64> = (0..n).map(|_| rng.uniform_f64(0.0, 1.0)).collect();
+            let (drawn, ratio) =
+                resample_tilted(&m, &obs, &action, beta, &target, &eps, &picks).unwrap();
+            let mean = |d: usize| {
+                drawn
+                    .iter()
+                    .skip(d)
+                    .step_by(2)
+                    .map(|&x| x as f64)
+                    .sum::<f64>()
+                    / n as f64
+            };
+            let shift = sd_y * sd_y * gamma * c / beta;
+            let kl = (sd_y * gamma * c / beta).powi(2) / 2.0;
+            let want = [
+                s[0] as f64 + mu_p[0] as f64,
+                s[1] as f64 + mu_p[1] as f64 + shift,
+            ];
+            for (d, want) in want.iter().enumerate() {
+                assert!(
+                    (mean(d) - want).abs() < 0.1 * sd_y,
+                    "β {beta}: coordinate {d} mean {}, want {want} (σ_y {sd_y})",
+                    mean(d)
+                );
+            }
+            let lr = ratio.iter().map(|&x| x as f64).sum::<f64>() / n as f64;
+            assert!(
+                (lr - kl).abs() < 0.05,
+                "β {beta}: mean log q*/p {lr}, KL {kl}"
+            );
         }
     }
 

@@ -32,6 +32,9 @@ pub enum StreamName {
     /// The exact E-step's candidate moves and resampling draws
     /// (`model.exact_q_d`), apart so that they shift no other draw.
     ExactEStep,
+    /// The resampled E-step's candidate moves and resampling draws
+    /// (`model.resampled_q_d`), apart so that they shift no other draw.
+    ResampledEStep,
 }
 
 impl StreamName {
@@ -45,6 +48,7 @@ impl StreamName {
             StreamName::Actor => "actor",
             StreamName::Buffer => "buffer",
             StreamName::ExactEStep => "exact_e_step",
+            StreamName::ResampledEStep => "resampled_e_step",
         }
     }
 }

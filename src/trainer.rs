@@ -101,6 +101,9 @@ struct RolloutInputs {
     /// With `model.exact_q_d` = K: 2K standard normals per rollout (its K
     /// candidate moves) and one uniform (the resampling draw).
     exact: Option<(Vec<f64>, Vec<f64>)>,
+    /// With `model.resampled_q_d` = K: K candidate moves' noise per rollout
+    /// [K·n, ds] (candidate j of row i at j·n + i) and one uniform per row.
+    resampled: Option<(Tensor, Vec<f64>)>,
 }
 
 /// What a finished run did.
@@ -137,6 +140,8 @@ pub struct Trainer {
     /// `model.exact_value`), and the exact E-step's own stream (`exact_q_d`).
     exact: Option<Arc<exact2d::Solution>>,
     rng_exact: Option<Stream>,
+    /// The resampled E-step's stream (`model.resampled_q_d`).
+    rng_resampled: Option<Stream>,
     ds: usize,
     da: usize,
     updates: u64,
@@ -194,6 +199,8 @@ impl Trainer {
         };
         let rng_exact =
             (cfg.model.exact_q_d >= 2).then(|| Stream::new(seed, StreamName::ExactEStep));
+        let rng_resampled =
+            (cfg.model.resampled_q_d >= 2).then(|| Stream::new(seed, StreamName::ResampledEStep));
         let eval_env = match evaluate {
             true => Some(env::make(cfg, Stream::new(seed, StreamName::EvalEnv))?),
             false => None,
@@ -215,6 +222,7 @@ impl Trainer {
             rng_buffer: Stream::new(seed, StreamName::Buffer),
             exact,
             rng_exact,
+            rng_resampled,
             ds,
             da,
             updates: 0,
@@ -461,6 +469,11 @@ impl Trainer {
         };
 
         // 2. E-step ‖ rollouts, critic and actor updates, V_ψ's target.
+        let resampled = self.cfg.model.resampled_q_d >= 2;
+        if resampled && r_inputs.is_some() {
+            // The rollouts read V_ψ: its last step must be done.
+            self.settle_value(sink)?;
+        }
         let beta = self.beta().get();
         let gamma = self.cfg.sac.gamma;
         let clip = self.probe.model_clip();
@@ -493,8 +506,8 @@ impl Trainer {
             let Some((batch, eps_d, eps_r)) = e_inputs else {
                 return Ok((None, Duration::ZERO));
             };
-            if log_ratio {
-                // The rollouts' log-ratio reads p_θ too.
+            if log_ratio || resampled {
+                // The rollouts' log-ratio (or candidate moves) read p_θ too.
                 read_rx.recv().ok();
             }
             let prior = models.prior_step(&batch)?;
@@ -518,21 +531,40 @@ impl Trainer {
         let main_side = move || -> anyhow::Result<MainSide> {
             let t0 = Instant::now();
             let rollout = match r_inputs {
-                Some(r) => Some(rollouts(
-                    step,
-                    r,
-                    &sac.actor,
-                    models,
-                    beta,
-                    RewardRule {
-                        known,
-                        dynamics: log_ratio,
-                        reward: log_ratio && reward_term && !known,
-                    },
-                    probe,
-                    exact,
-                    d_model,
-                )?),
+                Some(r) => {
+                    // Read, not stepped, here: V_ψ's next step comes after.
+                    let v_psi = match resampled {
+                        true => Some(lock_value(value)?),
+                        false => None,
+                    };
+                    let is_terminal = |s: &[f32]| probe.is_terminal(s);
+                    let env_reward = |s: &[f32], s2: &[f32]| probe.known_reward(s, s2);
+                    let tilt = v_psi.as_ref().map(|v| ValueTarget {
+                        value: v.tilt_net(),
+                        gamma,
+                        is_terminal: &is_terminal,
+                        clip,
+                        known_reward: known
+                            .then_some(&env_reward as &crate::model::KnownReward<'_>),
+                        exact_value,
+                    });
+                    Some(rollouts(
+                        step,
+                        r,
+                        &sac.actor,
+                        models,
+                        beta,
+                        RewardRule {
+                            known,
+                            dynamics: log_ratio,
+                            reward: log_ratio && reward_term && !known,
+                        },
+                        probe,
+                        exact,
+                        tilt.as_ref(),
+                        d_model,
+                    )?)
+                }
                 None => None,
             };
             drop(read_tx);
@@ -665,6 +697,15 @@ impl Trainer {
             let picks = (0..n).map(|_| rng.uniform_f64(0.0, 1.0)).collect();
             (moves, picks)
         });
+        let k = self.cfg.model.resampled_q_d;
+        let resampled = match self.rng_resampled.as_mut() {
+            Some(rng) => {
+                let eps = normals(rng, n * k, self.ds, &self.dev)?;
+                let picks = (0..n).map(|_| rng.uniform_f64(0.0, 1.0)).collect();
+                Some((eps, picks))
+            }
+            None => None,
+        };
         Ok(RolloutInputs {
             starts,
             obs,
@@ -672,6 +713,7 @@ impl Trainer {
             eps_d,
             eps_r,
             exact,
+            resampled,
         })
     }
 
@@ -848,7 +890,9 @@ struct RewardRule {
 /// under q_φ, into D_model, with r̂ = r − β log(q_d/p_d) − β log(q_r/p_r)
 /// (Eq. 11) with the terms `log_ratio` keeps; r̂ = r with none (App. E.1).
 /// With `exact` (`model.exact_q_d`) s' is a draw of the exact E-step's q*
-/// instead, and log(q_d/p_d) is q*'s against the true dynamics.
+/// instead, and log(q_d/p_d) is q*'s against the true dynamics; with `tilt`
+/// (`model.resampled_q_d`) a draw of Theorem 2's q* with the learned p_θ and
+/// V_ψ ([`crate::model::resample_tilted`]), log(q_d/p_d) q*'s against p_θ.
 #[allow(clippy::too_many_arguments)]
 fn rollouts(
     step: u64,
@@ -859,6 +903,7 @@ fn rollouts(
     rule: RewardRule,
     probe: &dyn Env,
     exact: Option<&exact2d::Solution>,
+    tilt: Option<&ValueTarget<'_>>,
     d_model: &mut Buffer,
 ) -> anyhow::Result<pb::RolloutBatch> {
     let RolloutInputs {
@@ -868,6 +913,7 @@ fn rollouts(
         eps_d,
         eps_r,
         exact: exact_draws,
+        resampled,
     } = r;
     let (n, ds) = obs.dims2()?;
     let host = |t: &Tensor| -> anyhow::Result<Vec<f32>> {
@@ -877,8 +923,8 @@ fn rollouts(
     let da = action.dim(1)?;
     let sa = cat(&[&obs, &action])?;
     let (mu_q, ls_q) = models.q_d.dist_frozen(&sa)?;
-    let (next, next_h, exact_ratio) = match (exact, exact_draws) {
-        (Some(sol), Some((moves, picks))) => {
+    let (next, next_h, exact_ratio) = match (exact, exact_draws, tilt.zip(resampled)) {
+        (Some(sol), Some((moves, picks)), _) => {
             let action_h = host(&action)?;
             let k = moves.len() / (2 * n);
             let (mut next_h, mut ratio) = (Vec::with_capacity(n * ds), Vec::with_capacity(n));
@@ -890,6 +936,16 @@ fn rollouts(
                 next_h.extend([to[0] as f32, to[1] as f32]);
                 ratio.push(lr as f32);
             }
+            let next = Tensor::from_slice(&next_h, (n, ds), obs.device())?;
+            (
+                next,
+                next_h,
+                Some(Tensor::from_vec(ratio, (n, 1), obs.device())?),
+            )
+        }
+        (_, _, Some((tilt, (eps, picks)))) => {
+            let (next_h, ratio) =
+                crate::model::resample_tilted(models, &obs, &action, beta, tilt, &eps, &picks)?;
             let next = Tensor::from_slice(&next_h, (n, ds), obs.device())?;
             (
                 next,

@@ -232,6 +232,26 @@ fn bad_input_gets_one_clear_line_and_a_nonzero_exit() {
         "model.exact_q_d must be 0",
     );
     one_line_error(
+        &["record", "--set", "model.resampled_q_d=1"],
+        r,
+        1,
+        "model.resampled_q_d must be 0",
+    );
+    one_line_error(
+        &[
+            "record",
+            "--set",
+            "model.resampled_q_d=8",
+            "--set",
+            "model.exact_q_d=8",
+            "--set",
+            "model.known_reward=true",
+        ],
+        r,
+        1,
+        "both choose the rollouts' s'",
+    );
+    one_line_error(
         &["record", "--set", "model.exact_q_d=64"],
         r,
         1,
@@ -495,20 +515,68 @@ fn the_exact_e_step_tilts_the_rollouts_and_replays() {
     assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
 }
 
+/// `model.resampled_q_d`: the rollouts' moves are resampled from p_θ's by
+/// Theorem 2's tilt. At β = 2, with the environment's reward and V* in the
+/// tilt (300 steps leave V_ψ nearly flat), it pulls them down towards the
+/// bottom's payoff; their log q*/p_θ is a KL estimate (≥ 0 on average), and
+/// the run replays bit for bit.
+#[test]
+fn the_resampled_e_step_tilts_the_rollouts_and_replays() {
+    let d = Dir::new();
+    let path = d.record(
+        "resampled.mcap",
+        &[
+            "--beta",
+            "2",
+            "--set",
+            "model.known_reward=true",
+            "--set",
+            "model.resampled_q_d=32",
+            "--set",
+            "model.exact_value=true",
+            "--set",
+            "model.log_ratio_in_reward=true",
+        ],
+    );
+    let rec = rsvac::recording::Recording::open(&path).unwrap();
+    let (mut down, mut ratio, mut n) = (0.0f64, 0.0f64, 0usize);
+    for e in rec.all_events().unwrap() {
+        if let rsvac::event::Event::Rollout(b) = e {
+            for i in 0..b.n as usize {
+                down += (b.next_obs[2 * i + 1] - b.obs[2 * i + 1] - b.action[2 * i + 1]) as f64;
+                ratio += ((b.reward[i] - b.augmented_reward[i]) / 2.0) as f64;
+                n += 1;
+            }
+        }
+    }
+    assert!(n >= 200 * 128, "{n} rollouts");
+    let (down, ratio) = (down / n as f64, ratio / n as f64);
+    assert!(down < -0.1, "mean vertical noise of the moves {down}");
+    assert!(ratio > 0.1, "mean log q*/p {ratio}");
+    let o = rsvac(&["replay", "resampled.mcap", "-q"], d.root());
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
+}
+
 /// The E-step on its own thread, while the rollouts read the models it steps:
 /// the same bits as one thread, with and without the log-ratio terms (which
-/// make the rollouts read the priors as well).
+/// make the rollouts read the priors as well), and with the resampled E-step
+/// (whose rollouts read p_θ and V_ψ, which the other thread steps).
 #[test]
 fn the_parallel_e_step_gives_the_same_bits_as_the_sequential_one() {
     let d = Dir::new();
-    for log_ratio in ["false", "true"] {
-        let lr = format!("model.log_ratio_in_reward={log_ratio}");
+    for (log_ratio, lr) in [
+        ("false", "model.log_ratio_in_reward=false"),
+        ("true", "model.log_ratio_in_reward=true"),
+        ("resampled", "model.resampled_q_d=8"),
+    ] {
         let (par, seq) = (
             format!("par-{log_ratio}.mcap"),
             format!("seq-{log_ratio}.mcap"),
         );
-        d.record(&par, &["--set", "schedule.parallel=true", "--set", &lr]);
-        d.record(&seq, &["--set", "schedule.parallel=false", "--set", &lr]);
+        d.record(&par, &["--set", "schedule.parallel=true", "--set", lr]);
+        d.record(&seq, &["--set", "schedule.parallel=false", "--set", lr]);
         let a = rsvac::recording::Recording::open(&d.path(&par)).unwrap();
         let b = rsvac::recording::Recording::open(&d.path(&seq)).unwrap();
         let body = |r: &rsvac::recording::Recording| -> Vec<(u64, Vec<u8>)> {

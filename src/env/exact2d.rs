@@ -231,7 +231,7 @@ impl Solution {
         2.0 * self.env.half_width / (self.resolution.nodes - 1) as f64
     }
 
-    fn node(&self, i: usize, j: usize) -> [f64; 2] {
+    pub(crate) fn node(&self, i: usize, j: usize) -> [f64; 2] {
         let h = self.env.half_width;
         let d = self.spacing();
         [-h + d * i as f64, -h + d * j as f64]
