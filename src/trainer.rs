@@ -923,7 +923,8 @@ fn rollouts(
     let da = action.dim(1)?;
     let sa = cat(&[&obs, &action])?;
     let (mu_q, ls_q) = models.q_d.dist_frozen(&sa)?;
-    let (next, next_h, exact_ratio) = match (exact, exact_draws, tilt.zip(resampled)) {
+    // s' from a q* (exact or resampled), with its log q*/p, else from q_φ.
+    let drawn = match (exact, exact_draws, tilt.zip(resampled)) {
         (Some(sol), Some((moves, picks)), _) => {
             let action_h = host(&action)?;
             let k = moves.len() / (2 * n);
@@ -936,24 +937,20 @@ fn rollouts(
                 next_h.extend([to[0] as f32, to[1] as f32]);
                 ratio.push(lr as f32);
             }
-            let next = Tensor::from_slice(&next_h, (n, ds), obs.device())?;
-            (
-                next,
-                next_h,
-                Some(Tensor::from_vec(ratio, (n, 1), obs.device())?),
-            )
+            Some((next_h, ratio))
         }
-        (_, _, Some((tilt, (eps, picks)))) => {
-            let (next_h, ratio) =
-                crate::model::resample_tilted(models, &obs, &action, beta, tilt, &eps, &picks)?;
-            let next = Tensor::from_slice(&next_h, (n, ds), obs.device())?;
-            (
-                next,
-                next_h,
-                Some(Tensor::from_vec(ratio, (n, 1), obs.device())?),
-            )
-        }
-        _ => {
+        (_, _, Some((tilt, (eps, picks)))) => Some(crate::model::resample_tilted(
+            models, &obs, &action, beta, tilt, &eps, &picks,
+        )?),
+        _ => None,
+    };
+    let (next, next_h, tilt_ratio) = match drawn {
+        Some((next_h, ratio)) => (
+            Tensor::from_slice(&next_h, (n, ds), obs.device())?,
+            next_h,
+            Some(Tensor::from_vec(ratio, (n, 1), obs.device())?),
+        ),
+        None => {
             let next = crate::model::clip_state(
                 ((&obs + &mu_q)? + (ls_q.exp()? * &eps_d)?)?,
                 probe.model_clip(),
@@ -978,7 +975,7 @@ fn rollouts(
     let reward = (&mu_qr + (ls_qr.exp()? * &eps_r)?)?;
     let mut augmented = reward.clone();
     if rule.dynamics {
-        let mut ratio = match exact_ratio {
+        let mut ratio = match tilt_ratio {
             Some(ratio) => ratio,
             None => {
                 let (mu_p, ls_p) = models.p_d.dist_frozen(&sa)?;

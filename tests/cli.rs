@@ -493,26 +493,7 @@ fn the_exact_e_step_tilts_the_rollouts_and_replays() {
             "model.log_ratio_in_reward=true",
         ],
     );
-    let rec = rsvac::recording::Recording::open(&path).unwrap();
-    let (mut down, mut ratio, mut n) = (0.0f64, 0.0f64, 0usize);
-    for e in rec.all_events().unwrap() {
-        if let rsvac::event::Event::Rollout(b) = e {
-            for i in 0..b.n as usize {
-                // The move's noise: s' − s − a.
-                down += (b.next_obs[2 * i + 1] - b.obs[2 * i + 1] - b.action[2 * i + 1]) as f64;
-                ratio += ((b.reward[i] - b.augmented_reward[i]) / 2.0) as f64;
-                n += 1;
-            }
-        }
-    }
-    assert!(n >= 200 * 128, "{n} rollouts");
-    let (down, ratio) = (down / n as f64, ratio / n as f64);
-    assert!(down < -0.1, "mean vertical noise of the moves {down}");
-    assert!(ratio > 0.1, "mean log q*/p {ratio}");
-    let o = rsvac(&["replay", "exact.mcap", "-q"], d.root());
-    let (out, err) = text(&o);
-    assert!(o.status.success(), "{out}{err}");
-    assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
+    assert_tilted_down_and_replays(&d, &path);
 }
 
 /// `model.resampled_q_d`: the rollouts' moves are resampled from p_θ's by
@@ -538,11 +519,20 @@ fn the_resampled_e_step_tilts_the_rollouts_and_replays() {
             "model.log_ratio_in_reward=true",
         ],
     );
-    let rec = rsvac::recording::Recording::open(&path).unwrap();
+    assert_tilted_down_and_replays(&d, &path);
+}
+
+/// A β = 2 run of 300 steps whose rollouts' s' come from a q* (exact or
+/// resampled, with the log-ratio): the moves' mean vertical noise
+/// s' − s − a is below −0.1 (pulled down), the mean log q*/p above 0.1, and
+/// the recording replays bit for bit.
+fn assert_tilted_down_and_replays(d: &Dir, path: &Path) {
+    let rec = rsvac::recording::Recording::open(path).unwrap();
     let (mut down, mut ratio, mut n) = (0.0f64, 0.0f64, 0usize);
     for e in rec.all_events().unwrap() {
         if let rsvac::event::Event::Rollout(b) = e {
             for i in 0..b.n as usize {
+                // The move's noise: s' − s − a.
                 down += (b.next_obs[2 * i + 1] - b.obs[2 * i + 1] - b.action[2 * i + 1]) as f64;
                 ratio += ((b.reward[i] - b.augmented_reward[i]) / 2.0) as f64;
                 n += 1;
@@ -553,7 +543,8 @@ fn the_resampled_e_step_tilts_the_rollouts_and_replays() {
     let (down, ratio) = (down / n as f64, ratio / n as f64);
     assert!(down < -0.1, "mean vertical noise of the moves {down}");
     assert!(ratio > 0.1, "mean log q*/p {ratio}");
-    let o = rsvac(&["replay", "resampled.mcap", "-q"], d.root());
+    let name = path.file_name().unwrap().to_str().unwrap();
+    let o = rsvac(&["replay", name, "-q"], d.root());
     let (out, err) = text(&o);
     assert!(o.status.success(), "{out}{err}");
     assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
