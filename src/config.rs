@@ -352,6 +352,23 @@ pub struct ModelConfig {
     /// (Lemma 4), or the environment's with `known_reward`; q_φ still trains
     /// (Eq. 15) and is what the recorded field shows. Any environment.
     pub resampled_q_d: usize,
+    /// Where the resampled E-step's K candidates come from: `prior` (the
+    /// default) all from p_θ; `mixture` half from p_θ and half from the
+    /// learned Gaussian q_φ, weighed by their mixture's density, so that the
+    /// candidates reach where q* lies when it lies in p_θ's tail, and the
+    /// log-ratio's normaliser log Z is estimated from candidates drawn there.
+    pub resampled_proposal: ResampledProposal,
+}
+
+/// The resampled E-step's proposal (`model.resampled_proposal`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ResampledProposal {
+    /// Every candidate a move of p_θ.
+    #[default]
+    Prior,
+    /// Even candidates p_θ's moves, odd ones q_φ's (balance heuristic).
+    Mixture,
 }
 
 impl Default for ModelConfig {
@@ -376,6 +393,7 @@ impl Default for ModelConfig {
             exact_q_d: 0,
             exact_value: false,
             resampled_q_d: 0,
+            resampled_proposal: ResampledProposal::Prior,
         }
     }
 }
@@ -675,6 +693,12 @@ impl Config {
         if m.resampled_q_d == 1 {
             return bad(
                 "model.resampled_q_d must be 0 (off) or at least 2 (candidate moves per draw)"
+                    .into(),
+            );
+        }
+        if m.resampled_proposal != ResampledProposal::Prior && m.resampled_q_d < 2 {
+            return bad(
+                "model.resampled_proposal chooses the resampled E-step's candidates: it needs model.resampled_q_d ≥ 2"
                     .into(),
             );
         }

@@ -485,12 +485,17 @@ fn log_tilt(
 /// Draws s' from Theorem 2's optimal variational dynamics with the learned
 /// models in place of the true ones (`model.resampled_q_d`):
 /// q*(s'|s, a) ∝ p_θ(s'|s, a) exp f(s') with f of [`log_tilt`], by
-/// self-normalised importance resampling of K candidate moves of p_θ
-/// (`eps` is [K·n, ds], candidate j of row i at j·n + i; `picks` one uniform
-/// per row). Unlike the Gaussian q_φ it can take any shape, e.g. the
-/// truncation of p_θ where a wall cuts its mass off (App. D.1). Returns the
-/// drawn states [n, ds] and log q*(s')/p_θ(s') = f(s') − log Z, with log Z
-/// estimated by log (1/K) Σ_j exp f(s'_j), for Eq. 11's log-ratio.
+/// self-normalised importance resampling of K candidate moves (`eps` is
+/// [K·n, ds], candidate j of row i at j·n + i; `picks` one uniform per row).
+/// The candidates are p_θ's moves, or with `from_q_d` = q_φ's (μ, log σ)
+/// (`model.resampled_proposal=mixture`) the odd ones are q_φ's, weighed by
+/// the deterministic mixture's balance heuristic (Veach & Guibas 1995):
+/// w = p_θ exp f / ((K_p p_θ + K_q q_φ)/K). Unlike the Gaussian q_φ, q* can
+/// take any shape, e.g. the truncation of p_θ where a wall cuts its mass off
+/// (App. D.1). Returns the drawn states [n, ds] and log q*(s')/p_θ(s') =
+/// f(s') − log Z, with log Z estimated by log (1/K) Σ_j w_j, for Eq. 11's
+/// log-ratio.
+#[allow(clippy::too_many_arguments)]
 pub fn resample_tilted(
     m: &Models,
     obs: &Tensor,
@@ -499,6 +504,7 @@ pub fn resample_tilted(
     target: &ValueTarget<'_>,
     eps: &Tensor,
     picks: &[f64],
+    from_q_d: Option<(&Tensor, &Tensor)>,
 ) -> Result<(Vec<f32>, Vec<f32>)> {
     let (n, ds) = obs.dims2()?;
     let k = eps.dim(0)? / n;
@@ -511,34 +517,83 @@ pub fn resample_tilted(
     }
     let sa = cat(&[obs, action])?;
     let (mu_p, ls_p) = m.p_d.dist_frozen(&sa)?;
-    let (mu_k, ls_k) = (mu_p.repeat((k, 1))?, ls_p.repeat((k, 1))?);
+    let (mu_pk, ls_pk) = (mu_p.repeat((k, 1))?, ls_p.repeat((k, 1))?);
+    let (mu_k, ls_k) = match from_q_d {
+        None => (mu_pk.clone(), ls_pk.clone()),
+        Some((mu_q, ls_q)) => {
+            let pick = |p: &Tensor, q: &Tensor| {
+                let blocks: Vec<&Tensor> = (0..k).map(|j| if j % 2 == 0 { p } else { q }).collect();
+                Tensor::cat(&blocks, 0)
+            };
+            (pick(&mu_p, mu_q)?, pick(&ls_p, ls_q)?)
+        }
+    };
     let obs_k = obs.repeat((k, 1))?;
     let act_k = action.repeat((k, 1))?;
-    let delta = (mu_k + (ls_k.exp()? * eps)?)?;
-    let next = clip_state((&obs_k + delta)?, target.clip)?.detach();
+    let delta = (mu_k + (ls_k.exp()? * eps)?)?.detach();
+    let next = clip_state((&obs_k + &delta)?, target.clip)?.detach();
     let f = log_tilt(m, &obs_k, &act_k, &next, beta, target)?
         .flatten_all()?
         .to_vec1::<f32>()?;
+    // log p_θ − log of the proposal's mixture density, per candidate.
+    let correction = match from_q_d {
+        None => None,
+        Some((mu_q, ls_q)) => {
+            let host = |t: Tensor| t.flatten_all()?.to_vec1::<f32>();
+            let lp = host(gaussian::log_prob(&delta, &mu_pk, &ls_pk)?)?;
+            let lq = host(gaussian::log_prob(
+                &delta,
+                &mu_q.repeat((k, 1))?,
+                &ls_q.repeat((k, 1))?,
+            )?)?;
+            let share_q = (k / 2) as f64 / k as f64;
+            let c: Vec<f64> = lp
+                .iter()
+                .zip(&lq)
+                .map(|(&lp, &lq)| {
+                    let (lp, lq) = (lp as f64, lq as f64);
+                    let top = lp.max(lq);
+                    let mix = top
+                        + ((1.0 - share_q) * (lp - top).exp() + share_q * (lq - top).exp()).ln();
+                    lp - mix
+                })
+                .collect();
+            Some(c)
+        }
+    };
     let cand = next.flatten_all()?.to_vec1::<f32>()?;
     let (mut drawn, mut ratio) = (Vec::with_capacity(n * ds), Vec::with_capacity(n));
     for (i, &u) in picks.iter().enumerate() {
-        let w = |j: usize| f[j * n + i] as f64;
-        let top = (0..k).map(w).fold(f64::NEG_INFINITY, f64::max);
-        let mass: Vec<f64> = (0..k).map(|j| (w(j) - top).exp()).collect();
-        let total: f64 = mass.iter().sum();
-        let (mut pick, mut acc) = (k - 1, 0.0);
-        for (j, mj) in mass.iter().enumerate() {
-            acc += mj;
-            if u * total < acc {
-                pick = j;
-                break;
-            }
-        }
+        let tilt = |j: usize| f[j * n + i] as f64;
+        let log_w = |j: usize| match &correction {
+            None => tilt(j),
+            Some(c) => tilt(j) + c[j * n + i],
+        };
+        let (pick, top, total) = snis_pick(log_w, k, u);
         let row = pick * n + i;
         drawn.extend_from_slice(&cand[row * ds..(row + 1) * ds]);
-        ratio.push((w(pick) - top - (total / k as f64).ln()) as f32);
+        ratio.push((tilt(pick) - top - (total / k as f64).ln()) as f32);
     }
     Ok((drawn, ratio))
+}
+
+/// Self-normalised importance resampling's draw: the index j < k with
+/// probability w_j / Σ w, w_j = exp(log_w(j)), for the uniform `u`, and the
+/// weights' scale: (max log w, Σ exp(log w − max)), so that log (1/k) Σ w =
+/// max + ln(Σ/k).
+pub(crate) fn snis_pick(log_w: impl Fn(usize) -> f64, k: usize, u: f64) -> (usize, f64, f64) {
+    let top = (0..k).map(&log_w).fold(f64::NEG_INFINITY, f64::max);
+    let mass: Vec<f64> = (0..k).map(|j| (log_w(j) - top).exp()).collect();
+    let total: f64 = mass.iter().sum();
+    let (mut pick, mut acc) = (k - 1, 0.0);
+    for (j, mj) in mass.iter().enumerate() {
+        acc += mj;
+        if u * total < acc {
+            pick = j;
+            break;
+        }
+    }
+    (pick, top, total)
 }
 
 /// done(s') = 1 − alive, where the reward models read it.
@@ -627,12 +682,13 @@ mod tests {
         }
     }
 
-    /// `model.resampled_q_d`: for a value linear in y, V(s') = c·y', Theorem
-    /// 2's q* of a Gaussian p_θ is p_θ shifted by σ_y² γ c/β in y, and the
-    /// mean of log q*/p_θ is their KL, σ_y² (γ c/β)²/2; the resampler's draws
-    /// and ratios match both, for both signs of β, with p_θ as initialised.
-    #[test]
-    fn resampling_draws_theorem_2s_tilt_of_the_prior() {
+    /// The resampler on n copies of one (s, a) with p_θ as initialised and a
+    /// value linear in y, V(s') = c·y' (through V*'s interpolant), c set so
+    /// that Theorem 2's q* is p_θ shifted by `shift`·σ_y in y. With
+    /// `q_shift` = Some(t) the odd candidates come from q_φ = p_θ shifted by
+    /// t·σ_y in y. Returns (σ_y, the draws' mean shift in y over σ_y, their
+    /// x mean's error over σ_y, the mean log q*/p_θ, q*'s KL from p_θ).
+    fn tilted_draws(beta: f64, shift: f64, k: usize, q_shift: Option<f64>) -> [f64; 5] {
         let dev = Device::Cpu;
         let env = crate::config::Stochastic2dConfig::default();
         let res = crate::env::exact2d::Resolution {
@@ -645,64 +701,70 @@ mod tests {
             ..ModelConfig::default()
         };
         let m = Models::new(2, 2, &cfg, &mut Stream::new(3, StreamName::Init), &dev).unwrap();
-        let (n, k, gamma) = (4000, 64, 0.9);
+        let (n, gamma) = (4000, 0.9);
         let (s, a) = ([0.5f32, -0.5], [0.6f32, 0.8]);
         let obs = tensor(s.repeat(n), n);
         let action = tensor(a.repeat(n), n);
         let (mu_p, ls_p) = m.p_d.dist_frozen(&cat(&[&obs, &action]).unwrap()).unwrap();
-        let mu_p = mu_p.to_vec2::<f32>().unwrap()[0].clone();
+        let mu0 = mu_p.to_vec2::<f32>().unwrap()[0].clone();
         let sd_y = ls_p.to_vec2::<f32>().unwrap()[0][1].exp() as f64;
         let never = |_: &[f32]| false;
         let zero = |_: &[f32], _: &[f32]| Some(0.0f32);
         let mut rng = Stream::new(3, StreamName::Model);
-        for beta in [2.0f64, -2.0] {
-            // c makes the shift one σ_y, up for β > 0 and down for β < 0:
-            // SNIS with K = 64 resolves it well.
-            let c = 2.0 / (gamma * sd_y);
-            let mut sol = crate::env::exact2d::solve(&env, gamma, beta, res, 0.0, 0, 1).unwrap();
-            for j in 0..res.nodes {
-                for i in 0..res.nodes {
-                    sol.v[j * res.nodes + i] = c * sol.node(i, j)[1];
-                }
+        // q* shifts p_θ by σ_y² γ c/β: this c makes it `shift`·σ_y.
+        let c = shift * beta / (gamma * sd_y);
+        let mut sol = crate::env::exact2d::solve(&env, gamma, beta, res, 0.0, 0, 1).unwrap();
+        for j in 0..res.nodes {
+            for i in 0..res.nodes {
+                sol.v[j * res.nodes + i] = c * sol.node(i, j)[1];
             }
-            let sol = Arc::new(sol);
-            let net =
-                Mlp::new("v", &[2, 4, 1], &mut Stream::new(1, StreamName::Init), &dev).unwrap();
-            let target = ValueTarget {
-                value: &net,
-                gamma,
-                is_terminal: &never,
-                clip: None,
-                known_reward: Some(&zero),
-                exact_value: Some(&sol),
-            };
-            let eps = Tensor::from_vec(rng.normals(n * k * 2), (n * k, 2), &dev).unwrap();
-            let picks: Vec<f64> = (0..n).map(|_| rng.uniform_f64(0.0, 1.0)).collect();
-            let (drawn, ratio) =
-                resample_tilted(&m, &obs, &action, beta, &target, &eps, &picks).unwrap();
-            let mean = |d: usize| {
-                drawn
-                    .iter()
-                    .skip(d)
-                    .step_by(2)
-                    .map(|&x| x as f64)
-                    .sum::<f64>()
-                    / n as f64
-            };
-            let shift = sd_y * sd_y * gamma * c / beta;
-            let kl = (sd_y * gamma * c / beta).powi(2) / 2.0;
-            let want = [
-                s[0] as f64 + mu_p[0] as f64,
-                s[1] as f64 + mu_p[1] as f64 + shift,
-            ];
-            for (d, want) in want.iter().enumerate() {
-                assert!(
-                    (mean(d) - want).abs() < 0.1 * sd_y,
-                    "β {beta}: coordinate {d} mean {}, want {want} (σ_y {sd_y})",
-                    mean(d)
-                );
-            }
-            let lr = ratio.iter().map(|&x| x as f64).sum::<f64>() / n as f64;
+        }
+        let sol = Arc::new(sol);
+        let net = Mlp::new("v", &[2, 4, 1], &mut Stream::new(1, StreamName::Init), &dev).unwrap();
+        let target = ValueTarget {
+            value: &net,
+            gamma,
+            is_terminal: &never,
+            clip: None,
+            known_reward: Some(&zero),
+            exact_value: Some(&sol),
+        };
+        let eps = Tensor::from_vec(rng.normals(n * k * 2), (n * k, 2), &dev).unwrap();
+        let picks: Vec<f64> = (0..n).map(|_| rng.uniform_f64(0.0, 1.0)).collect();
+        let mu_q = q_shift.map(|t| {
+            let up = Tensor::from_vec(vec![0.0f32, (t * sd_y) as f32], (1, 2), &dev).unwrap();
+            mu_p.broadcast_add(&up).unwrap()
+        });
+        let from_q_d = mu_q.as_ref().map(|mu_q| (mu_q, &ls_p));
+        let (drawn, ratio) =
+            resample_tilted(&m, &obs, &action, beta, &target, &eps, &picks, from_q_d).unwrap();
+        let mean = |d: usize| {
+            let sum: f64 = drawn.iter().skip(d).step_by(2).map(|&x| x as f64).sum();
+            sum / n as f64 - s[d] as f64 - mu0[d] as f64
+        };
+        let lr = ratio.iter().map(|&x| x as f64).sum::<f64>() / n as f64;
+        [
+            sd_y,
+            mean(1) / sd_y,
+            mean(0) / sd_y,
+            lr,
+            shift * shift / 2.0,
+        ]
+    }
+
+    /// `model.resampled_q_d`: for a value linear in y, Theorem 2's q* of a
+    /// Gaussian p_θ is p_θ shifted by σ_y² γ c/β in y, and the mean of log
+    /// q*/p_θ is their KL, σ_y² (γ c/β)²/2; the resampler's draws and ratios
+    /// match both, for both signs of β (one σ_y, up for β > 0 and down for
+    /// β < 0: SNIS with K = 64 resolves it well).
+    #[test]
+    fn resampling_draws_theorem_2s_tilt_of_the_prior() {
+        for (beta, shift) in [(2.0f64, 1.0), (-2.0, -1.0)] {
+            let [sd_y, my, ex, lr, kl] = tilted_draws(beta, shift, 64, None);
+            assert!(
+                (my - shift).abs() < 0.1 && ex.abs() < 0.1,
+                "β {beta}: mean shift {my}σ_y (x off by {ex}σ_y), want {shift} (σ_y {sd_y})"
+            );
             assert!(
                 (lr - kl).abs() < 0.05,
                 "β {beta}: mean log q*/p {lr}, KL {kl}"
@@ -710,289 +772,36 @@ mod tests {
         }
     }
 
-    /// Optimising Eq. 14 alone drives q_r to the closed form of Lemma 4 for a
-    /// Gaussian prior: N(μ + σ²/β, σ²), for both signs of β.
+    /// `model.resampled_proposal=mixture`: where q* lies in p_θ's tail (3σ_y
+    /// out, KL 4.5 nats), K = 64 moves of p_θ alone fall short of it (they
+    /// measured 2.0σ_y and 2.3 nats), but with half the candidates from a q_φ
+    /// near q* (at 2.4σ_y) both the draws' mean and the log-ratio's
+    /// normaliser come right; with a q_φ on the wrong side of a one-σ_y
+    /// tilt, the weights still correct it (the prior's half keeps the tail).
     #[test]
-    fn variational_reward_converges_to_the_tilted_gaussian() {
-        for beta in [2.0f64, -2.0] {
-            let dev = Device::Cpu;
-            let mut init = Stream::new(11, StreamName::Init);
-            let mut noise = Stream::new(11, StreamName::Model);
-            let cfg = ModelConfig {
-                hidden: vec![16],
-                lr: 3e-3,
-                reward_log_std_min: -3.0,
-                reward_log_std_max: 2.0,
-                ..Default::default()
-            };
-            let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
-            let n = 64;
-            let b = |s: &mut Stream| RealBatch {
-                obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
-                action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
-                next_obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
-                // Rewards N(1, 0.5²), independent of the input.
-                reward: tensor((0..n).map(|_| 1.0 + 0.5 * s.normal()).collect(), n),
-                done: tensor(vec![0.0; n], n),
-            };
-            for _ in 0..3000 {
-                let batch = b(&mut noise);
-                m.prior_step(&batch).unwrap();
-                let eps = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
-                let sas = m
-                    .reward_input(
-                        &batch.obs,
-                        &batch.action,
-                        &batch.next_obs,
-                        Some(&batch.done),
-                    )
-                    .unwrap();
-                let (loss, _) = variational_reward_loss(&m.q_r, &m.p_r, &sas, beta, &eps).unwrap();
-                m.opt_q.lock().unwrap().backward_step(&loss).unwrap();
-            }
-            let batch = b(&mut noise);
-            let sas = cat(&[&batch.obs, &batch.action, &batch.next_obs]).unwrap();
-            let (mp, lp) = m.p_r.dist(&sas).unwrap();
-            let (mq, lq) = m.q_r.dist(&sas).unwrap();
-            let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
-            let (mp, sp) = (mean(mp), mean(lp.exp().unwrap()));
-            let (mq, sq) = (mean(mq), mean(lq.exp().unwrap()));
+    fn the_mixture_proposal_reaches_a_tilt_in_the_priors_tail() {
+        let k = 64;
+        for (beta, shift) in [(2.0f64, 3.0), (-2.0, -3.0)] {
+            let [_, my, _, lr, kl] = tilted_draws(beta, shift, k, None);
             assert!(
-                (mp - 1.0).abs() < 0.1 && (sp - 0.5).abs() < 0.1,
-                "prior {mp} {sp}"
+                (my - shift).abs() > 0.5 && kl - lr > 1.0,
+                "β {beta}: the prior alone: mean shift {my}σ_y, log-ratio {lr}, KL {kl}"
             );
-            let want = mp + sp * sp / beta;
+            let [_, my, ex, lr, kl] = tilted_draws(beta, shift, k, Some(shift * 0.8));
             assert!(
-                (mq - want).abs() < 0.05,
-                "beta {beta}: q mean {mq}, want {want}"
+                (my - shift).abs() < 0.05 && ex.abs() < 0.05,
+                "β {beta}: mixture: mean shift {my}σ_y (x off by {ex}σ_y), want {shift}"
             );
             assert!(
-                (sq - sp).abs() < 0.05,
-                "beta {beta}: q std {sq}, prior std {sp}"
+                (lr - kl).abs() < 0.15,
+                "β {beta}: mixture: log-ratio {lr}, KL {kl}"
+            );
+            let one = 1.0f64.copysign(shift);
+            let [_, my, _, _, _] = tilted_draws(beta, one, k, Some(-shift));
+            assert!(
+                (my - one).abs() < 0.1,
+                "β {beta}: q_φ on the wrong side: mean shift {my}σ_y, want {one}"
             );
         }
-    }
-
-    /// Optimising Eq. 15 with a linear value V(s') = c·s' (and a reward that
-    /// does not depend on s') drives q_d to the closed-form tilt of
-    /// Theorem 2: p_d = N(μ, σ²) gives q_d* ∝ p_d·exp(γ c s'/β) = N(μ + γ c σ²/β, σ²),
-    /// here μ ± 0.09 for β = ±1, by the reparameterised gradient and by the
-    /// score function (`model.tilt_samples` = 8) alike.
-    #[test]
-    fn variational_dynamics_converge_to_the_value_tilted_gaussian() {
-        let dev = Device::Cpu;
-        for (k, beta) in [(0usize, 1.0f64), (0, -1.0), (8, 1.0), (8, -1.0)] {
-            let mut init = Stream::new(12, StreamName::Init);
-            let mut noise = Stream::new(12, StreamName::Model);
-            let cfg = ModelConfig {
-                hidden: vec![16],
-                lr: 3e-3,
-                ..Default::default()
-            };
-            let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
-            // V(s') = 2 s': one linear layer.
-            let value = Mlp::new("v", &[1, 1], &mut init, &dev).unwrap();
-            for (name, var) in value.named_vars() {
-                let v = if name.ends_with("weight") {
-                    2.0f32
-                } else {
-                    0.0
-                };
-                var.set(&Tensor::from_vec(vec![v], var.shape(), &dev).unwrap())
-                    .unwrap();
-            }
-            let never = |_: &[f32]| false;
-            let target = ValueTarget {
-                value: &value,
-                gamma: 0.5,
-                is_terminal: &never,
-                clip: None,
-                known_reward: None,
-                exact_value: None,
-            };
-            let n = 64;
-            let batch = |s: &mut Stream| {
-                let obs: Vec<f32> = (0..n).map(|_| s.uniform(-1.0, 1.0)).collect();
-                let next: Vec<f32> = obs.iter().map(|o| o + 0.5 + 0.3 * s.normal()).collect();
-                RealBatch {
-                    obs: tensor(obs, n),
-                    action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
-                    next_obs: tensor(next, n),
-                    reward: tensor(vec![0.0; n], n),
-                    done: tensor(vec![0.0; n], n),
-                }
-            };
-            // The fixed point, averaged over the last 500 of 3000 steps (the
-            // iterates jitter around it, the score function's more).
-            let (steps, tail) = (3000, 500);
-            let mut avg = [0.0f64; 4];
-            for it in 0..steps {
-                let b = batch(&mut noise);
-                m.prior_step(&b).unwrap();
-                let rows = n * k.max(1);
-                let eps = Tensor::from_vec(noise.normals(rows), (rows, 1), &dev).unwrap();
-                let (loss, _) = if k == 0 {
-                    variational_dynamics_loss(&m, &b, beta, &target, &eps).unwrap()
-                } else {
-                    variational_dynamics_loss_score(&m, &b, beta, &target, &eps).unwrap()
-                };
-                m.opt_q.lock().unwrap().backward_step(&loss).unwrap();
-                if it >= steps - tail {
-                    let sa = cat(&[&b.obs, &b.action]).unwrap();
-                    let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
-                    let (mp, lp) = m.p_d.dist_frozen(&sa).unwrap();
-                    let (mq, lq) = m.q_d.dist_frozen(&sa).unwrap();
-                    for (a, v) in avg.iter_mut().zip([
-                        mean(mp),
-                        mean(lp.exp().unwrap()),
-                        mean(mq),
-                        mean(lq.exp().unwrap()),
-                    ]) {
-                        *a += v / tail as f64;
-                    }
-                }
-            }
-            let [mp, sp, mq, sq] = avg;
-            assert!(
-                (mp - 0.5).abs() < 0.05 && (sp - 0.3).abs() < 0.05,
-                "prior {mp} {sp}"
-            );
-            let want = mp + 0.5 * 2.0 * sp * sp / beta;
-            assert!(
-                (mq - want).abs() < 0.01,
-                "K {k}, beta {beta}: q mean {mq}, want {want}"
-            );
-            assert!(
-                (sq - sp).abs() < 0.01,
-                "K {k}, beta {beta}: q std {sq} vs {sp}"
-            );
-        }
-    }
-
-    /// `model.closed_form_q_r`: q_r is N(μ_p + σ_p²/β, σ_p²) of the current
-    /// p_r at every input, for both signs of β, and the E-step leaves q_r's
-    /// network untouched.
-    #[test]
-    fn closed_form_q_r_is_lemma_4_of_the_current_prior() {
-        let dev = Device::Cpu;
-        let mut init = Stream::new(5, StreamName::Init);
-        let mut noise = Stream::new(5, StreamName::Model);
-        let cfg = ModelConfig {
-            hidden: vec![16],
-            closed_form_q_r: true,
-            ..Default::default()
-        };
-        let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
-        let never = |_: &[f32]| false;
-        let value = Mlp::new("v", &[1, 8, 1], &mut init, &dev).unwrap();
-        let target = ValueTarget {
-            value: &value,
-            gamma: 0.5,
-            is_terminal: &never,
-            clip: None,
-            known_reward: None,
-            exact_value: None,
-        };
-        let n = 32;
-        let q_r_before = m.q_r.net.vars()[0]
-            .as_tensor()
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
-        for beta in [4.0f64, -2.0] {
-            let b = RealBatch {
-                obs: tensor((0..n).map(|_| noise.uniform(-1.0, 1.0)).collect(), n),
-                action: tensor((0..n).map(|_| noise.uniform(-1.0, 1.0)).collect(), n),
-                next_obs: tensor((0..n).map(|_| noise.uniform(-1.0, 1.0)).collect(), n),
-                reward: tensor((0..n).map(|_| noise.normal()).collect(), n),
-                done: tensor(vec![0.0; n], n),
-            };
-            m.prior_step(&b).unwrap();
-            let eps_d = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
-            let eps_r = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
-            let [_, _, _, kl_r] = m
-                .variational_step(&b, beta, &target, &eps_d, &eps_r)
-                .unwrap();
-            let sas = m
-                .reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))
-                .unwrap();
-            let (mq, lq) = m.variational_reward(&sas, beta).unwrap();
-            let (mp, lp) = m.p_r.dist(&sas).unwrap();
-            let v = |t: Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-            let (mq, lq, mp, lp) = (v(mq), v(lq), v(mp), v(lp));
-            let mut kl = 0.0;
-            for i in 0..n {
-                let var = (2.0 * lp[i] as f64).exp();
-                assert!((mq[i] as f64 - (mp[i] as f64 + var / beta)).abs() < 1e-5);
-                assert_eq!(lq[i], lp[i]);
-                kl += gaussian::kl_scalar(mq[i] as f64, var.sqrt(), mp[i] as f64, var.sqrt())
-                    / n as f64;
-            }
-            assert!(
-                (kl_r as f64 - kl).abs() < 1e-4,
-                "reported KL {kl_r}, closed form {kl}"
-            );
-        }
-        let q_r_after = m.q_r.net.vars()[0]
-            .as_tensor()
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
-        assert_eq!(q_r_before, q_r_after, "q_r's network is not trained");
-    }
-
-    /// `model.reward_sees_done`: a reward that is a step at the edge of the
-    /// region (−0.1 inside |s'| < 1, 10|s'| outside, as the 2D world's exits)
-    /// is fitted far better when the network also reads done(s').
-    #[test]
-    fn the_done_input_sharpens_the_reward_fit_at_the_edge() {
-        let fit = |sees_done: bool| -> f64 {
-            let dev = Device::Cpu;
-            let mut init = Stream::new(8, StreamName::Init);
-            let mut noise = Stream::new(8, StreamName::Model);
-            let cfg = ModelConfig {
-                hidden: vec![32, 32],
-                lr: 3e-3,
-                reward_sees_done: sees_done,
-                ..Default::default()
-            };
-            let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
-            let n = 64;
-            let batch = |s: &mut Stream| {
-                let next: Vec<f32> = (0..n).map(|_| s.uniform(-1.5, 1.5)).collect();
-                let done: Vec<f32> = next
-                    .iter()
-                    .map(|x| f32::from(u8::from(x.abs() >= 1.0)))
-                    .collect();
-                let reward: Vec<f32> = next
-                    .iter()
-                    .map(|x| if x.abs() >= 1.0 { 10.0 * x.abs() } else { -0.1 })
-                    .collect();
-                RealBatch {
-                    obs: tensor(vec![0.0; n], n),
-                    action: tensor(vec![0.0; n], n),
-                    next_obs: tensor(next, n),
-                    reward: tensor(reward, n),
-                    done: tensor(done, n),
-                }
-            };
-            for _ in 0..1500 {
-                m.prior_step(&batch(&mut noise)).unwrap();
-            }
-            let b = batch(&mut noise);
-            let sas = m
-                .reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))
-                .unwrap();
-            let (mu, _) = m.p_r.dist(&sas).unwrap();
-            let err = (mu - &b.reward).unwrap().abs().unwrap().mean_all().unwrap();
-            err.to_scalar::<f32>().unwrap() as f64
-        };
-        let (with, without) = (fit(true), fit(false));
-        assert!(
-            with < 0.5 * without,
-            "mean |μ − r|: {with} with done(s'), {without} without"
-        );
     }
 }

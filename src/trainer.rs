@@ -40,7 +40,7 @@ use crate::agent::actor::Squash;
 use crate::agent::sac::{ModelBatch, Sac, SacStats, ValueCritic};
 use crate::beta::{Beta, DualBeta};
 use crate::buffer::Buffer;
-use crate::config::Config;
+use crate::config::{Config, ResampledProposal};
 use crate::env::{self, Env, exact2d};
 use crate::event::Event;
 use crate::model::{Models, RealBatch, ValueTarget};
@@ -103,7 +103,17 @@ struct RolloutInputs {
     exact: Option<(Vec<f64>, Vec<f64>)>,
     /// With `model.resampled_q_d` = K: K candidate moves' noise per rollout
     /// [K·n, ds] (candidate j of row i at j·n + i) and one uniform per row.
-    resampled: Option<(Tensor, Vec<f64>)>,
+    resampled: Option<Resampling>,
+}
+
+/// The resampled E-step's draws for one rollout batch (`model.resampled_q_d`).
+struct Resampling {
+    /// Standard normals [K·n, ds]: candidate j of row i at j·n + i.
+    eps: Tensor,
+    /// One uniform per row: which candidate it takes.
+    picks: Vec<f64>,
+    /// Odd candidates from q_φ (`model.resampled_proposal=mixture`).
+    from_q_d: bool,
 }
 
 /// What a finished run did.
@@ -702,7 +712,12 @@ impl Trainer {
             Some(rng) => {
                 let eps = normals(rng, n * k, self.ds, &self.dev)?;
                 let picks = (0..n).map(|_| rng.uniform_f64(0.0, 1.0)).collect();
-                Some((eps, picks))
+                let from_q_d = self.cfg.model.resampled_proposal == ResampledProposal::Mixture;
+                Some(Resampling {
+                    eps,
+                    picks,
+                    from_q_d,
+                })
             }
             None => None,
         };
@@ -939,8 +954,15 @@ fn rollouts(
             }
             Some((next_h, ratio))
         }
-        (_, _, Some((tilt, (eps, picks)))) => Some(crate::model::resample_tilted(
-            models, &obs, &action, beta, tilt, &eps, &picks,
+        (_, _, Some((tilt, draws))) => Some(crate::model::resample_tilted(
+            models,
+            &obs,
+            &action,
+            beta,
+            tilt,
+            &draws.eps,
+            &draws.picks,
+            draws.from_q_d.then_some((&mu_q, &ls_q)),
         )?),
         _ => None,
     };

@@ -238,6 +238,12 @@ fn bad_input_gets_one_clear_line_and_a_nonzero_exit() {
         "model.resampled_q_d must be 0",
     );
     one_line_error(
+        &["record", "--set", "model.resampled_proposal=mixture"],
+        r,
+        1,
+        "it needs model.resampled_q_d ≥ 2",
+    );
+    one_line_error(
         &[
             "record",
             "--set",
@@ -500,26 +506,47 @@ fn the_exact_e_step_tilts_the_rollouts_and_replays() {
 /// Theorem 2's tilt. At β = 2, with the environment's reward and V* in the
 /// tilt (300 steps leave V_ψ nearly flat), it pulls them down towards the
 /// bottom's payoff; their log q*/p_θ is a KL estimate (≥ 0 on average), and
-/// the run replays bit for bit.
+/// the run replays bit for bit. The same with half the candidates from q_φ
+/// (`model.resampled_proposal=mixture`), whose draws differ.
 #[test]
 fn the_resampled_e_step_tilts_the_rollouts_and_replays() {
     let d = Dir::new();
-    let path = d.record(
-        "resampled.mcap",
-        &[
-            "--beta",
-            "2",
-            "--set",
-            "model.known_reward=true",
-            "--set",
-            "model.resampled_q_d=32",
-            "--set",
-            "model.exact_value=true",
-            "--set",
-            "model.log_ratio_in_reward=true",
-        ],
-    );
-    assert_tilted_down_and_replays(&d, &path);
+    let mut moves = Vec::new();
+    for proposal in ["prior", "mixture"] {
+        let name = format!("resampled-{proposal}.mcap");
+        let path = d.record(
+            &name,
+            &[
+                "--beta",
+                "2",
+                "--set",
+                "model.known_reward=true",
+                "--set",
+                "model.resampled_q_d=32",
+                "--set",
+                &format!("model.resampled_proposal={proposal}"),
+                "--set",
+                "model.exact_value=true",
+                "--set",
+                "model.log_ratio_in_reward=true",
+            ],
+        );
+        assert_tilted_down_and_replays(&d, &path);
+        let rec = rsvac::recording::Recording::open(&path).unwrap();
+        let next: Vec<f32> = rec
+            .all_events()
+            .unwrap()
+            .into_iter()
+            .filter_map(|e| match e {
+                rsvac::event::Event::Rollout(b) => Some(b.next_obs),
+                _ => None,
+            })
+            .flatten()
+            .collect();
+        moves.push(next);
+    }
+    assert_eq!(moves[0].len(), moves[1].len());
+    assert_ne!(moves[0], moves[1], "the mixture draws other candidates");
 }
 
 /// A β = 2 run of 300 steps whose rollouts' s' come from a q* (exact or

@@ -357,18 +357,7 @@ impl Solution {
         let logw: Vec<f64> = (0..k)
             .map(|j| self.backup(s, cand(j)) / self.beta)
             .collect();
-        let top = logw.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let w: Vec<f64> = logw.iter().map(|l| (l - top).exp()).collect();
-        let total: f64 = w.iter().sum();
-        let mut pick = k - 1;
-        let mut acc = 0.0;
-        for (j, wj) in w.iter().enumerate() {
-            acc += wj;
-            if u * total < acc {
-                pick = j;
-                break;
-            }
-        }
+        let (pick, _, _) = crate::model::snis_pick(|j| logw[j], k, u);
         (cand(pick), logw[pick] - self.q_action(s, a) / self.beta)
     }
 
