@@ -37,6 +37,10 @@ fn main() {
     println!("cargo::rustc-env=RSVAC_GIT_COMMIT={commit}");
     println!("cargo::rerun-if-changed=.git/HEAD");
     println!("cargo::rerun-if-changed=.git/index");
+    // An edit to the sources changes the dirty flag without touching the
+    // index: without this a binary built from edited sources named the last
+    // clean commit in its recordings.
+    println!("cargo::rerun-if-changed=src");
 
     if env::var_os("CARGO_FEATURE_MUJOCO").is_some() {
         mujoco();
