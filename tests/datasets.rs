@@ -15,6 +15,12 @@ const SEEKING: &str = "datasets/stochastic2d_beta8_seed2.mcap";
 /// β = 4 with the environment's reward in the rollouts and the score-function
 /// tilt (`model.known_reward`, `model.tilt_samples=8`).
 const SEEKING_KNOWN: &str = "datasets/stochastic2d_beta4_seed1_known_reward.mcap";
+/// One setting at both signs of β: the resampled E-step with the mixture
+/// proposal, the environment's reward and Eq. 11's log-ratio
+/// (`model.resampled_q_d=64`, `model.resampled_proposal=mixture`,
+/// `model.known_reward`, `model.log_ratio_in_reward`).
+const AVERSE_RESAMPLED: &str = "datasets/stochastic2d_beta-3_seed1_resampled.mcap";
+const SEEKING_RESAMPLED: &str = "datasets/stochastic2d_beta8_seed1_resampled.mcap";
 
 fn path(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
@@ -118,7 +124,13 @@ fn replays(rel: &str) {
 /// bit for bit on whichever kind of x86-64 host it gets.
 #[test]
 fn shipped_datasets_ran_the_portable_kernels() {
-    for rel in [AVERSE, SEEKING, SEEKING_KNOWN] {
+    for rel in [
+        AVERSE,
+        SEEKING,
+        SEEKING_KNOWN,
+        AVERSE_RESAMPLED,
+        SEEKING_RESAMPLED,
+    ] {
         let rec = Recording::open(&path(rel)).unwrap();
         let cfg = rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap();
         assert_eq!(
@@ -192,6 +204,53 @@ fn risk_seeking_policy_with_the_known_reward_exits_mostly_high() {
     assert!(high + wall >= 0.8 && low <= 0.05, "{msg}");
     let field = last_field_shift(&rec);
     assert!(field.down > 0.1, "{field:?}");
+}
+
+#[test]
+fn risk_averse_dataset_with_the_resampled_e_step_replays_bit_for_bit() {
+    replays(AVERSE_RESAMPLED);
+}
+
+#[test]
+fn risk_seeking_dataset_with_the_resampled_e_step_replays_bit_for_bit() {
+    replays(SEEKING_RESAMPLED);
+}
+
+/// Fig. 5 at both signs of β from one setting, which differs between the two
+/// recordings in β alone: the resampled E-step (Theorem 2's q* with the
+/// learned p_θ and V_ψ, candidates from p_θ and q_φ), the environment's
+/// reward, and Eq. 11's log-ratio. Over the last ten evaluations β = −3 ends
+/// mostly in the low-risk region and never near the walls; β = 8 mostly in
+/// the high-risk region and the rest mostly at the walls beside it (the
+/// optimum of the same objective: 98% low; 55–69% high, 24–40% wall).
+#[test]
+fn one_resampled_e_step_setting_is_risk_averse_and_risk_seeking_by_betas_sign() {
+    let averse = Recording::open(&path(AVERSE_RESAMPLED)).unwrap();
+    let seeking = Recording::open(&path(SEEKING_RESAMPLED)).unwrap();
+    let config = |rec: &Recording| {
+        rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap()
+    };
+    let (a, mut b) = (config(&averse), config(&seeking));
+    assert!(a.model.resampled_q_d >= 2 && a.model.log_ratio_in_reward && a.model.known_reward);
+    assert_eq!(
+        a.model.resampled_proposal,
+        rsvac::config::ResampledProposal::Mixture
+    );
+    assert!(averse.header.beta < 0.0 && seeking.header.beta > 0.0);
+    b.beta = a.beta;
+    assert_eq!(a, b, "the two recordings differ in β alone");
+    let [low, medium, high, wall, top] = last_fractions(&averse, 10);
+    let msg = format!("β < 0: low {low}, medium {medium}, high {high}, wall {wall}, top {top}");
+    assert!(low >= 0.8 && high + wall <= 0.05, "{msg}");
+    let [low, medium, high, wall, top] = last_fractions(&seeking, 10);
+    let msg = format!("β > 0: low {low}, medium {medium}, high {high}, wall {wall}, top {top}");
+    assert!(high > 0.5, "{msg}");
+    assert!(high + wall >= 0.8 && low <= 0.05, "{msg}");
+    // q_φ, which still trains on Eq. 15 and is what the fields show, leans as
+    // App. D.1 says: outward and up for β < 0, down for β > 0.
+    let (fa, fs) = (last_field_shift(&averse), last_field_shift(&seeking));
+    assert!(fa.outward > 0.3 && fa.down < -0.1, "β < 0: {fa:?}");
+    assert!(fs.down > 0.05, "β > 0: {fs:?}");
 }
 
 /// App. D.1: for β < 0 the variational dynamics push towards the side walls
