@@ -804,4 +804,290 @@ mod tests {
             );
         }
     }
+
+    /// Optimising Eq. 14 alone drives q_r to the closed form of Lemma 4 for a
+    /// Gaussian prior: N(μ + σ²/β, σ²), for both signs of β.
+    #[test]
+    fn variational_reward_converges_to_the_tilted_gaussian() {
+        for beta in [2.0f64, -2.0] {
+            let dev = Device::Cpu;
+            let mut init = Stream::new(11, StreamName::Init);
+            let mut noise = Stream::new(11, StreamName::Model);
+            let cfg = ModelConfig {
+                hidden: vec![16],
+                lr: 3e-3,
+                reward_log_std_min: -3.0,
+                reward_log_std_max: 2.0,
+                ..Default::default()
+            };
+            let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
+            let n = 64;
+            let b = |s: &mut Stream| RealBatch {
+                obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+                action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+                next_obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+                // Rewards N(1, 0.5²), independent of the input.
+                reward: tensor((0..n).map(|_| 1.0 + 0.5 * s.normal()).collect(), n),
+                done: tensor(vec![0.0; n], n),
+            };
+            for _ in 0..3000 {
+                let batch = b(&mut noise);
+                m.prior_step(&batch).unwrap();
+                let eps = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
+                let sas = m
+                    .reward_input(
+                        &batch.obs,
+                        &batch.action,
+                        &batch.next_obs,
+                        Some(&batch.done),
+                    )
+                    .unwrap();
+                let (loss, _) = variational_reward_loss(&m.q_r, &m.p_r, &sas, beta, &eps).unwrap();
+                m.opt_q.lock().unwrap().backward_step(&loss).unwrap();
+            }
+            let batch = b(&mut noise);
+            let sas = cat(&[&batch.obs, &batch.action, &batch.next_obs]).unwrap();
+            let (mp, lp) = m.p_r.dist(&sas).unwrap();
+            let (mq, lq) = m.q_r.dist(&sas).unwrap();
+            let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
+            let (mp, sp) = (mean(mp), mean(lp.exp().unwrap()));
+            let (mq, sq) = (mean(mq), mean(lq.exp().unwrap()));
+            assert!(
+                (mp - 1.0).abs() < 0.1 && (sp - 0.5).abs() < 0.1,
+                "prior {mp} {sp}"
+            );
+            let want = mp + sp * sp / beta;
+            assert!(
+                (mq - want).abs() < 0.05,
+                "beta {beta}: q mean {mq}, want {want}"
+            );
+            assert!(
+                (sq - sp).abs() < 0.05,
+                "beta {beta}: q std {sq}, prior std {sp}"
+            );
+        }
+    }
+
+    /// Optimising Eq. 15 with a linear value V(s') = c·s' (and a reward that
+    /// does not depend on s') drives q_d to the closed-form tilt of
+    /// Theorem 2: p_d = N(μ, σ²) gives q_d* ∝ p_d·exp(γ c s'/β) = N(μ + γ c σ²/β, σ²),
+    /// here μ ± 0.09 for β = ±1, by the reparameterised gradient and by the
+    /// score function (`model.tilt_samples` = 8) alike.
+    #[test]
+    fn variational_dynamics_converge_to_the_value_tilted_gaussian() {
+        let dev = Device::Cpu;
+        for (k, beta) in [(0usize, 1.0f64), (0, -1.0), (8, 1.0), (8, -1.0)] {
+            let mut init = Stream::new(12, StreamName::Init);
+            let mut noise = Stream::new(12, StreamName::Model);
+            let cfg = ModelConfig {
+                hidden: vec![16],
+                lr: 3e-3,
+                ..Default::default()
+            };
+            let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
+            // V(s') = 2 s': one linear layer.
+            let value = Mlp::new("v", &[1, 1], &mut init, &dev).unwrap();
+            for (name, var) in value.named_vars() {
+                let v = if name.ends_with("weight") {
+                    2.0f32
+                } else {
+                    0.0
+                };
+                var.set(&Tensor::from_vec(vec![v], var.shape(), &dev).unwrap())
+                    .unwrap();
+            }
+            let never = |_: &[f32]| false;
+            let target = ValueTarget {
+                value: &value,
+                gamma: 0.5,
+                is_terminal: &never,
+                clip: None,
+                known_reward: None,
+                exact_value: None,
+            };
+            let n = 64;
+            let batch = |s: &mut Stream| {
+                let obs: Vec<f32> = (0..n).map(|_| s.uniform(-1.0, 1.0)).collect();
+                let next: Vec<f32> = obs.iter().map(|o| o + 0.5 + 0.3 * s.normal()).collect();
+                RealBatch {
+                    obs: tensor(obs, n),
+                    action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+                    next_obs: tensor(next, n),
+                    reward: tensor(vec![0.0; n], n),
+                    done: tensor(vec![0.0; n], n),
+                }
+            };
+            // The fixed point, averaged over the last 500 of 3000 steps (the
+            // iterates jitter around it, the score function's more).
+            let (steps, tail) = (3000, 500);
+            let mut avg = [0.0f64; 4];
+            for it in 0..steps {
+                let b = batch(&mut noise);
+                m.prior_step(&b).unwrap();
+                let rows = n * k.max(1);
+                let eps = Tensor::from_vec(noise.normals(rows), (rows, 1), &dev).unwrap();
+                let (loss, _) = if k == 0 {
+                    variational_dynamics_loss(&m, &b, beta, &target, &eps).unwrap()
+                } else {
+                    variational_dynamics_loss_score(&m, &b, beta, &target, &eps).unwrap()
+                };
+                m.opt_q.lock().unwrap().backward_step(&loss).unwrap();
+                if it >= steps - tail {
+                    let sa = cat(&[&b.obs, &b.action]).unwrap();
+                    let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
+                    let (mp, lp) = m.p_d.dist_frozen(&sa).unwrap();
+                    let (mq, lq) = m.q_d.dist_frozen(&sa).unwrap();
+                    for (a, v) in avg.iter_mut().zip([
+                        mean(mp),
+                        mean(lp.exp().unwrap()),
+                        mean(mq),
+                        mean(lq.exp().unwrap()),
+                    ]) {
+                        *a += v / tail as f64;
+                    }
+                }
+            }
+            let [mp, sp, mq, sq] = avg;
+            assert!(
+                (mp - 0.5).abs() < 0.05 && (sp - 0.3).abs() < 0.05,
+                "prior {mp} {sp}"
+            );
+            let want = mp + 0.5 * 2.0 * sp * sp / beta;
+            assert!(
+                (mq - want).abs() < 0.01,
+                "K {k}, beta {beta}: q mean {mq}, want {want}"
+            );
+            assert!(
+                (sq - sp).abs() < 0.01,
+                "K {k}, beta {beta}: q std {sq} vs {sp}"
+            );
+        }
+    }
+
+    /// `model.closed_form_q_r`: q_r is N(μ_p + σ_p²/β, σ_p²) of the current
+    /// p_r at every input, for both signs of β, and the E-step leaves q_r's
+    /// network untouched.
+    #[test]
+    fn closed_form_q_r_is_lemma_4_of_the_current_prior() {
+        let dev = Device::Cpu;
+        let mut init = Stream::new(5, StreamName::Init);
+        let mut noise = Stream::new(5, StreamName::Model);
+        let cfg = ModelConfig {
+            hidden: vec![16],
+            closed_form_q_r: true,
+            ..Default::default()
+        };
+        let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
+        let never = |_: &[f32]| false;
+        let value = Mlp::new("v", &[1, 8, 1], &mut init, &dev).unwrap();
+        let target = ValueTarget {
+            value: &value,
+            gamma: 0.5,
+            is_terminal: &never,
+            clip: None,
+            known_reward: None,
+            exact_value: None,
+        };
+        let n = 32;
+        let q_r_before = m.q_r.net.vars()[0]
+            .as_tensor()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        for beta in [4.0f64, -2.0] {
+            let b = RealBatch {
+                obs: tensor((0..n).map(|_| noise.uniform(-1.0, 1.0)).collect(), n),
+                action: tensor((0..n).map(|_| noise.uniform(-1.0, 1.0)).collect(), n),
+                next_obs: tensor((0..n).map(|_| noise.uniform(-1.0, 1.0)).collect(), n),
+                reward: tensor((0..n).map(|_| noise.normal()).collect(), n),
+                done: tensor(vec![0.0; n], n),
+            };
+            m.prior_step(&b).unwrap();
+            let eps_d = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
+            let eps_r = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
+            let [_, _, _, kl_r] = m
+                .variational_step(&b, beta, &target, &eps_d, &eps_r)
+                .unwrap();
+            let sas = m
+                .reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))
+                .unwrap();
+            let (mq, lq) = m.variational_reward(&sas, beta).unwrap();
+            let (mp, lp) = m.p_r.dist(&sas).unwrap();
+            let v = |t: Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let (mq, lq, mp, lp) = (v(mq), v(lq), v(mp), v(lp));
+            let mut kl = 0.0;
+            for i in 0..n {
+                let var = (2.0 * lp[i] as f64).exp();
+                assert!((mq[i] as f64 - (mp[i] as f64 + var / beta)).abs() < 1e-5);
+                assert_eq!(lq[i], lp[i]);
+                kl += gaussian::kl_scalar(mq[i] as f64, var.sqrt(), mp[i] as f64, var.sqrt())
+                    / n as f64;
+            }
+            assert!(
+                (kl_r as f64 - kl).abs() < 1e-4,
+                "reported KL {kl_r}, closed form {kl}"
+            );
+        }
+        let q_r_after = m.q_r.net.vars()[0]
+            .as_tensor()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        assert_eq!(q_r_before, q_r_after, "q_r's network is not trained");
+    }
+
+    /// `model.reward_sees_done`: a reward that is a step at the edge of the
+    /// region (−0.1 inside |s'| < 1, 10|s'| outside, as the 2D world's exits)
+    /// is fitted far better when the network also reads done(s').
+    #[test]
+    fn the_done_input_sharpens_the_reward_fit_at_the_edge() {
+        let fit = |sees_done: bool| -> f64 {
+            let dev = Device::Cpu;
+            let mut init = Stream::new(8, StreamName::Init);
+            let mut noise = Stream::new(8, StreamName::Model);
+            let cfg = ModelConfig {
+                hidden: vec![32, 32],
+                lr: 3e-3,
+                reward_sees_done: sees_done,
+                ..Default::default()
+            };
+            let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
+            let n = 64;
+            let batch = |s: &mut Stream| {
+                let next: Vec<f32> = (0..n).map(|_| s.uniform(-1.5, 1.5)).collect();
+                let done: Vec<f32> = next
+                    .iter()
+                    .map(|x| f32::from(u8::from(x.abs() >= 1.0)))
+                    .collect();
+                let reward: Vec<f32> = next
+                    .iter()
+                    .map(|x| if x.abs() >= 1.0 { 10.0 * x.abs() } else { -0.1 })
+                    .collect();
+                RealBatch {
+                    obs: tensor(vec![0.0; n], n),
+                    action: tensor(vec![0.0; n], n),
+                    next_obs: tensor(next, n),
+                    reward: tensor(reward, n),
+                    done: tensor(done, n),
+                }
+            };
+            for _ in 0..1500 {
+                m.prior_step(&batch(&mut noise)).unwrap();
+            }
+            let b = batch(&mut noise);
+            let sas = m
+                .reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))
+                .unwrap();
+            let (mu, _) = m.p_r.dist(&sas).unwrap();
+            let err = (mu - &b.reward).unwrap().abs().unwrap().mean_all().unwrap();
+            err.to_scalar::<f32>().unwrap() as f64
+        };
+        let (with, without) = (fit(true), fit(false));
+        assert!(
+            with < 0.5 * without,
+            "mean |μ − r|: {with} with done(s'), {without} without"
+        );
+    }
 }
