@@ -521,58 +521,44 @@ pub fn resample_tilted(
     let (mu_k, ls_k) = match from_q_d {
         None => (mu_pk.clone(), ls_pk.clone()),
         Some((mu_q, ls_q)) => {
-            let pick = |p: &Tensor, q: &Tensor| {
+            // Candidate j's block of rows: p_θ's for even j, q_φ's for odd.
+            let alternate = |p: &Tensor, q: &Tensor| {
                 let blocks: Vec<&Tensor> = (0..k).map(|j| if j % 2 == 0 { p } else { q }).collect();
                 Tensor::cat(&blocks, 0)
             };
-            (pick(&mu_p, mu_q)?, pick(&ls_p, ls_q)?)
+            (alternate(&mu_p, mu_q)?, alternate(&ls_p, ls_q)?)
         }
     };
     let obs_k = obs.repeat((k, 1))?;
     let act_k = action.repeat((k, 1))?;
     let delta = (mu_k + (ls_k.exp()? * eps)?)?.detach();
     let next = clip_state((&obs_k + &delta)?, target.clip)?.detach();
-    let f = log_tilt(m, &obs_k, &act_k, &next, beta, target)?
-        .flatten_all()?
-        .to_vec1::<f32>()?;
-    // log p_θ − log of the proposal's mixture density, per candidate.
-    let correction = match from_q_d {
-        None => None,
-        Some((mu_q, ls_q)) => {
-            let host = |t: Tensor| t.flatten_all()?.to_vec1::<f32>();
-            let lp = host(gaussian::log_prob(&delta, &mu_pk, &ls_pk)?)?;
-            let lq = host(gaussian::log_prob(
-                &delta,
-                &mu_q.repeat((k, 1))?,
-                &ls_q.repeat((k, 1))?,
-            )?)?;
-            let share_q = (k / 2) as f64 / k as f64;
-            let c: Vec<f64> = lp
-                .iter()
-                .zip(&lq)
-                .map(|(&lp, &lq)| {
-                    let (lp, lq) = (lp as f64, lq as f64);
-                    let top = lp.max(lq);
-                    let mix = top
-                        + ((1.0 - share_q) * (lp - top).exp() + share_q * (lq - top).exp()).ln();
-                    lp - mix
-                })
-                .collect();
-            Some(c)
+    let host = |t: Tensor| t.flatten_all()?.to_vec1::<f32>();
+    let f: Vec<f64> = host(log_tilt(m, &obs_k, &act_k, &next, beta, target)?)?
+        .into_iter()
+        .map(f64::from)
+        .collect();
+    // log w = f + log p_θ − log of the proposal's density (0 for p_θ's own).
+    let mut log_w = f.clone();
+    if let Some((mu_q, ls_q)) = from_q_d {
+        let lp = host(gaussian::log_prob(&delta, &mu_pk, &ls_pk)?)?;
+        let (mu_qk, ls_qk) = (mu_q.repeat((k, 1))?, ls_q.repeat((k, 1))?);
+        let lq = host(gaussian::log_prob(&delta, &mu_qk, &ls_qk)?)?;
+        let share_q = (k / 2) as f64 / k as f64;
+        for ((w, &lp), &lq) in log_w.iter_mut().zip(&lp).zip(&lq) {
+            let (lp, lq) = (lp as f64, lq as f64);
+            let top = lp.max(lq);
+            let mix = top + ((1.0 - share_q) * (lp - top).exp() + share_q * (lq - top).exp()).ln();
+            *w += lp - mix;
         }
-    };
-    let cand = next.flatten_all()?.to_vec1::<f32>()?;
+    }
+    let cand = host(next)?;
     let (mut drawn, mut ratio) = (Vec::with_capacity(n * ds), Vec::with_capacity(n));
     for (i, &u) in picks.iter().enumerate() {
-        let tilt = |j: usize| f[j * n + i] as f64;
-        let log_w = |j: usize| match &correction {
-            None => tilt(j),
-            Some(c) => tilt(j) + c[j * n + i],
-        };
-        let (pick, top, total) = snis_pick(log_w, k, u);
+        let (pick, top, total) = snis_pick(|j| log_w[j * n + i], k, u);
         let row = pick * n + i;
         drawn.extend_from_slice(&cand[row * ds..(row + 1) * ds]);
-        ratio.push((tilt(pick) - top - (total / k as f64).ln()) as f32);
+        ratio.push((f[row] - top - (total / k as f64).ln()) as f32);
     }
     Ok((drawn, ratio))
 }
@@ -752,6 +738,21 @@ mod tests {
         ]
     }
 
+    /// [`tilted_draws`]' result: the draws' mean is `shift`·σ_y out in y and
+    /// on p_θ's in x to within `tol_mean`·σ_y, the mean log-ratio q*'s KL to
+    /// within `tol_kl` nats.
+    fn assert_reaches(what: &str, draws: [f64; 5], shift: f64, tol_mean: f64, tol_kl: f64) {
+        let [sd_y, my, ex, lr, kl] = draws;
+        assert!(
+            (my - shift).abs() < tol_mean && ex.abs() < tol_mean,
+            "{what}: mean shift {my}σ_y (x off by {ex}σ_y), want {shift} (σ_y {sd_y})"
+        );
+        assert!(
+            (lr - kl).abs() < tol_kl,
+            "{what}: mean log q*/p {lr}, KL {kl}"
+        );
+    }
+
     /// `model.resampled_q_d`: for a value linear in y, Theorem 2's q* of a
     /// Gaussian p_θ is p_θ shifted by σ_y² γ c/β in y, and the mean of log
     /// q*/p_θ is their KL, σ_y² (γ c/β)²/2; the resampler's draws and ratios
@@ -760,15 +761,8 @@ mod tests {
     #[test]
     fn resampling_draws_theorem_2s_tilt_of_the_prior() {
         for (beta, shift) in [(2.0f64, 1.0), (-2.0, -1.0)] {
-            let [sd_y, my, ex, lr, kl] = tilted_draws(beta, shift, 64, None);
-            assert!(
-                (my - shift).abs() < 0.1 && ex.abs() < 0.1,
-                "β {beta}: mean shift {my}σ_y (x off by {ex}σ_y), want {shift} (σ_y {sd_y})"
-            );
-            assert!(
-                (lr - kl).abs() < 0.05,
-                "β {beta}: mean log q*/p {lr}, KL {kl}"
-            );
+            let draws = tilted_draws(beta, shift, 64, None);
+            assert_reaches(&format!("β {beta}"), draws, shift, 0.1, 0.05);
         }
     }
 
@@ -787,15 +781,8 @@ mod tests {
                 (my - shift).abs() > 0.5 && kl - lr > 1.0,
                 "β {beta}: the prior alone: mean shift {my}σ_y, log-ratio {lr}, KL {kl}"
             );
-            let [_, my, ex, lr, kl] = tilted_draws(beta, shift, k, Some(shift * 0.8));
-            assert!(
-                (my - shift).abs() < 0.05 && ex.abs() < 0.05,
-                "β {beta}: mixture: mean shift {my}σ_y (x off by {ex}σ_y), want {shift}"
-            );
-            assert!(
-                (lr - kl).abs() < 0.15,
-                "β {beta}: mixture: log-ratio {lr}, KL {kl}"
-            );
+            let draws = tilted_draws(beta, shift, k, Some(shift * 0.8));
+            assert_reaches(&format!("β {beta}, mixture"), draws, shift, 0.05, 0.15);
             let one = 1.0f64.copysign(shift);
             let [_, my, _, _, _] = tilted_draws(beta, one, k, Some(-shift));
             assert!(
