@@ -389,3 +389,78 @@ fn a_short_rsvac_run_on_each_environment_records_and_replays() {
         record_and_replay(env, dir.path());
     }
 }
+
+/// The moves s' − s of every recorded rollout batch, and the mean of their
+/// log q/p_θ, (r − r̂)/β, which Eq. 11's log-ratio term puts in r̂.
+fn rollout_moves(path: &Path, beta: f32) -> (Vec<f32>, f64) {
+    let rec = Recording::open(path).unwrap();
+    let (mut moves, mut ratio, mut n) = (Vec::new(), 0.0f64, 0usize);
+    for e in rec.all_events().unwrap() {
+        if let rsvac::event::Event::Rollout(b) = e {
+            moves.extend(b.next_obs.iter().zip(&b.obs).map(|(s1, s0)| s1 - s0));
+            for (r, aug) in b.reward.iter().zip(&b.augmented_reward) {
+                ratio += ((r - aug) / beta) as f64;
+                n += 1;
+            }
+        }
+    }
+    assert!(n > 0, "{}: no rollouts", path.display());
+    (moves, ratio / n as f64)
+}
+
+/// The resampled E-step (`model.resampled_q_d`, half the candidates from
+/// q_φ) on every MuJoCo task, where no reward function is known and the
+/// tilt reads p_r's soft reward: the rollouts' moves differ from those of
+/// the same seed's run with the Gaussian q_φ, their mean log q*/p_θ is
+/// positive, and the run replays bit for bit.
+#[test]
+fn the_resampled_e_step_records_and_replays_on_each_environment() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    for env in MUJOCO_ENVS {
+        let mut runs = Vec::new();
+        for k in ["0", "4"] {
+            let file = format!("{env}_k{k}.mcap");
+            let args = [
+                "record",
+                "--env",
+                env,
+                "--config",
+                "tiny.toml",
+                "--beta",
+                "-2",
+                "--out",
+                &file,
+                "-q",
+                "--set",
+                "model.log_ratio_in_reward=true",
+                "--set",
+                &format!("model.resampled_q_d={k}"),
+            ];
+            let mixture = ["--set", "model.resampled_proposal=mixture"];
+            let args: Vec<&str> = if k == "0" {
+                args.to_vec()
+            } else {
+                [&args[..], &mixture[..]].concat()
+            };
+            ok(&rsvac(&args, dir.path()));
+            runs.push(rollout_moves(&dir.path().join(&file), -2.0));
+            if k != "0" {
+                let (out, _) = ok(&rsvac(&["replay", &file, "-q"], dir.path()));
+                assert_eq!(
+                    out.trim(),
+                    "reproduced: 200 steps, 2 checkpoints identical",
+                    "{env}"
+                );
+            }
+        }
+        let ((gaussian, _), (resampled, ratio)) = (&runs[0], &runs[1]);
+        assert_eq!(gaussian.len(), resampled.len(), "{env}");
+        assert_ne!(gaussian, resampled, "{env}: the resampled moves are q*'s");
+        // A KL estimate, so positive on average (measured 0.07 to 0.70).
+        assert!(
+            *ratio > 0.0 && ratio.is_finite(),
+            "{env}: mean log q*/p {ratio}"
+        );
+    }
+}
