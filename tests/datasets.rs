@@ -17,7 +17,7 @@ const SEEKING: &str = "datasets/stochastic2d_beta8_seed2.mcap";
 const SEEKING_KNOWN: &str = "datasets/stochastic2d_beta4_seed1_known_reward.mcap";
 /// One setting at both signs of β: the resampled E-step with the mixture
 /// proposal, the environment's reward and Eq. 11's log-ratio
-/// (`model.resampled_q_d=64`, `model.resampled_proposal=mixture`,
+/// (`model.resampled_q_d=16`, `model.resampled_proposal=mixture`,
 /// `model.known_reward`, `model.log_ratio_in_reward`).
 const AVERSE_RESAMPLED: &str = "datasets/stochastic2d_beta-3_seed1_resampled.mcap";
 const SEEKING_RESAMPLED: &str = "datasets/stochastic2d_beta8_seed1_resampled.mcap";
