@@ -837,22 +837,41 @@ mod tests {
             let (mp, lp) = m.p_r.dist(&sas).unwrap();
             let (mq, lq) = m.q_r.dist(&sas).unwrap();
             let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
-            let (mp, sp) = (mean(mp), mean(lp.exp().unwrap()));
-            let (mq, sq) = (mean(mq), mean(lq.exp().unwrap()));
-            assert!(
-                (mp - 1.0).abs() < 0.1 && (sp - 0.5).abs() < 0.1,
-                "prior {mp} {sp}"
-            );
-            let want = mp + sp * sp / beta;
-            assert!(
-                (mq - want).abs() < 0.05,
-                "beta {beta}: q mean {mq}, want {want}"
-            );
-            assert!(
-                (sq - sp).abs() < 0.05,
-                "beta {beta}: q std {sq}, prior std {sp}"
+            let fit = [
+                mean(mp),
+                mean(lp.exp().unwrap()),
+                mean(mq),
+                mean(lq.exp().unwrap()),
+            ];
+            assert_tilted_gaussian(
+                &format!("beta {beta}"),
+                fit,
+                (1.0, 0.5, 0.1),
+                1.0 / beta,
+                0.05,
             );
         }
+    }
+
+    /// A fitted prior N(μ_p, σ_p²) and variational model N(μ_q, σ_q²), as
+    /// `[μ_p, σ_p, μ_q, σ_q]`: the prior is `want_prior` = (mean, std) to
+    /// within its third field, and q is the tilted Gaussian of Lemma 4 /
+    /// Theorem 2, N(μ_p + `shift_per_var`·σ_p², σ_p²), to within `tol`.
+    fn assert_tilted_gaussian(
+        what: &str,
+        [mp, sp, mq, sq]: [f64; 4],
+        want_prior: (f64, f64, f64),
+        shift_per_var: f64,
+        tol: f64,
+    ) {
+        let (m0, s0, prior_tol) = want_prior;
+        assert!(
+            (mp - m0).abs() < prior_tol && (sp - s0).abs() < prior_tol,
+            "{what}: prior {mp} {sp}"
+        );
+        let want = mp + shift_per_var * sp * sp;
+        assert!((mq - want).abs() < tol, "{what}: q mean {mq}, want {want}");
+        assert!((sq - sp).abs() < tol, "{what}: q std {sq}, prior std {sp}");
     }
 
     /// Optimising Eq. 15 with a linear value V(s') = c·s' (and a reward that
@@ -934,20 +953,9 @@ mod tests {
                     }
                 }
             }
-            let [mp, sp, mq, sq] = avg;
-            assert!(
-                (mp - 0.5).abs() < 0.05 && (sp - 0.3).abs() < 0.05,
-                "prior {mp} {sp}"
-            );
-            let want = mp + 0.5 * 2.0 * sp * sp / beta;
-            assert!(
-                (mq - want).abs() < 0.01,
-                "K {k}, beta {beta}: q mean {mq}, want {want}"
-            );
-            assert!(
-                (sq - sp).abs() < 0.01,
-                "K {k}, beta {beta}: q std {sq} vs {sp}"
-            );
+            // γ c/β per unit of σ_p²: γ = 0.5, c = 2.
+            let what = format!("K {k}, beta {beta}");
+            assert_tilted_gaussian(&what, avg, (0.5, 0.3, 0.05), 0.5 * 2.0 / beta, 0.01);
         }
     }
 

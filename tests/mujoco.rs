@@ -396,7 +396,7 @@ fn rollout_moves(path: &Path, beta: f32) -> (Vec<f32>, f64) {
     let rec = Recording::open(path).unwrap();
     let (mut moves, mut ratio, mut n) = (Vec::new(), 0.0f64, 0usize);
     for e in rec.all_events().unwrap() {
-        if let rsvac::event::Event::Rollout(b) = e {
+        if let event::Event::Rollout(b) = e {
             moves.extend(b.next_obs.iter().zip(&b.obs).map(|(s1, s0)| s1 - s0));
             for (r, aug) in b.reward.iter().zip(&b.augmented_reward) {
                 ratio += ((r - aug) / beta) as f64;
@@ -417,49 +417,47 @@ fn rollout_moves(path: &Path, beta: f32) -> (Vec<f32>, f64) {
 fn the_resampled_e_step_records_and_replays_on_each_environment() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    let record = |env: &str, file: &str, extra: &[&str]| {
+        let base = [
+            "record",
+            "--env",
+            env,
+            "--config",
+            "tiny.toml",
+            "--beta",
+            "-2",
+        ];
+        let out = [
+            "--out",
+            file,
+            "-q",
+            "--set",
+            "model.log_ratio_in_reward=true",
+        ];
+        ok(&rsvac(&[&base[..], &out[..], extra].concat(), dir.path()));
+        rollout_moves(&dir.path().join(file), -2.0)
+    };
     for env in MUJOCO_ENVS {
-        let mut runs = Vec::new();
-        for k in ["0", "4"] {
-            let file = format!("{env}_k{k}.mcap");
-            let args = [
-                "record",
-                "--env",
-                env,
-                "--config",
-                "tiny.toml",
-                "--beta",
-                "-2",
-                "--out",
-                &file,
-                "-q",
-                "--set",
-                "model.log_ratio_in_reward=true",
-                "--set",
-                &format!("model.resampled_q_d={k}"),
-            ];
-            let mixture = ["--set", "model.resampled_proposal=mixture"];
-            let args: Vec<&str> = if k == "0" {
-                args.to_vec()
-            } else {
-                [&args[..], &mixture[..]].concat()
-            };
-            ok(&rsvac(&args, dir.path()));
-            runs.push(rollout_moves(&dir.path().join(&file), -2.0));
-            if k != "0" {
-                let (out, _) = ok(&rsvac(&["replay", &file, "-q"], dir.path()));
-                assert_eq!(
-                    out.trim(),
-                    "reproduced: 200 steps, 2 checkpoints identical",
-                    "{env}"
-                );
-            }
-        }
-        let ((gaussian, _), (resampled, ratio)) = (&runs[0], &runs[1]);
+        let file = format!("{env}_resampled.mcap");
+        let (gaussian, _) = record(env, &format!("{env}_gaussian.mcap"), &[]);
+        let resampled_e_step = [
+            "--set",
+            "model.resampled_q_d=4",
+            "--set",
+            "model.resampled_proposal=mixture",
+        ];
+        let (resampled, ratio) = record(env, &file, &resampled_e_step);
+        let (out, _) = ok(&rsvac(&["replay", &file, "-q"], dir.path()));
+        assert_eq!(
+            out.trim(),
+            "reproduced: 200 steps, 2 checkpoints identical",
+            "{env}"
+        );
         assert_eq!(gaussian.len(), resampled.len(), "{env}");
         assert_ne!(gaussian, resampled, "{env}: the resampled moves are q*'s");
         // A KL estimate, so positive on average (measured 0.07 to 0.70).
         assert!(
-            *ratio > 0.0 && ratio.is_finite(),
+            ratio > 0.0 && ratio.is_finite(),
             "{env}: mean log q*/p {ratio}"
         );
     }
