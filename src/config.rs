@@ -33,8 +33,29 @@ pub const ENVS: &[&str] = &[
 ];
 /// The risky MuJoCo environments of §6.3 (the `mujoco` cargo feature).
 pub const MUJOCO_ENVS: &[&str] = &["inverted-pendulum", "half-cheetah", "swimmer", "ant"];
-/// The agents rsvac knows, by their command-line names.
-pub const AGENTS: &[&str] = &["rsvac-sac"];
+/// The agent a run trains, by its command-line name (`--agent`, `agent`):
+/// today rsVAC with SAC as its actor-critic (§4.2). The trainer builds the
+/// agent this names; a name that is none of these does not parse.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum Agent {
+    #[default]
+    #[serde(rename = "rsvac-sac")]
+    RsvacSac,
+}
+
+impl Agent {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Agent::RsvacSac => "rsvac-sac",
+        }
+    }
+}
+
+impl std::fmt::Display for Agent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -43,8 +64,8 @@ pub struct Config {
     pub seed: u64,
     /// Total real environment steps, warm-up included. Reference code: 61,000.
     pub steps: u64,
-    /// Agent name, one of [`AGENTS`].
-    pub agent: String,
+    /// The agent to train.
+    pub agent: Agent,
     /// Risk parameter β of Eq. 1: > 0 risk-seeking, < 0 risk-averse, never 0.
     /// With `dual_beta.enabled` this is the initial value.
     pub beta: f64,
@@ -62,7 +83,7 @@ impl Default for Config {
         Config {
             seed: 0,
             steps: 60_000,
-            agent: "rsvac-sac".into(),
+            agent: Agent::RsvacSac,
             beta: -3.0,
             env: EnvConfig::default(),
             schedule: ScheduleConfig::default(),
@@ -225,8 +246,6 @@ impl Default for Stochastic2dConfig {
 pub struct ScheduleConfig {
     /// Environment steps with uniformly random actions before training. Table 1: 5000.
     pub start_steps: u64,
-    /// Steps per epoch; evaluation, dynamics field and progress report run once per epoch. Table 1: 1000.
-    pub epoch_steps: u64,
     /// Model optimisation every this many env steps. Table 1: 1.
     pub model_every: u64,
     /// Branched rollouts generated per model optimisation. Table 1: 128.
@@ -271,7 +290,6 @@ impl Default for ScheduleConfig {
     fn default() -> Self {
         ScheduleConfig {
             start_steps: 5000,
-            epoch_steps: 1000,
             model_every: 1,
             rollouts: 128,
             rollout_length: 1,
@@ -344,6 +362,10 @@ pub struct ModelConfig {
     /// estimator (`tilt_samples`). A diagnostic that separates V_ψ's error
     /// from the learned Gaussian q_d's.
     pub exact_value: bool,
+    /// The grid the exact optimum is solved on for `exact_q_d` and
+    /// `exact_value` (`rsvac exact2d`'s default: 141 nodes per axis, 72
+    /// headings, a 9-point noise rule per axis; about 25 s on two cores).
+    pub exact_grid: ExactGrid,
     /// Rollouts draw s' from Theorem 2's optimal variational dynamics with
     /// the learned models, q*(s'|s, a) ∝ p_θ(s'|s, a) exp((soft reward +
     /// γ (1 − done(s')) V_ψ(s'))/β), by resampling K candidate moves of p_θ
@@ -361,6 +383,28 @@ pub struct ModelConfig {
 }
 
 /// The resampled E-step's proposal (`model.resampled_proposal`).
+/// The discretisation of the exact 2D solver (`crate::exact2d::Resolution`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExactGrid {
+    /// Value nodes per axis of the square (at least 3).
+    pub nodes: usize,
+    /// Headings the greedy policy chooses from (at least 4).
+    pub headings: usize,
+    /// Gauss–Hermite points per axis for the move noise: 3, 5, 7 or 9.
+    pub quadrature: usize,
+}
+
+impl Default for ExactGrid {
+    fn default() -> Self {
+        ExactGrid {
+            nodes: 141,
+            headings: 72,
+            quadrature: 9,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ResampledProposal {
@@ -392,6 +436,7 @@ impl Default for ModelConfig {
             tilt_samples: 0,
             exact_q_d: 0,
             exact_value: false,
+            exact_grid: ExactGrid::default(),
             resampled_q_d: 0,
             resampled_proposal: ResampledProposal::Prior,
         }
@@ -464,12 +509,22 @@ impl Default for SacConfig {
     }
 }
 
+/// The largest `sac.log_std_max` a config may set (σ = e^5 ≈ 148).
+pub const SAC_LOG_STD_CAP: f64 = 5.0;
+
 /// Fields added since recording format v1 whose default changed the
 /// arithmetic, with the value the code before them ran: (section, key, value).
 pub const RECORDED_BEFORE: &[(&str, &str, &str)] = &[
     ("sac", "log_std_bound", "clamp"),
     ("sac", "heading_density", "line"),
 ];
+
+/// Fields that recordings may hold but this version no longer has, because
+/// nothing ever read them (they changed no arithmetic): dropped when a
+/// recorded config is read, so that those recordings still replay.
+/// `schedule.epoch_steps` was Table 1's epoch; its evaluations and fields are
+/// `eval.every` and `recording.field_every`.
+pub const RECORDED_REMOVED: &[(&str, &str)] = &[("schedule", "epoch_steps")];
 
 /// How the actor's log σ is bounded (`sac.log_std_bound`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -587,6 +642,11 @@ impl Config {
                     .or_insert_with(|| toml::Value::String(value.to_string()));
             }
         }
+        for (section, key) in RECORDED_REMOVED {
+            if let Some(toml::Value::Table(t)) = tree.get_mut(*section) {
+                t.remove(*key);
+            }
+        }
         let text = toml::to_string(&tree).expect("a toml table serialises");
         Config::from_toml(&text)
     }
@@ -650,13 +710,6 @@ impl Config {
                 self.env.name
             ));
         }
-        if !AGENTS.contains(&self.agent.as_str()) {
-            return bad(format!(
-                "unknown agent {:?}; valid: {}",
-                self.agent,
-                AGENTS.join(", ")
-            ));
-        }
         if self.steps == 0 {
             return bad("steps must be at least 1".into());
         }
@@ -667,8 +720,10 @@ impl Config {
                 s.rollout_length
             ));
         }
-        if s.model_every == 0 || s.epoch_steps == 0 || s.rollouts == 0 || s.updates_per_step == 0 {
-            return bad("schedule.model_every, epoch_steps, rollouts and updates_per_step must be at least 1".into());
+        if s.model_every == 0 || s.rollouts == 0 || s.updates_per_step == 0 {
+            return bad(
+                "schedule.model_every, rollouts and updates_per_step must be at least 1".into(),
+            );
         }
         let m = &self.model;
         if m.batch_size == 0 || m.env_buffer == 0 || m.model_buffer == 0 || m.hidden.is_empty() {
@@ -730,6 +785,18 @@ impl Config {
         let sac = &self.sac;
         if sac.batch_size == 0 || sac.hidden.is_empty() {
             return bad("sac.batch_size and sac.hidden must be at least 1 / non-empty".into());
+        }
+        // The wrapped normal sums about 1.2σ terms each side (actor.rs,
+        // `wrapped_terms`): an unbounded σ would be an unbounded table. Past
+        // σ = e^5 ≈ 148 the heading is uniform on the circle and tanh(u) is ±1.
+        if !(sac.log_std_min.is_finite()
+            && sac.log_std_min < sac.log_std_max
+            && sac.log_std_max <= SAC_LOG_STD_CAP)
+        {
+            return bad(format!(
+                "sac.log_std_min and sac.log_std_max must be finite with min < max ≤ {SAC_LOG_STD_CAP}, got {} and {}",
+                sac.log_std_min, sac.log_std_max
+            ));
         }
         if !(0.0..=1.0).contains(&sac.gamma) || !(0.0..=1.0).contains(&sac.tau) {
             return bad("sac.gamma and sac.tau must lie in [0, 1]".into());
@@ -847,6 +914,14 @@ mod tests {
             .collect();
         let r = Config::from_recorded_toml(&old).unwrap();
         assert_eq!(r.sac.log_std_bound, LogStdBound::Clamp);
+        // A field that was removed (read by nothing) is dropped from a
+        // recording's config, and rejected in a user's.
+        let with_epoch = c
+            .to_toml()
+            .replace("[schedule]\n", "[schedule]\nepoch_steps = 1000\n");
+        assert!(with_epoch.contains("epoch_steps"));
+        assert_eq!(Config::from_recorded_toml(&with_epoch).unwrap(), c);
+        assert!(Config::from_toml(&with_epoch).is_err());
         assert_eq!(r.sac.heading_density, HeadingDensity::Line);
         assert_eq!(r.sac.lr, c.sac.lr);
     }
@@ -901,5 +976,27 @@ mod tests {
         c.env.name = "nope".into();
         let e = c.validate().unwrap_err().to_string();
         assert!(e.contains("stochastic2d"), "{e}");
+    }
+
+    /// The actor's log σ bounds: an unbounded σ would size the wrapped
+    /// normal's term table without bound (log σ = 20: ~6×10⁸ terms).
+    #[test]
+    fn the_actors_log_std_bounds_are_validated() {
+        for (min, max) in [
+            (-5.0, 20.0),
+            (-5.0, SAC_LOG_STD_CAP + 0.01),
+            (0.5, 0.5),
+            (1.0, -1.0),
+            (f64::NEG_INFINITY, 0.5),
+            (-5.0, f64::NAN),
+        ] {
+            let mut c = Config::default();
+            (c.sac.log_std_min, c.sac.log_std_max) = (min, max);
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("sac.log_std_min and sac.log_std_max"), "{e}");
+        }
+        let mut c = Config::default();
+        (c.sac.log_std_min, c.sac.log_std_max) = (-20.0, SAC_LOG_STD_CAP);
+        c.validate().unwrap();
     }
 }

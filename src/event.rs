@@ -1,4 +1,4 @@
-//! The one enum of everything worth recording (DESIGN.md §1). The payloads are
+//! The one enum of everything worth recording (docs/architecture.md, "Data flow"). The payloads are
 //! the protobuf messages of `proto/rsvac/v1/rsvac.proto`, so the MCAP sink
 //! encodes them as they are and the MCAP reader yields them back unchanged.
 

@@ -1,5 +1,10 @@
 //! The exact optimum of rsVAC's objective on the stochastic 2D world, by value
-//! iteration on a grid: the reference that learned policies are measured against.
+//! iteration on a grid: the reference that learned policies are measured
+//! against, and the oracles it offers the trainer's diagnostics: V* in place
+//! of V_ψ (`model.exact_value`, through [`crate::model::ValueOracle`]) and
+//! draws of the exact q* (`model.exact_q_d`, [`Solution::sample_tilted`]).
+//! It builds on the environment's rules and the model's resampler; neither
+//! depends on it.
 //!
 //! rsVAC's E-step and M-step share one fixed point (Theorem 2 with Eq. 20):
 //! with the optimal variational dynamics and reward, the soft value of Eq. 3–4,
@@ -17,15 +22,15 @@
 //! nodes; headings θ_k = 2πk/K, a = (cos θ_k, sin θ_k); the Gaussian move noise
 //! by an m-point Gauss–Hermite rule per axis (m² outcomes per action). The
 //! reward and the exit of every outcome come from the environment's own rule
-//! ([`super::stochastic2d::exit`]), so the solver and the environment cannot
+//! ([`crate::env::stochastic2d::exit`]), so the solver and the environment cannot
 //! disagree on what a step pays.
 
 use crate::config::Stochastic2dConfig;
 use crate::pb::ExitRegion;
 use crate::rng::{Stream, StreamName};
 
-use super::stochastic2d::{Stochastic2d, exit, exit_reward};
-use super::{Env, StepResult};
+use crate::env::stochastic2d::{Stochastic2d, exit, exit_reward};
+use crate::env::{Env, StepResult};
 
 /// How finely the solver discretises the world.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -467,9 +472,85 @@ pub fn evaluate_policy(
     }
 }
 
+/// V* at a model state, read by the tilt of Eq. 15 in place of V_ψ
+/// (`model.exact_value`), with the bilinear interpolant's gradient.
+impl crate::model::ValueOracle for Solution {
+    fn value(&self, s: &[f32]) -> f64 {
+        Solution::value(self, [s[0] as f64, s[1] as f64])
+    }
+
+    fn gradient(&self, s: &[f32]) -> Vec<f64> {
+        self.value_grad([s[0] as f64, s[1] as f64]).1.to_vec()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::sync::Arc;
+
+    use candle_core::{Device, Tensor};
+
+    use crate::model::{ValueOracle, ValueTarget};
+
+    /// `model.exact_value`: the tilt reads V* and its gradient flows back
+    /// to the model states as the interpolant's slope.
+    #[test]
+    fn the_exact_value_op_has_the_interpolants_gradient() {
+        let env = crate::config::Stochastic2dConfig::default();
+        let res = Resolution {
+            nodes: 15,
+            headings: 8,
+            quadrature: 3,
+        };
+        let sol = Arc::new(solve(&env, 0.9, 4.0, res, 1e-6, 500, 2).unwrap());
+        let oracle: Arc<dyn ValueOracle> = sol.clone();
+        let net = crate::nn::Mlp::new(
+            "v",
+            &[2, 4, 1],
+            &mut Stream::new(1, crate::rng::StreamName::Init),
+            &Device::Cpu,
+        )
+        .unwrap();
+        let never = |_: &[f32]| false;
+        let target = ValueTarget {
+            value: &net,
+            gamma: 0.9,
+            is_terminal: &never,
+            clip: None,
+            known_reward: None,
+            exact_value: Some(&oracle),
+        };
+        let pts = [[1.23f32, -4.56], [-6.1, -6.7], [0.3, 2.2]];
+        let x = candle_core::Var::from_tensor(
+            &Tensor::from_vec(pts.concat(), (3, 2), &Device::Cpu).unwrap(),
+        )
+        .unwrap();
+        let v = target.value_at(x.as_tensor()).unwrap();
+        let w = Tensor::from_vec(vec![1.0f32, 2.0, -1.0], (3, 1), &Device::Cpu).unwrap();
+        let g = (v.clone() * &w)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let dx = g
+            .get(&x)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let v = v.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        for (i, p) in pts.iter().enumerate() {
+            let (want, grad) = sol.value_grad([p[0] as f64, p[1] as f64]);
+            assert!((v[i] as f64 - want).abs() < 1e-4 * (1.0 + want.abs()));
+            let k = [1.0, 2.0, -1.0][i];
+            for a in 0..2 {
+                assert!((dx[2 * i + a] as f64 - k * grad[a]).abs() < 1e-4 * (1.0 + grad[a].abs()));
+            }
+        }
+    }
 
     #[test]
     fn gauss_hermite_rules_integrate_the_normal_moments() {
@@ -651,6 +732,17 @@ mod tests {
         // The wall is in reach, so the lottery is wide: the risk-averse value
         // lies far below the mean.
         assert!(neutral - averse > 10.0, "{neutral} {averse}");
+    }
+
+    /// The trainer's default grid (`model.exact_grid`) is the solver's, so
+    /// recordings made before the field existed replay on the grid they ran.
+    #[test]
+    fn the_configs_default_grid_is_the_solvers() {
+        let (g, r) = (crate::config::ExactGrid::default(), Resolution::default());
+        assert_eq!(
+            (g.nodes, g.headings, g.quadrature),
+            (r.nodes, r.headings, r.quadrature)
+        );
     }
 
     #[test]

@@ -1,13 +1,13 @@
 //! # rsvac — risk-sensitive variational actor-critic, recorded and replayable
 //!
-//! rsVAC (the paper in `shared/paper/rsvac-paper.md`) optimises the entropic
+//! rsVAC (Granados et al., ICLR 2025; README.md, "The paper") optimises the entropic
 //! risk measure β log E[exp(Σr/β)] (Eq. 1) through a variational bound (Eq. 5):
 //! the E-step fits prior models p_θ of the dynamics and reward (Eq. 12) and
 //! variational models q_φ tilted by the risk parameter (Eq. 14, 15); the M-step
 //! trains an actor-critic on q_φ's rollouts with the augmented reward (Eq. 11,
 //! 16, 17). β > 0 is risk-seeking, β < 0 risk-averse.
 //!
-//! ## Data flow (DESIGN.md §1)
+//! ## Data flow (docs/architecture.md, "Data flow")
 //!
 //! ```text
 //!  Source ──transitions──▶ Trainer ──events──▶ Sinks
@@ -20,6 +20,7 @@
 //! | prior and variational models (§4.1, Eq. 12–15) | [`model`] |
 //! | actor-critic (§4.2, Eq. 16, 17) | [`agent`] |
 //! | Algorithm 1 | [`trainer`] |
+//! | the exact optimum of the 2D world, and its V* and q* oracles | [`exact2d`] |
 //! | environments: the 2D world (§6.2), the risky MuJoCo tasks (§6.3, feature `mujoco`) | [`env`] |
 //! | recording contract (MCAP, protobuf) | [`recording`], [`event`] |
 //! | the Rerun viewer: live stream, `.rrd`, blueprint | [`view`] |
@@ -34,6 +35,7 @@ pub mod compare;
 pub mod config;
 pub mod env;
 pub mod event;
+pub mod exact2d;
 pub mod model;
 pub mod nn;
 pub mod recording;

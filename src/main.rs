@@ -7,7 +7,7 @@ use clap::Parser as _;
 use rsvac::cli::{Cli, Command};
 
 fn main() -> ExitCode {
-    // One gemm thread: faster for 128-row matrices (research/performance.md)
+    // One gemm thread: faster for 128-row matrices (docs/performance.md)
     // and the same bits whatever the core count. A user's setting wins.
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         // SAFETY: set before any other thread exists.

@@ -16,7 +16,6 @@ use std::sync::{Arc, Mutex};
 use candle_core::{CpuStorage, CustomOp1, Device, Layout, Result, Shape, Tensor};
 
 use crate::config::ModelConfig;
-use crate::env::exact2d::Solution;
 use crate::nn::{Adam, Mlp, cat, gaussian};
 use crate::rng::Stream;
 
@@ -115,9 +114,19 @@ pub struct ValueTarget<'a> {
     /// The environment's reward of s → s' (`model.known_reward`): with
     /// `model.tilt_samples` ≥ 2 the tilt uses it in place of p_r's.
     pub known_reward: Option<&'a KnownReward<'a>>,
-    /// The exact optimum's V* in place of V_ψ (`model.exact_value`), with
-    /// its gradient for the reparameterised tilt.
-    pub exact_value: Option<&'a Arc<Solution>>,
+    /// A known value in place of V_ψ (`model.exact_value`: the exact
+    /// optimum's V*), with its gradient for the reparameterised tilt.
+    pub exact_value: Option<&'a Arc<dyn ValueOracle>>,
+}
+
+/// A value function known in closed form or solved exactly, with its
+/// gradient: what the tilt of Eq. 15 may read in place of V_ψ as a
+/// diagnostic (the 2D world's V*, [`crate::exact2d::Solution`]).
+pub trait ValueOracle: Send + Sync {
+    /// V(s) at one model state.
+    fn value(&self, s: &[f32]) -> f64;
+    /// ∇_s V(s), one entry per state coordinate.
+    fn gradient(&self, s: &[f32]) -> Vec<f64>;
 }
 
 impl ValueTarget<'_> {
@@ -131,22 +140,9 @@ impl ValueTarget<'_> {
     }
 }
 
-/// V*(s') [n, 1] of an exact solution at states [n, 2], as a candle op whose
-/// backward is the bilinear interpolant's gradient ([`Solution::value_grad`]).
-struct ExactValue(Arc<Solution>);
-
-impl ExactValue {
-    fn states(t: &Tensor) -> Result<Vec<[f64; 2]>> {
-        let (_, d) = t.dims2()?;
-        if d != 2 {
-            candle_core::bail!("exact V*: states must be [n, 2], got {:?}", t.shape());
-        }
-        let h = t.detach().flatten_all()?.to_vec1::<f32>()?;
-        Ok(h.chunks_exact(2)
-            .map(|s| [s[0] as f64, s[1] as f64])
-            .collect())
-    }
-}
+/// V(s') [n, 1] of a [`ValueOracle`] at states [n, d], as a candle op whose
+/// backward is the oracle's gradient.
+struct ExactValue(Arc<dyn ValueOracle>);
 
 impl CustomOp1 for ExactValue {
     fn name(&self) -> &'static str {
@@ -156,27 +152,24 @@ impl CustomOp1 for ExactValue {
     fn cpu_fwd(&self, st: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let (n, d) = l.shape().dims2()?;
         let data = match (st, l.contiguous_offsets()) {
-            (CpuStorage::F32(v), Some((a, b))) if d == 2 => &v[a..b],
-            _ => candle_core::bail!("exact V*: contiguous f32 states [n, 2] only"),
+            (CpuStorage::F32(v), Some((a, b))) if d > 0 => &v[a..b],
+            _ => candle_core::bail!("exact V: contiguous f32 states [n, d] only"),
         };
         let v = data
-            .chunks_exact(2)
-            .map(|s| self.0.value([s[0] as f64, s[1] as f64]) as f32)
+            .chunks_exact(d)
+            .map(|s| self.0.value(s) as f32)
             .collect();
         Ok((CpuStorage::F32(v), Shape::from((n, 1))))
     }
 
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
-        let states = Self::states(arg)?;
-        let n = states.len();
-        let dv: Vec<f32> = states
-            .iter()
-            .flat_map(|&s| {
-                let (_, g) = self.0.value_grad(s);
-                [g[0] as f32, g[1] as f32]
-            })
+        let (n, d) = arg.dims2()?;
+        let host = arg.detach().flatten_all()?.to_vec1::<f32>()?;
+        let dv: Vec<f32> = host
+            .chunks_exact(d)
+            .flat_map(|s| self.0.gradient(s).into_iter().map(|g| g as f32))
             .collect();
-        let dv = Tensor::from_vec(dv, (n, 2), arg.device())?;
+        let dv = Tensor::from_vec(dv, (n, d), arg.device())?;
         Ok(Some(dv.broadcast_mul(grad)?))
     }
 }
@@ -610,78 +603,26 @@ mod tests {
         Tensor::from_vec(v, (n, d), &Device::Cpu).unwrap()
     }
 
-    /// `model.exact_value`: the tilt reads V* and its gradient flows back
-    /// to the model states as the interpolant's slope.
-    #[test]
-    fn the_exact_value_op_has_the_interpolants_gradient() {
-        let env = crate::config::Stochastic2dConfig::default();
-        let res = crate::env::exact2d::Resolution {
-            nodes: 15,
-            headings: 8,
-            quadrature: 3,
-        };
-        let sol = Arc::new(crate::env::exact2d::solve(&env, 0.9, 4.0, res, 1e-6, 500, 2).unwrap());
-        let net = Mlp::new(
-            "v",
-            &[2, 4, 1],
-            &mut Stream::new(1, crate::rng::StreamName::Init),
-            &Device::Cpu,
-        )
-        .unwrap();
-        let never = |_: &[f32]| false;
-        let target = ValueTarget {
-            value: &net,
-            gamma: 0.9,
-            is_terminal: &never,
-            clip: None,
-            known_reward: None,
-            exact_value: Some(&sol),
-        };
-        let pts = [[1.23f32, -4.56], [-6.1, -6.7], [0.3, 2.2]];
-        let x = candle_core::Var::from_tensor(
-            &Tensor::from_vec(pts.concat(), (3, 2), &Device::Cpu).unwrap(),
-        )
-        .unwrap();
-        let v = target.value_at(x.as_tensor()).unwrap();
-        let w = Tensor::from_vec(vec![1.0f32, 2.0, -1.0], (3, 1), &Device::Cpu).unwrap();
-        let g = (v.clone() * &w)
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
-        let dx = g
-            .get(&x)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
-        let v = v.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        for (i, p) in pts.iter().enumerate() {
-            let (want, grad) = sol.value_grad([p[0] as f64, p[1] as f64]);
-            assert!((v[i] as f64 - want).abs() < 1e-4 * (1.0 + want.abs()));
-            let k = [1.0, 2.0, -1.0][i];
-            for a in 0..2 {
-                assert!((dx[2 * i + a] as f64 - k * grad[a]).abs() < 1e-4 * (1.0 + grad[a].abs()));
-            }
+    /// A linear value V(s) = c·s, known with its gradient.
+    struct Linear([f64; 2]);
+
+    impl ValueOracle for Linear {
+        fn value(&self, s: &[f32]) -> f64 {
+            self.0[0] * s[0] as f64 + self.0[1] * s[1] as f64
+        }
+        fn gradient(&self, _s: &[f32]) -> Vec<f64> {
+            self.0.to_vec()
         }
     }
 
     /// The resampler on n copies of one (s, a) with p_θ as initialised and a
-    /// value linear in y, V(s') = c·y' (through V*'s interpolant), c set so
+    /// value linear in y, V(s') = c·y', c set so
     /// that Theorem 2's q* is p_θ shifted by `shift`·σ_y in y. With
     /// `q_shift` = Some(t) the odd candidates come from q_φ = p_θ shifted by
     /// t·σ_y in y. Returns (σ_y, the draws' mean shift in y over σ_y, their
     /// x mean's error over σ_y, the mean log q*/p_θ, q*'s KL from p_θ).
     fn tilted_draws(beta: f64, shift: f64, k: usize, q_shift: Option<f64>) -> [f64; 5] {
         let dev = Device::Cpu;
-        let env = crate::config::Stochastic2dConfig::default();
-        let res = crate::env::exact2d::Resolution {
-            nodes: 15,
-            headings: 8,
-            quadrature: 3,
-        };
         let cfg = ModelConfig {
             hidden: vec![16],
             ..ModelConfig::default()
@@ -699,13 +640,7 @@ mod tests {
         let mut rng = Stream::new(3, StreamName::Model);
         // q* shifts p_θ by σ_y² γ c/β: this c makes it `shift`·σ_y.
         let c = shift * beta / (gamma * sd_y);
-        let mut sol = crate::env::exact2d::solve(&env, gamma, beta, res, 0.0, 0, 1).unwrap();
-        for j in 0..res.nodes {
-            for i in 0..res.nodes {
-                sol.v[j * res.nodes + i] = c * sol.node(i, j)[1];
-            }
-        }
-        let sol = Arc::new(sol);
+        let sol: Arc<dyn ValueOracle> = Arc::new(Linear([0.0, c]));
         let net = Mlp::new("v", &[2, 4, 1], &mut Stream::new(1, StreamName::Init), &dev).unwrap();
         let target = ValueTarget {
             value: &net,

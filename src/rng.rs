@@ -1,4 +1,4 @@
-//! Named, seeded random streams (DESIGN.md §2, rule 1).
+//! Named, seeded random streams (docs/determinism.md).
 //!
 //! Every source of randomness is a [`Stream`] derived from `(run seed, stream name)`
 //! by hashing both with SHA-256 into a ChaCha12 key. Streams are independent of each

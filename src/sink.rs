@@ -1,4 +1,4 @@
-//! Consumers of the event stream (DESIGN.md §1). The MCAP writer is the
+//! Consumers of the event stream (docs/architecture.md, "Data flow"). The MCAP writer is the
 //! canonical one (src/recording/writer.rs); here are the trait, a fan-out, a
 //! memory sink for tests and the progress bar.
 

@@ -1,4 +1,4 @@
-//! Where real transitions come from (DESIGN.md §1): a live environment, or a
+//! Where real transitions come from (docs/architecture.md, "Data flow"): a live environment, or a
 //! recording. The trainer is the same code in both modes; verification lives
 //! here, in the recorded source, which compares every action the trainer
 //! proposes with the recorded one, bit for bit.

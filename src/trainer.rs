@@ -28,7 +28,7 @@
 //!
 //! Every random draw comes from a named stream (src/rng.rs) in a fixed order;
 //! evaluation uses its own environment and stream and a deterministic policy,
-//! so it never perturbs training, and replay may skip it.
+//! so it never perturbs training, and replay re-runs it like any other part.
 
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -41,9 +41,10 @@ use crate::agent::sac::{ModelBatch, Sac, SacStats, ValueCritic};
 use crate::beta::{Beta, DualBeta};
 use crate::buffer::Buffer;
 use crate::config::{Config, ResampledProposal};
-use crate::env::{self, Env, exact2d};
+use crate::env::{self, Env};
 use crate::event::Event;
-use crate::model::{Models, RealBatch, ValueTarget};
+use crate::exact2d;
+use crate::model::{Models, RealBatch, ValueOracle, ValueTarget};
 use crate::nn::{Mlp, cat, gaussian};
 use crate::pb;
 use crate::recording::FORMAT_VERSION;
@@ -149,6 +150,8 @@ pub struct Trainer {
     /// The exact optimum for this run's β (`model.exact_q_d`,
     /// `model.exact_value`), and the exact E-step's own stream (`exact_q_d`).
     exact: Option<Arc<exact2d::Solution>>,
+    /// Its V*, which the tilt reads in place of V_ψ (`model.exact_value`).
+    exact_value: Option<Arc<dyn ValueOracle>>,
     rng_exact: Option<Stream>,
     /// The resampled E-step's stream (`model.resampled_q_d`).
     rng_resampled: Option<Stream>,
@@ -164,6 +167,8 @@ pub struct Trainer {
     /// step's metrics, whose `value_loss` the step fills in.
     held: Vec<Event>,
     times: StepTimes,
+    /// Stop after this many steps (a prefix replay, `rsvac replay --until`).
+    stop_after: Option<u64>,
 }
 
 impl Trainer {
@@ -182,6 +187,8 @@ impl Trainer {
             "stochastic2d" => Squash::Heading(cfg.sac.heading_density),
             _ => Squash::Tanh,
         };
+        // The agent `cfg.agent` names: rsVAC on SAC, the one there is.
+        let crate::config::Agent::RsvacSac = cfg.agent;
         let mut init = Stream::new(seed, StreamName::Init);
         let models = Models::new(ds, da, &cfg.model, &mut init, &dev)?;
         let (sac, value) = Sac::new(ds, da, squash, &cfg.sac, &mut init, &dev)?;
@@ -198,7 +205,11 @@ impl Trainer {
                     &cfg.env.stochastic2d,
                     cfg.sac.gamma,
                     beta.get(),
-                    exact2d::Resolution::default(),
+                    exact2d::Resolution {
+                        nodes: cfg.model.exact_grid.nodes,
+                        headings: cfg.model.exact_grid.headings,
+                        quadrature: cfg.model.exact_grid.quadrature,
+                    },
                     1e-4,
                     2000,
                     threads,
@@ -207,6 +218,10 @@ impl Trainer {
                 Some(Arc::new(sol))
             }
         };
+        let exact_value = exact
+            .clone()
+            .filter(|_| cfg.model.exact_value)
+            .map(|sol| sol as Arc<dyn ValueOracle>);
         let rng_exact =
             (cfg.model.exact_q_d >= 2).then(|| Stream::new(seed, StreamName::ExactEStep));
         let rng_resampled =
@@ -231,6 +246,7 @@ impl Trainer {
             rng_actor: Stream::new(seed, StreamName::Actor),
             rng_buffer: Stream::new(seed, StreamName::Buffer),
             exact,
+            exact_value,
             rng_exact,
             rng_resampled,
             ds,
@@ -240,6 +256,7 @@ impl Trainer {
             pending_value: None,
             held: Vec::new(),
             times: StepTimes::default(),
+            stop_after: None,
             dev,
             cfg: cfg.clone(),
         })
@@ -252,7 +269,7 @@ impl Trainer {
             crate_version: env!("CARGO_PKG_VERSION").into(),
             git_commit: env!("RSVAC_GIT_COMMIT").into(),
             env: self.cfg.env.name.clone(),
-            agent: self.cfg.agent.clone(),
+            agent: self.cfg.agent.as_str().into(),
             seed: self.cfg.seed,
             beta: self.cfg.beta,
             total_steps: self.cfg.steps,
@@ -262,6 +279,13 @@ impl Trainer {
             obs_dim: self.ds as u32,
             action_dim: self.da as u32,
         }
+    }
+
+    /// Ends [`Trainer::run`] after the first `steps` steps (if fewer than the
+    /// config's), with everything those steps emit and no end-of-run message:
+    /// the prefix a verifying replay checks (`rsvac replay --until`).
+    pub fn stop_after(&mut self, steps: u64) {
+        self.stop_after = Some(steps);
     }
 
     /// Where the training steps' time went so far.
@@ -293,7 +317,8 @@ impl Trainer {
         let mut obs = source.reset()?;
         let (mut episode, mut t, mut ep_return) = (0u64, 0u32, 0.0f64);
         let cfg = self.cfg.clone();
-        for step in 0..cfg.steps {
+        let end = self.stop_after.map_or(cfg.steps, |n| n.min(cfg.steps));
+        for step in 0..end {
             let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
             let proposed = if step < cfg.schedule.start_steps {
                 self.sac.actor.random_action(&mut self.rng_policy)
@@ -377,10 +402,13 @@ impl Trainer {
                 summary.checkpoints += 1;
             }
         }
-        summary.steps = cfg.steps;
+        summary.steps = end;
         summary.episodes = episode;
         summary.updates = self.updates;
         self.settle_value(sink)?;
+        if end < cfg.steps {
+            return Ok(summary);
+        }
         sink.event(&Event::End(pb::RunEnd {
             steps: summary.steps,
             episodes: summary.episodes,
@@ -502,11 +530,12 @@ impl Trainer {
             rng_buffer,
             worker,
             exact,
+            exact_value,
             ds,
             da,
             ..
         } = self;
-        let exact_value = exact.as_ref().filter(|_| cfg.model.exact_value);
+        let exact_value = exact_value.as_ref();
         let exact = exact.as_deref().filter(|_| cfg.model.exact_q_d >= 2);
         let (models, probe, value) = (&*models, &**probe, &**value);
         // Dropped once the rollouts have read the models.

@@ -104,23 +104,102 @@ fn replay_names_the_step_of_an_altered_action_and_exits_3() {
     let d = Dir::new();
     let src = d.record("run.mcap", &[]);
     for step in [42u32, 150] {
-        let bad = d.path(&format!("bad{step}.mcap"));
-        rewrite(&src, &bad, |topic, seq, data| {
-            (topic == "/rsvac/env/transition" && seq == step).then(|| {
-                let mut t = rsvac::pb::Transition::decode(data).unwrap();
-                t.action[0] = f32::from_bits(t.action[0].to_bits() ^ 1);
-                t.encode_to_vec()
-            })
-        });
-        let o = rsvac(&["replay", bad.to_str().unwrap(), "-q"], d.root());
-        let (out, err) = text(&o);
-        assert_eq!(o.status.code(), Some(3), "{out}{err}");
+        let (code, out, err) = replay(&d, &with_altered_action(&d, &src, step), &[]);
+        assert_eq!(code, Some(3), "{out}{err}");
         assert!(
             err.contains(&format!("diverged at step {step}: action")),
             "{err}"
         );
         assert_eq!(err.lines().count(), 1, "{err}");
     }
+}
+
+/// Replays `file` with extra args: (exit code, stdout, stderr).
+fn replay(d: &Dir, file: &Path, extra: &[&str]) -> (Option<i32>, String, String) {
+    let mut args = vec!["replay", file.to_str().unwrap(), "-q"];
+    args.extend_from_slice(extra);
+    let o = rsvac(&args, d.root());
+    let (out, err) = text(&o);
+    (o.status.code(), out, err)
+}
+
+/// A copy of `src` with one bit of the first action of step `step` flipped.
+fn with_altered_action(d: &Dir, src: &Path, step: u32) -> PathBuf {
+    let bad = d.path(&format!("bad-action{step}.mcap"));
+    rewrite(src, &bad, |topic, seq, data| {
+        (topic == "/rsvac/env/transition" && seq == step).then(|| {
+            let mut t = rsvac::pb::Transition::decode(data).unwrap();
+            t.action[0] = f32::from_bits(t.action[0].to_bits() ^ 1);
+            t.encode_to_vec()
+        })
+    });
+    bad
+}
+
+/// `--until N` verifies the first N steps, bit for bit, and says so; an
+/// altered action inside the prefix is caught, one after it is not looked at.
+#[test]
+fn replay_until_verifies_a_prefix_and_catches_an_altered_action_inside_it() {
+    let d = Dir::new();
+    let src = d.record("run.mcap", &[]);
+    let (code, out, err) = replay(&d, &src, &["--until", "150"]);
+    assert_eq!(code, Some(0), "{out}{err}");
+    // Checkpoints at 100, 200 and 300: the prefix holds the first.
+    assert_eq!(
+        out.trim(),
+        "reproduced: first 150 of 300 steps, 1 checkpoints identical"
+    );
+    let (code, out, err) = replay(&d, &with_altered_action(&d, &src, 120), &["--until", "150"]);
+    assert_eq!(code, Some(3), "{out}{err}");
+    assert!(err.contains("diverged at step 120: action"), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    let (code, out, err) = replay(&d, &with_altered_action(&d, &src, 250), &["--until", "150"]);
+    assert_eq!(code, Some(0), "{out}{err}");
+    // --until past the end verifies the whole run.
+    let (code, out, err) = replay(&d, &src, &["--until", "1000"]);
+    assert_eq!(code, Some(0), "{out}{err}");
+    assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
+    one_line_error(
+        &["replay", "run.mcap", "--until", "0"],
+        d.root(),
+        1,
+        "--until 0",
+    );
+    one_line_error(
+        &["replay", "run.mcap", "--until", "10", "--steps", "200"],
+        d.root(),
+        1,
+        "use --steps",
+    );
+}
+
+/// Replay re-runs every evaluation on its own seeded environment and compares
+/// it like every other message: one altered evaluation return is named, with
+/// its step, and replay exits 3.
+#[test]
+fn replay_reruns_the_evaluations_and_names_an_altered_return() {
+    let d = Dir::new();
+    let src = d.record("run.mcap", &[]);
+    let bad = d.path("bad-eval.mcap");
+    // The second evaluation, after 200 steps (step index 199).
+    rewrite(&src, &bad, |topic, seq, data| {
+        (topic == "/rsvac/eval" && seq == 1).then(|| {
+            let mut e = rsvac::pb::Evaluation::decode(data).unwrap();
+            assert_eq!(e.step, 199);
+            e.mean_return += 1.0;
+            e.encode_to_vec()
+        })
+    });
+    let (code, out, err) = replay(&d, &bad, &[]);
+    assert_eq!(code, Some(3), "{out}{err}");
+    assert!(
+        err.contains("diverged at step 199: evaluation (/rsvac/eval) mean_return"),
+        "{err}"
+    );
+    assert_eq!(err.lines().count(), 1, "{err}");
+    // A prefix that ends before it does not reach it.
+    let (code, out, err) = replay(&d, &bad, &["--until", "150"]);
+    assert_eq!(code, Some(0), "{out}{err}");
 }
 
 /// Decodes every message with the `mcap` crate and the FileDescriptorSet in
@@ -194,7 +273,12 @@ fn bad_input_gets_one_clear_line_and_a_nonzero_exit() {
     let r = d.root();
     one_line_error(&["record", "--beta", "0"], r, 1, "beta must be non-zero");
     one_line_error(&["record", "--env", "moon"], r, 1, "valid: stochastic2d");
-    one_line_error(&["record", "--agent", "dqn"], r, 1, "valid: rsvac-sac");
+    one_line_error(
+        &["record", "--agent", "dqn"],
+        r,
+        1,
+        "unknown variant `dqn`, expected `rsvac-sac`",
+    );
     one_line_error(
         &["record", "--steps", "0"],
         r,
@@ -486,19 +570,7 @@ fn the_reward_log_ratio_term_can_be_left_out() {
 #[test]
 fn the_exact_e_step_tilts_the_rollouts_and_replays() {
     let d = Dir::new();
-    let path = d.record(
-        "exact.mcap",
-        &[
-            "--beta",
-            "2",
-            "--set",
-            "model.known_reward=true",
-            "--set",
-            "model.exact_q_d=64",
-            "--set",
-            "model.log_ratio_in_reward=true",
-        ],
-    );
+    let path = record_tilted(&d, "exact.mcap", &["--set", "model.exact_q_d=64"]);
     assert_tilted_down_and_replays(&d, &path);
 }
 
@@ -514,21 +586,17 @@ fn the_resampled_e_step_tilts_the_rollouts_and_replays() {
     let mut moves = Vec::new();
     for proposal in ["prior", "mixture"] {
         let name = format!("resampled-{proposal}.mcap");
-        let path = d.record(
+        let proposal = format!("model.resampled_proposal={proposal}");
+        let path = record_tilted(
+            &d,
             &name,
             &[
-                "--beta",
-                "2",
-                "--set",
-                "model.known_reward=true",
                 "--set",
                 "model.resampled_q_d=32",
                 "--set",
-                &format!("model.resampled_proposal={proposal}"),
+                &proposal,
                 "--set",
                 "model.exact_value=true",
-                "--set",
-                "model.log_ratio_in_reward=true",
             ],
         );
         assert_tilted_down_and_replays(&d, &path);
@@ -547,6 +615,32 @@ fn the_resampled_e_step_tilts_the_rollouts_and_replays() {
     }
     assert_eq!(moves[0].len(), moves[1].len());
     assert_ne!(moves[0], moves[1], "the mixture draws other candidates");
+}
+
+/// The exact optimum on a coarse grid: solved in a fraction of a second
+/// (the default grid takes about 25 s), which the tilt's direction survives.
+const COARSE_EXACT_GRID: [&str; 6] = [
+    "--set",
+    "model.exact_grid.nodes=41",
+    "--set",
+    "model.exact_grid.headings=24",
+    "--set",
+    "model.exact_grid.quadrature=5",
+];
+
+/// Records the tiny run at β = 2 with the environment's reward, Eq. 11's
+/// log-ratio and the coarse exact grid, plus `extra`: the setting in which
+/// a q* pulls the rollouts' moves towards the bottom.
+fn record_tilted(d: &Dir, name: &str, extra: &[&str]) -> PathBuf {
+    let common = [
+        "--beta",
+        "2",
+        "--set",
+        "model.known_reward=true",
+        "--set",
+        "model.log_ratio_in_reward=true",
+    ];
+    d.record(name, &[&common[..], &COARSE_EXACT_GRID, extra].concat())
 }
 
 /// A β = 2 run of 300 steps whose rollouts' s' come from a q* (exact or
@@ -694,4 +788,10 @@ fn dual_beta_moves_beta_logs_it_every_update_and_replays() {
     );
     let o = rsvac(&["replay", "dual.mcap", "-q"], d.root());
     assert!(o.status.success(), "{:?}", text(&o));
+    // `info --rewards` reads q_r at the β the run ended with, not the header's.
+    let o = rsvac(&["info", "dual.mcap", "--rewards"], d.root());
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    let want = format!("at β = {} (dual β, from -2):", betas[199] as f64);
+    assert!(out.contains(&want), "expected {want:?} in {out}");
 }

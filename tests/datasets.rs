@@ -21,6 +21,13 @@ const SEEKING_KNOWN: &str = "datasets/stochastic2d_beta4_seed1_known_reward.mcap
 /// `model.known_reward`, `model.log_ratio_in_reward`).
 const AVERSE_RESAMPLED: &str = "datasets/stochastic2d_beta-3_seed1_resampled.mcap";
 const SEEKING_RESAMPLED: &str = "datasets/stochastic2d_beta8_seed1_resampled.mcap";
+const SHIPPED: [&str; 5] = [
+    AVERSE,
+    SEEKING,
+    SEEKING_KNOWN,
+    AVERSE_RESAMPLED,
+    SEEKING_RESAMPLED,
+];
 
 fn path(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
@@ -78,25 +85,54 @@ fn last_field_shift(rec: &Recording) -> rsvac::cli::info::FieldShift {
     }
 }
 
-/// Replays `rel` and expects every step and checkpoint reproduced, where this
-/// host runs the gemm kernels the recording ran on. The shipped recordings
-/// ran gemm's AVX2+FMA kernels by name (`schedule.kernels=portable`,
-/// src/nn/gemm.rs), which every x86-64 CPU with AVX2 and FMA runs, so on such
-/// a host (an AVX-512 Xeon and an AVX2 EPYC alike) they replay bit for bit.
-/// On a CPU without them the last bits differ by design; there the test checks
-/// only that replay warns up front and ends with a verdict, not a crash.
-/// (tests/cli.rs records and replays on every host, with both kernel choices.)
-fn replays(rel: &str) {
+/// How much of a shipped recording the default suite replays: through the
+/// first evaluation after the warm-up (`schedule.start_steps`). That prefix
+/// covers training: its 1,000 updates of every network, each update's losses
+/// (the metrics), the rollout batches, the dynamics field (p_d's and q_d's
+/// means on the grid) and the evaluation of the trained policy are all
+/// compared bit for bit, as are the evaluations of the warm-up. The
+/// checkpoints' parameter hashes (every 10,000 steps) are compared by the
+/// full replay, in the ignored tests below
+/// (`cargo test --release --locked --features mujoco -- --ignored`).
+fn training_prefix(rec: &Recording) -> u64 {
+    let cfg = rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap();
+    let every = cfg.eval.every;
+    let until = (cfg.schedule.start_steps / every + 1) * every;
+    assert!(
+        until.is_multiple_of(cfg.recording.field_every),
+        "the prefix ends with a dynamics field"
+    );
+    until
+}
+
+/// Replays `rel` (its first `until` steps, or all) and expects every message
+/// reproduced, where this host runs the gemm kernels the recording ran on. The
+/// shipped recordings ran gemm's AVX2+FMA kernels by name
+/// (`schedule.kernels=portable`, src/nn/gemm.rs), which every x86-64 CPU with
+/// AVX2 and FMA runs, so on such a host (an AVX-512 Xeon and an AVX2 EPYC
+/// alike) they replay bit for bit. On a CPU without them the last bits differ
+/// by design; there the test checks only that replay warns up front and ends
+/// with a verdict, not a crash. (tests/cli.rs records and replays on every
+/// host, with both kernel choices.)
+fn replays(rel: &str, whole: bool) {
     let rec = Recording::open(&path(rel)).unwrap();
     let cfg = rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap();
     let (then, now) = (
         rsvac::nn::gemm::recorded_kernels(&host(&rec)),
         rsvac::nn::gemm::kernel_name(cfg.schedule.kernels),
     );
-    let o = Command::new(env!("CARGO_BIN_EXE_rsvac"))
-        .args(["replay", path(rel).to_str().unwrap(), "-q"])
-        .output()
-        .unwrap();
+    let until = training_prefix(&rec);
+    assert!(
+        until < rec.header.total_steps,
+        "{rel}: the prefix is shorter"
+    );
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_rsvac"));
+    // The suite runs two tests at a time on two cores: one core each.
+    cmd.args(["replay", path(rel).to_str().unwrap(), "-q", "--sequential"]);
+    if !whole {
+        cmd.args(["--until", &until.to_string()]);
+    }
+    let o = cmd.output().unwrap();
     let out = String::from_utf8_lossy(&o.stdout);
     let err = String::from_utf8_lossy(&o.stderr);
     if then != now {
@@ -112,25 +148,93 @@ fn replays(rel: &str) {
         return;
     }
     assert!(o.status.success(), "{rel}: {out}{err}");
-    let want = format!(
-        "reproduced: {} steps, {} checkpoints identical",
-        rec.header.total_steps,
-        rec.count(event::CHECKPOINT)
-    );
+    let checkpoints = |before: u64| {
+        rec.events(event::CHECKPOINT)
+            .unwrap()
+            .iter()
+            .filter(|e| e.step() < before)
+            .count()
+    };
+    let want = match whole {
+        true => format!(
+            "reproduced: {} steps, {} checkpoints identical",
+            rec.header.total_steps,
+            checkpoints(u64::MAX)
+        ),
+        false => format!(
+            "reproduced: first {until} of {} steps, {} checkpoints identical",
+            rec.header.total_steps,
+            checkpoints(until)
+        ),
+    };
     assert_eq!(out.trim(), want);
+}
+
+// Each shipped recording replays bit for bit through its training prefix in
+// the default suite, and whole in the ignored tests: run those before a
+// dataset is shipped or replaced, with
+// `cargo test --release --features mujoco -- --ignored`.
+
+#[test]
+fn risk_averse_dataset_replays_through_training() {
+    replays(AVERSE, false);
+}
+
+#[test]
+#[ignore = "the full replay of a dataset: run with -- --ignored before shipping one"]
+fn risk_averse_dataset_replays_whole() {
+    replays(AVERSE, true);
+}
+
+#[test]
+fn risk_seeking_dataset_replays_through_training() {
+    replays(SEEKING, false);
+}
+
+#[test]
+#[ignore = "the full replay of a dataset: run with -- --ignored before shipping one"]
+fn risk_seeking_dataset_replays_whole() {
+    replays(SEEKING, true);
+}
+
+#[test]
+fn risk_seeking_with_the_known_reward_dataset_replays_through_training() {
+    replays(SEEKING_KNOWN, false);
+}
+
+#[test]
+#[ignore = "the full replay of a dataset: run with -- --ignored before shipping one"]
+fn risk_seeking_with_the_known_reward_dataset_replays_whole() {
+    replays(SEEKING_KNOWN, true);
+}
+
+#[test]
+fn risk_averse_resampled_dataset_replays_through_training() {
+    replays(AVERSE_RESAMPLED, false);
+}
+
+#[test]
+#[ignore = "the full replay of a dataset: run with -- --ignored before shipping one"]
+fn risk_averse_resampled_dataset_replays_whole() {
+    replays(AVERSE_RESAMPLED, true);
+}
+
+#[test]
+fn risk_seeking_resampled_dataset_replays_through_training() {
+    replays(SEEKING_RESAMPLED, false);
+}
+
+#[test]
+#[ignore = "the full replay of a dataset: run with -- --ignored before shipping one"]
+fn risk_seeking_resampled_dataset_replays_whole() {
+    replays(SEEKING_RESAMPLED, true);
 }
 
 /// Every shipped recording ran the portable kernels, so that CI replays it
 /// bit for bit on whichever kind of x86-64 host it gets.
 #[test]
 fn shipped_datasets_ran_the_portable_kernels() {
-    for rel in [
-        AVERSE,
-        SEEKING,
-        SEEKING_KNOWN,
-        AVERSE_RESAMPLED,
-        SEEKING_RESAMPLED,
-    ] {
+    for rel in SHIPPED {
         let rec = Recording::open(&path(rel)).unwrap();
         let cfg = rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap();
         assert_eq!(
@@ -141,16 +245,6 @@ fn shipped_datasets_ran_the_portable_kernels() {
         let kernels = rsvac::nn::gemm::recorded_kernels(&host(&rec));
         assert_eq!(kernels, "x86_64 avx2+fma", "{rel}");
     }
-}
-
-#[test]
-fn risk_averse_dataset_replays_bit_for_bit() {
-    replays(AVERSE);
-}
-
-#[test]
-fn risk_seeking_dataset_replays_bit_for_bit() {
-    replays(SEEKING);
 }
 
 /// Fig. 5: negative β ends its evaluation episodes mostly in the low-risk
@@ -184,11 +278,6 @@ fn risk_seeking_policy_exits_mostly_in_the_high_risk_region() {
     assert!(high + wall >= 0.5 && low <= 0.15, "{msg}");
 }
 
-#[test]
-fn risk_seeking_dataset_with_the_known_reward_replays_bit_for_bit() {
-    replays(SEEKING_KNOWN);
-}
-
 /// Fig. 5 with the authors' analytic reward in the rollouts and Eq. 15 by the
 /// score function: small positive β ends most evaluation episodes in the
 /// high-risk region (last ten evaluations), the rest mostly at the walls
@@ -204,16 +293,6 @@ fn risk_seeking_policy_with_the_known_reward_exits_mostly_high() {
     assert!(high + wall >= 0.8 && low <= 0.05, "{msg}");
     let field = last_field_shift(&rec);
     assert!(field.down > 0.1, "{field:?}");
-}
-
-#[test]
-fn risk_averse_dataset_with_the_resampled_e_step_replays_bit_for_bit() {
-    replays(AVERSE_RESAMPLED);
-}
-
-#[test]
-fn risk_seeking_dataset_with_the_resampled_e_step_replays_bit_for_bit() {
-    replays(SEEKING_RESAMPLED);
 }
 
 /// Fig. 5 at both signs of β from one setting, which differs between the two
@@ -322,35 +401,41 @@ fn info_checks_the_reward_models_against_the_recorded_rewards() {
     }
 }
 
-/// A live risk-averse run with a fixed seed, as long as CI allows (14,000 steps,
-/// 9,000 of them training), on the portable kernels, so that it is the same run
-/// on every x86-64 host with AVX2+FMA: its last two evaluations (12k, 14k steps)
-/// exit mostly low. Measured with today's defaults: 100% low in both.
+/// A live risk-averse run with a fixed seed and the paper's settings but a
+/// shorter warm-up (8,000 steps, 5,000 of them training after 3,000 random
+/// ones), on the portable kernels, so that it is the same run on every x86-64
+/// host with AVX2+FMA: its last three evaluations (6k–8k steps) exit mostly
+/// low and never at the wall. Measured: 90%, 80% and 90% low, the rest medium
+/// or timed out; every evaluation from 4k steps on is 80–100% low.
 #[test]
 fn live_risk_averse_run_learns_to_exit_low() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("live.mcap");
     let o = Command::new(env!("CARGO_BIN_EXE_rsvac"))
         .args([
-            "record", "--beta", "-3", "--seed", "1", "--steps", "14000", "--out",
+            "record", "--beta", "-3", "--seed", "1", "--steps", "8000", "--out",
         ])
         .arg(&out)
         .args([
             "--set",
+            "schedule.start_steps=3000",
+            "--set",
             "recording.rollout_every=100",
             "--set",
-            "eval.every=2000",
+            "eval.every=1000",
             "--set",
             "schedule.kernels=portable",
+            // The suite runs two tests at a time on two cores: one core each.
+            "--set",
+            "schedule.parallel=false",
             "-q",
         ])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let rec = Recording::open(&out).unwrap();
-    let [low, medium, high, wall, top] = last_fractions(&rec, 2);
-    assert!(
-        low >= 0.8,
-        "low {low}, medium {medium}, high {high}, wall {wall}, top {top}"
-    );
+    let [low, medium, high, wall, top] = last_fractions(&rec, 3);
+    let msg = format!("low {low}, medium {medium}, high {high}, wall {wall}, top {top}");
+    assert!(low >= 0.8, "{msg}");
+    assert!(high + wall + top == 0.0, "{msg}");
 }

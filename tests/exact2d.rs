@@ -8,7 +8,7 @@
 //! 2D world").
 
 use rsvac::config::Stochastic2dConfig;
-use rsvac::env::exact2d::{Outcomes, Resolution, Solution, evaluate, solve};
+use rsvac::exact2d::{Outcomes, Resolution, Solution, evaluate, solve};
 
 mod common;
 use common::{ok, rsvac, text};

@@ -266,7 +266,6 @@ const TINY: &str = r#"
 steps = 200
 [schedule]
 start_steps = 100
-epoch_steps = 100
 rollouts = 32
 [model]
 hidden = [32, 32]

@@ -37,7 +37,6 @@ pub struct ModelBatch {
 pub struct SacStats {
     pub critic_loss: f32,
     pub actor_loss: f32,
-    pub value_loss: f32,
     pub alpha: f32,
     pub entropy: f32,
     pub q_mean: f32,
@@ -204,7 +203,6 @@ impl Sac {
         Ok(SacStats {
             critic_loss: critic_loss.to_scalar()?,
             actor_loss: actor_loss.to_scalar()?,
-            value_loss: 0.0,
             alpha: alpha as f32,
             entropy: -log_pi_mean as f32,
             q_mean: q1.mean_all()?.to_scalar()?,

@@ -1,5 +1,5 @@
 //! `rsvac exact2d`: the exact optimum of the entropic objective on the
-//! stochastic 2D world (value iteration on a grid, `env::exact2d`), and how
+//! stochastic 2D world (value iteration on a grid, `crate::exact2d`), and how
 //! its greedy policy's episodes end (Fig. 5's regions), for one or more β.
 //! With `--against FILE.mcap` the world, γ and β are the recording's; the
 //! learned policy's last evaluations are printed beside the optimum, and so
@@ -13,8 +13,8 @@ use clap::Args;
 
 use super::build_config;
 use crate::config::Config;
-use crate::env::exact2d::{self, Outcomes, Resolution};
 use crate::event::{self, Event};
+use crate::exact2d::{self, Outcomes, Resolution};
 use crate::recording::Recording;
 
 #[derive(Debug, Args)]

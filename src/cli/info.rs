@@ -96,7 +96,8 @@ pub fn render_rewards(rec: &Recording, last: usize) -> anyhow::Result<String> {
     let done = flat(&|t| vec![f32::from(u8::from(t.terminated))], 1)?;
     let sas = models.reward_input(&obs, &action, &next, Some(&done))?;
     let (mu_p, ls_p) = models.p_r.dist_frozen(&sas)?;
-    let (mu_q, _) = models.variational_reward(&sas, rec.header.beta)?;
+    let beta = final_beta(rec, &cfg)?;
+    let (mu_q, _) = models.variational_reward(&sas, beta)?;
     let host = |t: Tensor| t.flatten_all().and_then(|t| t.to_vec1::<f32>());
     let (mu_p, ls_p, mu_q) = (host(mu_p)?, host(ls_p)?, host(mu_q)?);
     let two_d = rows.iter().any(|t| {
@@ -152,9 +153,13 @@ pub fn render_rewards(rec: &Recording, last: usize) -> anyhow::Result<String> {
         .unwrap_or(usize::MAX)
     };
     groups.sort_by_key(|(k, _)| order(k));
+    let started = match cfg.dual_beta.enabled {
+        true => format!(" (dual β, from {})", rec.header.beta),
+        false => String::new(),
+    };
     let mut s = format!(
-        "reward models ({name}) on the last {n} transitions, at β = {}:\n  {:<14} {:>6} {:>10} {:>10} {:>8} {:>11}\n",
-        rec.header.beta, "step", "n", "|μ_p − r|", "μ_p − r", "σ_p", "μ_q − μ_p"
+        "reward models ({name}) on the last {n} transitions, at β = {beta}{started}:\n  {:<14} {:>6} {:>10} {:>10} {:>8} {:>11}\n",
+        "step", "n", "|μ_p − r|", "μ_p − r", "σ_p", "μ_q − μ_p"
     );
     for (k, g) in &groups {
         let c = g[0];
@@ -170,6 +175,23 @@ pub fn render_rewards(rec: &Recording, last: usize) -> anyhow::Result<String> {
         )?;
     }
     Ok(s)
+}
+
+/// The β the run ended with: the header's, or with dual β (Eq. 27, 30) the
+/// last update's, as its metrics recorded it (to f32).
+pub fn final_beta(rec: &Recording, cfg: &crate::config::Config) -> anyhow::Result<f64> {
+    if !cfg.dual_beta.enabled {
+        return Ok(rec.header.beta);
+    }
+    let last = rec
+        .events(event::METRICS)?
+        .into_iter()
+        .rev()
+        .find_map(|e| match e {
+            Event::Metrics(m) => Some(m.beta as f64),
+            _ => None,
+        });
+    Ok(last.unwrap_or(rec.header.beta))
 }
 
 fn region_name(r: crate::pb::ExitRegion) -> &'static str {
@@ -349,7 +371,9 @@ pub struct FieldShift {
 
 pub fn field_shift(f: &crate::pb::DynamicsField, half_width: f32) -> Option<FieldShift> {
     let (ns, na) = (f.n_states as usize, f.n_actions as usize);
-    if f.states.len() != 2 * ns || f.prior_mean.len() != 2 * ns * na {
+    let means = 2 * ns * na;
+    if f.states.len() != 2 * ns || f.prior_mean.len() != means || f.variational_mean.len() != means
+    {
         return None;
     }
     let (mut out, mut down, mut mag, mut n) = (0.0f64, 0.0f64, 0.0f64, 0usize);
@@ -398,4 +422,31 @@ pub fn render_fields(rec: &Recording) -> anyhow::Result<String> {
         }
     }
     Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field(prior: usize, variational: usize) -> crate::pb::DynamicsField {
+        crate::pb::DynamicsField {
+            n_states: 2,
+            n_actions: 1,
+            states: vec![1.0, 1.0, -2.0, 0.5],
+            actions: vec![0.0],
+            prior_mean: vec![0.0; prior],
+            variational_mean: vec![0.5; variational],
+            ..Default::default()
+        }
+    }
+
+    /// A field whose arrays do not match its counts (a malformed or foreign
+    /// message) has no shift; it never indexes out of bounds.
+    #[test]
+    fn a_malformed_field_has_no_shift_and_does_not_panic() {
+        assert!(field_shift(&field(4, 4), 7.0).is_some());
+        for (p, q) in [(4, 3), (4, 0), (3, 4), (0, 0), (4, 5)] {
+            assert!(field_shift(&field(p, q), 7.0).is_none(), "{p} {q}");
+        }
+    }
 }

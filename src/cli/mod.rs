@@ -1,4 +1,4 @@
-//! The command line (DESIGN.md §4). Parsing is clap's; each subcommand lives
+//! The command line (docs/architecture.md, "Command line and errors"). Parsing is clap's; each subcommand lives
 //! in its own file with a `run` returning the exit status. Exit codes: 0
 //! success, 1 error, 2 usage, 3 divergence (replay) or difference (diff).
 

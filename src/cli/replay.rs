@@ -1,12 +1,14 @@
 //! `rsvac replay`: retrain from a recording's transitions alone.
 //!
-//! Without overrides it verifies (DESIGN.md §2): the trainer runs on the
-//! recorded transitions with the recorded config and seed; the recorded source
-//! checks every proposed action bit for bit, and a verifying sink compares
-//! every event the trainer emits with the recorded message on its channel
-//! (rollouts, metrics, fields, checkpoint hashes…). Evaluation steps a real
-//! environment, so verification skips that channel. With overrides it
-//! retrains offline and writes a new recording whose header names its source.
+//! Without overrides it verifies (docs/architecture.md, "Replay"): the
+//! trainer runs on the recorded transitions with the recorded config and seed;
+//! the recorded source checks every proposed action bit for bit, and a
+//! verifying sink compares every event the trainer emits with the recorded
+//! message on its channel (rollouts, metrics, fields, evaluations, checkpoint
+//! hashes…). Evaluations are re-run on their own seeded environment, as the
+//! live run ran them. `--until N` verifies the first N steps only. With
+//! overrides it retrains offline and writes a new recording whose header
+//! names its source.
 
 use std::collections::VecDeque;
 use std::io::BufWriter;
@@ -31,6 +33,15 @@ pub struct ReplayArgs {
     pub file: PathBuf,
     #[command(flatten)]
     pub overrides: Overrides,
+    /// Verify only the first STEP steps (a prefix), bit for bit: every
+    /// message of those steps, evaluations and checkpoints included.
+    #[arg(long, value_name = "STEP")]
+    pub until: Option<u64>,
+    /// Verify on the sequential schedule. By default replay runs the parallel
+    /// one (the E-step on a second thread), whatever the recording ran: the
+    /// schedule is not part of the result.
+    #[arg(long)]
+    pub sequential: bool,
     /// Where to write the new recording (offline retraining; optional when verifying).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -42,20 +53,23 @@ pub struct ReplayArgs {
 }
 
 /// Channels replay verification compares: every deterministic one but the
-/// evaluation (it steps a real environment) and the header (it names the
-/// binary that wrote it; its config and seed are what replay runs).
+/// header (it names the binary that wrote it; its config and seed are what
+/// replay runs).
 fn verified(c: Channel) -> bool {
-    c.deterministic && c != event::EVAL && c != event::HEADER
+    c.deterministic && c != event::HEADER
 }
 
 /// Compares each emitted event with the next recorded message on its channel.
 struct Verifier {
-    expected: Vec<(Channel, VecDeque<Vec<u8>>)>,
+    /// Per channel, the recorded messages not yet matched, with their steps.
+    expected: Vec<(Channel, VecDeque<(u64, Vec<u8>)>)>,
     checkpoints: u64,
+    /// A prefix replay's length: recorded messages of later steps stay unmatched.
+    until: Option<u64>,
 }
 
 impl Verifier {
-    fn new(rec: &Recording) -> Verifier {
+    fn new(rec: &Recording, until: Option<u64>) -> Verifier {
         let expected = event::CHANNELS
             .iter()
             .filter(|c| verified(**c))
@@ -64,7 +78,7 @@ impl Verifier {
                     .messages
                     .iter()
                     .filter(|m| m.channel == *c)
-                    .map(|m| m.data.clone())
+                    .map(|m| (crate::recording::step_of(m.log_time), m.data.clone()))
                     .collect();
                 (*c, msgs)
             })
@@ -72,7 +86,18 @@ impl Verifier {
         Verifier {
             expected,
             checkpoints: 0,
+            until,
         }
+    }
+}
+
+/// What a channel's messages are called in a divergence: an evaluation's
+/// numbers are its episodes' returns and exits, not a training quantity.
+fn what(c: Channel) -> String {
+    if c == event::EVAL {
+        format!("evaluation ({})", c.topic)
+    } else {
+        c.topic.to_string()
     }
 }
 
@@ -89,10 +114,10 @@ impl Sink for Verifier {
             .expect("verified channels are listed")
             .1;
         let actual = e.encode();
-        let Some(expected) = queue.pop_front() else {
+        let Some((_, expected)) = queue.pop_front() else {
             return Err(Divergence {
                 step: e.step(),
-                field: format!("{} (message count)", c.topic),
+                field: format!("{} (message count)", what(c)),
                 expected: "no further message".into(),
                 actual: "one more".into(),
             }
@@ -102,7 +127,7 @@ impl Sink for Verifier {
             let d = first_difference(c.schema, &expected, &actual);
             return Err(Divergence {
                 step: e.step(),
-                field: format!("{} {}", c.topic, d.field),
+                field: format!("{} {}", what(c), d.field),
                 expected: d.expected,
                 actual: d.actual,
             }
@@ -115,12 +140,15 @@ impl Sink for Verifier {
     }
 
     fn finish(&mut self) -> anyhow::Result<()> {
+        let until = self.until.unwrap_or(u64::MAX);
         for (c, q) in &self.expected {
-            if !q.is_empty() {
+            // In a prefix replay, the recorded messages of later steps remain.
+            let missing: Vec<u64> = q.iter().map(|m| m.0).filter(|&s| s < until).collect();
+            if let Some(&step) = missing.first() {
                 return Err(Divergence {
-                    step: 0,
-                    field: format!("{} (message count)", c.topic),
-                    expected: format!("{} more messages", q.len()),
+                    step,
+                    field: format!("{} (message count)", what(*c)),
+                    expected: format!("{} more messages", missing.len()),
                     actual: "none".into(),
                 }
                 .into());
@@ -145,6 +173,10 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<u8> {
     let transitions = rec.transitions()?;
     if a.overrides.is_empty() {
         verify(&a, &rec, recorded_cfg, transitions)
+    } else if a.until.is_some() || a.sequential {
+        anyhow::bail!(
+            "--until and --sequential verify a recording; with overrides replay retrains (use --steps for a shorter run)"
+        )
     } else {
         retrain(&a, &rec, recorded_cfg, transitions)
     }
@@ -182,13 +214,25 @@ fn verify(
     transitions: Vec<pb::Transition>,
 ) -> anyhow::Result<u8> {
     warn_host(rec, &cfg)?;
-    let mut trainer = Trainer::new(&cfg, false)?;
+    let until = match a.until {
+        Some(0) => anyhow::bail!("--until 0: verify at least one step"),
+        Some(n) if n < cfg.steps => Some(n),
+        _ => None,
+    };
+    // The schedule is not part of the result (tests/cli.rs checks that both
+    // give the same bits), so replay takes the faster one.
+    let mut cfg = cfg;
+    cfg.schedule.parallel = !a.sequential;
+    let mut trainer = Trainer::new(&cfg, true)?;
+    if let Some(n) = until {
+        trainer.stop_after(n);
+    }
     let header = trainer.header(rec.header.source.clone());
     // An offline recording's actions are its source's, not its policy's: only
     // what its trainer computed from them (rollouts, metrics, hashes) is checked.
     let mut source = Recorded::new(transitions, rec.header.source.is_none());
-    let mut verifier = Verifier::new(rec);
-    let mut progress = Progress::new(cfg.steps, a.quiet);
+    let mut verifier = Verifier::new(rec, until);
+    let mut progress = Progress::new(until.unwrap_or(cfg.steps), a.quiet);
     let mut mcap = match &a.out {
         Some(p) => Some(McapSink::new(
             BufWriter::new(
@@ -217,10 +261,16 @@ fn verify(
         fan.finish()?;
         s
     };
-    println!(
-        "reproduced: {} steps, {} checkpoints identical",
-        summary.steps, verifier.checkpoints
-    );
+    match until {
+        Some(n) => println!(
+            "reproduced: first {n} of {} steps, {} checkpoints identical",
+            cfg.steps, verifier.checkpoints
+        ),
+        None => println!(
+            "reproduced: {} steps, {} checkpoints identical",
+            summary.steps, verifier.checkpoints
+        ),
+    }
     Ok(0)
 }
 
@@ -283,6 +333,12 @@ fn retrain(
 /// is compared with the recorded one.
 fn replay_tabular(a: &ReplayArgs, rec: &Recording) -> anyhow::Result<u8> {
     use crate::tabular::experiments::{self, TabularConfig};
+    if a.until.is_some() || a.sequential {
+        anyhow::bail!(
+            "{}: --until and --sequential are for training runs; a tabular experiment is re-run whole",
+            a.file.display()
+        );
+    }
     if !a.overrides.is_empty() {
         anyhow::bail!(
             "{}: a tabular recording is retrained with `rsvac tabular` and a changed config, not replay overrides",

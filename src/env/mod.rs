@@ -1,10 +1,9 @@
-//! Gymnasium-shaped environments (DESIGN.md §1).
+//! Gymnasium-shaped environments (docs/architecture.md, "Data flow").
 //!
 //! `reset()` gives an observation; `step(action)` gives the next observation,
 //! reward, `terminated`, `truncated` and an [`Info`] record. Every environment
 //! owns its seeded random stream.
 
-pub mod exact2d;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
 pub mod stochastic2d;
@@ -118,7 +117,35 @@ impl Env for Rescaled {
     fn model_clip(&self) -> Option<f32> {
         self.inner.model_clip()
     }
+    fn known_reward(&self, obs: &[f32], next_obs: &[f32]) -> Option<f32> {
+        self.inner.known_reward(obs, next_obs)
+    }
     fn field_probe(&self, grid: usize) -> Option<FieldProbe> {
         self.inner.field_probe(grid)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::StreamName;
+
+    /// The wrapper changes the actions alone: every function of the states
+    /// (termination, clip, known reward, field) is the wrapped environment's.
+    #[test]
+    fn rescaled_forwards_every_function_of_the_states() {
+        let cfg = Config::default();
+        let inner = || make(&cfg, Stream::new(3, StreamName::Env)).unwrap();
+        let wrapped = Rescaled {
+            inner: inner(),
+            high: vec![1.0; 2],
+        };
+        let plain = inner();
+        let (s, s2) = ([1.0f32, 2.0], [1.5f32, -7.2]);
+        assert!(plain.known_reward(&s, &s2).is_some());
+        assert_eq!(wrapped.known_reward(&s, &s2), plain.known_reward(&s, &s2));
+        assert_eq!(wrapped.is_terminal(&s2), plain.is_terminal(&s2));
+        assert_eq!(wrapped.model_clip(), plain.model_clip());
+        assert_eq!(wrapped.field_probe(3), plain.field_probe(3));
     }
 }

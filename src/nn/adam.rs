@@ -1,7 +1,7 @@
 //! Fused in-place Adam and Polyak updates.
 //!
 //! candle's `AdamW` spends about 13 full-size ops per tensor, each allocating
-//! (research/performance.md); this one walks each parameter once, in place.
+//! (docs/performance.md); this one walks each parameter once, in place.
 //! It is plain Adam (Kingma & Ba 2015) with bias correction and no weight
 //! decay, as SAC and the paper's Table 1 use ("Network optimizer: Adam").
 

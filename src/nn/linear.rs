@@ -1,6 +1,6 @@
 //! A fused dense layer y = act(x·W + b) for candle's CPU backend.
 //!
-//! Why a custom op (research/performance.md): candle's autograd computes both
+//! Why a custom op (docs/performance.md): candle's autograd computes both
 //! matmul gradients even for frozen weights or data inputs, sums bias gradients
 //! slowly, and spends several full-size ops on ReLU. This op pre-fills the
 //! output with the bias, runs one gemm accumulating into it, applies ReLU in

@@ -5,7 +5,7 @@
 //! - [`Adam`]: plain Adam (no weight decay), fused and in place.
 //! - [`polyak`]: in-place target update θ' ← τθ + (1 − τ)θ'.
 //!
-//! Determinism (DESIGN.md §2): candle cannot seed its CPU RNG, so no candle
+//! Determinism (docs/determinism.md): candle cannot seed its CPU RNG, so no candle
 //! initialiser is used. Parameters are drawn from the `init` stream in sorted
 //! name order: Xavier-uniform weights, zero biases (the reference SAC's init).
 

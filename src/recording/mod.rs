@@ -1,4 +1,4 @@
-//! The MCAP recording contract (DESIGN.md §3): protobuf messages whose schema
+//! The MCAP recording contract (docs/architecture.md, "The recording"): protobuf messages whose schema
 //! records carry the FileDescriptorSet, chunked and zstd-compressed, with
 //! simulated time only.
 
