@@ -1,4 +1,4 @@
-// Screenshot of the Rerun web viewer, headless (README figure).
+// Screenshot of the Rerun web viewer, headless (the figures of docs/rerun.md).
 // Usage: node scripts/screenshot.mjs URL OUT.png [WAIT_SECONDS] [WIDTHxHEIGHT]
 // Run through scripts/screenshot, which starts the viewer and installs this
 // script's one dependency (playwright-core) into .tools/node.

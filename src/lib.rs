@@ -1,6 +1,6 @@
 //! # rsvac — risk-sensitive variational actor-critic, recorded and replayable
 //!
-//! rsVAC (Granados et al., ICLR 2025; README.md, "The paper") optimises the entropic
+//! rsVAC (Granados et al., ICLR 2025) optimises the entropic
 //! risk measure β log E[exp(Σr/β)] (Eq. 1) through a variational bound (Eq. 5):
 //! the E-step fits prior models p_θ of the dynamics and reward (Eq. 12) and
 //! variational models q_φ tilted by the risk parameter (Eq. 14, 15); the M-step

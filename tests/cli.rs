@@ -707,6 +707,11 @@ fn the_parallel_e_step_gives_the_same_bits_as_the_sequential_one() {
             "log ratio {log_ratio}: parallel and sequential runs differ from message {first:?} at step {}",
             x[first.unwrap_or(0)].0 / 1_000_000
         );
+        // So replay may run either schedule, whatever the recording ran.
+        for (file, flag) in [(&seq, None), (&par, Some("--sequential"))] {
+            let (code, out, err) = replay(&d, &d.path(file), flag.as_slice());
+            assert_eq!(code, Some(0), "{file} {flag:?}: {out}{err}");
+        }
     }
 }
 
@@ -768,15 +773,18 @@ fn dual_beta_moves_beta_logs_it_every_update_and_replays() {
         ],
     );
     let rec = rsvac::recording::Recording::open(&d.path("dual.mcap")).unwrap();
-    let betas: Vec<f32> = rec
+    let metrics: Vec<rsvac::pb::Metrics> = rec
         .events(rsvac::event::METRICS)
         .unwrap()
         .into_iter()
         .filter_map(|e| match e {
-            rsvac::event::Event::Metrics(m) => Some(m.beta),
+            rsvac::event::Event::Metrics(m) => Some(m),
             _ => None,
         })
         .collect();
+    // Every update's metrics carry V_ψ's loss, filled in after its step.
+    assert!(metrics.iter().all(|m| m.value_loss > 0.0));
+    let betas: Vec<f32> = metrics.iter().map(|m| m.beta).collect();
     assert_eq!(betas.len(), 200);
     assert!(betas.iter().all(|b| *b < 0.0), "the sign of β is kept");
     // The KL budget is tight, so |β| must grow to pull q back towards p.

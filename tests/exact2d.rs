@@ -4,7 +4,7 @@
 //!
 //! A coarse grid (71 nodes, 36 headings, 5×5 noise points) keeps each solve
 //! near a second; `rsvac exact2d` at its default resolution gives the same
-//! ordering, with the figures quoted in the README ("The exact optimum of the
+//! ordering, with the figures quoted in docs/results-2d.md ("The exact optimum of the
 //! 2D world").
 
 use rsvac::config::Stochastic2dConfig;

@@ -59,10 +59,13 @@ fn verified(c: Channel) -> bool {
     c.deterministic && c != event::HEADER
 }
 
+/// A channel's recorded messages not yet matched: (step, encoded message).
+type Pending = VecDeque<(u64, Vec<u8>)>;
+
 /// Compares each emitted event with the next recorded message on its channel.
 struct Verifier {
-    /// Per channel, the recorded messages not yet matched, with their steps.
-    expected: Vec<(Channel, VecDeque<(u64, Vec<u8>)>)>,
+    /// Per channel, the recorded messages not yet matched.
+    expected: Vec<(Channel, Pending)>,
     checkpoints: u64,
     /// A prefix replay's length: recorded messages of later steps stay unmatched.
     until: Option<u64>,
