@@ -22,7 +22,12 @@ fn main() {
         .filter(|o| o.status.success())
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
         .unwrap_or_else(|| "unknown".to_string());
+    // GIT_OPTIONAL_LOCKS=0: `git status` must not refresh and rewrite the
+    // index, which it does on a fresh clone; the rewritten .git/index (watched
+    // below) re-ran this script and recompiled the crate on the next cargo
+    // command (34 s of CI's config-test step, docs/performance.md).
     let dirty = Command::new("git")
+        .env("GIT_OPTIONAL_LOCKS", "0")
         .args(["status", "--porcelain", "--untracked-files=no"])
         .output()
         .ok()
