@@ -33,25 +33,60 @@ pub const ENVS: &[&str] = &[
 ];
 /// The risky MuJoCo environments of §6.3 (the `mujoco` cargo feature).
 pub const MUJOCO_ENVS: &[&str] = &["inverted-pendulum", "half-cheetah", "swimmer", "ant"];
-/// The agent a run trains, by its command-line name (`--agent`, `agent`):
-/// today rsVAC with SAC as its actor-critic (§4.2). The trainer builds the
-/// agent this names; a name that is none of these does not parse.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-pub enum Agent {
+/// The agent a run trains, by its command-line name (`--agent`, `agent`;
+/// `crate::agent::make` builds it). A name that is none of these does not
+/// parse.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+pub enum AgentKind {
+    /// rsVAC with SAC as its actor-critic (§4.2, App. E).
     #[default]
     #[serde(rename = "rsvac-sac")]
+    #[value(name = "rsvac-sac")]
     RsvacSac,
+    /// TD3 (Fujimoto et al. 2018), risk-neutral: the `td3` section.
+    #[serde(rename = "td3")]
+    #[value(name = "td3")]
+    Td3,
+    /// SAC on the real transitions, risk-neutral: the `sac` section.
+    #[serde(rename = "sac")]
+    #[value(name = "sac")]
+    Sac,
 }
 
-impl Agent {
+impl AgentKind {
+    pub const ALL: [AgentKind; 3] = [AgentKind::RsvacSac, AgentKind::Td3, AgentKind::Sac];
+
     pub fn as_str(self) -> &'static str {
         match self {
-            Agent::RsvacSac => "rsvac-sac",
+            AgentKind::RsvacSac => "rsvac-sac",
+            AgentKind::Td3 => "td3",
+            AgentKind::Sac => "sac",
         }
+    }
+
+    /// Whether the agent optimises the entropic risk (reads β).
+    pub fn risk_sensitive(self) -> bool {
+        matches!(self, AgentKind::RsvacSac)
+    }
+
+    /// Whether it learns models and fills the metrics' model, β, KL, rollout
+    /// and V_ψ fields.
+    pub fn learns_model(self) -> bool {
+        matches!(self, AgentKind::RsvacSac)
+    }
+
+    /// Whether its policy is stochastic, with an entropy temperature α (SAC).
+    pub fn has_entropy(self) -> bool {
+        matches!(self, AgentKind::RsvacSac | AgentKind::Sac)
+    }
+
+    /// The agent a recording's header names.
+    pub fn from_name(name: &str) -> Option<AgentKind> {
+        AgentKind::ALL.into_iter().find(|a| a.as_str() == name)
     }
 }
 
-impl std::fmt::Display for Agent {
+impl std::fmt::Display for AgentKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.as_str())
     }
@@ -65,7 +100,7 @@ pub struct Config {
     /// Total real environment steps, warm-up included. Reference code: 61,000.
     pub steps: u64,
     /// The agent to train.
-    pub agent: Agent,
+    pub agent: AgentKind,
     /// Risk parameter β of Eq. 1: > 0 risk-seeking, < 0 risk-averse, never 0.
     /// With `dual_beta.enabled` this is the initial value.
     pub beta: f64,
@@ -73,6 +108,7 @@ pub struct Config {
     pub schedule: ScheduleConfig,
     pub model: ModelConfig,
     pub sac: SacConfig,
+    pub td3: Td3Config,
     pub dual_beta: DualBetaConfig,
     pub eval: EvalConfig,
     pub recording: RecordingConfig,
@@ -83,12 +119,13 @@ impl Default for Config {
         Config {
             seed: 0,
             steps: 60_000,
-            agent: Agent::RsvacSac,
+            agent: AgentKind::RsvacSac,
             beta: -3.0,
             env: EnvConfig::default(),
             schedule: ScheduleConfig::default(),
             model: ModelConfig::default(),
             sac: SacConfig::default(),
+            td3: Td3Config::default(),
             dual_beta: DualBetaConfig::default(),
             eval: EvalConfig::default(),
             recording: RecordingConfig::default(),
@@ -509,6 +546,48 @@ impl Default for SacConfig {
     }
 }
 
+/// TD3 (Fujimoto et al. 2018, App. E.3's settings): twin critics, delayed
+/// policy updates, target-policy smoothing (`crate::agent::td3`). Its replay
+/// buffer is D_env, of `model.env_buffer` transitions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Td3Config {
+    /// Hidden layer widths of the actor and both critics. Table 2: [256, 256].
+    pub hidden: Vec<usize>,
+    /// Adam learning rate of the actor and the critics. Table 2: 3e-4.
+    pub lr: f64,
+    /// Discount γ. Table 2: 0.99.
+    pub gamma: f64,
+    /// Polyak factor τ of the target networks. Table 2: 0.005.
+    pub tau: f64,
+    /// Minibatch from D_env per update (Fujimoto et al.: 256).
+    pub batch_size: usize,
+    /// The actor and the target networks step every this many critic updates.
+    pub policy_delay: u32,
+    /// σ of the Gaussian exploration noise on the normalised action.
+    pub exploration_noise: f64,
+    /// σ of the target-policy smoothing noise on the normalised action...
+    pub target_noise: f64,
+    /// ...which is clipped to ±this.
+    pub noise_clip: f64,
+}
+
+impl Default for Td3Config {
+    fn default() -> Self {
+        Td3Config {
+            hidden: vec![256, 256],
+            lr: 3e-4,
+            gamma: 0.99,
+            tau: 0.005,
+            batch_size: 256,
+            policy_delay: 2,
+            exploration_noise: 0.1,
+            target_noise: 0.2,
+            noise_clip: 0.5,
+        }
+    }
+}
+
 /// The largest `sac.log_std_max` a config may set (σ = e^5 ≈ 148).
 pub const SAC_LOG_STD_CAP: f64 = 5.0;
 
@@ -689,6 +768,9 @@ impl Config {
     /// Checks every constraint a run relies on, before any work starts.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |m: String| Err(ConfigError::Invalid(m));
+        if let Some(key) = self.non_finite_field() {
+            return bad(format!("{key} must be a finite number"));
+        }
         self.beta()?;
         if !ENVS.contains(&self.env.name.as_str()) {
             return bad(format!(
@@ -782,6 +864,40 @@ impl Config {
                 ));
             }
         }
+        if !self.agent.risk_sensitive() {
+            for (on, key) in [
+                (self.dual_beta.enabled, "dual_beta.enabled"),
+                (m.known_reward, "model.known_reward"),
+                (m.exact_q_d >= 2, "model.exact_q_d"),
+                (m.exact_value, "model.exact_value"),
+                (m.resampled_q_d >= 2, "model.resampled_q_d"),
+            ] {
+                if on {
+                    return bad(format!(
+                        "{key} is an option of rsVAC's models; agent {} learns no model",
+                        self.agent
+                    ));
+                }
+            }
+        }
+        let t = &self.td3;
+        if t.batch_size == 0 || t.hidden.is_empty() || t.policy_delay == 0 {
+            return bad(
+                "td3.batch_size and td3.policy_delay must be at least 1, td3.hidden non-empty"
+                    .into(),
+            );
+        }
+        if !(0.0..=1.0).contains(&t.gamma) || !(0.0..=1.0).contains(&t.tau) || t.lr <= 0.0 {
+            return bad("td3.gamma and td3.tau must lie in [0, 1], td3.lr > 0".into());
+        }
+        if ![t.exploration_noise, t.target_noise, t.noise_clip]
+            .iter()
+            .all(|x| *x >= 0.0)
+        {
+            return bad(
+                "td3.exploration_noise, td3.target_noise and td3.noise_clip must be ≥ 0".into(),
+            );
+        }
         let sac = &self.sac;
         if sac.batch_size == 0 || sac.hidden.is_empty() {
             return bad("sac.batch_size and sac.hidden must be at least 1 / non-empty".into());
@@ -838,6 +954,28 @@ impl Config {
             return bad("recording.rollout_every and flush_max_steps ≥ 1, field_grid ≥ 2".into());
         }
         Ok(())
+    }
+}
+
+impl Config {
+    /// The dotted key of the first float field that is NaN or infinite.
+    fn non_finite_field(&self) -> Option<String> {
+        fn walk(prefix: &str, v: &toml::Value) -> Option<String> {
+            match v {
+                toml::Value::Float(x) if !x.is_finite() => Some(prefix.to_string()),
+                toml::Value::Table(t) => t.iter().find_map(|(k, v)| {
+                    let key = match prefix.is_empty() {
+                        true => k.clone(),
+                        false => format!("{prefix}.{k}"),
+                    };
+                    walk(&key, v)
+                }),
+                toml::Value::Array(a) => a.iter().find_map(|v| walk(prefix, v)),
+                _ => None,
+            }
+        }
+        let tree = toml::Value::try_from(self).ok()?;
+        walk("", &tree)
     }
 }
 
@@ -978,6 +1116,60 @@ mod tests {
         assert!(e.contains("stochastic2d"), "{e}");
     }
 
+    /// A NaN or infinite value anywhere in the tree is named and rejected.
+    #[test]
+    fn non_finite_values_are_rejected_by_their_key() {
+        for (set, key) in [
+            ("sac.lr=nan", "sac.lr"),
+            ("td3.target_noise=inf", "td3.target_noise"),
+            (
+                "env.stochastic2d.noise_std=-inf",
+                "env.stochastic2d.noise_std",
+            ),
+            ("beta=nan", "beta"),
+        ] {
+            let c = Config::default().with_overrides(&[set.into()]).unwrap();
+            let e = c.validate().unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("{key} must be a finite number")),
+                "{set}: {e}"
+            );
+        }
+    }
+
+    /// The model-free agents take no option of rsVAC's models.
+    #[test]
+    fn model_free_agents_reject_the_models_options() {
+        for agent in [AgentKind::Td3, AgentKind::Sac] {
+            let mut c = Config {
+                agent,
+                ..Default::default()
+            };
+            c.validate().unwrap();
+            c.dual_beta.enabled = true;
+            let e = c.validate().unwrap_err().to_string();
+            assert!(
+                e.contains("dual_beta.enabled") && e.contains(agent.as_str()),
+                "{e}"
+            );
+            c.dual_beta.enabled = false;
+            c.model.known_reward = true;
+            assert!(
+                c.validate()
+                    .unwrap_err()
+                    .to_string()
+                    .contains("known_reward")
+            );
+        }
+        let c = Config::from_toml("agent = \"dqn\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            c.contains("rsvac-sac") && c.contains("td3") && c.contains("sac"),
+            "{c}"
+        );
+    }
+
     /// The actor's log σ bounds: an unbounded σ would size the wrapped
     /// normal's term table without bound (log σ = 20: ~6×10⁸ terms).
     #[test]
@@ -993,7 +1185,10 @@ mod tests {
             let mut c = Config::default();
             (c.sac.log_std_min, c.sac.log_std_max) = (min, max);
             let e = c.validate().unwrap_err().to_string();
-            assert!(e.contains("sac.log_std_min and sac.log_std_max"), "{e}");
+            match min.is_finite() && max.is_finite() {
+                true => assert!(e.contains("sac.log_std_min and sac.log_std_max"), "{e}"),
+                false => assert!(e.contains("sac.log_std_m") && e.contains("finite"), "{e}"),
+            }
         }
         let mut c = Config::default();
         (c.sac.log_std_min, c.sac.log_std_max) = (-20.0, SAC_LOG_STD_CAP);

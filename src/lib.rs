@@ -34,6 +34,7 @@ pub mod cli;
 pub mod compare;
 pub mod config;
 pub mod env;
+pub mod evaluation;
 pub mod event;
 pub mod exact2d;
 pub mod model;

@@ -36,6 +36,61 @@ impl Sink for Fanout<'_> {
     }
 }
 
+/// The run loop's way to a sink, shared with the agent it drives
+/// (`crate::agent::Agent`). An agent whose step finishes after the step's
+/// metrics are emitted (rsVAC's V_ψ step on the second core) holds the
+/// outbox: the metrics and every event after them wait, and the agent
+/// releases them once its step is done, filling the metrics in. So a
+/// recording's events keep the order of a sequential run.
+pub struct Outbox<'a> {
+    sink: &'a mut dyn Sink,
+    held: Vec<Event>,
+    holding: bool,
+}
+
+impl<'a> Outbox<'a> {
+    pub fn new(sink: &'a mut dyn Sink) -> Outbox<'a> {
+        Outbox {
+            sink,
+            held: Vec::new(),
+            holding: false,
+        }
+    }
+
+    /// Passes `event` on, or keeps it while the outbox is held.
+    pub fn emit(&mut self, event: Event) -> anyhow::Result<()> {
+        match self.holding {
+            true => {
+                self.held.push(event);
+                Ok(())
+            }
+            false => self.sink.event(&event),
+        }
+    }
+
+    /// From now on events wait for [`Outbox::release`].
+    pub fn hold(&mut self) {
+        self.holding = true;
+    }
+
+    pub fn is_held(&self) -> bool {
+        self.holding
+    }
+
+    /// Lets `fill` complete the first held event, then passes on every held
+    /// event in order; events flow straight through again.
+    pub fn release(&mut self, fill: impl FnOnce(&mut Event)) -> anyhow::Result<()> {
+        self.holding = false;
+        if let Some(first) = self.held.first_mut() {
+            fill(first);
+        }
+        for event in std::mem::take(&mut self.held) {
+            self.sink.event(&event)?;
+        }
+        Ok(())
+    }
+}
+
 /// Keeps every event (tests).
 #[derive(Default)]
 pub struct Memory(pub Vec<Event>);

@@ -273,11 +273,36 @@ fn bad_input_gets_one_clear_line_and_a_nonzero_exit() {
     let r = d.root();
     one_line_error(&["record", "--beta", "0"], r, 1, "beta must be non-zero");
     one_line_error(&["record", "--env", "moon"], r, 1, "valid: stochastic2d");
+    // An unknown agent is a usage error that lists the valid ones.
     one_line_error(
         &["record", "--agent", "dqn"],
         r,
+        2,
+        "[possible values: rsvac-sac, td3, sac]",
+    );
+    one_line_error(
+        &["record", "--set", "agent=dqn"],
+        r,
         1,
-        "unknown variant `dqn`, expected `rsvac-sac`",
+        "unknown variant `dqn`, expected one of `rsvac-sac`, `td3`, `sac`",
+    );
+    one_line_error(
+        &[
+            "record",
+            "--agent",
+            "td3",
+            "--set",
+            "dual_beta.enabled=true",
+        ],
+        r,
+        1,
+        "dual_beta.enabled is an option of rsVAC's models; agent td3 learns no model",
+    );
+    one_line_error(
+        &["record", "--set", "sac.lr=nan"],
+        r,
+        1,
+        "sac.lr must be a finite number",
     );
     one_line_error(
         &["record", "--steps", "0"],
@@ -802,4 +827,86 @@ fn dual_beta_moves_beta_logs_it_every_update_and_replays() {
     assert!(o.status.success(), "{out}{err}");
     let want = format!("at β = {} (dual β, from -2):", betas[199] as f64);
     assert!(out.contains(&want), "expected {want:?} in {out}");
+}
+
+/// TD3 and SAC run in the same loop as rsVAC: each records every transition,
+/// its own metrics (TD3 no α or entropy) and no model channels, replays bit
+/// for bit, and retrains offline from its recording with another seed.
+#[test]
+fn the_model_free_agents_record_replay_and_retrain_offline() {
+    use rsvac::event::{self as ev, Event};
+    let d = Dir::new();
+    for agent in ["td3", "sac"] {
+        let name = format!("{agent}.mcap");
+        let small = ["--set", "td3.hidden=[32, 32]", "--set", "td3.batch_size=64"];
+        let mut extra = vec!["--agent", agent];
+        extra.extend(small);
+        let path = d.record(&name, &extra);
+        let rec = rsvac::recording::Recording::open(&path).unwrap();
+        assert_eq!(rec.header.agent, agent);
+        assert_eq!(rec.count(ev::TRANSITION), 300, "{agent}");
+        assert_eq!(rec.count(ev::ROLLOUT), 0, "{agent}");
+        assert_eq!(rec.count(ev::FIELD), 0, "{agent}");
+        assert_eq!(rec.count(ev::EVAL), 3, "{agent}");
+        let metrics: Vec<rsvac::pb::Metrics> = rec
+            .events(ev::METRICS)
+            .unwrap()
+            .into_iter()
+            .filter_map(|e| match e {
+                Event::Metrics(m) => Some(m),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            metrics.len(),
+            200,
+            "{agent}: one per step after the warm-up"
+        );
+        assert_eq!(metrics.last().unwrap().update, 200);
+        for m in &metrics {
+            assert!(
+                m.critic_loss.is_finite() && m.critic_loss > 0.0,
+                "{agent}: {m:?}"
+            );
+            assert_eq!(m.prior_dynamics_nll, 0.0, "{agent}: no model");
+            assert_eq!(m.value_loss, 0.0, "{agent}: no V_ψ");
+            match agent {
+                "td3" => assert_eq!((m.alpha, m.entropy), (0.0, 0.0)),
+                _ => assert!(m.alpha == 0.2 && m.entropy != 0.0, "{m:?}"),
+            }
+        }
+        // TD3's actor steps on every second update only: its loss holds between.
+        if agent == "td3" {
+            assert_eq!(metrics[0].actor_loss, 0.0, "no actor step at update 1");
+            for w in metrics.windows(2) {
+                let (a, b) = (&w[0], &w[1]);
+                if b.update % 2 == 1 {
+                    assert_eq!(a.actor_loss, b.actor_loss, "update {}", b.update);
+                }
+            }
+            assert!(
+                metrics
+                    .windows(2)
+                    .any(|w| w[1].update % 2 == 0 && w[0].actor_loss != w[1].actor_loss)
+            );
+        }
+        let (code, out, err) = replay(&d, &path, &[]);
+        assert_eq!(code, Some(0), "{agent}: {out}{err}");
+        assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
+        let off = format!("{agent}-seed9.mcap");
+        let o = rsvac(
+            &["replay", &name, "--seed", "9", "--out", &off, "-q"],
+            d.root(),
+        );
+        let (out, err) = text(&o);
+        assert!(o.status.success(), "{agent}: {out}{err}");
+        let b = rsvac::recording::Recording::open(&d.path(&off)).unwrap();
+        assert_eq!(rec.transitions().unwrap(), b.transitions().unwrap());
+        assert_ne!(
+            rec.events(ev::CHECKPOINT).unwrap(),
+            b.events(ev::CHECKPOINT).unwrap()
+        );
+        let (code, out, err) = replay(&d, &d.path(&off), &[]);
+        assert_eq!(code, Some(0), "{agent} offline: {out}{err}");
+    }
 }

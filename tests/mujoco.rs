@@ -261,7 +261,7 @@ fn the_halfcheetah_region_defaults_to_the_papers_side() {
     assert!(authors.contains(-4.0) && !authors.contains(-2.0));
 }
 
-/// A tiny rsVAC run on `env`: 200 steps, training from step 100.
+/// A tiny run on `env`: 200 steps, training from step 100.
 const TINY: &str = r#"
 steps = 200
 [schedule]
@@ -274,6 +274,9 @@ model_buffer = 32
 [sac]
 hidden = [32, 32]
 batch_size = 32
+[td3]
+hidden = [32, 32]
+batch_size = 32
 [eval]
 every = 100
 episodes = 2
@@ -281,14 +284,16 @@ episodes = 2
 checkpoint_every = 100
 "#;
 
-fn record_and_replay(env: &str, dir: &Path) {
+fn record_and_replay(env: &str, agent: &str, dir: &Path) {
     std::fs::write(dir.join("tiny.toml"), TINY).unwrap();
-    let (file, rrd) = (format!("{env}.mcap"), format!("{env}.rrd"));
+    let (file, rrd) = (format!("{env}-{agent}.mcap"), format!("{env}-{agent}.rrd"));
     ok(&rsvac(
         &[
             "record",
             "--env",
             env,
+            "--agent",
+            agent,
             "--config",
             "tiny.toml",
             "--out",
@@ -300,7 +305,7 @@ fn record_and_replay(env: &str, dir: &Path) {
         dir,
     ));
     let (out, _) = ok(&rsvac(&["replay", &file], dir));
-    assert!(out.contains("reproduced: 200 steps"), "{env}: {out}");
+    assert!(out.contains("reproduced: 200 steps"), "{env} {agent}: {out}");
     let (info, _) = ok(&rsvac(&["info", &file], dir));
     assert!(info.contains("intact"), "{env}: {info}");
 
@@ -354,6 +359,15 @@ fn record_and_replay(env: &str, dir: &Path) {
         "{env}"
     );
     assert!(s.blueprint_activations >= 1);
+    // The metrics the agent has, and only those.
+    let updates = rec.count(event::METRICS);
+    assert_eq!(updates, 100, "{env} {agent}");
+    assert_eq!(s.rows("/train/loss/critic"), updates, "{env} {agent}");
+    let entropy = agent != "td3";
+    assert_eq!(s.rows("/train/alpha"), entropy as usize * updates, "{env} {agent}");
+    let model = agent == "rsvac-sac";
+    assert_eq!(s.rows("/train/kl/dynamics"), model as usize * updates, "{env} {agent}");
+    assert_eq!(rec.count(event::ROLLOUT), model as usize * updates, "{env} {agent}");
 }
 
 #[test]
@@ -382,10 +396,12 @@ fn missing_model_files_are_one_clear_line() {
 }
 
 #[test]
-fn a_short_rsvac_run_on_each_environment_records_and_replays() {
+fn a_short_run_of_every_agent_on_each_environment_records_and_replays() {
     let dir = tempfile::tempdir().unwrap();
     for env in MUJOCO_ENVS {
-        record_and_replay(env, dir.path());
+        for agent in rsvac::config::AgentKind::ALL {
+            record_and_replay(env, agent.as_str(), dir.path());
+        }
     }
 }
 

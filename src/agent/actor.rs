@@ -224,15 +224,19 @@ impl Actor {
 
     /// A uniformly random action (warm-up): a uniform heading, or uniform in the box.
     pub fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
-        match self.squash {
-            Squash::Heading(_) => {
-                let th = rng.uniform(-std::f32::consts::PI, std::f32::consts::PI);
-                vec![th.cos(), th.sin()]
-            }
-            Squash::Tanh => (0..self.action_dim)
-                .map(|_| rng.uniform(-1.0, 1.0))
-                .collect(),
+        random_action(self.squash, self.action_dim, rng)
+    }
+}
+
+/// A uniformly random action of width `action_dim`: a uniform heading, or
+/// uniform in the box [−1, 1]^d (every agent's warm-up).
+pub fn random_action(squash: Squash, action_dim: usize, rng: &mut Stream) -> Vec<f32> {
+    match squash {
+        Squash::Heading(_) => {
+            let th = rng.uniform(-std::f32::consts::PI, std::f32::consts::PI);
+            vec![th.cos(), th.sin()]
         }
+        Squash::Tanh => (0..action_dim).map(|_| rng.uniform(-1.0, 1.0)).collect(),
     }
 }
 

@@ -14,13 +14,21 @@
 //!   and actor update on the other core.
 //! - Order: critic step, actor step, (α), Polyak; then V (standard SAC; the
 //!   reference steps the actor first).
+//!
+//! [`SacAgent`] is the same SAC as a risk-neutral agent of its own (§6.3's SAC
+//! baseline, Haarnoja et al. 2018): trained on minibatches of the real
+//! transitions in D_env, with the environment's reward, and no V_ψ.
 
 use candle_core::{Device, Result, Tensor};
 
 use super::actor::{Actor, Squash};
-use crate::config::SacConfig;
+use crate::buffer::Buffer;
+use crate::config::{Config, SacConfig};
+use crate::event::Event;
 use crate::nn::{Adam, Mlp, cat};
-use crate::rng::Stream;
+use crate::pb;
+use crate::rng::{Stream, StreamName};
+use crate::sink::Outbox;
 
 /// A minibatch from D_model.
 pub struct ModelBatch {
@@ -58,6 +66,8 @@ pub struct Sac {
 }
 
 impl Sac {
+    /// SAC with rsVAC's value critic V_ψ: the networks drawn from `init` in
+    /// the order actor, Q₁, Q₂, V_ψ, Q₁', Q₂'.
     pub fn new(
         ds: usize,
         da: usize,
@@ -66,6 +76,31 @@ impl Sac {
         init: &mut Stream,
         dev: &Device,
     ) -> Result<(Sac, ValueCritic)> {
+        let (sac, value) = Sac::build(ds, da, squash, cfg, init, dev, true)?;
+        Ok((sac, value.expect("built with its value critic")))
+    }
+
+    /// SAC alone (the plain agent): actor, Q₁, Q₂, Q₁', Q₂'.
+    pub fn without_value(
+        ds: usize,
+        da: usize,
+        squash: Squash,
+        cfg: &SacConfig,
+        init: &mut Stream,
+        dev: &Device,
+    ) -> Result<Sac> {
+        Ok(Sac::build(ds, da, squash, cfg, init, dev, false)?.0)
+    }
+
+    fn build(
+        ds: usize,
+        da: usize,
+        squash: Squash,
+        cfg: &SacConfig,
+        init: &mut Stream,
+        dev: &Device,
+        with_value: bool,
+    ) -> Result<(Sac, Option<ValueCritic>)> {
         let h = &cfg.hidden;
         let actor = Actor::new(
             ds,
@@ -86,15 +121,20 @@ impl Sac {
             .collect();
         let q1 = Mlp::new("q1", &q_dims, init, dev)?;
         let q2 = Mlp::new("q2", &q_dims, init, dev)?;
-        let value = Mlp::new("value", &v_dims, init, dev)?;
-        let value = ValueCritic {
-            opt: Adam::new(value.vars(), cfg.lr),
-            slow: if cfg.value_tau < 1.0 {
-                Some((value.copied("value_slow")?, cfg.value_tau))
-            } else {
-                None
-            },
-            net: value,
+        let value = match with_value {
+            false => None,
+            true => {
+                let value = Mlp::new("value", &v_dims, init, dev)?;
+                Some(ValueCritic {
+                    opt: Adam::new(value.vars(), cfg.lr),
+                    slow: if cfg.value_tau < 1.0 {
+                        Some((value.copied("value_slow")?, cfg.value_tau))
+                    } else {
+                        None
+                    },
+                    net: value,
+                })
+            }
         };
         let q1_target = Mlp::new("q1_target", &q_dims, init, dev)?;
         let q2_target = Mlp::new("q2_target", &q_dims, init, dev)?;
@@ -207,6 +247,103 @@ impl Sac {
             entropy: -log_pi_mean as f32,
             q_mean: q1.mean_all()?.to_scalar()?,
         })
+    }
+}
+
+/// SAC as a risk-neutral agent (§6.3's baseline): `schedule.updates_per_step`
+/// updates per environment step on minibatches of `sac.batch_size` real
+/// transitions from D_env (`model.env_buffer` of them), Eq. 16 and 17 with the
+/// environment's reward in place of r̂.
+pub struct SacAgent {
+    sac: Sac,
+    d_env: Buffer,
+    rng_actor: Stream,
+    rng_buffer: Stream,
+    dev: Device,
+    ds: usize,
+    da: usize,
+    updates_per_step: u32,
+    updates: u64,
+}
+
+impl SacAgent {
+    pub fn new(cfg: &Config, ds: usize, da: usize) -> anyhow::Result<SacAgent> {
+        let dev = Device::Cpu;
+        let mut init = Stream::new(cfg.seed, StreamName::Init);
+        let squash = super::squash(cfg);
+        let sac = Sac::without_value(ds, da, squash, &cfg.sac, &mut init, &dev)?;
+        Ok(SacAgent {
+            sac,
+            d_env: Buffer::new(cfg.model.env_buffer, ds, da),
+            rng_actor: Stream::new(cfg.seed, StreamName::Actor),
+            rng_buffer: Stream::new(cfg.seed, StreamName::Buffer),
+            dev,
+            ds,
+            da,
+            updates_per_step: cfg.schedule.updates_per_step,
+            updates: 0,
+        })
+    }
+}
+
+impl super::Agent for SacAgent {
+    fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>> {
+        Ok(self.sac.actor.act(obs, Some(rng), &self.dev)?)
+    }
+
+    fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
+        self.sac.actor.random_action(rng)
+    }
+
+    fn act(&self, obs: &[f32]) -> anyhow::Result<Vec<f32>> {
+        Ok(self.sac.actor.act(obs, None, &self.dev)?)
+    }
+
+    fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool) {
+        self.d_env.push(obs, action, reward, next, terminal);
+    }
+
+    fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
+        let g = self.sac.actor.gaussian_dim;
+        let mut stats = SacStats::default();
+        for _ in 0..self.updates_per_step {
+            let rows = self
+                .d_env
+                .sample(&mut self.rng_buffer, self.sac.cfg.batch_size);
+            let [obs, action, reward, next_obs, done] =
+                rows.tensors(self.ds, self.da, &self.dev)?;
+            let n = rows.n;
+            let eps_next = Tensor::from_vec(self.rng_actor.normals(n * g), (n, g), &self.dev)?;
+            let eps_pi = Tensor::from_vec(self.rng_actor.normals(n * g), (n, g), &self.dev)?;
+            let batch = ModelBatch {
+                obs,
+                action,
+                reward,
+                next_obs,
+                done,
+            };
+            stats = self.sac.update(&batch, &eps_next, &eps_pi)?;
+            self.updates += 1;
+        }
+        out.emit(Event::Metrics(pb::Metrics {
+            step,
+            update: self.updates,
+            critic_loss: stats.critic_loss,
+            actor_loss: stats.actor_loss,
+            alpha: stats.alpha,
+            entropy: stats.entropy,
+            q_mean: stats.q_mean,
+            ..Default::default()
+        }))
+    }
+
+    /// The actor, the twin critics, their targets.
+    fn nets(&self) -> Vec<&Mlp> {
+        self.sac.nets().to_vec()
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
     }
 }
 

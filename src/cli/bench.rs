@@ -7,12 +7,13 @@ use std::time::Instant;
 use clap::Args;
 
 use super::build_config;
+use crate::agent::StepTimes;
 use crate::event::Event;
 use crate::recording::McapSink;
 use crate::rng::{Stream, StreamName};
 use crate::sink::{Fanout, Sink};
 use crate::source::Live;
-use crate::trainer::{StepTimes, Trainer};
+use crate::trainer::Trainer;
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
@@ -25,6 +26,12 @@ pub struct BenchArgs {
     /// Repetitions of each measurement; the median is reported.
     #[arg(long, default_value_t = 3)]
     pub repeat: usize,
+    /// Environment (default: the config's, stochastic2d).
+    #[arg(long)]
+    pub env: Option<String>,
+    /// Agent (default: rsvac-sac).
+    #[arg(long, value_enum)]
+    pub agent: Option<crate::config::AgentKind>,
     /// Any config field, as KEY=VALUE (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
@@ -79,7 +86,7 @@ fn once(cfg: &crate::config::Config, record: bool) -> anyhow::Result<(f64, StepT
         anyhow::bail!("no training step ran: raise --steps");
     };
     let ms = b.duration_since(a).as_secs_f64() * 1000.0 / (clock.updates.max(2) - 1) as f64;
-    Ok((ms, trainer.times().clone()))
+    Ok((ms, trainer.times().cloned().unwrap_or_default()))
 }
 
 /// Mean milliseconds per training step of each part, over all `runs`.
@@ -122,10 +129,17 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
         format!("schedule.start_steps={}", a.warmup),
         "eval.every=0".to_string(),
     ];
+    if let Some(e) = &a.env {
+        lines.push(format!("env.name={e:?}"));
+    }
+    if let Some(g) = a.agent {
+        lines.push(format!("agent={:?}", g.as_str()));
+    }
     lines.extend(a.set.iter().cloned());
     let cfg = build_config(None, None, &lines)?;
     println!(
-        "rsvac bench: {} env, Table 1 settings, {} timed steps after {} warm-up, median of {}; {} gemm thread(s), cpu [{}], kernels {} ({})",
+        "rsvac bench: {} on {}, {} timed steps after {} warm-up, median of {}; {} gemm thread(s), cpu [{}], kernels {} ({})",
+        cfg.agent,
         cfg.env.name,
         a.steps,
         a.warmup,
@@ -163,6 +177,10 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
         "  recording overhead: {:+.1}%",
         100.0 * (results[1] / results[0] - 1.0)
     );
-    println!("{}", breakdown(&parts, cfg.schedule.parallel));
+    // The parts of a step are rsVAC's (E-step, rollouts, V_ψ); the other
+    // agents have one part, their update.
+    if parts.iter().any(|t| t.steps > 0) {
+        println!("{}", breakdown(&parts, cfg.schedule.parallel));
+    }
     Ok(0)
 }

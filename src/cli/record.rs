@@ -16,9 +16,9 @@ pub struct RecordArgs {
     /// inverted-pendulum, half-cheetah, swimmer, ant).
     #[arg(long)]
     pub env: Option<String>,
-    /// Agent (valid: rsvac-sac).
-    #[arg(long)]
-    pub agent: Option<String>,
+    /// The agent: rsVAC on SAC, or a risk-neutral baseline.
+    #[arg(long, value_enum)]
+    pub agent: Option<crate::config::AgentKind>,
     #[command(flatten)]
     pub overrides: Overrides,
     /// A TOML config file (every field optional; see --print-config).
@@ -43,7 +43,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
         lines.push(format!("env.name={e:?}"));
     }
     if let Some(g) = &a.agent {
-        lines.push(format!("agent={g:?}"));
+        lines.push(format!("agent={:?}", g.as_str()));
     }
     lines.extend(a.overrides.lines().map_err(anyhow::Error::msg)?);
     let cfg = build_config(a.config.as_ref(), None, &lines)?;
@@ -105,9 +105,13 @@ pub fn record(
 }
 
 fn default_path(cfg: &Config) -> anyhow::Result<PathBuf> {
-    let base = format!(
-        "{}_{}_beta{}_seed{}",
-        cfg.env.name, cfg.agent, cfg.beta, cfg.seed
-    );
+    // β names the file only where the agent reads it.
+    let base = match cfg.agent.risk_sensitive() {
+        true => format!(
+            "{}_{}_beta{}_seed{}",
+            cfg.env.name, cfg.agent, cfg.beta, cfg.seed
+        ),
+        false => format!("{}_{}_seed{}", cfg.env.name, cfg.agent, cfg.seed),
+    };
     Ok(super::fresh_recording_path(&base))
 }

@@ -108,6 +108,9 @@ pub struct RerunSink {
     /// The current episode's visited states (for `world/episode`).
     episode_path: Vec<[f32; 2]>,
     obs_dim: usize,
+    /// The run's agent, whose metrics are plotted (rsVAC's until a header
+    /// says otherwise).
+    agent: crate::config::AgentKind,
 }
 
 impl RerunSink {
@@ -148,6 +151,7 @@ impl RerunSink {
             risky: None,
             episode_path: Vec::new(),
             obs_dim: 0,
+            agent: crate::config::AgentKind::default(),
         }
     }
 
@@ -170,6 +174,7 @@ impl RerunSink {
 
     fn header(&mut self, h: &pb::RunHeader) -> anyhow::Result<()> {
         self.obs_dim = h.obs_dim as usize;
+        self.agent = crate::config::AgentKind::from_name(&h.agent).unwrap_or_default();
         let cfg = crate::config::Config::from_recorded_toml(&h.config_toml).ok();
         self.world = cfg.as_ref().and_then(World::for_run);
         if let Some(w) = &self.world {
@@ -291,27 +296,41 @@ impl RerunSink {
     fn metrics(&mut self, m: &pb::Metrics) -> anyhow::Result<()> {
         self.at_step(m.step);
         self.rec.set_time_sequence("update", m.update as i64);
-        for (path, v) in [
-            ("train/loss/prior_dynamics_nll", m.prior_dynamics_nll),
-            ("train/loss/prior_reward_nll", m.prior_reward_nll),
+        // What the agent has: every agent a critic, an actor and Q; rsVAC its
+        // models, β, KLs, rollouts and V_ψ; the SACs α and entropy.
+        let (model, entropy) = (self.agent.learns_model(), self.agent.has_entropy());
+        for (has, path, v) in [
+            (model, "train/loss/prior_dynamics_nll", m.prior_dynamics_nll),
+            (model, "train/loss/prior_reward_nll", m.prior_reward_nll),
             (
+                model,
                 "train/loss/variational_dynamics",
                 m.variational_dynamics_loss,
             ),
-            ("train/loss/variational_reward", m.variational_reward_loss),
-            ("train/loss/critic", m.critic_loss),
-            ("train/loss/actor", m.actor_loss),
-            ("train/loss/value", m.value_loss),
-            ("train/beta", m.beta),
-            ("train/kl/dynamics", m.kl_dynamics),
-            ("train/kl/reward", m.kl_reward),
-            ("train/alpha", m.alpha),
-            ("train/entropy", m.entropy),
-            ("train/q_mean", m.q_mean),
-            ("train/rollout/reward_mean", m.rollout_reward_mean),
-            ("train/rollout/done_fraction", m.rollout_done_fraction),
+            (
+                model,
+                "train/loss/variational_reward",
+                m.variational_reward_loss,
+            ),
+            (true, "train/loss/critic", m.critic_loss),
+            (true, "train/loss/actor", m.actor_loss),
+            (model, "train/loss/value", m.value_loss),
+            (model, "train/beta", m.beta),
+            (model, "train/kl/dynamics", m.kl_dynamics),
+            (model, "train/kl/reward", m.kl_reward),
+            (entropy, "train/alpha", m.alpha),
+            (entropy, "train/entropy", m.entropy),
+            (true, "train/q_mean", m.q_mean),
+            (model, "train/rollout/reward_mean", m.rollout_reward_mean),
+            (
+                model,
+                "train/rollout/done_fraction",
+                m.rollout_done_fraction,
+            ),
         ] {
-            self.scalar(path, v as f64)?;
+            if has {
+                self.scalar(path, v as f64)?;
+            }
         }
         self.rec.disable_timeline("update");
         Ok(())

@@ -1,0 +1,854 @@
+//! rsVAC on SAC (§4, Algorithm 1, App. F): the E-step's prior and variational
+//! models, branched rollouts under q_φ, and SAC with the value critic V_ψ on
+//! them. The run loop (`crate::trainer`) calls [`Rsvac::train_step`] once per
+//! environment step after the warm-up.
+//!
+//! Per training step:
+//! 1. `schedule.rollouts` one-step branched rollouts from real start states
+//!    under q_φ into D_model, with the augmented reward r̂ of Eq. 11.
+//! 2. E-step: one step of the priors (Eq. 12) and one of the variational
+//!    models (Eq. 14, 15) on a minibatch of D_env; optionally one dual step
+//!    on β (Eq. 27/30).
+//! 3. M-step: `schedule.updates_per_step` SAC updates on D_model (Eq. 16, 17),
+//!    then one step of the value critic V_ψ.
+//!
+//! Algorithm 1 generates the rollouts after the model step; here they come
+//! just before it, from the models as the previous step left them. That makes
+//! the E-step independent of the rollouts' results and of the critic/actor
+//! updates within a step, so it runs on the second core (`schedule.parallel`)
+//! while this thread does the rollouts, the critic and actor updates and V_ψ's
+//! target. V_ψ's step, which needs that target, then runs on the second core
+//! while the run loop acts in the environment and draws the next step's
+//! inputs, and the next E-step, which reads V_ψ, runs after it on the same
+//! core. The step's metrics, which carry V_ψ's loss, and every event after
+//! them are held back in the [`Outbox`] until that step has run, so a
+//! recording's events keep the order of a sequential run. The difference from
+//! Algorithm 1 is one gradient step of q_φ's age, and the E-step still reads
+//! V_ψ after its update from the previous step's target. All noise and
+//! minibatches are drawn on this thread in a fixed order, so the result does
+//! not depend on threads (docs/determinism.md).
+
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context as _;
+use candle_core::{Device, Tensor};
+
+use super::Agent;
+use super::sac::{ModelBatch, Sac, SacStats, ValueCritic};
+use crate::beta::{Beta, DualBeta};
+use crate::buffer::Buffer;
+use crate::config::{Config, ResampledProposal};
+use crate::env::Env;
+use crate::event::Event;
+use crate::exact2d;
+use crate::model::{Models, RealBatch, ValueOracle, ValueTarget};
+use crate::nn::{Mlp, cat, gaussian};
+use crate::pb;
+use crate::rng::{Stream, StreamName};
+use crate::sink::Outbox;
+use crate::worker::{Spawned, Worker};
+
+/// (prior NLLs of dynamics and reward, [variational losses d, r, KLs d, r]).
+type EStepLosses = ((f32, f32), [f32; 4]);
+
+/// What the main thread's side of a training step produces.
+struct MainSide {
+    rollout: Option<pb::RolloutBatch>,
+    stats: SacStats,
+    /// The last SAC batch's start states, where V_ψ is fitted, and its target there.
+    obs: Tensor,
+    v_target: Tensor,
+    /// Rollouts, critic and actor updates, V_ψ's target.
+    times: [Duration; 3],
+}
+
+/// Wall time spent in the parts of the training steps so far (what `rsvac
+/// bench` reports; never recorded). In the parallel schedule `e_step` runs on
+/// the second core during `fork`, beside `rollouts`, `critic_actor` and
+/// `value_target`.
+#[derive(Debug, Clone, Default)]
+pub struct StepTimes {
+    pub steps: u64,
+    /// Whole training steps, from the first draw to the metrics event (in the
+    /// parallel schedule V_ψ's step runs on after it, on the second core).
+    pub total: Duration,
+    pub rollouts: Duration,
+    /// The SAC updates (Eq. 16, 17) and their Polyak step.
+    pub critic_actor: Duration,
+    pub value_target: Duration,
+    /// Priors and variational models (Eq. 12, 14, 15).
+    pub e_step: Duration,
+    /// V_ψ's step: on the second core, beside the next step's acting, in the
+    /// parallel schedule.
+    pub value_step: Duration,
+    /// From the fork to the join of the two sides.
+    pub fork: Duration,
+    /// After the join: the dual β step, the rollout and metrics events.
+    pub after_join: Duration,
+}
+
+/// The random inputs of one rollout batch, drawn before the fork.
+struct RolloutInputs {
+    starts: Vec<f32>,
+    obs: Tensor,
+    eps_a: Tensor,
+    eps_d: Tensor,
+    eps_r: Tensor,
+    /// With `model.exact_q_d` = K: 2K standard normals per rollout (its K
+    /// candidate moves) and one uniform (the resampling draw).
+    exact: Option<(Vec<f64>, Vec<f64>)>,
+    /// With `model.resampled_q_d` = K: K candidate moves' noise per rollout
+    /// [K·n, ds] (candidate j of row i at j·n + i) and one uniform per row.
+    resampled: Option<Resampling>,
+}
+
+/// The resampled E-step's draws for one rollout batch (`model.resampled_q_d`).
+struct Resampling {
+    /// Standard normals [K·n, ds]: candidate j of row i at j·n + i.
+    eps: Tensor,
+    /// One uniform per row: which candidate it takes.
+    picks: Vec<f64>,
+    /// Odd candidates from q_φ (`model.resampled_proposal=mixture`).
+    from_q_d: bool,
+}
+
+pub struct Rsvac {
+    cfg: Config,
+    beta: Beta,
+    dual: Option<DualBeta>,
+    dev: Device,
+    /// The environment's functions of states (termination, clip box, known
+    /// reward, field grid); never stepped.
+    probe: Box<dyn Env>,
+    models: Models,
+    sac: Sac,
+    /// Shared with the second core, which steps it (`pending_value`) and reads
+    /// it (the E-step); the worker runs those in order.
+    value: Arc<Mutex<ValueCritic>>,
+    /// The same network (its parameters are shared), for checkpoints.
+    value_net: Mlp,
+    d_env: Buffer,
+    d_model: Buffer,
+    rng_model: Stream,
+    rng_actor: Stream,
+    rng_buffer: Stream,
+    /// The exact optimum for this run's β (`model.exact_q_d`,
+    /// `model.exact_value`), and the exact E-step's own stream (`exact_q_d`).
+    exact: Option<Arc<exact2d::Solution>>,
+    /// Its V*, which the tilt reads in place of V_ψ (`model.exact_value`).
+    exact_value: Option<Arc<dyn ValueOracle>>,
+    rng_exact: Option<Stream>,
+    /// The resampled E-step's stream (`model.resampled_q_d`).
+    rng_resampled: Option<Stream>,
+    ds: usize,
+    da: usize,
+    updates: u64,
+    /// The E-step's worker for the parallel schedule, started on first use.
+    worker: Option<Worker>,
+    /// V_ψ's step of the last training step, running on the worker: its loss
+    /// and its duration. While it is set the outbox is held; the first held
+    /// event is that step's metrics, whose `value_loss` it fills in.
+    pending_value: Option<Spawned<candle_core::Result<(f32, Duration)>>>,
+    times: StepTimes,
+}
+
+impl Rsvac {
+    /// Builds every network from the `init` stream: the models, then SAC and V_ψ.
+    pub fn new(cfg: &Config, probe: Box<dyn Env>) -> anyhow::Result<Rsvac> {
+        let seed = cfg.seed;
+        let dev = Device::Cpu;
+        let (ds, da) = (probe.obs_dim(), probe.action_dim());
+        let squash = super::squash(cfg);
+        let mut init = Stream::new(seed, StreamName::Init);
+        let models = Models::new(ds, da, &cfg.model, &mut init, &dev)?;
+        let (sac, value) = Sac::new(ds, da, squash, &cfg.sac, &mut init, &dev)?;
+        let beta = cfg.beta()?;
+        let dual = cfg
+            .dual_beta
+            .enabled
+            .then(|| DualBeta::new(beta, cfg.dual_beta.epsilon, cfg.dual_beta.lr));
+        let exact = match cfg.model.exact_q_d >= 2 || cfg.model.exact_value {
+            false => None,
+            true => {
+                let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+                let sol = exact2d::solve(
+                    &cfg.env.stochastic2d,
+                    cfg.sac.gamma,
+                    beta.get(),
+                    exact2d::Resolution {
+                        nodes: cfg.model.exact_grid.nodes,
+                        headings: cfg.model.exact_grid.headings,
+                        quadrature: cfg.model.exact_grid.quadrature,
+                    },
+                    1e-4,
+                    2000,
+                    threads,
+                )
+                .context("solving the exact optimum (model.exact_q_d, model.exact_value)")?;
+                Some(Arc::new(sol))
+            }
+        };
+        let exact_value = exact
+            .clone()
+            .filter(|_| cfg.model.exact_value)
+            .map(|sol| sol as Arc<dyn ValueOracle>);
+        let rng_exact =
+            (cfg.model.exact_q_d >= 2).then(|| Stream::new(seed, StreamName::ExactEStep));
+        let rng_resampled =
+            (cfg.model.resampled_q_d >= 2).then(|| Stream::new(seed, StreamName::ResampledEStep));
+        Ok(Rsvac {
+            beta,
+            dual,
+            probe,
+            models,
+            sac,
+            value_net: value.net.clone(),
+            value: Arc::new(Mutex::new(value)),
+            d_env: Buffer::new(cfg.model.env_buffer, ds, da),
+            d_model: Buffer::new(cfg.model.model_buffer, ds, da),
+            rng_model: Stream::new(seed, StreamName::Model),
+            rng_actor: Stream::new(seed, StreamName::Actor),
+            rng_buffer: Stream::new(seed, StreamName::Buffer),
+            exact,
+            exact_value,
+            rng_exact,
+            rng_resampled,
+            ds,
+            da,
+            updates: 0,
+            worker: None,
+            pending_value: None,
+            times: StepTimes::default(),
+            dev,
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// β now: the dual step's value under `dual_beta`, else the config's.
+    pub fn current_beta(&self) -> Beta {
+        self.dual.as_ref().map(|d| d.beta()).unwrap_or(self.beta)
+    }
+
+    /// Waits for a pending V_ψ step and lets the held events go, its loss in
+    /// the held metrics: after a join, before anything that reads V_ψ (a
+    /// checkpoint) and at the end.
+    fn settle_value(&mut self, out: &mut Outbox<'_>) -> anyhow::Result<()> {
+        if let Some(job) = self.pending_value.take() {
+            let worker = self
+                .worker
+                .as_ref()
+                .context("a pending V_ψ step without its worker")?;
+            let (loss, took) = worker.wait(job)?;
+            self.times.value_step += took;
+            out.release(|first| {
+                if let Event::Metrics(m) = first {
+                    m.value_loss = loss;
+                }
+            })?;
+        }
+        Ok(())
+    }
+
+    fn real_batch(&mut self, n: usize) -> anyhow::Result<RealBatch> {
+        let rows = self.d_env.sample(&mut self.rng_buffer, n);
+        let [obs, action, reward, next_obs, done] = rows.tensors(self.ds, self.da, &self.dev)?;
+        Ok(RealBatch {
+            obs,
+            action,
+            reward,
+            next_obs,
+            done,
+        })
+    }
+
+    fn noise(&mut self, which: StreamName, n: usize, d: usize) -> anyhow::Result<Tensor> {
+        let rng = match which {
+            StreamName::Model => &mut self.rng_model,
+            StreamName::Actor => &mut self.rng_actor,
+            other => unreachable!("updates draw noise only from model/actor, not {other:?}"),
+        };
+        normals(rng, n, d, &self.dev)
+    }
+
+    /// One training step: the E-step on one core while the rollouts, the
+    /// critic and actor updates and V_ψ's target run on the other; then V_ψ's
+    /// step. Emits the metrics (and the rollout batch).
+    ///
+    /// Dependencies, which fix the result whatever the threads do: the rollouts
+    /// read q_φ (and p_θ with `model.log_ratio_in_reward`) before the E-step
+    /// steps them (a channel orders the two); the critic/actor updates read
+    /// only D_model and their own networks; the E-step reads V_ψ before its
+    /// step. All noise and minibatches are drawn on this thread in a fixed order.
+    pub fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
+        let t_start = Instant::now();
+        let sched = self.cfg.schedule.clone();
+        let since = step - sched.start_steps;
+        let model_turn = since.is_multiple_of(sched.model_every);
+        let mut m = pb::Metrics {
+            step,
+            ..Default::default()
+        };
+
+        // 1. The rollouts' and the E-step's draws, in a fixed order.
+        let (r_inputs, e_inputs) = if model_turn {
+            let r = self.rollout_inputs()?;
+            let nb = self.cfg.model.batch_size;
+            let batch = self.real_batch(nb)?;
+            let k = self.cfg.model.tilt_samples.max(1);
+            let eps_d = self.noise(StreamName::Model, nb * k, self.ds)?;
+            let eps_r = self.noise(StreamName::Model, nb, 1)?;
+            (Some(r), Some((batch, eps_d, eps_r)))
+        } else {
+            (None, None)
+        };
+
+        // 2. E-step ‖ rollouts, critic and actor updates, V_ψ's target.
+        let resampled = self.cfg.model.resampled_q_d >= 2;
+        if resampled && r_inputs.is_some() {
+            // The rollouts read V_ψ: its last step must be done.
+            self.settle_value(out)?;
+        }
+        let beta = self.current_beta().get();
+        let gamma = self.cfg.sac.gamma;
+        let clip = self.probe.model_clip();
+        let log_ratio = self.cfg.model.log_ratio_in_reward;
+        let reward_term = self.cfg.model.log_ratio_reward_term;
+        let known = self.cfg.model.known_reward;
+        let Rsvac {
+            cfg,
+            dev,
+            probe,
+            models,
+            sac,
+            value,
+            d_model,
+            rng_actor,
+            rng_buffer,
+            worker,
+            exact,
+            exact_value,
+            ds,
+            da,
+            ..
+        } = self;
+        let exact_value = exact_value.as_ref();
+        let exact = exact.as_deref().filter(|_| cfg.model.exact_q_d >= 2);
+        let (models, probe, value) = (&*models, &**probe, &**value);
+        // Dropped once the rollouts have read the models.
+        let (read_tx, read_rx) = std::sync::mpsc::channel::<()>();
+        let e_step = move || -> candle_core::Result<(Option<EStepLosses>, Duration)> {
+            let t0 = Instant::now();
+            let Some((batch, eps_d, eps_r)) = e_inputs else {
+                return Ok((None, Duration::ZERO));
+            };
+            if log_ratio || resampled {
+                // The rollouts' log-ratio (or candidate moves) read p_θ too.
+                read_rx.recv().ok();
+            }
+            let prior = models.prior_step(&batch)?;
+            // The rollouts read q_φ, which this step changes.
+            read_rx.recv().ok();
+            let is_terminal = |s: &[f32]| probe.is_terminal(s);
+            let env_reward = |s: &[f32], s2: &[f32]| probe.known_reward(s, s2);
+            // The last step's V_ψ step ran before this, on the same thread.
+            let value = lock_value(value)?;
+            let target = ValueTarget {
+                value: value.tilt_net(),
+                gamma,
+                is_terminal: &is_terminal,
+                clip,
+                known_reward: known.then_some(&env_reward as &crate::model::KnownReward<'_>),
+                exact_value,
+            };
+            let var = models.variational_step(&batch, beta, &target, &eps_d, &eps_r)?;
+            Ok((Some((prior, var)), t0.elapsed()))
+        };
+        let main_side = move || -> anyhow::Result<MainSide> {
+            let t0 = Instant::now();
+            let rollout = match r_inputs {
+                Some(r) => {
+                    // Read, not stepped, here: V_ψ's next step comes after.
+                    let v_psi = match resampled {
+                        true => Some(lock_value(value)?),
+                        false => None,
+                    };
+                    let is_terminal = |s: &[f32]| probe.is_terminal(s);
+                    let env_reward = |s: &[f32], s2: &[f32]| probe.known_reward(s, s2);
+                    let tilt = v_psi.as_ref().map(|v| ValueTarget {
+                        value: v.tilt_net(),
+                        gamma,
+                        is_terminal: &is_terminal,
+                        clip,
+                        known_reward: known
+                            .then_some(&env_reward as &crate::model::KnownReward<'_>),
+                        exact_value,
+                    });
+                    Some(rollouts(
+                        step,
+                        r,
+                        &sac.actor,
+                        models,
+                        beta,
+                        RewardRule {
+                            known,
+                            dynamics: log_ratio,
+                            reward: log_ratio && reward_term && !known,
+                        },
+                        probe,
+                        exact,
+                        tilt.as_ref(),
+                        d_model,
+                    )?)
+                }
+                None => None,
+            };
+            drop(read_tx);
+            let t1 = Instant::now();
+            let g = sac.actor.gaussian_dim;
+            let mut stats = SacStats::default();
+            let mut last_obs = None;
+            for _ in 0..sched.updates_per_step {
+                let (batch, eps_next, eps_pi) = model_batch(
+                    cfg.sac.batch_size,
+                    d_model,
+                    rng_buffer,
+                    rng_actor,
+                    g,
+                    *ds,
+                    *da,
+                    dev,
+                )?;
+                stats = sac.update(&batch, &eps_next, &eps_pi)?;
+                last_obs = Some(batch.obs);
+            }
+            // V_ψ is fitted at the real start states of the last batch.
+            let obs = last_obs.expect("updates_per_step ≥ 1 is validated");
+            let t2 = Instant::now();
+            let v_target = ValueCritic::target(&obs, sac)?;
+            Ok(MainSide {
+                rollout,
+                stats,
+                obs,
+                v_target,
+                times: [t1 - t0, t2 - t1, t2.elapsed()],
+            })
+        };
+        let t_fork = Instant::now();
+        let (e_out, main_out) = if sched.parallel {
+            // The E-step on the second core's worker; this thread does the rest.
+            let worker = match worker {
+                Some(w) => w,
+                None => worker
+                    .insert(Worker::new("rsvac-e-step").context("starting the E-step's thread")?),
+            };
+            worker.join(e_step, main_side)
+        } else {
+            // The main side first: the E-step waits for the rollouts.
+            let main_out = main_side();
+            (e_step(), main_out)
+        };
+        let t_joined = Instant::now();
+        let MainSide {
+            rollout,
+            stats,
+            obs,
+            v_target,
+            times: [t_rollouts, t_critic_actor, t_value_target],
+        } = main_out?;
+        let (e_losses, t_e_step) = e_out?;
+        // The last step's V_ψ step ran before this E-step: its metrics and
+        // what followed them can go now.
+        self.settle_value(out)?;
+        if let Some(((nll_d, nll_r), [loss_d, loss_r, kl_d, kl_r])) = e_losses {
+            if let Some(d) = self.dual.as_mut() {
+                d.step((kl_d + kl_r) as f64);
+            }
+            m.prior_dynamics_nll = nll_d;
+            m.prior_reward_nll = nll_r;
+            m.variational_dynamics_loss = loss_d;
+            m.variational_reward_loss = loss_r;
+            m.kl_dynamics = kl_d;
+            m.kl_reward = kl_r;
+        }
+        if let Some(rollout) = rollout {
+            m.rollout_reward_mean = rollout.augmented_reward.iter().sum::<f32>() / rollout.n as f32;
+            m.rollout_done_fraction =
+                rollout.done.iter().filter(|d| **d).count() as f32 / rollout.n as f32;
+            if (since / sched.model_every).is_multiple_of(self.cfg.recording.rollout_every) {
+                out.emit(Event::Rollout(rollout))?;
+            }
+        }
+        // 3. V_ψ's step: on the worker while this thread goes on to the next
+        // environment step, or here in the sequential schedule.
+        match self.worker.as_mut().filter(|_| sched.parallel) {
+            Some(worker) => {
+                let value = self.value.clone();
+                self.pending_value = Some(worker.spawn(move || {
+                    let t0 = Instant::now();
+                    let loss = lock_value(&value)?.fit(&obs, &v_target)?;
+                    Ok((loss, t0.elapsed()))
+                }));
+            }
+            None => {
+                let t0 = Instant::now();
+                m.value_loss = lock_value(&self.value)?.fit(&obs, &v_target)?;
+                self.times.value_step += t0.elapsed();
+            }
+        }
+        self.updates += sched.updates_per_step as u64;
+        let t = &mut self.times;
+        t.steps += 1;
+        t.rollouts += t_rollouts;
+        t.critic_actor += t_critic_actor;
+        t.value_target += t_value_target;
+        t.e_step += t_e_step;
+        t.fork += t_joined - t_fork;
+        t.after_join += t_joined.elapsed();
+        t.total += t_start.elapsed();
+
+        m.update = self.updates;
+        m.critic_loss = stats.critic_loss;
+        m.actor_loss = stats.actor_loss;
+        m.alpha = stats.alpha;
+        m.entropy = stats.entropy;
+        m.q_mean = stats.q_mean;
+        m.beta = self.current_beta().get() as f32;
+        // Held back until V_ψ's step fills in `value_loss`.
+        if self.pending_value.is_some() {
+            out.hold();
+        }
+        out.emit(Event::Metrics(m))?;
+        Ok(())
+    }
+
+    /// The rollouts' draws: start states from D_env and their noise.
+    fn rollout_inputs(&mut self) -> anyhow::Result<RolloutInputs> {
+        let n = self.cfg.schedule.rollouts;
+        let starts = self.d_env.sample(&mut self.rng_buffer, n).obs;
+        let obs = Tensor::from_slice(&starts, (n, self.ds), &self.dev)?;
+        let eps_a = self.noise(StreamName::Actor, n, self.sac.actor.gaussian_dim)?;
+        let eps_d = self.noise(StreamName::Model, n, self.ds)?;
+        let eps_r = self.noise(StreamName::Model, n, 1)?;
+        let k = self.cfg.model.exact_q_d;
+        let exact = self.rng_exact.as_mut().map(|rng| {
+            let moves = (0..n * k * 2).map(|_| rng.normal_f64()).collect();
+            let picks = (0..n).map(|_| rng.uniform_f64(0.0, 1.0)).collect();
+            (moves, picks)
+        });
+        let k = self.cfg.model.resampled_q_d;
+        let resampled = match self.rng_resampled.as_mut() {
+            Some(rng) => {
+                let eps = normals(rng, n * k, self.ds, &self.dev)?;
+                let picks = (0..n).map(|_| rng.uniform_f64(0.0, 1.0)).collect();
+                let from_q_d = self.cfg.model.resampled_proposal == ResampledProposal::Mixture;
+                Some(Resampling {
+                    eps,
+                    picks,
+                    from_q_d,
+                })
+            }
+            None => None,
+        };
+        Ok(RolloutInputs {
+            starts,
+            obs,
+            eps_a,
+            eps_d,
+            eps_r,
+            exact,
+            resampled,
+        })
+    }
+
+    /// Expected next state s + μ(s, a) under p_d and q_d on the probe grid (Fig. 7).
+    pub fn field(&self, step: u64) -> anyhow::Result<Option<pb::DynamicsField>> {
+        let Some(probe) = self.probe.field_probe(self.cfg.recording.field_grid) else {
+            return Ok(None);
+        };
+        let (ds, da) = (self.ds, self.da);
+        let n_s = probe.states.len() / ds;
+        let n_a = probe.actions.len() / da;
+        let mut s = Vec::with_capacity(n_s * n_a * ds);
+        let mut a = Vec::with_capacity(n_s * n_a * da);
+        for i in 0..n_s {
+            for j in 0..n_a {
+                s.extend_from_slice(&probe.states[i * ds..(i + 1) * ds]);
+                a.extend_from_slice(&probe.actions[j * da..(j + 1) * da]);
+            }
+        }
+        let st = Tensor::from_slice(&s, (n_s * n_a, ds), &self.dev)?;
+        let at = Tensor::from_slice(&a, (n_s * n_a, da), &self.dev)?;
+        let sa = cat(&[&st, &at])?;
+        let mean = |net: &crate::model::GaussianNet| -> anyhow::Result<Vec<f32>> {
+            let (mu, _) = net.dist_frozen(&sa)?;
+            Ok((&st + mu)?.flatten_all()?.to_vec1::<f32>()?)
+        };
+        Ok(Some(pb::DynamicsField {
+            step,
+            n_states: n_s as u32,
+            n_actions: n_a as u32,
+            states: probe.states,
+            actions: probe.actions,
+            prior_mean: mean(&self.models.p_d)?,
+            variational_mean: mean(&self.models.q_d)?,
+            action_names: probe.action_names,
+        }))
+    }
+}
+
+impl Agent for Rsvac {
+    fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>> {
+        Ok(self.sac.actor.act(obs, Some(rng), &self.dev)?)
+    }
+
+    fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
+        self.sac.actor.random_action(rng)
+    }
+
+    fn act(&self, obs: &[f32]) -> anyhow::Result<Vec<f32>> {
+        Ok(self.sac.actor.act(obs, None, &self.dev)?)
+    }
+
+    fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool) {
+        self.d_env.push(obs, action, reward, next, terminal);
+    }
+
+    fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
+        Rsvac::train_step(self, step, out)
+    }
+
+    fn settle(&mut self, out: &mut Outbox<'_>) -> anyhow::Result<()> {
+        self.settle_value(out)
+    }
+
+    /// The models, SAC's networks, V_ψ.
+    fn nets(&self) -> Vec<&Mlp> {
+        let mut v: Vec<&Mlp> = self.models.nets().into_iter().collect();
+        v.extend(self.sac.nets());
+        v.push(&self.value_net);
+        v
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn field(&self, step: u64) -> anyhow::Result<Option<pb::DynamicsField>> {
+        Rsvac::field(self, step)
+    }
+
+    fn beta(&self) -> Option<f64> {
+        Some(self.current_beta().get())
+    }
+
+    fn times(&self) -> Option<&StepTimes> {
+        Some(&self.times)
+    }
+}
+
+/// V_ψ, locked: uncontended, as the worker runs its users one at a time.
+fn lock_value(
+    v: &Mutex<ValueCritic>,
+) -> candle_core::Result<std::sync::MutexGuard<'_, ValueCritic>> {
+    v.lock()
+        .map_err(|_| candle_core::Error::Msg("V_ψ poisoned by a panic".into()))
+}
+
+/// Standard normal noise [n, d] from `rng`.
+fn normals(rng: &mut Stream, n: usize, d: usize, dev: &Device) -> anyhow::Result<Tensor> {
+    Ok(Tensor::from_vec(rng.normals(n * d), (n, d), dev)?)
+}
+
+/// Where a rollout's reward comes from and which log-ratio terms of Eq. 11
+/// the augmented reward keeps.
+#[derive(Debug, Clone, Copy)]
+struct RewardRule {
+    /// The environment's reward of s → s' instead of a q_r sample
+    /// (`model.known_reward`; then there is no reward log-ratio).
+    known: bool,
+    dynamics: bool,
+    reward: bool,
+}
+
+/// One-step branched rollouts (Janner et al. 2019) from real start states
+/// under q_φ, into D_model, with r̂ = r − β log(q_d/p_d) − β log(q_r/p_r)
+/// (Eq. 11) with the terms `log_ratio` keeps; r̂ = r with none (App. E.1).
+/// With `exact` (`model.exact_q_d`) s' is a draw of the exact E-step's q*
+/// instead, and log(q_d/p_d) is q*'s against the true dynamics; with `tilt`
+/// (`model.resampled_q_d`) a draw of Theorem 2's q* with the learned p_θ and
+/// V_ψ ([`crate::model::resample_tilted`]), log(q_d/p_d) q*'s against p_θ.
+#[allow(clippy::too_many_arguments)]
+fn rollouts(
+    step: u64,
+    r: RolloutInputs,
+    actor: &crate::agent::actor::Actor,
+    models: &Models,
+    beta: f64,
+    rule: RewardRule,
+    probe: &dyn Env,
+    exact: Option<&exact2d::Solution>,
+    tilt: Option<&ValueTarget<'_>>,
+    d_model: &mut Buffer,
+) -> anyhow::Result<pb::RolloutBatch> {
+    let RolloutInputs {
+        starts,
+        obs,
+        eps_a,
+        eps_d,
+        eps_r,
+        exact: exact_draws,
+        resampled,
+    } = r;
+    let (n, ds) = obs.dims2()?;
+    let host = |t: &Tensor| -> anyhow::Result<Vec<f32>> {
+        Ok(t.detach().flatten_all()?.to_vec1::<f32>()?)
+    };
+    let action = actor.sample(&obs, &eps_a, true)?.action.detach();
+    let da = action.dim(1)?;
+    let sa = cat(&[&obs, &action])?;
+    let (mu_q, ls_q) = models.q_d.dist_frozen(&sa)?;
+    // s' from a q* (exact or resampled), with its log q*/p, else from q_φ.
+    let drawn = match (exact, exact_draws, tilt.zip(resampled)) {
+        (Some(sol), Some((moves, picks)), _) => {
+            let action_h = host(&action)?;
+            let k = moves.len() / (2 * n);
+            let (mut next_h, mut ratio) = (Vec::with_capacity(n * ds), Vec::with_capacity(n));
+            for i in 0..n {
+                let s = [starts[i * ds] as f64, starts[i * ds + 1] as f64];
+                let a = [action_h[i * da] as f64, action_h[i * da + 1] as f64];
+                let (to, lr) =
+                    sol.sample_tilted(s, a, &moves[i * 2 * k..(i + 1) * 2 * k], picks[i]);
+                next_h.extend([to[0] as f32, to[1] as f32]);
+                ratio.push(lr as f32);
+            }
+            Some((next_h, ratio))
+        }
+        (_, _, Some((tilt, draws))) => Some(crate::model::resample_tilted(
+            models,
+            &obs,
+            &action,
+            beta,
+            tilt,
+            &draws.eps,
+            &draws.picks,
+            draws.from_q_d.then_some((&mu_q, &ls_q)),
+        )?),
+        _ => None,
+    };
+    let (next, next_h, tilt_ratio) = match drawn {
+        Some((next_h, ratio)) => (
+            Tensor::from_slice(&next_h, (n, ds), obs.device())?,
+            next_h,
+            Some(Tensor::from_vec(ratio, (n, 1), obs.device())?),
+        ),
+        None => {
+            let next = crate::model::clip_state(
+                ((&obs + &mu_q)? + (ls_q.exp()? * &eps_d)?)?,
+                probe.model_clip(),
+            )?;
+            let next_h = host(&next)?;
+            (next, next_h, None)
+        }
+    };
+    let done: Vec<bool> = next_h
+        .chunks_exact(ds)
+        .map(|s| probe.is_terminal(s))
+        .collect();
+    let done_t = models
+        .reward_sees_done()
+        .then(|| {
+            let flags = done.iter().map(|&d| f32::from(u8::from(d))).collect();
+            Tensor::from_vec(flags, (n, 1), obs.device())
+        })
+        .transpose()?;
+    let sas = models.reward_input(&obs, &action, &next, done_t.as_ref())?;
+    let (mu_qr, ls_qr) = models.variational_reward(&sas, beta)?;
+    let reward = (&mu_qr + (ls_qr.exp()? * &eps_r)?)?;
+    let mut augmented = reward.clone();
+    if rule.dynamics {
+        let mut ratio = match tilt_ratio {
+            Some(ratio) => ratio,
+            None => {
+                let (mu_p, ls_p) = models.p_d.dist_frozen(&sa)?;
+                let delta = (&next - &obs)?;
+                (gaussian::log_prob(&delta, &mu_q, &ls_q)?
+                    - gaussian::log_prob(&delta, &mu_p, &ls_p)?)?
+            }
+        };
+        if rule.reward {
+            let (mu_pr, ls_pr) = models.p_r.dist_frozen(&sas)?;
+            let ratio_r = (gaussian::log_prob(&reward, &mu_qr, &ls_qr)?
+                - gaussian::log_prob(&reward, &mu_pr, &ls_pr)?)?;
+            ratio = (ratio + ratio_r)?;
+        }
+        augmented = (augmented - (ratio * beta)?)?;
+    }
+    let action_h = host(&action)?;
+    let (mut reward_h, mut aug_h) = (host(&reward)?, host(&augmented)?);
+    if rule.known {
+        // r̂ = r_env − β log(q_d/p_d): the q_r sample's place taken by the
+        // environment's reward, the dynamics' term (if kept) carried over.
+        for i in 0..n {
+            let r_env = probe
+                .known_reward(&starts[i * ds..(i + 1) * ds], &next_h[i * ds..(i + 1) * ds])
+                .ok_or_else(|| {
+                    anyhow::anyhow!("model.known_reward: this environment has no known reward")
+                })?;
+            aug_h[i] = r_env + (aug_h[i] - reward_h[i]);
+            reward_h[i] = r_env;
+        }
+    }
+    for i in 0..n {
+        d_model.push(
+            &starts[i * ds..(i + 1) * ds],
+            &action_h[i * da..(i + 1) * da],
+            aug_h[i],
+            &next_h[i * ds..(i + 1) * ds],
+            done[i],
+        );
+    }
+    Ok(pb::RolloutBatch {
+        step,
+        n: n as u32,
+        obs: starts,
+        action: action_h,
+        next_obs: next_h,
+        reward: reward_h,
+        augmented_reward: aug_h,
+        done,
+    })
+}
+
+/// A SAC minibatch from D_model with its noise: the whole buffer when the
+/// batch covers it (Table 1: batch = buffer = 128), else a uniform sample
+/// with replacement.
+#[allow(clippy::too_many_arguments)]
+fn model_batch(
+    bs: usize,
+    d_model: &Buffer,
+    rng_buffer: &mut Stream,
+    rng_actor: &mut Stream,
+    g: usize,
+    ds: usize,
+    da: usize,
+    dev: &Device,
+) -> anyhow::Result<(ModelBatch, Tensor, Tensor)> {
+    let rows = if bs >= d_model.len() {
+        d_model.all()
+    } else {
+        d_model.sample(rng_buffer, bs)
+    };
+    let n = rows.n;
+    let [obs, action, reward, next_obs, done] = rows.tensors(ds, da, dev)?;
+    let eps_next = normals(rng_actor, n, g, dev)?;
+    let eps_pi = normals(rng_actor, n, g, dev)?;
+    let batch = ModelBatch {
+        obs,
+        action,
+        reward,
+        next_obs,
+        done,
+    };
+    Ok((batch, eps_next, eps_pi))
+}

@@ -1,0 +1,531 @@
+//! TD3, Twin Delayed DDPG (Fujimoto, van Hoof and Meger 2018): the
+//! risk-neutral deterministic-policy baseline of §6.3, with the settings of
+//! App. E.3 and Table 2 (the `td3` config section).
+//!
+//! Per update, on a minibatch (s, a, r, s', d) of `td3.batch_size` real
+//! transitions from D_env:
+//! - Target-policy smoothing: ã' = π'(s') + clip(ε, −c, c), ε ~ N(0, σ̃²)
+//!   (`target_noise`, `noise_clip`), on the normalised action.
+//! - Clipped double Q: y = r + γ (1 − d) min(Q₁'(s', ã'), Q₂'(s', ã')).
+//! - Critics: minimise (Q₁(s, a) − y)² + (Q₂(s, a) − y)², each a batch mean.
+//! - Delayed policy updates: every `policy_delay`-th update the actor
+//!   ascends Q₁(s, π(s)), and then the targets π', Q₁', Q₂' take a Polyak
+//!   step θ' ← τθ + (1 − τ)θ'. In between, actor and targets stand still.
+//!
+//! Exploration acts with π(s) + ε, ε ~ N(0, σ²) (`exploration_noise`), on the
+//! normalised action; the warm-up (`schedule.start_steps`) acts uniformly.
+//!
+//! The normalised action: on box actions a = tanh(h(s)) ∈ [−1, 1]^d, noisy
+//! actions clipped back into the box, as Fujimoto et al. do. The 2D world's
+//! actions are unit headings: the actor's one output y is the heading angle
+//! in units of π, a = (cos πy, sin πy), and noise is added to y (the circle
+//! needs no clip), so σ = 0.1 is a spread of 0.1π rad.
+
+use candle_core::{Device, Tensor};
+
+use super::actor::Squash;
+use crate::buffer::Buffer;
+use crate::config::{Config, Td3Config};
+use crate::event::Event;
+use crate::nn::{Adam, Mlp, cat};
+use crate::pb;
+use crate::rng::{Stream, StreamName};
+use crate::sink::Outbox;
+
+/// The deterministic policy π(s): an MLP to the normalised action.
+pub struct Policy {
+    pub net: Mlp,
+    heading: bool,
+    action_dim: usize,
+}
+
+impl Policy {
+    fn new(
+        name: &str,
+        ds: usize,
+        da: usize,
+        squash: Squash,
+        hidden: &[usize],
+        init: &mut Stream,
+        dev: &Device,
+    ) -> candle_core::Result<Policy> {
+        let heading = matches!(squash, Squash::Heading(_));
+        let out = squash.gaussian_dim(da);
+        let dims: Vec<usize> = std::iter::once(ds)
+            .chain(hidden.iter().copied())
+            .chain([out])
+            .collect();
+        Ok(Policy {
+            net: Mlp::new(name, &dims, init, dev)?,
+            heading,
+            action_dim: da,
+        })
+    }
+
+    /// The normalised action y = π(s): tanh of the head for boxes, the raw
+    /// head (an angle in units of π) for headings. `frozen` passes gradients
+    /// to `obs` only.
+    fn normalised(&self, net: &Mlp, obs: &Tensor, frozen: bool) -> candle_core::Result<Tensor> {
+        let h = match frozen {
+            true => net.forward_frozen(obs)?,
+            false => net.forward(obs)?,
+        };
+        match self.heading {
+            true => Ok(h),
+            false => h.tanh(),
+        }
+    }
+
+    /// y + noise, kept in the box for box actions.
+    fn perturbed(&self, y: &Tensor, noise: &Tensor) -> candle_core::Result<Tensor> {
+        let y = (y + noise)?;
+        match self.heading {
+            true => Ok(y),
+            false => y.clamp(-1f32, 1f32),
+        }
+    }
+
+    /// The environment action of a normalised action.
+    fn action(&self, y: &Tensor) -> candle_core::Result<Tensor> {
+        match self.heading {
+            true => {
+                let th = (y * std::f64::consts::PI)?;
+                Tensor::cat(&[th.cos()?, th.sin()?], 1)
+            }
+            false => Ok(y.clone()),
+        }
+    }
+
+    fn width(&self) -> usize {
+        match self.heading {
+            true => 1,
+            false => self.action_dim,
+        }
+    }
+}
+
+/// What one update measured.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Td3Stats {
+    pub critic_loss: f32,
+    /// −mean Q₁(s, π(s)) of the last actor step (none before the first).
+    pub actor_loss: f32,
+    /// mean Q₁(s, a) on the batch.
+    pub q_mean: f32,
+    /// Whether this update stepped the actor and the targets.
+    pub delayed_step: bool,
+}
+
+/// A minibatch of real transitions.
+pub struct Batch {
+    pub obs: Tensor,
+    pub action: Tensor,
+    pub reward: Tensor,
+    pub next_obs: Tensor,
+    /// 1 for terminal next states, [n, 1].
+    pub done: Tensor,
+}
+
+/// The networks and optimisers of TD3.
+pub struct Td3Nets {
+    pub policy: Policy,
+    pub actor_target: Mlp,
+    pub q1: Mlp,
+    pub q2: Mlp,
+    pub q1_target: Mlp,
+    pub q2_target: Mlp,
+    opt_actor: Adam,
+    opt_critic: Adam,
+    cfg: Td3Config,
+    /// Critic updates so far.
+    updates: u64,
+    last_actor_loss: f32,
+}
+
+impl Td3Nets {
+    /// Actor, Q₁, Q₂ drawn from `init` in that order; the targets start as
+    /// copies (no draws).
+    pub fn new(
+        ds: usize,
+        da: usize,
+        squash: Squash,
+        cfg: &Td3Config,
+        init: &mut Stream,
+        dev: &Device,
+    ) -> candle_core::Result<Td3Nets> {
+        let policy = Policy::new("actor", ds, da, squash, &cfg.hidden, init, dev)?;
+        let q_dims: Vec<usize> = std::iter::once(ds + da)
+            .chain(cfg.hidden.iter().copied())
+            .chain([1])
+            .collect();
+        let q1 = Mlp::new("q1", &q_dims, init, dev)?;
+        let q2 = Mlp::new("q2", &q_dims, init, dev)?;
+        let mut critic_vars = q1.vars();
+        critic_vars.extend(q2.vars());
+        Ok(Td3Nets {
+            actor_target: policy.net.copied("actor_target")?,
+            q1_target: q1.copied("q1_target")?,
+            q2_target: q2.copied("q2_target")?,
+            opt_actor: Adam::new(policy.net.vars(), cfg.lr),
+            opt_critic: Adam::new(critic_vars, cfg.lr),
+            policy,
+            q1,
+            q2,
+            cfg: cfg.clone(),
+            updates: 0,
+            last_actor_loss: 0.0,
+        })
+    }
+
+    /// π(s) with exploration noise `eps` [n, width] ~ N(0, 1), scaled by σ.
+    pub fn explore(&self, obs: &Tensor, eps: &Tensor) -> candle_core::Result<Tensor> {
+        let y = self.policy.normalised(&self.policy.net, obs, true)?;
+        let noise = (eps * self.cfg.exploration_noise)?;
+        self.policy.action(&self.policy.perturbed(&y, &noise)?)
+    }
+
+    /// The deterministic action π(s).
+    pub fn act(&self, obs: &Tensor) -> candle_core::Result<Tensor> {
+        let y = self.policy.normalised(&self.policy.net, obs, true)?;
+        self.policy.action(&y)
+    }
+
+    /// The smoothed target action ã' = π'(s') + clip(σ̃ε, −c, c).
+    pub fn target_action(&self, next_obs: &Tensor, eps: &Tensor) -> candle_core::Result<Tensor> {
+        let c = self.cfg.noise_clip as f32;
+        let noise = (eps * self.cfg.target_noise)?.clamp(-c, c)?;
+        let y = self.policy.normalised(&self.actor_target, next_obs, true)?;
+        self.policy.action(&self.policy.perturbed(&y, &noise)?)
+    }
+
+    /// y = r + γ (1 − d) min(Q₁'(s', ã'), Q₂'(s', ã')): the clipped double-Q target.
+    pub fn target(&self, b: &Batch, eps: &Tensor) -> candle_core::Result<Tensor> {
+        let a_next = self.target_action(&b.next_obs, eps)?;
+        let sa_next = cat(&[&b.next_obs, &a_next])?;
+        let q_next = self
+            .q1_target
+            .forward_frozen(&sa_next)?
+            .minimum(&self.q2_target.forward_frozen(&sa_next)?)?;
+        let not_done = (b.done.neg()? + 1.0)?;
+        Ok((&b.reward + ((q_next * not_done)? * self.cfg.gamma)?)?.detach())
+    }
+
+    /// One TD3 update; `eps` [n, width] ~ N(0, 1) is the target smoothing noise.
+    pub fn update(&mut self, b: &Batch, eps: &Tensor) -> candle_core::Result<Td3Stats> {
+        self.updates += 1;
+        let y = self.target(b, eps)?;
+        let sa = cat(&[&b.obs, &b.action])?;
+        let q1 = self.q1.forward(&sa)?;
+        let q2 = self.q2.forward(&sa)?;
+        let critic_loss = ((&q1 - &y)?.sqr()?.mean_all()? + (&q2 - &y)?.sqr()?.mean_all()?)?;
+        self.opt_critic.backward_step(&critic_loss)?;
+
+        let delayed_step = self.updates.is_multiple_of(self.cfg.policy_delay as u64);
+        if delayed_step {
+            let pi =
+                self.policy
+                    .action(&self.policy.normalised(&self.policy.net, &b.obs, false)?)?;
+            let actor_loss = self
+                .q1
+                .forward_frozen(&cat(&[&b.obs, &pi])?)?
+                .mean_all()?
+                .neg()?;
+            self.opt_actor.backward_step(&actor_loss)?;
+            self.last_actor_loss = actor_loss.to_scalar()?;
+            let tau = self.cfg.tau;
+            self.actor_target.polyak_from(&self.policy.net, tau)?;
+            self.q1_target.polyak_from(&self.q1, tau)?;
+            self.q2_target.polyak_from(&self.q2, tau)?;
+        }
+        Ok(Td3Stats {
+            critic_loss: critic_loss.to_scalar()?,
+            actor_loss: self.last_actor_loss,
+            q_mean: q1.mean_all()?.to_scalar()?,
+            delayed_step,
+        })
+    }
+
+    /// Actor, its target, the twin critics, their targets.
+    pub fn nets(&self) -> [&Mlp; 6] {
+        [
+            &self.policy.net,
+            &self.actor_target,
+            &self.q1,
+            &self.q2,
+            &self.q1_target,
+            &self.q2_target,
+        ]
+    }
+}
+
+/// TD3 as an agent of the run loop: `schedule.updates_per_step` updates per
+/// environment step on D_env.
+pub struct Td3 {
+    nets: Td3Nets,
+    d_env: Buffer,
+    /// The target smoothing noise.
+    rng_actor: Stream,
+    /// Minibatch indices.
+    rng_buffer: Stream,
+    squash: Squash,
+    dev: Device,
+    ds: usize,
+    da: usize,
+    updates_per_step: u32,
+}
+
+impl Td3 {
+    pub fn new(cfg: &Config, ds: usize, da: usize) -> anyhow::Result<Td3> {
+        let dev = Device::Cpu;
+        let squash = super::squash(cfg);
+        let mut init = Stream::new(cfg.seed, StreamName::Init);
+        Ok(Td3 {
+            nets: Td3Nets::new(ds, da, squash, &cfg.td3, &mut init, &dev)?,
+            d_env: Buffer::new(cfg.model.env_buffer, ds, da),
+            rng_actor: Stream::new(cfg.seed, StreamName::Actor),
+            rng_buffer: Stream::new(cfg.seed, StreamName::Buffer),
+            squash,
+            dev,
+            ds,
+            da,
+            updates_per_step: cfg.schedule.updates_per_step,
+        })
+    }
+
+    fn row(&self, obs: &[f32]) -> candle_core::Result<Tensor> {
+        Tensor::from_slice(obs, (1, obs.len()), &self.dev)
+    }
+}
+
+impl super::Agent for Td3 {
+    fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>> {
+        let w = self.nets.policy.width();
+        let eps = Tensor::from_vec(rng.normals(w), (1, w), &self.dev)?;
+        Ok(self
+            .nets
+            .explore(&self.row(obs)?, &eps)?
+            .flatten_all()?
+            .to_vec1()?)
+    }
+
+    fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
+        super::actor::random_action(self.squash, self.da, rng)
+    }
+
+    fn act(&self, obs: &[f32]) -> anyhow::Result<Vec<f32>> {
+        Ok(self.nets.act(&self.row(obs)?)?.flatten_all()?.to_vec1()?)
+    }
+
+    fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool) {
+        self.d_env.push(obs, action, reward, next, terminal);
+    }
+
+    fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
+        let w = self.nets.policy.width();
+        let mut stats = Td3Stats::default();
+        for _ in 0..self.updates_per_step {
+            let rows = self
+                .d_env
+                .sample(&mut self.rng_buffer, self.nets.cfg.batch_size);
+            let [obs, action, reward, next_obs, done] =
+                rows.tensors(self.ds, self.da, &self.dev)?;
+            let eps = Tensor::from_vec(self.rng_actor.normals(rows.n * w), (rows.n, w), &self.dev)?;
+            let batch = Batch {
+                obs,
+                action,
+                reward,
+                next_obs,
+                done,
+            };
+            stats = self.nets.update(&batch, &eps)?;
+        }
+        out.emit(Event::Metrics(pb::Metrics {
+            step,
+            update: self.nets.updates,
+            critic_loss: stats.critic_loss,
+            actor_loss: stats.actor_loss,
+            q_mean: stats.q_mean,
+            ..Default::default()
+        }))
+    }
+
+    /// Actor, its target, the twin critics, their targets.
+    fn nets(&self) -> Vec<&Mlp> {
+        self.nets.nets().to_vec()
+    }
+
+    fn updates(&self) -> u64 {
+        self.nets.updates
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small(squash: Squash, ds: usize, da: usize) -> Td3Nets {
+        let cfg = Td3Config {
+            hidden: vec![16, 16],
+            ..Default::default()
+        };
+        let mut init = Stream::new(7, StreamName::Init);
+        Td3Nets::new(ds, da, squash, &cfg, &mut init, &Device::Cpu).unwrap()
+    }
+
+    fn rows(t: &Tensor) -> Vec<f32> {
+        t.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+    }
+
+    fn params(m: &Mlp) -> Vec<f32> {
+        m.vars().iter().flat_map(|v| rows(v.as_tensor())).collect()
+    }
+
+    fn batch(n: usize, ds: usize, da: usize, seed: u64) -> Batch {
+        let dev = Device::Cpu;
+        let mut s = Stream::new(seed, StreamName::Model);
+        let t = |rng: &mut Stream, d: usize| {
+            Tensor::from_vec(rng.normals(n * d), (n, d), &dev).unwrap()
+        };
+        let action = t(&mut s, da).tanh().unwrap();
+        let done: Vec<f32> = (0..n).map(|i| (i % 4 == 0) as u8 as f32).collect();
+        Batch {
+            obs: t(&mut s, ds),
+            action,
+            reward: t(&mut s, 1),
+            next_obs: t(&mut s, ds),
+            done: Tensor::from_vec(done, (n, 1), &dev).unwrap(),
+        }
+    }
+
+    /// The critics step on every update; the actor and the three targets
+    /// only on every `policy_delay`-th (the 2nd, 4th, …).
+    #[test]
+    fn the_actor_and_the_targets_move_only_every_second_update() {
+        let (ds, da) = (3, 2);
+        let mut nets = small(Squash::Tanh, ds, da);
+        assert_eq!(nets.cfg.policy_delay, 2);
+        let b = batch(32, ds, da, 1);
+        let eps = Tensor::from_vec(
+            Stream::new(2, StreamName::Actor).normals(32 * da),
+            (32, da),
+            &Device::Cpu,
+        )
+        .unwrap();
+        let snapshot =
+            |n: &Td3Nets| -> Vec<Vec<f32>> { n.nets().iter().map(|m| params(m)).collect() };
+        let mut before = snapshot(&nets);
+        for update in 1..=4u64 {
+            let stats = nets.update(&b, &eps).unwrap();
+            let now = snapshot(&nets);
+            // nets(): actor, actor', Q₁, Q₂, Q₁', Q₂'.
+            let moved: Vec<bool> = before.iter().zip(&now).map(|(a, b)| a != b).collect();
+            let delayed = update % 2 == 0;
+            assert_eq!(stats.delayed_step, delayed, "update {update}");
+            assert_eq!(
+                moved,
+                vec![delayed, delayed, true, true, delayed, delayed],
+                "update {update}"
+            );
+            before = now;
+        }
+        assert_eq!(nets.updates, 4);
+    }
+
+    /// ã' = clamp(π'(s') + clip(σ̃ε, ±c), ±1) on boxes; on headings the
+    /// smoothing moves the angle by at most c·π.
+    #[test]
+    fn target_policy_smoothing_stays_within_its_clip() {
+        let dev = Device::Cpu;
+        let n = 64;
+        // ε large enough that most entries hit the clip, some small.
+        let eps_v: Vec<f32> = (0..n * 2).map(|i| (i as f32 - 64.0) * 0.25).collect();
+        let (c, sigma) = (0.5f32, 0.2f32);
+        let nets = small(Squash::Tanh, 3, 2);
+        let b = batch(n, 3, 2, 3);
+        let eps = Tensor::from_vec(eps_v.clone(), (n, 2), &dev).unwrap();
+        let got = rows(&nets.target_action(&b.next_obs, &eps).unwrap());
+        let mean = rows(
+            &nets
+                .actor_target
+                .forward(&b.next_obs)
+                .unwrap()
+                .tanh()
+                .unwrap(),
+        );
+        let mut clipped = 0;
+        for i in 0..n * 2 {
+            let noise = (sigma * eps_v[i]).clamp(-c, c);
+            clipped += (noise.abs() == c) as usize;
+            let want = (mean[i] + noise).clamp(-1.0, 1.0);
+            assert!((got[i] - want).abs() <= 1e-6, "{i}: {} vs {want}", got[i]);
+            assert!((got[i] - mean[i]).abs() <= c + 1e-6);
+        }
+        assert!(
+            clipped > n && clipped < 2 * n,
+            "{clipped} of {} clipped",
+            2 * n
+        );
+
+        let heading = small(
+            Squash::Heading(crate::config::HeadingDensity::Wrapped),
+            2,
+            2,
+        );
+        let b = batch(n, 2, 2, 4);
+        let eps = Tensor::from_vec(eps_v[..n].to_vec(), (n, 1), &dev).unwrap();
+        let got = rows(&heading.target_action(&b.next_obs, &eps).unwrap());
+        let y = rows(&heading.actor_target.forward(&b.next_obs).unwrap());
+        for i in 0..n {
+            let (cx, sy) = (got[2 * i], got[2 * i + 1]);
+            assert!((cx * cx + sy * sy - 1.0).abs() < 1e-5, "a unit heading");
+            let th = std::f32::consts::PI * (y[i] + (sigma * eps_v[i]).clamp(-c, c));
+            assert!((cx - th.cos()).abs() < 1e-5 && (sy - th.sin()).abs() < 1e-5);
+        }
+    }
+
+    /// y = r + γ (1 − d) min(Q₁', Q₂') at the smoothed target action, the
+    /// minimum taken row by row (both twins are the minimum somewhere).
+    #[test]
+    fn the_critic_target_is_the_clipped_double_q() {
+        let dev = Device::Cpu;
+        let (n, ds, da) = (64, 3, 2);
+        let mut nets = small(Squash::Tanh, ds, da);
+        // Move Q₁ away from Q₂' s start so that the twins differ.
+        let b = batch(n, ds, da, 5);
+        let eps = Tensor::from_vec(
+            Stream::new(6, StreamName::Actor).normals(n * da),
+            (n, da),
+            &dev,
+        )
+        .unwrap();
+        for _ in 0..2 {
+            nets.update(&b, &eps).unwrap();
+        }
+        let y = rows(&nets.target(&b, &eps).unwrap());
+        let a2 = nets.target_action(&b.next_obs, &eps).unwrap();
+        let sa2 = cat(&[&b.next_obs, &a2]).unwrap();
+        let q1 = rows(&nets.q1_target.forward(&sa2).unwrap());
+        let q2 = rows(&nets.q2_target.forward(&sa2).unwrap());
+        let (r, d) = (rows(&b.reward), rows(&b.done));
+        let gamma = nets.cfg.gamma as f32;
+        let (mut from1, mut from2) = (0, 0);
+        for i in 0..n {
+            let want = r[i] + gamma * (1.0 - d[i]) * q1[i].min(q2[i]);
+            assert!(
+                (y[i] - want).abs() <= 1e-5 * want.abs().max(1.0),
+                "{i}: {} vs {want}",
+                y[i]
+            );
+            if d[i] == 0.0 {
+                from1 += (q1[i] < q2[i]) as usize;
+                from2 += (q2[i] < q1[i]) as usize;
+            } else {
+                assert_eq!(y[i], r[i], "a terminal row is its reward");
+            }
+        }
+        assert!(
+            from1 > 0 && from2 > 0,
+            "Q₁ lower in {from1} rows, Q₂ in {from2}"
+        );
+    }
+}
