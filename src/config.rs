@@ -703,6 +703,49 @@ impl Default for RecordingConfig {
 }
 
 impl Config {
+    /// The defaults on environment `name`: Table 1's in the 2D world (the
+    /// [`Default`]), Table 2's on the risky MuJoCo tasks, where they differ:
+    /// γ = 0.99, 256 rollouts into a D_model of 256, SAC's batch of 256 and
+    /// its usual log σ bounds [−20, 2] with the target entropy −|A|,
+    /// evaluations every 10⁴ steps (§6.3), and no dynamics field (the field
+    /// is drawn on the 2D world's plane).
+    pub fn for_env(name: &str) -> Config {
+        let mut c = Config::default();
+        c.env.name = name.to_string();
+        if MUJOCO_ENVS.contains(&name) {
+            c.sac.gamma = 0.99;
+            c.sac.batch_size = 256;
+            c.sac.log_std_min = -20.0;
+            c.sac.log_std_max = 2.0;
+            c.sac.target_entropy = -(mujoco_action_dim(name) as f64);
+            c.schedule.rollouts = 256;
+            c.model.model_buffer = 256;
+            c.eval.every = 10_000;
+            c.recording.field_every = 0;
+        }
+        c
+    }
+
+    /// A user's config: the TOML `text` (any subset of fields) over the
+    /// defaults of the environment that it or the `overrides` name
+    /// ([`Config::for_env`]), then the overrides.
+    pub fn from_user(text: Option<&str>, overrides: &[String]) -> Result<Config, ConfigError> {
+        let named = match text {
+            Some(t) => Config::from_toml(t)?,
+            None => Config::default(),
+        }
+        .with_overrides(overrides)?;
+        let mut tree: toml::Table = toml::from_str(&Config::for_env(&named.env.name).to_toml())
+            .expect("a serialised config parses back into a table");
+        if let Some(t) = text {
+            let given: toml::Table =
+                toml::from_str(t).map_err(|e| ConfigError::Parse(e.message().to_string()))?;
+            merge(&mut tree, given);
+        }
+        let text = toml::to_string(&tree).expect("a toml table serialises");
+        Config::from_toml(&text)?.with_overrides(overrides)
+    }
+
     /// Parses a TOML document (missing fields take their defaults).
     pub fn from_toml(text: &str) -> Result<Config, ConfigError> {
         toml::from_str(text).map_err(|e| ConfigError::Parse(e.message().to_string()))
@@ -979,6 +1022,29 @@ impl Config {
     }
 }
 
+/// Action widths of the MuJoCo tasks (Gymnasium v5), for their target entropy.
+fn mujoco_action_dim(name: &str) -> usize {
+    match name {
+        "inverted-pendulum" => 1,
+        "half-cheetah" => 6,
+        "swimmer" => 2,
+        "ant" => 8,
+        _ => 1,
+    }
+}
+
+/// Writes every value of `top` into `base`, section by section.
+fn merge(base: &mut toml::Table, top: toml::Table) {
+    for (k, v) in top {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => merge(b, t),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
 fn parse_toml_value(raw: &str) -> toml::Value {
     let doc = format!("v = {raw}");
     match toml::from_str::<toml::Table>(&doc) {
@@ -1114,6 +1180,34 @@ mod tests {
         c.env.name = "nope".into();
         let e = c.validate().unwrap_err().to_string();
         assert!(e.contains("stochastic2d"), "{e}");
+    }
+
+    /// A MuJoCo task starts from Table 2's settings, the 2D world from
+    /// Table 1's; what a file or an override sets wins either way.
+    #[test]
+    fn each_environment_starts_from_its_tables_defaults() {
+        let c = Config::from_user(None, &["env.name=half-cheetah".into()]).unwrap();
+        assert_eq!(
+            (c.sac.gamma, c.sac.batch_size, c.schedule.rollouts),
+            (0.99, 256, 256)
+        );
+        assert_eq!(
+            (c.model.model_buffer, c.eval.every, c.sac.target_entropy),
+            (256, 10_000, -6.0)
+        );
+        let c = Config::from_user(None, &[]).unwrap();
+        assert_eq!(c, Config::default());
+        let file = "[env]\nname = \"inverted-pendulum\"\n[sac]\ngamma = 0.95\n";
+        let c = Config::from_user(Some(file), &["eval.every=500".into()]).unwrap();
+        assert_eq!(
+            (c.sac.gamma, c.sac.batch_size, c.eval.every),
+            (0.95, 256, 500)
+        );
+        assert_eq!(c.sac.target_entropy, -1.0);
+        // An override naming the 2D world over a file naming a MuJoCo task.
+        let c = Config::from_user(Some(file), &["env.name=stochastic2d".into()]).unwrap();
+        assert_eq!((c.sac.gamma, c.sac.batch_size), (0.95, 128));
+        assert!(Config::from_user(Some("[sac]\nlrr = 1\n"), &[]).is_err());
     }
 
     /// A NaN or infinite value anywhere in the tree is named and rejected.

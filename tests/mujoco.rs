@@ -305,7 +305,10 @@ fn record_and_replay(env: &str, agent: &str, dir: &Path) {
         dir,
     ));
     let (out, _) = ok(&rsvac(&["replay", &file], dir));
-    assert!(out.contains("reproduced: 200 steps"), "{env} {agent}: {out}");
+    assert!(
+        out.contains("reproduced: 200 steps"),
+        "{env} {agent}: {out}"
+    );
     let (info, _) = ok(&rsvac(&["info", &file], dir));
     assert!(info.contains("intact"), "{env}: {info}");
 
@@ -364,10 +367,22 @@ fn record_and_replay(env: &str, agent: &str, dir: &Path) {
     assert_eq!(updates, 100, "{env} {agent}");
     assert_eq!(s.rows("/train/loss/critic"), updates, "{env} {agent}");
     let entropy = agent != "td3";
-    assert_eq!(s.rows("/train/alpha"), entropy as usize * updates, "{env} {agent}");
+    assert_eq!(
+        s.rows("/train/alpha"),
+        entropy as usize * updates,
+        "{env} {agent}"
+    );
     let model = agent == "rsvac-sac";
-    assert_eq!(s.rows("/train/kl/dynamics"), model as usize * updates, "{env} {agent}");
-    assert_eq!(rec.count(event::ROLLOUT), model as usize * updates, "{env} {agent}");
+    assert_eq!(
+        s.rows("/train/kl/dynamics"),
+        model as usize * updates,
+        "{env} {agent}"
+    );
+    assert_eq!(
+        rec.count(event::ROLLOUT),
+        model as usize * updates,
+        "{env} {agent}"
+    );
 }
 
 #[test]

@@ -102,16 +102,18 @@ pub fn build_config(
     base: Option<Config>,
     extra: &[String],
 ) -> anyhow::Result<Config> {
+    // A new run starts from its environment's defaults (Config::for_env); a
+    // base (a recorded config) is complete.
     let cfg = match (file, base) {
         (Some(p), _) => {
             let text = std::fs::read_to_string(p)
                 .map_err(|e| anyhow::anyhow!("cannot read config {}: {e}", p.display()))?;
-            Config::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+            Config::from_user(Some(&text), extra)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
         }
-        (None, Some(c)) => c,
-        (None, None) => Config::default(),
+        (None, Some(c)) => c.with_overrides(extra)?,
+        (None, None) => Config::from_user(None, extra)?,
     };
-    let cfg = cfg.with_overrides(extra)?;
     cfg.validate()?;
     Ok(cfg)
 }
