@@ -43,6 +43,10 @@ pub enum AgentKind {
     #[serde(rename = "rsvac-sac")]
     #[value(name = "rsvac-sac")]
     RsvacSac,
+    /// rsVAC with TD3 as its actor-critic (§6.3, Table 2): the `td3` section.
+    #[serde(rename = "rsvac-td3")]
+    #[value(name = "rsvac-td3")]
+    RsvacTd3,
     /// TD3 (Fujimoto et al. 2018), risk-neutral: the `td3` section.
     #[serde(rename = "td3")]
     #[value(name = "td3")]
@@ -54,11 +58,17 @@ pub enum AgentKind {
 }
 
 impl AgentKind {
-    pub const ALL: [AgentKind; 3] = [AgentKind::RsvacSac, AgentKind::Td3, AgentKind::Sac];
+    pub const ALL: [AgentKind; 4] = [
+        AgentKind::RsvacSac,
+        AgentKind::RsvacTd3,
+        AgentKind::Td3,
+        AgentKind::Sac,
+    ];
 
     pub fn as_str(self) -> &'static str {
         match self {
             AgentKind::RsvacSac => "rsvac-sac",
+            AgentKind::RsvacTd3 => "rsvac-td3",
             AgentKind::Td3 => "td3",
             AgentKind::Sac => "sac",
         }
@@ -66,13 +76,13 @@ impl AgentKind {
 
     /// Whether the agent optimises the entropic risk (reads β).
     pub fn risk_sensitive(self) -> bool {
-        matches!(self, AgentKind::RsvacSac)
+        matches!(self, AgentKind::RsvacSac | AgentKind::RsvacTd3)
     }
 
     /// Whether it learns models and fills the metrics' model, β, KL, rollout
     /// and V_ψ fields.
     pub fn learns_model(self) -> bool {
-        matches!(self, AgentKind::RsvacSac)
+        self.risk_sensitive()
     }
 
     /// Whether its policy is stochastic, with an entropy temperature α (SAC).
@@ -359,6 +369,14 @@ pub struct ModelConfig {
     pub reward_log_std_max: f64,
     /// Initialise q_φ as a copy of p_θ (the reference copies after pretraining).
     pub variational_from_prior: bool,
+    /// Where the rollouts' next states come from: `variational` (the 2D
+    /// world's default) draws s' from the learned variational dynamics q_φ
+    /// at the policy's action, with p_θ(s'|s, a) and q_φ(s'|s, a) trained by
+    /// Eq. 12 and 15; `real` (the MuJoCo default, Table 2, which lists no
+    /// dynamics network) takes real transitions (s, a, s') from D_env and
+    /// draws only their reward from q_φ(r|s, a, s'): no dynamics model is
+    /// trained and V_ψ, which only Eq. 15 reads, is not fitted.
+    pub next_state: NextState,
     /// Keep the log-ratio terms −β log q/p in the augmented reward of Eq. 11.
     /// Off by default: App. E.1 removes them for the continuous experiments.
     pub log_ratio_in_reward: bool,
@@ -419,6 +437,17 @@ pub struct ModelConfig {
     pub resampled_proposal: ResampledProposal,
 }
 
+/// Where rsVAC's rollouts take s' from (`model.next_state`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NextState {
+    /// s' ~ q_φ(s'|s, π(s)): the learned variational dynamics.
+    #[default]
+    Variational,
+    /// The real s' of a transition from D_env; only its reward is drawn.
+    Real,
+}
+
 /// The resampled E-step's proposal (`model.resampled_proposal`).
 /// The discretisation of the exact 2D solver (`crate::exact2d::Resolution`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -465,6 +494,7 @@ impl Default for ModelConfig {
             reward_log_std_min: -5.0,
             reward_log_std_max: 1.0,
             variational_from_prior: true,
+            next_state: NextState::Variational,
             log_ratio_in_reward: false,
             log_ratio_reward_term: true,
             known_reward: false,
@@ -710,9 +740,23 @@ impl Config {
     /// evaluations every 10⁴ steps (§6.3), and no dynamics field (the field
     /// is drawn on the 2D world's plane).
     pub fn for_env(name: &str) -> Config {
+        Config::for_run(name, AgentKind::default())
+    }
+
+    /// [`Config::for_env`] for `agent`; rsVAC on MuJoCo also as Table 2 and
+    /// the authors' MuJoCo code run it: the critics train on real next states
+    /// (`model.next_state = real`), β starts at −1, and −8 for rsVAC-TD3 on
+    /// InvertedPendulum.
+    pub fn for_run(name: &str, agent: AgentKind) -> Config {
         let mut c = Config::default();
         c.env.name = name.to_string();
+        c.agent = agent;
         if MUJOCO_ENVS.contains(&name) {
+            c.model.next_state = NextState::Real;
+            c.beta = match (name, agent) {
+                ("inverted-pendulum", AgentKind::RsvacTd3) => -8.0,
+                _ => -1.0,
+            };
             c.sac.gamma = 0.99;
             c.sac.batch_size = 256;
             c.sac.log_std_min = -20.0;
@@ -727,16 +771,17 @@ impl Config {
     }
 
     /// A user's config: the TOML `text` (any subset of fields) over the
-    /// defaults of the environment that it or the `overrides` name
-    /// ([`Config::for_env`]), then the overrides.
+    /// defaults of the environment and agent that it or the `overrides` name
+    /// ([`Config::for_run`]), then the overrides.
     pub fn from_user(text: Option<&str>, overrides: &[String]) -> Result<Config, ConfigError> {
         let named = match text {
             Some(t) => Config::from_toml(t)?,
             None => Config::default(),
         }
         .with_overrides(overrides)?;
-        let mut tree: toml::Table = toml::from_str(&Config::for_env(&named.env.name).to_toml())
-            .expect("a serialised config parses back into a table");
+        let base = Config::for_run(&named.env.name, named.agent);
+        let mut tree: toml::Table =
+            toml::from_str(&base.to_toml()).expect("a serialised config parses back into a table");
         if let Some(t) = text {
             let given: toml::Table =
                 toml::from_str(t).map_err(|e| ConfigError::Parse(e.message().to_string()))?;
@@ -919,6 +964,21 @@ impl Config {
                     return bad(format!(
                         "{key} is an option of rsVAC's models; agent {} learns no model",
                         self.agent
+                    ));
+                }
+            }
+        }
+        if m.next_state == NextState::Real {
+            for (on, key) in [
+                (m.known_reward, "model.known_reward"),
+                (m.exact_q_d >= 2, "model.exact_q_d"),
+                (m.exact_value, "model.exact_value"),
+                (m.resampled_q_d >= 2, "model.resampled_q_d"),
+                (m.tilt_samples >= 2, "model.tilt_samples"),
+            ] {
+                if on {
+                    return bad(format!(
+                        "{key} acts on the learned dynamics: it needs model.next_state = \"variational\""
                     ));
                 }
             }
@@ -1195,8 +1255,19 @@ mod tests {
             (c.model.model_buffer, c.eval.every, c.sac.target_entropy),
             (256, 10_000, -6.0)
         );
+        assert_eq!((c.model.next_state, c.beta), (NextState::Real, -1.0));
+        let c = Config::from_user(
+            None,
+            &[
+                "env.name=inverted-pendulum".into(),
+                "agent=rsvac-td3".into(),
+            ],
+        )
+        .unwrap();
+        assert_eq!((c.model.next_state, c.beta), (NextState::Real, -8.0));
         let c = Config::from_user(None, &[]).unwrap();
         assert_eq!(c, Config::default());
+        assert_eq!(c.model.next_state, NextState::Variational);
         let file = "[env]\nname = \"inverted-pendulum\"\n[sac]\ngamma = 0.95\n";
         let c = Config::from_user(Some(file), &["eval.every=500".into()]).unwrap();
         assert_eq!(

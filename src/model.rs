@@ -101,6 +101,9 @@ pub struct Models {
     closed_form_q_r: bool,
     /// `model.tilt_samples`: 0 reparameterised, K ≥ 2 score function.
     tilt_samples: usize,
+    /// Whether the dynamics models train (`model.next_state = variational`);
+    /// with `real` only the reward models do.
+    learn_dynamics: bool,
 }
 
 /// What the variational dynamics' objective (Eq. 15) needs from the M-step:
@@ -224,6 +227,7 @@ impl Models {
             reward_sees_done: cfg.reward_sees_done,
             closed_form_q_r: cfg.closed_form_q_r,
             tilt_samples: cfg.tilt_samples,
+            learn_dynamics: cfg.next_state == crate::config::NextState::Variational,
         })
     }
 
@@ -267,6 +271,11 @@ impl Models {
         self.reward_sees_done
     }
 
+    /// Whether the dynamics models train (`model.next_state = variational`).
+    pub fn learns_dynamics(&self) -> bool {
+        self.learn_dynamics
+    }
+
     pub fn nets(&self) -> [&Mlp; 4] {
         [&self.p_d.net, &self.p_r.net, &self.q_d.net, &self.q_r.net]
     }
@@ -274,6 +283,15 @@ impl Models {
     /// One step of Eq. 12 on both priors:
     /// J_d(θ) = −E[log p_θ(s'|s, a)], J_r(θ) = −E[log p_θ(r|s, a, s')].
     pub fn prior_step(&self, b: &RealBatch) -> Result<(f32, f32)> {
+        if !self.learn_dynamics {
+            let sas = self.reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))?;
+            let (mu_r, ls_r) = self.p_r.dist(&sas)?;
+            let nll_r = gaussian::log_prob(&b.reward, &mu_r, &ls_r)?
+                .mean_all()?
+                .neg()?;
+            lock(&self.opt_p)?.backward_step(&nll_r)?;
+            return Ok((0.0, nll_r.to_scalar()?));
+        }
         let sa = cat(&[&b.obs, &b.action])?;
         let (mu_d, ls_d) = self.p_d.dist(&sa)?;
         let delta = (&b.next_obs - &b.obs)?;
@@ -312,6 +330,12 @@ impl Models {
         } else {
             variational_reward_loss(&self.q_r, &self.p_r, &sas, beta, eps_r)?
         };
+        if !self.learn_dynamics {
+            if !self.closed_form_q_r {
+                lock(&self.opt_q)?.backward_step(&loss_r)?;
+            }
+            return Ok([0.0, loss_r.to_scalar()?, 0.0, kl_r.to_scalar()?]);
+        }
         let (loss_d, kl_d) = if self.tilt_samples >= 2 {
             variational_dynamics_loss_score(self, b, beta, target, eps_d)?
         } else {
@@ -780,6 +804,84 @@ mod tests {
             ];
             assert_tilted_gaussian(
                 &format!("beta {beta}"),
+                fit,
+                (1.0, 0.5, 0.1),
+                1.0 / beta,
+                0.05,
+            );
+        }
+    }
+
+    /// With `model.next_state = real` (no dynamics to learn), the E-step's
+    /// two steps train the reward models alone: q_r reaches Lemma 4's
+    /// N(μ_p + σ_p²/β, σ_p²) for both signs of β, and p_d, q_d never move.
+    #[test]
+    fn the_reward_only_e_step_tilts_q_r_and_leaves_the_dynamics_alone() {
+        for beta in [2.0f64, -2.0] {
+            let dev = Device::Cpu;
+            let mut init = Stream::new(12, StreamName::Init);
+            let mut noise = Stream::new(12, StreamName::Model);
+            let cfg = ModelConfig {
+                hidden: vec![16],
+                lr: 3e-3,
+                reward_log_std_min: -3.0,
+                reward_log_std_max: 2.0,
+                next_state: crate::config::NextState::Real,
+                ..Default::default()
+            };
+            let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
+            assert!(!m.learns_dynamics());
+            let params = |net: &Mlp| -> Vec<f32> {
+                net.vars()
+                    .iter()
+                    .flat_map(|v| v.flatten_all().unwrap().to_vec1::<f32>().unwrap())
+                    .collect()
+            };
+            let (p_d0, q_d0) = (params(&m.p_d.net), params(&m.q_d.net));
+            let value = Mlp::new("value", &[1, 4, 1], &mut init, &dev).unwrap();
+            let never = |_: &[f32]| false;
+            let target = ValueTarget {
+                value: &value,
+                gamma: 0.99,
+                is_terminal: &never,
+                clip: None,
+                known_reward: None,
+                exact_value: None,
+            };
+            let n = 64;
+            let b = |s: &mut Stream| RealBatch {
+                obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+                action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+                next_obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+                reward: tensor((0..n).map(|_| 1.0 + 0.5 * s.normal()).collect(), n),
+                done: tensor(vec![0.0; n], n),
+            };
+            let no_eps_d = Tensor::zeros((0, 1), candle_core::DType::F32, &dev).unwrap();
+            for _ in 0..3000 {
+                let batch = b(&mut noise);
+                let (nll_d, _) = m.prior_step(&batch).unwrap();
+                assert_eq!(nll_d, 0.0);
+                let eps = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
+                let [loss_d, _, kl_d, _] = m
+                    .variational_step(&batch, beta, &target, &no_eps_d, &eps)
+                    .unwrap();
+                assert_eq!((loss_d, kl_d), (0.0, 0.0));
+            }
+            assert_eq!(params(&m.p_d.net), p_d0, "p_d stood still");
+            assert_eq!(params(&m.q_d.net), q_d0, "q_d stood still");
+            let batch = b(&mut noise);
+            let sas = cat(&[&batch.obs, &batch.action, &batch.next_obs]).unwrap();
+            let (mp, lp) = m.p_r.dist(&sas).unwrap();
+            let (mq, lq) = m.q_r.dist(&sas).unwrap();
+            let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
+            let fit = [
+                mean(mp),
+                mean(lp.exp().unwrap()),
+                mean(mq),
+                mean(lq.exp().unwrap()),
+            ];
+            assert_tilted_gaussian(
+                &format!("reward only, beta {beta}"),
                 fit,
                 (1.0, 0.5, 0.1),
                 1.0 / beta,

@@ -278,13 +278,13 @@ fn bad_input_gets_one_clear_line_and_a_nonzero_exit() {
         &["record", "--agent", "dqn"],
         r,
         2,
-        "[possible values: rsvac-sac, td3, sac]",
+        "[possible values: rsvac-sac, rsvac-td3, td3, sac]",
     );
     one_line_error(
         &["record", "--set", "agent=dqn"],
         r,
         1,
-        "unknown variant `dqn`, expected one of `rsvac-sac`, `td3`, `sac`",
+        "unknown variant `dqn`, expected one of `rsvac-sac`, `rsvac-td3`, `td3`, `sac`",
     );
     one_line_error(
         &[
@@ -908,5 +908,98 @@ fn the_model_free_agents_record_replay_and_retrain_offline() {
         );
         let (code, out, err) = replay(&d, &d.path(&off), &[]);
         assert_eq!(code, Some(0), "{agent} offline: {out}{err}");
+    }
+}
+
+/// rsVAC on TD3 with real next states (`model.next_state = real`, the MuJoCo
+/// default): every rollout is a recorded transition (s, a, s') with a reward
+/// drawn from q_r, the dynamics models never move, and the run replays; with
+/// the learned variational dynamics it draws its own s' and replays too.
+#[test]
+fn rsvac_td3_relabels_real_transitions_or_rolls_out_the_learned_dynamics() {
+    use rsvac::event::{self as ev, Event};
+    let d = Dir::new();
+    let small = [
+        "--agent",
+        "rsvac-td3",
+        "--set",
+        "td3.hidden=[32, 32]",
+        "--set",
+        "td3.batch_size=64",
+    ];
+    let key = |s: &[f64], a: &[f32], s2: &[f64]| -> Vec<u32> {
+        let f = |x: &f64| (*x as f32).to_bits();
+        s.iter()
+            .map(f)
+            .chain(a.iter().map(|x| x.to_bits()))
+            .chain(s2.iter().map(f))
+            .collect()
+    };
+    for next_state in ["real", "variational"] {
+        let mut args = small.to_vec();
+        let set = format!("model.next_state={next_state}");
+        args.extend(["--set", &set]);
+        let name = format!("{next_state}.mcap");
+        let path = d.record(&name, &args);
+        let rec = rsvac::recording::Recording::open(&path).unwrap();
+        assert_eq!(rec.header.agent, "rsvac-td3");
+        let seen: std::collections::HashSet<Vec<u32>> = rec
+            .transitions()
+            .unwrap()
+            .iter()
+            .map(|t| key(&t.obs, &t.action, &t.next_obs))
+            .collect();
+        let (mut rows, mut real_rows) = (0, 0);
+        for e in rec.events(ev::ROLLOUT).unwrap() {
+            let Event::Rollout(b) = e else { unreachable!() };
+            for i in 0..b.n as usize {
+                let s: Vec<f64> = b.obs[2 * i..2 * i + 2].iter().map(|x| *x as f64).collect();
+                let s2: Vec<f64> = b.next_obs[2 * i..2 * i + 2]
+                    .iter()
+                    .map(|x| *x as f64)
+                    .collect();
+                let k = key(&s, &b.action[2 * i..2 * i + 2], &s2);
+                rows += 1;
+                real_rows += seen.contains(&k) as usize;
+                // App. E.1: no log-ratio in r̂ by default.
+                assert_eq!(b.reward[i], b.augmented_reward[i]);
+            }
+        }
+        assert_eq!(rows, 200 * 128, "{next_state}");
+        let hashes = |net: &str| -> Vec<String> {
+            rec.events(ev::CHECKPOINT)
+                .unwrap()
+                .into_iter()
+                .map(|e| match e {
+                    Event::Checkpoint(c, _) => {
+                        c.networks
+                            .into_iter()
+                            .find(|n| n.name == net)
+                            .unwrap()
+                            .sha256
+                    }
+                    _ => unreachable!(),
+                })
+                .collect()
+        };
+        match next_state {
+            "real" => {
+                assert_eq!(real_rows, rows, "every rollout is a real transition");
+                for net in ["p_d", "q_d"] {
+                    let h = hashes(net);
+                    assert!(h.windows(2).all(|w| w[0] == w[1]), "{net} moved: {h:?}");
+                }
+                assert_ne!(hashes("q_r")[0], hashes("q_r")[2], "q_r trains");
+                assert_eq!(rec.count(ev::FIELD), 0, "no dynamics, no field");
+            }
+            _ => {
+                assert!(real_rows < rows / 100, "{real_rows} of {rows}");
+                assert_ne!(hashes("q_d")[0], hashes("q_d")[2], "q_d trains");
+                assert_eq!(rec.count(ev::FIELD), 3);
+            }
+        }
+        let (code, out, err) = replay(&d, &path, &[]);
+        assert_eq!(code, Some(0), "{next_state}: {out}{err}");
+        assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
     }
 }

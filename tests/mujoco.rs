@@ -366,13 +366,13 @@ fn record_and_replay(env: &str, agent: &str, dir: &Path) {
     let updates = rec.count(event::METRICS);
     assert_eq!(updates, 100, "{env} {agent}");
     assert_eq!(s.rows("/train/loss/critic"), updates, "{env} {agent}");
-    let entropy = agent != "td3";
+    let entropy = agent.ends_with("sac");
     assert_eq!(
         s.rows("/train/alpha"),
         entropy as usize * updates,
         "{env} {agent}"
     );
-    let model = agent == "rsvac-sac";
+    let model = agent.starts_with("rsvac");
     assert_eq!(
         s.rows("/train/kl/dynamics"),
         model as usize * updates,
@@ -463,6 +463,8 @@ fn the_resampled_e_step_records_and_replays_on_each_environment() {
             "-q",
             "--set",
             "model.log_ratio_in_reward=true",
+            "--set",
+            "model.next_state=variational",
         ];
         ok(&rsvac(&[&base[..], &out[..], extra].concat(), dir.path()));
         rollout_moves(&dir.path().join(file), -2.0)

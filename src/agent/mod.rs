@@ -1,6 +1,6 @@
 //! The agents one run loop drives (docs/architecture.md, "Agents"): rsVAC with
-//! SAC as its actor-critic (§4), and the model-free baselines of §6.3, TD3 and
-//! SAC. `agent` in the config (`--agent`) chooses one.
+//! SAC or TD3 as its actor-critic (§4, §6.3), and the model-free baselines of
+//! §6.3, TD3 and SAC. `agent` in the config (`--agent`) chooses one.
 //!
 //! An agent sees the run through [`Agent`]: it proposes actions (uniformly
 //! random in the warm-up, exploring after it, deterministic in evaluation),
@@ -76,7 +76,7 @@ pub fn squash(cfg: &Config) -> actor::Squash {
 /// functions of states; it is never stepped).
 pub fn make(cfg: &Config, probe: Box<dyn Env>) -> anyhow::Result<Box<dyn Agent>> {
     Ok(match cfg.agent {
-        AgentKind::RsvacSac => Box::new(rsvac::Rsvac::new(cfg, probe)?),
+        AgentKind::RsvacSac | AgentKind::RsvacTd3 => Box::new(rsvac::Rsvac::new(cfg, probe)?),
         AgentKind::Td3 => Box::new(td3::Td3::new(cfg, probe.obs_dim(), probe.action_dim())?),
         AgentKind::Sac => Box::new(sac::SacAgent::new(
             cfg,

@@ -35,10 +35,11 @@ use anyhow::Context as _;
 use candle_core::{Device, Tensor};
 
 use super::Agent;
-use super::sac::{ModelBatch, Sac, SacStats, ValueCritic};
+use super::sac::{ModelBatch, Sac, ValueCritic};
+use super::td3::Td3Nets;
 use crate::beta::{Beta, DualBeta};
 use crate::buffer::Buffer;
-use crate::config::{Config, ResampledProposal};
+use crate::config::{AgentKind, Config, ResampledProposal};
 use crate::env::Env;
 use crate::event::Event;
 use crate::exact2d;
@@ -52,13 +53,48 @@ use crate::worker::{Spawned, Worker};
 /// (prior NLLs of dynamics and reward, [variational losses d, r, KLs d, r]).
 type EStepLosses = ((f32, f32), [f32; 4]);
 
+/// The M-step's actor-critic (§4.2): rsVAC admits any actor-critic trained
+/// on the model's transitions; SAC (`rsvac-sac`) and TD3 (`rsvac-td3`) are
+/// built. Its updates read only D_model's minibatches and their own networks.
+pub trait MStep {
+    /// Width of the standard normal noise one action sample takes.
+    fn noise_width(&self) -> usize;
+    /// The rollouts' actions at `obs` [n, ds] with noise `eps` [n, width]:
+    /// a sample of π (SAC), π(s) plus exploration noise (TD3). No gradients.
+    fn rollout_action(&self, obs: &Tensor, eps: &Tensor) -> candle_core::Result<Tensor>;
+    /// The minibatch each update draws from D_model.
+    fn batch_size(&self) -> usize;
+    /// The discount of its critics, which Eq. 15's tilt shares.
+    fn gamma(&self) -> f64;
+    /// One update on `b`, its noise drawn from `rng` (the actor stream).
+    fn update(&mut self, b: &ModelBatch, rng: &mut Stream) -> candle_core::Result<AcStats>;
+    /// V_ψ's regression target at real states `obs`: min_j Q_j(s, π̄(s)) with
+    /// π̄ the deterministic policy, from the networks as they are now.
+    fn value_target(&self, obs: &Tensor) -> candle_core::Result<Tensor>;
+    fn act(&self, obs: &[f32]) -> candle_core::Result<Vec<f32>>;
+    fn explore(&self, obs: &[f32], rng: &mut Stream) -> candle_core::Result<Vec<f32>>;
+    fn random_action(&self, rng: &mut Stream) -> Vec<f32>;
+    fn nets(&self) -> Vec<&Mlp>;
+}
+
+/// What one actor-critic update measured (α and entropy: SAC only).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct AcStats {
+    pub critic_loss: f32,
+    pub actor_loss: f32,
+    pub alpha: f32,
+    pub entropy: f32,
+    pub q_mean: f32,
+}
+
 /// What the main thread's side of a training step produces.
 struct MainSide {
     rollout: Option<pb::RolloutBatch>,
-    stats: SacStats,
-    /// The last SAC batch's start states, where V_ψ is fitted, and its target there.
+    stats: AcStats,
+    /// The last batch's start states, where V_ψ is fitted, and its target
+    /// there (none with `model.next_state = real`).
     obs: Tensor,
-    v_target: Tensor,
+    v_target: Option<Tensor>,
     /// Rollouts, critic and actor updates, V_ψ's target.
     times: [Duration; 3],
 }
@@ -103,6 +139,12 @@ struct RolloutInputs {
     resampled: Option<Resampling>,
 }
 
+/// The inputs of one batch of `model.next_state = real` rollouts.
+struct Relabel {
+    rows: crate::buffer::Rows,
+    eps_r: Tensor,
+}
+
 /// The resampled E-step's draws for one rollout batch (`model.resampled_q_d`).
 struct Resampling {
     /// Standard normals [K·n, ds]: candidate j of row i at j·n + i.
@@ -122,7 +164,8 @@ pub struct Rsvac {
     /// reward, field grid); never stepped.
     probe: Box<dyn Env>,
     models: Models,
-    sac: Sac,
+    /// The M-step's actor-critic: SAC or TD3.
+    ac: Box<dyn MStep>,
     /// Shared with the second core, which steps it (`pending_value`) and reads
     /// it (the E-step); the worker runs those in order.
     value: Arc<Mutex<ValueCritic>>,
@@ -162,7 +205,19 @@ impl Rsvac {
         let squash = super::squash(cfg);
         let mut init = Stream::new(seed, StreamName::Init);
         let models = Models::new(ds, da, &cfg.model, &mut init, &dev)?;
-        let (sac, value) = Sac::new(ds, da, squash, &cfg.sac, &mut init, &dev)?;
+        let (ac, value): (Box<dyn MStep>, ValueCritic) = match cfg.agent {
+            AgentKind::RsvacTd3 => {
+                let td3 = Td3Nets::new(ds, da, squash, &cfg.td3, &mut init, &dev)?;
+                let t = &cfg.td3;
+                let value =
+                    ValueCritic::new(ds, &t.hidden, t.lr, cfg.sac.value_tau, &mut init, &dev)?;
+                (Box::new(td3), value)
+            }
+            _ => {
+                let (sac, value) = Sac::new(ds, da, squash, &cfg.sac, &mut init, &dev)?;
+                (Box::new(sac), value)
+            }
+        };
         let beta = cfg.beta()?;
         let dual = cfg
             .dual_beta
@@ -174,7 +229,7 @@ impl Rsvac {
                 let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
                 let sol = exact2d::solve(
                     &cfg.env.stochastic2d,
-                    cfg.sac.gamma,
+                    ac.gamma(),
                     beta.get(),
                     exact2d::Resolution {
                         nodes: cfg.model.exact_grid.nodes,
@@ -202,7 +257,7 @@ impl Rsvac {
             dual,
             probe,
             models,
-            sac,
+            ac,
             value_net: value.net.clone(),
             value: Arc::new(Mutex::new(value)),
             d_env: Buffer::new(cfg.model.env_buffer, ds, da),
@@ -291,16 +346,21 @@ impl Rsvac {
         };
 
         // 1. The rollouts' and the E-step's draws, in a fixed order.
-        let (r_inputs, e_inputs) = if model_turn {
-            let r = self.rollout_inputs()?;
+        let real = !self.models.learns_dynamics();
+        let (r_inputs, relabel_inputs, e_inputs) = if model_turn {
+            let (r, l) = match real {
+                false => (Some(self.rollout_inputs()?), None),
+                true => (None, Some(self.relabel_inputs()?)),
+            };
             let nb = self.cfg.model.batch_size;
             let batch = self.real_batch(nb)?;
             let k = self.cfg.model.tilt_samples.max(1);
-            let eps_d = self.noise(StreamName::Model, nb * k, self.ds)?;
+            // No dynamics model to step: no noise for it.
+            let eps_d = self.noise(StreamName::Model, if real { 0 } else { nb * k }, self.ds)?;
             let eps_r = self.noise(StreamName::Model, nb, 1)?;
-            (Some(r), Some((batch, eps_d, eps_r)))
+            (r, l, Some((batch, eps_d, eps_r)))
         } else {
-            (None, None)
+            (None, None, None)
         };
 
         // 2. E-step ‖ rollouts, critic and actor updates, V_ψ's target.
@@ -310,7 +370,7 @@ impl Rsvac {
             self.settle_value(out)?;
         }
         let beta = self.current_beta().get();
-        let gamma = self.cfg.sac.gamma;
+        let gamma = self.ac.gamma();
         let clip = self.probe.model_clip();
         let log_ratio = self.cfg.model.log_ratio_in_reward;
         let reward_term = self.cfg.model.log_ratio_reward_term;
@@ -320,7 +380,7 @@ impl Rsvac {
             dev,
             probe,
             models,
-            sac,
+            ac,
             value,
             d_model,
             rng_actor,
@@ -366,8 +426,18 @@ impl Rsvac {
         };
         let main_side = move || -> anyhow::Result<MainSide> {
             let t0 = Instant::now();
-            let rollout = match r_inputs {
-                Some(r) => {
+            let rollout = match (r_inputs, relabel_inputs) {
+                (None, Some(l)) => Some(relabel(
+                    step,
+                    l,
+                    models,
+                    beta,
+                    log_ratio && reward_term,
+                    d_model,
+                    (*ds, *da),
+                    dev,
+                )?),
+                (Some(r), _) => {
                     // Read, not stepped, here: V_ψ's next step comes after.
                     let v_psi = match resampled {
                         true => Some(lock_value(value)?),
@@ -387,7 +457,7 @@ impl Rsvac {
                     Some(rollouts(
                         step,
                         r,
-                        &sac.actor,
+                        &**ac,
                         models,
                         beta,
                         RewardRule {
@@ -401,31 +471,25 @@ impl Rsvac {
                         d_model,
                     )?)
                 }
-                None => None,
+                (None, None) => None,
             };
             drop(read_tx);
             let t1 = Instant::now();
-            let g = sac.actor.gaussian_dim;
-            let mut stats = SacStats::default();
+            let mut stats = AcStats::default();
             let mut last_obs = None;
             for _ in 0..sched.updates_per_step {
-                let (batch, eps_next, eps_pi) = model_batch(
-                    cfg.sac.batch_size,
-                    d_model,
-                    rng_buffer,
-                    rng_actor,
-                    g,
-                    *ds,
-                    *da,
-                    dev,
-                )?;
-                stats = sac.update(&batch, &eps_next, &eps_pi)?;
+                let batch = model_batch(ac.batch_size(), d_model, rng_buffer, *ds, *da, dev)?;
+                stats = ac.update(&batch, rng_actor)?;
                 last_obs = Some(batch.obs);
             }
             // V_ψ is fitted at the real start states of the last batch.
             let obs = last_obs.expect("updates_per_step ≥ 1 is validated");
             let t2 = Instant::now();
-            let v_target = ValueCritic::target(&obs, sac)?;
+            // Only Eq. 15 reads V_ψ: without dynamics to learn it is not fitted.
+            let v_target = match real {
+                false => Some(ac.value_target(&obs)?),
+                true => None,
+            };
             Ok(MainSide {
                 rollout,
                 stats,
@@ -481,8 +545,9 @@ impl Rsvac {
         }
         // 3. V_ψ's step: on the worker while this thread goes on to the next
         // environment step, or here in the sequential schedule.
-        match self.worker.as_mut().filter(|_| sched.parallel) {
-            Some(worker) => {
+        match (v_target, self.worker.as_mut().filter(|_| sched.parallel)) {
+            (None, _) => {}
+            (Some(v_target), Some(worker)) => {
                 let value = self.value.clone();
                 self.pending_value = Some(worker.spawn(move || {
                     let t0 = Instant::now();
@@ -490,7 +555,7 @@ impl Rsvac {
                     Ok((loss, t0.elapsed()))
                 }));
             }
-            None => {
+            (Some(v_target), None) => {
                 let t0 = Instant::now();
                 m.value_loss = lock_value(&self.value)?.fit(&obs, &v_target)?;
                 self.times.value_step += t0.elapsed();
@@ -522,12 +587,21 @@ impl Rsvac {
         Ok(())
     }
 
+    /// The draws of `model.next_state = real`'s rollouts: real transitions
+    /// from D_env and their reward noise.
+    fn relabel_inputs(&mut self) -> anyhow::Result<Relabel> {
+        let n = self.cfg.schedule.rollouts;
+        let rows = self.d_env.sample(&mut self.rng_buffer, n);
+        let eps_r = self.noise(StreamName::Model, n, 1)?;
+        Ok(Relabel { rows, eps_r })
+    }
+
     /// The rollouts' draws: start states from D_env and their noise.
     fn rollout_inputs(&mut self) -> anyhow::Result<RolloutInputs> {
         let n = self.cfg.schedule.rollouts;
         let starts = self.d_env.sample(&mut self.rng_buffer, n).obs;
         let obs = Tensor::from_slice(&starts, (n, self.ds), &self.dev)?;
-        let eps_a = self.noise(StreamName::Actor, n, self.sac.actor.gaussian_dim)?;
+        let eps_a = self.noise(StreamName::Actor, n, self.ac.noise_width())?;
         let eps_d = self.noise(StreamName::Model, n, self.ds)?;
         let eps_r = self.noise(StreamName::Model, n, 1)?;
         let k = self.cfg.model.exact_q_d;
@@ -563,6 +637,9 @@ impl Rsvac {
 
     /// Expected next state s + μ(s, a) under p_d and q_d on the probe grid (Fig. 7).
     pub fn field(&self, step: u64) -> anyhow::Result<Option<pb::DynamicsField>> {
+        if !self.models.learns_dynamics() {
+            return Ok(None);
+        }
         let Some(probe) = self.probe.field_probe(self.cfg.recording.field_grid) else {
             return Ok(None);
         };
@@ -599,15 +676,15 @@ impl Rsvac {
 
 impl Agent for Rsvac {
     fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>> {
-        Ok(self.sac.actor.act(obs, Some(rng), &self.dev)?)
+        Ok(self.ac.explore(obs, rng)?)
     }
 
     fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
-        self.sac.actor.random_action(rng)
+        self.ac.random_action(rng)
     }
 
     fn act(&self, obs: &[f32]) -> anyhow::Result<Vec<f32>> {
-        Ok(self.sac.actor.act(obs, None, &self.dev)?)
+        Ok(self.ac.act(obs)?)
     }
 
     fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool) {
@@ -625,7 +702,7 @@ impl Agent for Rsvac {
     /// The models, SAC's networks, V_ψ.
     fn nets(&self) -> Vec<&Mlp> {
         let mut v: Vec<&Mlp> = self.models.nets().into_iter().collect();
-        v.extend(self.sac.nets());
+        v.extend(self.ac.nets());
         v.push(&self.value_net);
         v
     }
@@ -682,7 +759,7 @@ struct RewardRule {
 fn rollouts(
     step: u64,
     r: RolloutInputs,
-    actor: &crate::agent::actor::Actor,
+    ac: &dyn MStep,
     models: &Models,
     beta: f64,
     rule: RewardRule,
@@ -704,7 +781,7 @@ fn rollouts(
     let host = |t: &Tensor| -> anyhow::Result<Vec<f32>> {
         Ok(t.detach().flatten_all()?.to_vec1::<f32>()?)
     };
-    let action = actor.sample(&obs, &eps_a, true)?.action.detach();
+    let action = ac.rollout_action(&obs, &eps_a)?;
     let da = action.dim(1)?;
     let sa = cat(&[&obs, &action])?;
     let (mu_q, ls_q) = models.q_d.dist_frozen(&sa)?;
@@ -820,35 +897,86 @@ fn rollouts(
     })
 }
 
-/// A SAC minibatch from D_model with its noise: the whole buffer when the
-/// batch covers it (Table 1: batch = buffer = 128), else a uniform sample
-/// with replacement.
+/// The rollouts of `model.next_state = real` (Table 2's MuJoCo setting, which
+/// learns no dynamics): n real transitions (s, a, s', done) from D_env, each
+/// with a reward r ~ q_φ(r|s, a, s') (Eq. 14's variational reward model, or
+/// its closed form), into D_model with r̂ = r − β log(q_r/p_r) (Eq. 11's
+/// reward term, with `reward_term`) or r̂ = r (App. E.1's default). The critic
+/// thus trains on real next states with the variational reward.
 #[allow(clippy::too_many_arguments)]
+fn relabel(
+    step: u64,
+    l: Relabel,
+    models: &Models,
+    beta: f64,
+    reward_term: bool,
+    d_model: &mut Buffer,
+    (ds, da): (usize, usize),
+    dev: &Device,
+) -> anyhow::Result<pb::RolloutBatch> {
+    let Relabel { rows, eps_r } = l;
+    let n = rows.n;
+    let host = |t: &Tensor| -> anyhow::Result<Vec<f32>> {
+        Ok(t.detach().flatten_all()?.to_vec1::<f32>()?)
+    };
+    let [obs, action, _, next, done] = rows.tensors(ds, da, dev)?;
+    let sas = models.reward_input(&obs, &action, &next, Some(&done))?;
+    let (mu_q, ls_q) = models.variational_reward(&sas, beta)?;
+    let reward = (&mu_q + (ls_q.exp()? * &eps_r)?)?;
+    let augmented = match reward_term {
+        true => {
+            let (mu_p, ls_p) = models.p_r.dist_frozen(&sas)?;
+            let ratio = (gaussian::log_prob(&reward, &mu_q, &ls_q)?
+                - gaussian::log_prob(&reward, &mu_p, &ls_p)?)?;
+            (&reward - (ratio * beta)?)?
+        }
+        false => reward.clone(),
+    };
+    let (reward_h, aug_h) = (host(&reward)?, host(&augmented)?);
+    let done: Vec<bool> = rows.done.iter().map(|d| *d > 0.5).collect();
+    for i in 0..n {
+        d_model.push(
+            &rows.obs[i * ds..(i + 1) * ds],
+            &rows.action[i * da..(i + 1) * da],
+            aug_h[i],
+            &rows.next_obs[i * ds..(i + 1) * ds],
+            done[i],
+        );
+    }
+    Ok(pb::RolloutBatch {
+        step,
+        n: n as u32,
+        obs: rows.obs,
+        action: rows.action,
+        next_obs: rows.next_obs,
+        reward: reward_h,
+        augmented_reward: aug_h,
+        done,
+    })
+}
+
+/// An actor-critic minibatch from D_model: the whole buffer when the batch
+/// covers it (Table 1: batch = buffer = 128), else a uniform sample with
+/// replacement.
 fn model_batch(
     bs: usize,
     d_model: &Buffer,
     rng_buffer: &mut Stream,
-    rng_actor: &mut Stream,
-    g: usize,
     ds: usize,
     da: usize,
     dev: &Device,
-) -> anyhow::Result<(ModelBatch, Tensor, Tensor)> {
+) -> anyhow::Result<ModelBatch> {
     let rows = if bs >= d_model.len() {
         d_model.all()
     } else {
         d_model.sample(rng_buffer, bs)
     };
-    let n = rows.n;
     let [obs, action, reward, next_obs, done] = rows.tensors(ds, da, dev)?;
-    let eps_next = normals(rng_actor, n, g, dev)?;
-    let eps_pi = normals(rng_actor, n, g, dev)?;
-    let batch = ModelBatch {
+    Ok(ModelBatch {
         obs,
         action,
         reward,
         next_obs,
         done,
-    };
-    Ok((batch, eps_next, eps_pi))
+    })
 }

@@ -115,26 +115,11 @@ impl Sac {
             .chain(h.iter().copied())
             .chain([1])
             .collect();
-        let v_dims: Vec<usize> = std::iter::once(ds)
-            .chain(h.iter().copied())
-            .chain([1])
-            .collect();
         let q1 = Mlp::new("q1", &q_dims, init, dev)?;
         let q2 = Mlp::new("q2", &q_dims, init, dev)?;
         let value = match with_value {
             false => None,
-            true => {
-                let value = Mlp::new("value", &v_dims, init, dev)?;
-                Some(ValueCritic {
-                    opt: Adam::new(value.vars(), cfg.lr),
-                    slow: if cfg.value_tau < 1.0 {
-                        Some((value.copied("value_slow")?, cfg.value_tau))
-                    } else {
-                        None
-                    },
-                    net: value,
-                })
-            }
+            true => Some(ValueCritic::new(ds, h, cfg.lr, cfg.value_tau, init, dev)?),
         };
         let q1_target = Mlp::new("q1_target", &q_dims, init, dev)?;
         let q2_target = Mlp::new("q2_target", &q_dims, init, dev)?;
@@ -250,6 +235,65 @@ impl Sac {
     }
 }
 
+/// SAC as rsVAC's M-step (`rsvac-sac`): updates on D_model's minibatches,
+/// r̂ in place of the reward.
+impl super::rsvac::MStep for Sac {
+    fn noise_width(&self) -> usize {
+        self.actor.gaussian_dim
+    }
+
+    fn rollout_action(&self, obs: &Tensor, eps: &Tensor) -> Result<Tensor> {
+        Ok(self.actor.sample(obs, eps, true)?.action.detach())
+    }
+
+    fn batch_size(&self) -> usize {
+        self.cfg.batch_size
+    }
+
+    fn gamma(&self) -> f64 {
+        self.cfg.gamma
+    }
+
+    /// The noise of a' ~ π(·|s') for the target, then of the actor's sample.
+    fn update(&mut self, b: &ModelBatch, rng: &mut Stream) -> Result<super::rsvac::AcStats> {
+        let (n, g, dev) = (
+            b.obs.dim(0)?,
+            self.actor.gaussian_dim,
+            b.obs.device().clone(),
+        );
+        let eps_next = Tensor::from_vec(rng.normals(n * g), (n, g), &dev)?;
+        let eps_pi = Tensor::from_vec(rng.normals(n * g), (n, g), &dev)?;
+        let s = Sac::update(self, b, &eps_next, &eps_pi)?;
+        Ok(super::rsvac::AcStats {
+            critic_loss: s.critic_loss,
+            actor_loss: s.actor_loss,
+            alpha: s.alpha,
+            entropy: s.entropy,
+            q_mean: s.q_mean,
+        })
+    }
+
+    fn value_target(&self, obs: &Tensor) -> Result<Tensor> {
+        ValueCritic::target(obs, self)
+    }
+
+    fn act(&self, obs: &[f32]) -> Result<Vec<f32>> {
+        self.actor.act(obs, None, &Device::Cpu)
+    }
+
+    fn explore(&self, obs: &[f32], rng: &mut Stream) -> Result<Vec<f32>> {
+        self.actor.act(obs, Some(rng), &Device::Cpu)
+    }
+
+    fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
+        self.actor.random_action(rng)
+    }
+
+    fn nets(&self) -> Vec<&Mlp> {
+        Sac::nets(self).to_vec()
+    }
+}
+
 /// SAC as a risk-neutral agent (§6.3's baseline): `schedule.updates_per_step`
 /// updates per environment step on minibatches of `sac.batch_size` real
 /// transitions from D_env (`model.env_buffer` of them), Eq. 16 and 17 with the
@@ -357,6 +401,31 @@ pub struct ValueCritic {
 }
 
 impl ValueCritic {
+    /// V_ψ: an MLP ds → `hidden` → 1 drawn from `init`, Adam(`lr`), and with
+    /// `tau` < 1 the slow copy the tilt reads (`sac.value_tau`).
+    pub fn new(
+        ds: usize,
+        hidden: &[usize],
+        lr: f64,
+        tau: f64,
+        init: &mut Stream,
+        dev: &Device,
+    ) -> Result<ValueCritic> {
+        let dims: Vec<usize> = std::iter::once(ds)
+            .chain(hidden.iter().copied())
+            .chain([1])
+            .collect();
+        let net = Mlp::new("value", &dims, init, dev)?;
+        Ok(ValueCritic {
+            opt: Adam::new(net.vars(), lr),
+            slow: match tau < 1.0 {
+                true => Some((net.copied("value_slow")?, tau)),
+                false => None,
+            },
+            net,
+        })
+    }
+
     /// The regression target of V_ψ at real states `obs`:
     /// min_j Q_j(s, f_θ(0; s)), from the critics and actor as they are now.
     pub fn target(obs: &Tensor, sac: &Sac) -> Result<Tensor> {

@@ -116,15 +116,8 @@ pub struct Td3Stats {
     pub delayed_step: bool,
 }
 
-/// A minibatch of real transitions.
-pub struct Batch {
-    pub obs: Tensor,
-    pub action: Tensor,
-    pub reward: Tensor,
-    pub next_obs: Tensor,
-    /// 1 for terminal next states, [n, 1].
-    pub done: Tensor,
-}
+/// A minibatch of transitions (D_env's for TD3, D_model's for rsVAC-TD3).
+pub use super::sac::ModelBatch as Batch;
 
 /// The networks and optimisers of TD3.
 pub struct Td3Nets {
@@ -245,6 +238,16 @@ impl Td3Nets {
         })
     }
 
+    /// V_ψ's target for rsVAC-TD3: min(Q₁, Q₂)(s, π(s)), frozen.
+    pub fn value_target(&self, obs: &Tensor) -> candle_core::Result<Tensor> {
+        let sa = cat(&[obs, &self.act(obs)?])?;
+        Ok(self
+            .q1
+            .forward_frozen(&sa)?
+            .minimum(&self.q2.forward_frozen(&sa)?)?
+            .detach())
+    }
+
     /// Actor, its target, the twin critics, their targets.
     pub fn nets(&self) -> [&Mlp; 6] {
         [
@@ -255,6 +258,71 @@ impl Td3Nets {
             &self.q1_target,
             &self.q2_target,
         ]
+    }
+}
+
+/// TD3 as rsVAC's M-step (`rsvac-td3`): updates on D_model's minibatches,
+/// r̂ in place of the reward; the rollouts act with π(s) plus exploration noise.
+impl super::rsvac::MStep for Td3Nets {
+    fn noise_width(&self) -> usize {
+        self.policy.width()
+    }
+
+    fn rollout_action(&self, obs: &Tensor, eps: &Tensor) -> candle_core::Result<Tensor> {
+        self.explore(obs, eps)
+    }
+
+    fn batch_size(&self) -> usize {
+        self.cfg.batch_size
+    }
+
+    fn gamma(&self) -> f64 {
+        self.cfg.gamma
+    }
+
+    /// The target smoothing noise.
+    fn update(
+        &mut self,
+        b: &Batch,
+        rng: &mut Stream,
+    ) -> candle_core::Result<super::rsvac::AcStats> {
+        let (n, w) = (b.obs.dim(0)?, self.policy.width());
+        let eps = Tensor::from_vec(rng.normals(n * w), (n, w), b.obs.device())?;
+        let s = Td3Nets::update(self, b, &eps)?;
+        Ok(super::rsvac::AcStats {
+            critic_loss: s.critic_loss,
+            actor_loss: s.actor_loss,
+            q_mean: s.q_mean,
+            ..Default::default()
+        })
+    }
+
+    fn value_target(&self, obs: &Tensor) -> candle_core::Result<Tensor> {
+        Td3Nets::value_target(self, obs)
+    }
+
+    fn act(&self, obs: &[f32]) -> candle_core::Result<Vec<f32>> {
+        let x = Tensor::from_slice(obs, (1, obs.len()), &Device::Cpu)?;
+        Td3Nets::act(self, &x)?.flatten_all()?.to_vec1()
+    }
+
+    fn explore(&self, obs: &[f32], rng: &mut Stream) -> candle_core::Result<Vec<f32>> {
+        let w = self.policy.width();
+        let x = Tensor::from_slice(obs, (1, obs.len()), &Device::Cpu)?;
+        let eps = Tensor::from_vec(rng.normals(w), (1, w), &Device::Cpu)?;
+        Td3Nets::explore(self, &x, &eps)?.flatten_all()?.to_vec1()
+    }
+
+    fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
+        let squash = match self.policy.heading {
+            true => Squash::Heading(crate::config::HeadingDensity::Wrapped),
+            false => Squash::Tanh,
+        };
+        super::actor::random_action(squash, self.policy.action_dim, rng)
+    }
+
+    fn nets(&self) -> Vec<&Mlp> {
+        Td3Nets::nets(self).to_vec()
     }
 }
 
