@@ -737,8 +737,8 @@ impl Config {
     /// [`Default`]), Table 2's on the risky MuJoCo tasks, where they differ:
     /// γ = 0.99, 256 rollouts into a D_model of 256, SAC's batch of 256 and
     /// its usual log σ bounds [−20, 2] with the target entropy −|A|,
-    /// evaluations every 10⁴ steps (§6.3), and no dynamics field (the field
-    /// is drawn on the 2D world's plane).
+    /// evaluations every 10⁴ steps (§6.3), no dynamics field (the field is
+    /// drawn on the 2D world's plane), and one rollout batch in ten recorded.
     pub fn for_env(name: &str) -> Config {
         Config::for_run(name, AgentKind::default())
     }
@@ -766,6 +766,11 @@ impl Config {
             c.model.model_buffer = 256;
             c.eval.every = 10_000;
             c.recording.field_every = 0;
+            // rsVAC's rollout batches (256 rows a step) are ~97% of a
+            // recording: 6.4 MB per 1,000 steps on InvertedPendulum against
+            // 0.15 MB for the transitions and metrics (docs/mujoco.md).
+            // One batch in ten keeps a 10⁶-step run under 1 GB.
+            c.recording.rollout_every = 10;
         }
         c
     }

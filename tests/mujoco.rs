@@ -311,6 +311,13 @@ fn record_and_replay(env: &str, agent: &str, dir: &Path) {
     );
     let (info, _) = ok(&rsvac(&["info", &file], dir));
     assert!(info.contains("intact"), "{env}: {info}");
+    let (evals, _) = ok(&rsvac(&["info", &file, "--evals"], dir));
+    let table: Vec<&str> = evals
+        .lines()
+        .skip_while(|l| !l.starts_with("evaluations:"))
+        .collect();
+    assert!(table[1].contains("risky  terminated"), "{env}: {evals}");
+    assert_eq!(table.len(), 2 + 2, "{env}: {evals}");
 
     // Every transition is recorded with its x-position and risky flag, as
     // the environment reported them.
@@ -378,9 +385,10 @@ fn record_and_replay(env: &str, agent: &str, dir: &Path) {
         model as usize * updates,
         "{env} {agent}"
     );
+    // One rollout batch in ten is recorded on MuJoCo (`recording.rollout_every`).
     assert_eq!(
         rec.count(event::ROLLOUT),
-        model as usize * updates,
+        model as usize * updates / 10,
         "{env} {agent}"
     );
 }

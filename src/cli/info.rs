@@ -245,26 +245,44 @@ pub fn render_metrics(rec: &Recording, window: usize) -> anyhow::Result<String> 
     Ok(s)
 }
 
-/// One line per evaluation: steps, return, exit-region fractions.
+/// One line per evaluation: steps, return, and where the episodes ended: the
+/// exit-region fractions in the 2D world (Fig. 5), the fraction of steps in
+/// the risky region and of episodes that terminated on MuJoCo (§6.3).
 pub fn render_evals(rec: &Recording) -> anyhow::Result<String> {
-    let mut s = String::from(
-        "evaluations:\n     steps   return    std   low  medium  high  wall   top  timeout\n",
-    );
+    let mujoco = crate::config::MUJOCO_ENVS.contains(&rec.header.env.as_str());
+    let mut s = String::from(match mujoco {
+        true => "evaluations:\n     steps   return    std  risky  terminated  timeout\n",
+        false => {
+            "evaluations:\n     steps   return    std   low  medium  high  wall   top  timeout\n"
+        }
+    });
     for e in rec.events(event::EVAL)? {
         if let Event::Eval(e) = e {
-            writeln!(
-                s,
-                "  {:>8} {:>8.2} {:>6.2} {:>5.2} {:>7.2} {:>5.2} {:>5.2} {:>5.2} {:>8.2}",
-                e.step + 1,
-                e.mean_return,
-                e.std_return,
-                e.low,
-                e.medium,
-                e.high,
-                e.wall,
-                e.top,
-                e.timeout
-            )?;
+            match mujoco {
+                true => writeln!(
+                    s,
+                    "  {:>8} {:>8.2} {:>6.2} {:>6.3} {:>11.2} {:>8.2}",
+                    e.step + 1,
+                    e.mean_return,
+                    e.std_return,
+                    e.risky_fraction,
+                    e.terminated,
+                    e.timeout
+                )?,
+                false => writeln!(
+                    s,
+                    "  {:>8} {:>8.2} {:>6.2} {:>5.2} {:>7.2} {:>5.2} {:>5.2} {:>5.2} {:>8.2}",
+                    e.step + 1,
+                    e.mean_return,
+                    e.std_return,
+                    e.low,
+                    e.medium,
+                    e.high,
+                    e.wall,
+                    e.top,
+                    e.timeout
+                )?,
+            }
         }
     }
     Ok(s)
