@@ -768,14 +768,7 @@ mod tests {
             };
             let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
             let n = 64;
-            let b = |s: &mut Stream| RealBatch {
-                obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
-                action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
-                next_obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
-                // Rewards N(1, 0.5²), independent of the input.
-                reward: tensor((0..n).map(|_| 1.0 + 0.5 * s.normal()).collect(), n),
-                done: tensor(vec![0.0; n], n),
-            };
+            let b = |s: &mut Stream| reward_batch(s, n);
             for _ in 0..3000 {
                 let batch = b(&mut noise);
                 m.prior_step(&batch).unwrap();
@@ -791,24 +784,7 @@ mod tests {
                 let (loss, _) = variational_reward_loss(&m.q_r, &m.p_r, &sas, beta, &eps).unwrap();
                 m.opt_q.lock().unwrap().backward_step(&loss).unwrap();
             }
-            let batch = b(&mut noise);
-            let sas = cat(&[&batch.obs, &batch.action, &batch.next_obs]).unwrap();
-            let (mp, lp) = m.p_r.dist(&sas).unwrap();
-            let (mq, lq) = m.q_r.dist(&sas).unwrap();
-            let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
-            let fit = [
-                mean(mp),
-                mean(lp.exp().unwrap()),
-                mean(mq),
-                mean(lq.exp().unwrap()),
-            ];
-            assert_tilted_gaussian(
-                &format!("beta {beta}"),
-                fit,
-                (1.0, 0.5, 0.1),
-                1.0 / beta,
-                0.05,
-            );
+            assert_q_r_tilted(&m, &b(&mut noise), beta, &format!("beta {beta}"));
         }
     }
 
@@ -849,13 +825,7 @@ mod tests {
                 exact_value: None,
             };
             let n = 64;
-            let b = |s: &mut Stream| RealBatch {
-                obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
-                action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
-                next_obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
-                reward: tensor((0..n).map(|_| 1.0 + 0.5 * s.normal()).collect(), n),
-                done: tensor(vec![0.0; n], n),
-            };
+            let b = |s: &mut Stream| reward_batch(s, n);
             let no_eps_d = Tensor::zeros((0, 1), candle_core::DType::F32, &dev).unwrap();
             for _ in 0..3000 {
                 let batch = b(&mut noise);
@@ -869,25 +839,41 @@ mod tests {
             }
             assert_eq!(params(&m.p_d.net), p_d0, "p_d stood still");
             assert_eq!(params(&m.q_d.net), q_d0, "q_d stood still");
-            let batch = b(&mut noise);
-            let sas = cat(&[&batch.obs, &batch.action, &batch.next_obs]).unwrap();
-            let (mp, lp) = m.p_r.dist(&sas).unwrap();
-            let (mq, lq) = m.q_r.dist(&sas).unwrap();
-            let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
-            let fit = [
-                mean(mp),
-                mean(lp.exp().unwrap()),
-                mean(mq),
-                mean(lq.exp().unwrap()),
-            ];
-            assert_tilted_gaussian(
+            assert_q_r_tilted(
+                &m,
+                &b(&mut noise),
+                beta,
                 &format!("reward only, beta {beta}"),
-                fit,
-                (1.0, 0.5, 0.1),
-                1.0 / beta,
-                0.05,
             );
         }
+    }
+
+    /// n transitions of 1-D states and actions uniform in [−1, 1], rewards
+    /// N(1, 0.5²) independent of them.
+    fn reward_batch(s: &mut Stream, n: usize) -> RealBatch {
+        RealBatch {
+            obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+            action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+            next_obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+            reward: tensor((0..n).map(|_| 1.0 + 0.5 * s.normal()).collect(), n),
+            done: tensor(vec![0.0; n], n),
+        }
+    }
+
+    /// p_r fits the batches' rewards N(1, 0.5²) and q_r is Lemma 4's tilt of
+    /// it, N(μ_p + σ_p²/β, σ_p²), on average over `batch`.
+    fn assert_q_r_tilted(m: &Models, batch: &RealBatch, beta: f64, what: &str) {
+        let sas = cat(&[&batch.obs, &batch.action, &batch.next_obs]).unwrap();
+        let (mp, lp) = m.p_r.dist(&sas).unwrap();
+        let (mq, lq) = m.q_r.dist(&sas).unwrap();
+        let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
+        let fit = [
+            mean(mp),
+            mean(lp.exp().unwrap()),
+            mean(mq),
+            mean(lq.exp().unwrap()),
+        ];
+        assert_tilted_gaussian(what, fit, (1.0, 0.5, 0.1), 1.0 / beta, 0.05);
     }
 
     /// A fitted prior N(μ_p, σ_p²) and variational model N(μ_q, σ_q²), as
