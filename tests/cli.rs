@@ -827,6 +827,46 @@ fn dual_beta_moves_beta_logs_it_every_update_and_replays() {
     assert!(o.status.success(), "{out}{err}");
     let want = format!("at β = {} (dual β, from -2):", betas[199] as f64);
     assert!(out.contains(&want), "expected {want:?} in {out}");
+
+    // The same dual step with TD3 as rsVAC's actor-critic, on real next
+    // states (only q_r's KL is budgeted there).
+    let args = [
+        "--agent",
+        "rsvac-td3",
+        "--beta",
+        "-2",
+        "--set",
+        "td3.hidden=[32, 32]",
+        "--set",
+        "model.next_state=real",
+        "--set",
+        "dual_beta.enabled=true",
+        "--set",
+        "dual_beta.epsilon=0.001",
+        "--set",
+        "dual_beta.lr=0.05",
+    ];
+    d.record("dual-td3.mcap", &args);
+    let rec = rsvac::recording::Recording::open(&d.path("dual-td3.mcap")).unwrap();
+    let betas: Vec<f32> = rec
+        .events(rsvac::event::METRICS)
+        .unwrap()
+        .into_iter()
+        .filter_map(|e| match e {
+            rsvac::event::Event::Metrics(m) => Some(m.beta),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(betas.len(), 200);
+    assert!(betas.iter().all(|b| *b < 0.0));
+    assert!(
+        betas[199].abs() > betas[0].abs() * 1.5,
+        "{} -> {}",
+        betas[0],
+        betas[199]
+    );
+    let o = rsvac(&["replay", "dual-td3.mcap", "-q"], d.root());
+    assert!(o.status.success(), "{:?}", text(&o));
 }
 
 /// TD3 and SAC run in the same loop as rsVAC: each records every transition,
