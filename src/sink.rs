@@ -73,10 +73,6 @@ impl<'a> Outbox<'a> {
         self.holding = true;
     }
 
-    pub fn is_held(&self) -> bool {
-        self.holding
-    }
-
     /// Lets `fill` complete the first held event, then passes on every held
     /// event in order; events flow straight through again.
     pub fn release(&mut self, fill: impl FnOnce(&mut Event)) -> anyhow::Result<()> {

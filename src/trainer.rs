@@ -114,11 +114,6 @@ impl Trainer {
         self.agent.times()
     }
 
-    /// The agent's β now, for risk-sensitive agents.
-    pub fn beta(&self) -> Option<f64> {
-        self.agent.beta()
-    }
-
     /// Runs `cfg.steps` environment steps, emitting events (the header first).
     pub fn run(
         &mut self,

@@ -53,10 +53,6 @@ pub trait Agent {
     fn field(&self, _step: u64) -> anyhow::Result<Option<pb::DynamicsField>> {
         Ok(None)
     }
-    /// β now, for risk-sensitive agents (the dual step's value under `dual_beta`).
-    fn beta(&self) -> Option<f64> {
-        None
-    }
     /// Where the training steps' time went (`rsvac bench`), where an agent keeps it.
     fn times(&self) -> Option<&StepTimes> {
         None

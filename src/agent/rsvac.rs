@@ -715,10 +715,6 @@ impl Agent for Rsvac {
         Rsvac::field(self, step)
     }
 
-    fn beta(&self) -> Option<f64> {
-        Some(self.current_beta().get())
-    }
-
     fn times(&self) -> Option<&StepTimes> {
         Some(&self.times)
     }

@@ -22,6 +22,7 @@
 use candle_core::{Device, Result, Tensor};
 
 use super::actor::{Actor, Squash};
+use super::rsvac::MStep;
 use crate::buffer::Buffer;
 use crate::config::{Config, SacConfig};
 use crate::event::Event;
@@ -237,7 +238,7 @@ impl Sac {
 
 /// SAC as rsVAC's M-step (`rsvac-sac`): updates on D_model's minibatches,
 /// r̂ in place of the reward.
-impl super::rsvac::MStep for Sac {
+impl MStep for Sac {
     fn noise_width(&self) -> usize {
         self.actor.gaussian_dim
     }
@@ -332,15 +333,15 @@ impl SacAgent {
 
 impl super::Agent for SacAgent {
     fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>> {
-        Ok(self.sac.actor.act(obs, Some(rng), &self.dev)?)
+        Ok(MStep::explore(&self.sac, obs, rng)?)
     }
 
     fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
-        self.sac.actor.random_action(rng)
+        MStep::random_action(&self.sac, rng)
     }
 
     fn act(&self, obs: &[f32]) -> anyhow::Result<Vec<f32>> {
-        Ok(self.sac.actor.act(obs, None, &self.dev)?)
+        Ok(MStep::act(&self.sac, obs)?)
     }
 
     fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool) {
@@ -348,17 +349,13 @@ impl super::Agent for SacAgent {
     }
 
     fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
-        let g = self.sac.actor.gaussian_dim;
-        let mut stats = SacStats::default();
+        let mut stats = super::rsvac::AcStats::default();
         for _ in 0..self.updates_per_step {
             let rows = self
                 .d_env
                 .sample(&mut self.rng_buffer, self.sac.cfg.batch_size);
             let [obs, action, reward, next_obs, done] =
                 rows.tensors(self.ds, self.da, &self.dev)?;
-            let n = rows.n;
-            let eps_next = Tensor::from_vec(self.rng_actor.normals(n * g), (n, g), &self.dev)?;
-            let eps_pi = Tensor::from_vec(self.rng_actor.normals(n * g), (n, g), &self.dev)?;
             let batch = ModelBatch {
                 obs,
                 action,
@@ -366,7 +363,7 @@ impl super::Agent for SacAgent {
                 next_obs,
                 done,
             };
-            stats = self.sac.update(&batch, &eps_next, &eps_pi)?;
+            stats = MStep::update(&mut self.sac, &batch, &mut self.rng_actor)?;
             self.updates += 1;
         }
         out.emit(Event::Metrics(pb::Metrics {

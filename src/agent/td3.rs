@@ -24,6 +24,7 @@
 use candle_core::{Device, Tensor};
 
 use super::actor::Squash;
+use super::rsvac::MStep;
 use crate::buffer::Buffer;
 use crate::config::{Config, Td3Config};
 use crate::event::Event;
@@ -35,6 +36,7 @@ use crate::sink::Outbox;
 /// The deterministic policy π(s): an MLP to the normalised action.
 pub struct Policy {
     pub net: Mlp,
+    squash: Squash,
     heading: bool,
     action_dim: usize,
 }
@@ -57,6 +59,7 @@ impl Policy {
             .collect();
         Ok(Policy {
             net: Mlp::new(name, &dims, init, dev)?,
+            squash,
             heading,
             action_dim: da,
         })
@@ -263,7 +266,7 @@ impl Td3Nets {
 
 /// TD3 as rsVAC's M-step (`rsvac-td3`): updates on D_model's minibatches,
 /// r̂ in place of the reward; the rollouts act with π(s) plus exploration noise.
-impl super::rsvac::MStep for Td3Nets {
+impl MStep for Td3Nets {
     fn noise_width(&self) -> usize {
         self.policy.width()
     }
@@ -314,11 +317,7 @@ impl super::rsvac::MStep for Td3Nets {
     }
 
     fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
-        let squash = match self.policy.heading {
-            true => Squash::Heading(crate::config::HeadingDensity::Wrapped),
-            false => Squash::Tanh,
-        };
-        super::actor::random_action(squash, self.policy.action_dim, rng)
+        super::actor::random_action(self.policy.squash, self.policy.action_dim, rng)
     }
 
     fn nets(&self) -> Vec<&Mlp> {
@@ -327,7 +326,7 @@ impl super::rsvac::MStep for Td3Nets {
 }
 
 /// TD3 as an agent of the run loop: `schedule.updates_per_step` updates per
-/// environment step on D_env.
+/// environment step on D_env, acting as rsVAC-TD3's M-step does.
 pub struct Td3 {
     nets: Td3Nets,
     d_env: Buffer,
@@ -335,7 +334,6 @@ pub struct Td3 {
     rng_actor: Stream,
     /// Minibatch indices.
     rng_buffer: Stream,
-    squash: Squash,
     dev: Device,
     ds: usize,
     da: usize,
@@ -352,36 +350,25 @@ impl Td3 {
             d_env: Buffer::new(cfg.model.env_buffer, ds, da),
             rng_actor: Stream::new(cfg.seed, StreamName::Actor),
             rng_buffer: Stream::new(cfg.seed, StreamName::Buffer),
-            squash,
             dev,
             ds,
             da,
             updates_per_step: cfg.schedule.updates_per_step,
         })
     }
-
-    fn row(&self, obs: &[f32]) -> candle_core::Result<Tensor> {
-        Tensor::from_slice(obs, (1, obs.len()), &self.dev)
-    }
 }
 
 impl super::Agent for Td3 {
     fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>> {
-        let w = self.nets.policy.width();
-        let eps = Tensor::from_vec(rng.normals(w), (1, w), &self.dev)?;
-        Ok(self
-            .nets
-            .explore(&self.row(obs)?, &eps)?
-            .flatten_all()?
-            .to_vec1()?)
+        Ok(MStep::explore(&self.nets, obs, rng)?)
     }
 
     fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
-        super::actor::random_action(self.squash, self.da, rng)
+        MStep::random_action(&self.nets, rng)
     }
 
     fn act(&self, obs: &[f32]) -> anyhow::Result<Vec<f32>> {
-        Ok(self.nets.act(&self.row(obs)?)?.flatten_all()?.to_vec1()?)
+        Ok(MStep::act(&self.nets, obs)?)
     }
 
     fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool) {
@@ -389,15 +376,13 @@ impl super::Agent for Td3 {
     }
 
     fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
-        let w = self.nets.policy.width();
-        let mut stats = Td3Stats::default();
+        let mut stats = super::rsvac::AcStats::default();
         for _ in 0..self.updates_per_step {
             let rows = self
                 .d_env
                 .sample(&mut self.rng_buffer, self.nets.cfg.batch_size);
             let [obs, action, reward, next_obs, done] =
                 rows.tensors(self.ds, self.da, &self.dev)?;
-            let eps = Tensor::from_vec(self.rng_actor.normals(rows.n * w), (rows.n, w), &self.dev)?;
             let batch = Batch {
                 obs,
                 action,
@@ -405,7 +390,7 @@ impl super::Agent for Td3 {
                 next_obs,
                 done,
             };
-            stats = self.nets.update(&batch, &eps)?;
+            stats = MStep::update(&mut self.nets, &batch, &mut self.rng_actor)?;
         }
         out.emit(Event::Metrics(pb::Metrics {
             step,
