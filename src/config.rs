@@ -703,6 +703,9 @@ pub struct RecordingConfig {
     pub field_every: u64,
     /// Grid points per axis of the dynamics field (Fig. 7).
     pub field_grid: usize,
+    /// Bins of x of the reward field recorded with every evaluation, for
+    /// agents that learn a reward model (0 = none; `pb::RewardField`).
+    pub reward_field_bins: usize,
     /// Checkpoint (parameter hashes) every this many env steps, and at the end.
     pub checkpoint_every: u64,
     /// Attach the weights (safetensors) to every checkpoint, not only the last.
@@ -715,6 +718,9 @@ pub struct RecordingConfig {
     /// Record the visited states of this many evaluation episodes (Fig. 4;
     /// environments with a 2D state only).
     pub eval_paths: u32,
+    /// Record the observations of this many evaluation episodes on the other
+    /// environments (MuJoCo: the body drawn in Rerun from their qpos).
+    pub eval_paths_mujoco: u32,
 }
 
 impl Default for RecordingConfig {
@@ -723,11 +729,13 @@ impl Default for RecordingConfig {
             rollout_every: 1,
             field_every: 1000,
             field_grid: 11,
+            reward_field_bins: 0,
             checkpoint_every: 10_000,
             weights_every_checkpoint: false,
             flush_min_steps: 100,
             flush_max_steps: 1000,
             eval_paths: 10,
+            eval_paths_mujoco: 0,
         }
     }
 }
@@ -738,7 +746,8 @@ impl Config {
     /// γ = 0.99, 256 rollouts into a D_model of 256, SAC's batch of 256 and
     /// its usual log σ bounds [−20, 2] with the target entropy −|A|,
     /// evaluations every 10⁴ steps (§6.3), no dynamics field (the field is
-    /// drawn on the 2D world's plane), and one rollout batch in ten recorded.
+    /// drawn on the 2D world's plane) but a reward field over x with each
+    /// evaluation, and one rollout batch in ten recorded.
     pub fn for_env(name: &str) -> Config {
         Config::for_run(name, AgentKind::default())
     }
@@ -766,6 +775,8 @@ impl Config {
             c.model.model_buffer = 256;
             c.eval.every = 10_000;
             c.recording.field_every = 0;
+            c.recording.reward_field_bins = 24;
+            c.recording.eval_paths_mujoco = 1;
             // rsVAC's rollout batches (256 rows a step) are ~97% of a
             // recording: 6.4 MB per 1,000 steps on InvertedPendulum against
             // 0.15 MB for the transitions and metrics (docs/mujoco.md).
@@ -1060,6 +1071,12 @@ impl Config {
         let r = &self.recording;
         if r.rollout_every == 0 || r.flush_max_steps == 0 || r.field_grid < 2 {
             return bad("recording.rollout_every and flush_max_steps ≥ 1, field_grid ≥ 2".into());
+        }
+        if r.reward_field_bins > 1000 {
+            return bad(format!(
+                "recording.reward_field_bins = {}: at most 1000",
+                r.reward_field_bins
+            ));
         }
         Ok(())
     }

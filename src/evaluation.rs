@@ -8,16 +8,41 @@ use crate::config::Config;
 use crate::env::Env;
 use crate::pb;
 
+/// The transitions an evaluation's episodes visited, row-major, with each
+/// post-step x-position and whether it lay in the risky region: what the
+/// reward field is computed on (`Agent::reward_field`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Visited {
+    pub obs: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub next_obs: Vec<f32>,
+    pub x: Vec<f64>,
+    pub risky: Vec<bool>,
+}
+
+impl Visited {
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+}
+
 /// `eval.episodes` episodes of `agent`'s deterministic policy on `env`, the
 /// evaluation environment, after environment step `step`: the returns'
 /// mean and spread, where the episodes ended (the 2D world's exit regions,
 /// Fig. 5) and the fraction of steps in the risky region (MuJoCo, §6.3).
+/// With `keep_visited`, also every transition the episodes visited.
 pub fn evaluate(
     env: &mut dyn Env,
     agent: &dyn Agent,
     cfg: &Config,
     step: u64,
-) -> anyhow::Result<pb::Evaluation> {
+    keep_visited: bool,
+) -> anyhow::Result<(pb::Evaluation, Visited)> {
+    let mut visited = Visited::default();
     let ds = env.obs_dim();
     let episodes = cfg.eval.episodes.max(1);
     let mut returns = Vec::new();
@@ -28,8 +53,12 @@ pub fn evaluate(
     for episode in 0..episodes {
         let mut obs = env.reset();
         let mut ret = 0.0;
-        // Paths are drawn in the plane: only a 2D state is kept.
-        let keep = episode < cfg.recording.eval_paths && ds == 2;
+        // Paths are drawn in the plane from a 2D state, as the body from
+        // the observation's qpos elsewhere (MuJoCo).
+        let keep = match ds {
+            2 => episode < cfg.recording.eval_paths,
+            _ => episode < cfg.recording.eval_paths_mujoco,
+        };
         let mut path: Vec<f32> = Vec::new();
         loop {
             let o: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
@@ -38,6 +67,15 @@ pub fn evaluate(
             }
             let a = agent.act(&o)?;
             let r = env.step(&a);
+            if keep_visited {
+                visited.obs.extend_from_slice(&o);
+                visited.actions.extend_from_slice(&a);
+                visited
+                    .next_obs
+                    .extend(r.next_obs.iter().map(|&x| x as f32));
+                visited.x.push(r.info.x_position);
+                visited.risky.push(r.info.in_risky_region);
+            }
             ret += r.reward;
             lengths += 1;
             risky_steps += r.info.in_risky_region as u64;
@@ -66,7 +104,7 @@ pub fn evaluate(
     let mean = returns.iter().sum::<f64>() / n;
     let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n;
     let frac = |i: usize| counts[i] as f64 / n;
-    Ok(pb::Evaluation {
+    let e = pb::Evaluation {
         step,
         episodes,
         mean_return: mean,
@@ -82,5 +120,6 @@ pub fn evaluate(
         paths,
         risky_fraction: risky_steps as f64 / lengths.max(1) as f64,
         terminated: ended as f64 / n,
-    })
+    };
+    Ok((e, visited))
 }

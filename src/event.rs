@@ -16,6 +16,7 @@ pub enum Event {
     Episode(pb::Episode),
     Rollout(pb::RolloutBatch),
     Field(pb::DynamicsField),
+    RewardField(pb::RewardField),
     Metrics(pb::Metrics),
     Eval(pb::Evaluation),
     /// Parameter hashes, and the weights as safetensors bytes when attached.
@@ -67,6 +68,11 @@ pub const FIELD: Channel = Channel {
     schema: "rsvac.v1.DynamicsField",
     deterministic: true,
 };
+pub const REWARD_FIELD: Channel = Channel {
+    topic: "/rsvac/model/reward_field",
+    schema: "rsvac.v1.RewardField",
+    deterministic: true,
+};
 pub const METRICS: Channel = Channel {
     topic: "/rsvac/train/metrics",
     schema: "rsvac.v1.Metrics",
@@ -111,9 +117,22 @@ pub const VISITS: Channel = Channel {
 
 /// Every channel rsvac knows. A recording registers a channel when its
 /// first message is written, so it holds only the channels it uses.
-pub const CHANNELS: [Channel; 14] = [
-    HEADER, HOST, TRANSITION, EPISODE, ROLLOUT, FIELD, METRICS, EVAL, CHECKPOINT, END, SOFT_Q,
-    SWITCH, ITERATION, VISITS,
+pub const CHANNELS: [Channel; 15] = [
+    HEADER,
+    HOST,
+    TRANSITION,
+    EPISODE,
+    ROLLOUT,
+    FIELD,
+    REWARD_FIELD,
+    METRICS,
+    EVAL,
+    CHECKPOINT,
+    END,
+    SOFT_Q,
+    SWITCH,
+    ITERATION,
+    VISITS,
 ];
 
 pub fn channel_by_topic(topic: &str) -> Option<Channel> {
@@ -129,6 +148,7 @@ impl Event {
             Event::Episode(_) => EPISODE,
             Event::Rollout(_) => ROLLOUT,
             Event::Field(_) => FIELD,
+            Event::RewardField(_) => REWARD_FIELD,
             Event::Metrics(_) => METRICS,
             Event::Eval(_) => EVAL,
             Event::Checkpoint(..) => CHECKPOINT,
@@ -148,6 +168,7 @@ impl Event {
             Event::Episode(m) => m.step,
             Event::Rollout(m) => m.step,
             Event::Field(m) => m.step,
+            Event::RewardField(m) => m.step,
             Event::Metrics(m) => m.step,
             Event::Eval(m) => m.step,
             Event::Checkpoint(m, _) => m.step,
@@ -167,6 +188,7 @@ impl Event {
             Event::Episode(m) => m.encode_to_vec(),
             Event::Rollout(m) => m.encode_to_vec(),
             Event::Field(m) => m.encode_to_vec(),
+            Event::RewardField(m) => m.encode_to_vec(),
             Event::Metrics(m) => m.encode_to_vec(),
             Event::Eval(m) => m.encode_to_vec(),
             Event::Checkpoint(m, _) => m.encode_to_vec(),
@@ -187,6 +209,7 @@ impl Event {
             t if t == EPISODE.topic => Event::Episode(pb::Episode::decode(data)?),
             t if t == ROLLOUT.topic => Event::Rollout(pb::RolloutBatch::decode(data)?),
             t if t == FIELD.topic => Event::Field(pb::DynamicsField::decode(data)?),
+            t if t == REWARD_FIELD.topic => Event::RewardField(pb::RewardField::decode(data)?),
             t if t == METRICS.topic => Event::Metrics(pb::Metrics::decode(data)?),
             t if t == EVAL.topic => Event::Eval(pb::Evaluation::decode(data)?),
             t if t == CHECKPOINT.topic => Event::Checkpoint(pb::Checkpoint::decode(data)?, None),

@@ -8,7 +8,9 @@
 //! transition is recorded and given to the agent, and after the warm-up the
 //! agent runs one training step (`crate::agent`). Every `eval.every` steps
 //! the deterministic policy is evaluated on an environment of its own
-//! (`crate::evaluation`), every `recording.field_every` steps the agent's
+//! (`crate::evaluation`) — with, for agents that learn a reward model and
+//! `recording.reward_field_bins > 0`, the reward field over the states the
+//! evaluation visited —, every `recording.field_every` steps the agent's
 //! learned dynamics field is recorded (if it has one), and every
 //! `recording.checkpoint_every` steps, and at the end, a checkpoint hashes
 //! every network.
@@ -187,9 +189,15 @@ impl Trainer {
             if let Some(env) = self.eval_env.as_mut()
                 && every(cfg.eval.every)
             {
-                let e = crate::evaluation::evaluate(&mut **env, &*self.agent, &cfg, step)?;
+                let bins = cfg.recording.reward_field_bins;
+                let keep = bins > 0 && cfg.agent.learns_model();
+                let (e, visited) =
+                    crate::evaluation::evaluate(&mut **env, &*self.agent, &cfg, step, keep)?;
                 out.emit(Event::Eval(e.clone()))?;
                 summary.last_eval = Some(e);
+                if keep && let Some(f) = self.agent.reward_field(step, &visited, bins)? {
+                    out.emit(Event::RewardField(f))?;
+                }
             }
             if every(cfg.recording.field_every)
                 && let Some(f) = self.agent.field(step)?

@@ -369,6 +369,37 @@ fn record_and_replay(env: &str, agent: &str, dir: &Path) {
         "{env}"
     );
     assert!(s.blueprint_activations >= 1);
+    // The body: one pose per step, the floor (where the model has one) and
+    // the region's slab static; the first episode of every evaluation, one
+    // pose per step of it (its reset state first).
+    assert_eq!(s.rows("/body/capsules"), 200, "{env}");
+    assert!(s.entities["/body/risky_region"].static_rows >= 1, "{env}");
+    if env != "inverted-pendulum" {
+        assert!(s.entities["/body/floor"].static_rows >= 1, "{env}");
+    }
+    let obs_dim = rec.header.obs_dim as usize;
+    let mut eval_poses = 0;
+    for e in rec.events(event::EVAL).unwrap() {
+        let rsvac::event::Event::Eval(e) = e else {
+            unreachable!("the eval channel holds evaluations")
+        };
+        assert_eq!(e.paths.len(), 1, "{env}: one episode's path per evaluation");
+        eval_poses += e.paths[0].obs.len() / obs_dim;
+    }
+    assert!(eval_poses > 0, "{env}");
+    assert_eq!(s.rows("/eval/body/capsules"), eval_poses, "{env}");
+    // The reward field of every evaluation, for the agents with a reward model.
+    let model = agent.starts_with("rsvac");
+    assert_eq!(
+        rec.count(event::REWARD_FIELD),
+        model as usize * rec.count(event::EVAL),
+        "{env} {agent}"
+    );
+    assert_eq!(
+        s.rows("/reward_field/shift/variational"),
+        rec.count(event::REWARD_FIELD),
+        "{env} {agent}"
+    );
     // The metrics the agent has, and only those.
     let updates = rec.count(event::METRICS);
     assert_eq!(updates, 100, "{env} {agent}");
@@ -379,7 +410,6 @@ fn record_and_replay(env: &str, agent: &str, dir: &Path) {
         entropy as usize * updates,
         "{env} {agent}"
     );
-    let model = agent.starts_with("rsvac");
     assert_eq!(
         s.rows("/train/kl/dynamics"),
         model as usize * updates,

@@ -53,6 +53,17 @@ pub trait Agent {
     fn field(&self, _step: u64) -> anyhow::Result<Option<pb::DynamicsField>> {
         Ok(None)
     }
+    /// The reward models against the x-position over the transitions an
+    /// evaluation visited, in `bins` bins (`pb::RewardField`), for agents
+    /// that learn a reward model.
+    fn reward_field(
+        &self,
+        _step: u64,
+        _visited: &crate::evaluation::Visited,
+        _bins: usize,
+    ) -> anyhow::Result<Option<pb::RewardField>> {
+        Ok(None)
+    }
     /// Where the training steps' time went (`rsvac bench`), where an agent keeps it.
     fn times(&self) -> Option<&StepTimes> {
         None

@@ -417,15 +417,77 @@ pub fn field_shift(f: &crate::pb::DynamicsField, half_width: f32) -> Option<Fiel
     })
 }
 
+/// A reward field (`pb::RewardField`) summed up inside and outside the
+/// risky region: count-weighted means over its bins, each bin's transitions
+/// split by the fraction of them in the region.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RewardFieldSummary {
+    /// Transitions inside / outside the region.
+    pub risky_n: f64,
+    pub safe_n: f64,
+    /// Mean μ_q − μ_p inside / outside.
+    pub risky_shift: f64,
+    pub safe_shift: f64,
+    /// Mean σ²_p/β inside (Lemma 4's shift).
+    pub risky_closed_form: f64,
+    /// Mean σ_p inside / outside.
+    pub risky_sigma: f64,
+    pub safe_sigma: f64,
+}
+
+pub fn reward_field_summary(f: &crate::pb::RewardField) -> Option<RewardFieldSummary> {
+    let b = f.count.len();
+    if [
+        f.risky.len(),
+        f.mean_shift.len(),
+        f.closed_form_shift.len(),
+        f.sigma_prior.len(),
+    ]
+    .iter()
+    .any(|&l| l != b)
+    {
+        return None;
+    }
+    let (mut w_in, mut w_out) = (0.0f64, 0.0f64);
+    let mut acc = [0.0f64; 5];
+    for i in 0..b {
+        let c = f64::from(f.count[i]);
+        if c == 0.0 {
+            continue;
+        }
+        let r = f64::from(f.risky[i]);
+        let (a, o) = (c * r, c * (1.0 - r));
+        w_in += a;
+        w_out += o;
+        acc[0] += a * f64::from(f.mean_shift[i]);
+        acc[1] += o * f64::from(f.mean_shift[i]);
+        acc[2] += a * f64::from(f.closed_form_shift[i]);
+        acc[3] += a * f64::from(f.sigma_prior[i]);
+        acc[4] += o * f64::from(f.sigma_prior[i]);
+    }
+    let div = |v: f64, w: f64| if w > 0.0 { v / w } else { f64::NAN };
+    (w_in + w_out > 0.0).then(|| RewardFieldSummary {
+        risky_n: w_in,
+        safe_n: w_out,
+        risky_shift: div(acc[0], w_in),
+        safe_shift: div(acc[1], w_out),
+        risky_closed_form: div(acc[2], w_in),
+        risky_sigma: div(acc[3], w_in),
+        safe_sigma: div(acc[4], w_out),
+    })
+}
+
 /// One line per dynamics field with its [`FieldShift`].
 pub fn render_fields(rec: &Recording) -> anyhow::Result<String> {
     let cfg =
         crate::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap_or_default();
     let h = cfg.env.stochastic2d.half_width as f32;
-    let mut s = String::from(
-        "dynamics fields (q_d − p_d, mean over interior grid states and actions):\n     steps  outward     down  |shift|\n",
-    );
-    for e in rec.events(event::FIELD)? {
+    let mut s = String::new();
+    let fields = rec.events(event::FIELD)?;
+    if !fields.is_empty() {
+        s += "dynamics fields (q_d − p_d, mean over interior grid states and actions):\n     steps  outward     down  |shift|\n";
+    }
+    for e in fields {
         if let Event::Field(f) = e
             && let Some(d) = field_shift(&f, h)
         {
@@ -436,6 +498,30 @@ pub fn render_fields(rec: &Recording) -> anyhow::Result<String> {
                 d.outward,
                 d.down,
                 d.magnitude
+            )?;
+        }
+    }
+    let rewards: Vec<_> = rec
+        .events(event::REWARD_FIELD)?
+        .into_iter()
+        .filter_map(|e| match e {
+            Event::RewardField(f) => reward_field_summary(&f).map(|r| (f.step, r)),
+            _ => None,
+        })
+        .collect();
+    if !rewards.is_empty() {
+        s += "reward fields (over each evaluation's transitions, inside | outside the risky region):\n     steps  in-region  μ_q−μ_p  σ_p²/β     σ_p | μ_q−μ_p     σ_p\n";
+        for (step, r) in rewards {
+            writeln!(
+                s,
+                "  {:>8} {:>9.1}% {:>8.3} {:>7.3} {:>7.3} | {:>7.3} {:>7.3}",
+                step + 1,
+                100.0 * r.risky_n / (r.risky_n + r.safe_n),
+                r.risky_shift,
+                r.risky_closed_form,
+                r.risky_sigma,
+                r.safe_shift,
+                r.safe_sigma
             )?;
         }
     }

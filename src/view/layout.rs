@@ -3,8 +3,8 @@
 
 use rerun::blueprint::components::PanelState;
 use rerun::blueprint::{
-    Blueprint, BlueprintPanel, Grid, Horizontal, SelectionPanel, Spatial2DView, TensorView,
-    TextLogView, TimePanel, TimeSeriesView, Vertical,
+    BarChartView, Blueprint, BlueprintPanel, Grid, Horizontal, SelectionPanel, Spatial2DView,
+    Spatial3DView, TensorView, TextLogView, TimePanel, TimeSeriesView, Vertical,
 };
 
 use crate::pb::ExitRegion;
@@ -184,14 +184,39 @@ fn mujoco_blueprint(env: &str) -> Blueprint {
         TextLogView::new("log").with_origin("/log").into(),
     ])
     .with_grid_columns(3);
+    // The reward field of the latest evaluation, each against bins of x.
+    let reward = Horizontal::new([
+        BarChartView::new("q_r's shift μ_q − μ_p against x (Lemma 4: σ_p²/β, grey)")
+            .with_origin("/reward_field/shift")
+            .into(),
+        BarChartView::new("reward σ against x: p_r grey, q_r")
+            .with_origin("/reward_field/sigma")
+            .into(),
+        BarChartView::new("fraction of the bin in the risky region")
+            .with_origin("/reward_field/risky")
+            .into(),
+        BarChartView::new("predicted Δx: p_d grey, q_d")
+            .with_origin("/reward_field/dx")
+            .into(),
+    ]);
     Blueprint::new(
         Vertical::new([
-            TimeSeriesView::new(format!("{env}: x-position, risky region in red"))
-                .with_origin("/env/x")
-                .into(),
+            Horizontal::new([
+                Spatial3DView::new(format!("{env}: the body, red in the risky region"))
+                    .with_origin("/body")
+                    .into(),
+                TimeSeriesView::new(format!("{env}: x-position, risky region in red"))
+                    .with_origin("/env/x")
+                    .into(),
+                Spatial3DView::new("the last evaluation's first episode (timeline eval_t)")
+                    .with_origin("/eval/body")
+                    .into(),
+            ])
+            .into(),
+            reward.into(),
             series.into(),
         ])
-        .with_row_shares([1.0, 1.5]),
+        .with_row_shares([1.0, 0.8, 1.5]),
     )
     .with_time_panel(TimePanel::new().with_timeline("step"))
     .with_blueprint_panel(BlueprintPanel::from_state(PanelState::Collapsed))

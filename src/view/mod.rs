@@ -15,10 +15,14 @@
 //! | `eval/return`, `eval/exits/<region>` | Scalars (Fig. 5) | evaluation |
 //! | `env/x/position`, `env/x/risky`, `env/x/threshold` | Scalars: MuJoCo tasks' x-position, its risky steps, the region's bound (§6.3) | transition |
 //! | `eval/risky_fraction`, `eval/exits/terminated` | Scalars: MuJoCo tasks' evaluation | evaluation |
+//! | `body/*`, `eval/body/*` | Capsules3D, Ellipsoids3D, …: the MuJoCo body posed from each observation's qpos (`view::body`, feature `mujoco`) | transition; evaluation step on `eval_t` |
+//! | `reward_field/shift/*`, `reward_field/sigma/*`, `reward_field/risky`, `reward_field/dx/*` | BarChart over bins of x: the reward models against x (`pb::RewardField`) | evaluation |
 //! | `log` | TextLog: run, evaluations, checkpoints, end | — |
 //!
 //! Timelines: `step` (environment step) on everything, `update` on metrics.
 
+#[cfg(feature = "mujoco")]
+mod body;
 mod layout;
 mod risky;
 pub mod rrd;
@@ -105,6 +109,9 @@ pub struct RerunSink {
     world: Option<World>,
     /// The x-position track of a MuJoCo task.
     risky: Option<risky::RiskyTrack>,
+    /// The body of a MuJoCo task in 3D (a build with the `mujoco` feature).
+    #[cfg(feature = "mujoco")]
+    body: Option<body::BodyTrack>,
     /// The current episode's visited states (for `world/episode`).
     episode_path: Vec<[f32; 2]>,
     obs_dim: usize,
@@ -149,6 +156,8 @@ impl RerunSink {
             live,
             world: None,
             risky: None,
+            #[cfg(feature = "mujoco")]
+            body: None,
             episode_path: Vec::new(),
             obs_dim: 0,
             agent: crate::config::AgentKind::default(),
@@ -184,6 +193,20 @@ impl RerunSink {
         if let Some(r) = &self.risky {
             r.log_static(&self.rec)?;
         }
+        #[cfg(feature = "mujoco")]
+        {
+            self.body = match cfg.as_ref().map(body::BodyTrack::for_run).transpose() {
+                Ok(b) => b.flatten(),
+                Err(e) => {
+                    // The run is drawn without its body, not abandoned.
+                    eprintln!("rsvac: warning: the body is not drawn: {e}");
+                    None
+                }
+            };
+            if let Some(b) = self.body.as_mut() {
+                b.log_static(&self.rec)?;
+            }
+        }
         layout::log_series_styles(&self.rec)?;
         self.at_step(0);
         let mut line = format!(
@@ -200,6 +223,10 @@ impl RerunSink {
         self.at_step(t.step);
         if let Some(r) = &self.risky {
             r.transition(&self.rec, t)?;
+        }
+        #[cfg(feature = "mujoco")]
+        if let Some(b) = self.body.as_mut() {
+            b.pose(&self.rec, "body", &t.next_obs)?;
         }
         let Some(w) = &self.world else {
             return Ok(());
@@ -356,6 +383,10 @@ impl RerunSink {
         if let Some(w) = &self.world {
             w.log_eval_paths(&self.rec, e, self.obs_dim)?;
         }
+        #[cfg(feature = "mujoco")]
+        if let Some(b) = self.body.as_mut() {
+            b.eval(&self.rec, e, self.obs_dim)?;
+        }
         self.text(
             "INFO",
             format!(
@@ -381,6 +412,10 @@ impl Sink for RerunSink {
             }
             Event::Rollout(r) => self.rollout(r),
             Event::Field(f) => self.field(f),
+            Event::RewardField(f) => {
+                self.at_step(f.step);
+                risky::reward_field(&self.rec, f)
+            }
             Event::Metrics(m) => self.metrics(m),
             Event::Eval(e) => self.eval(e),
             Event::Checkpoint(c, _) => {

@@ -2,6 +2,9 @@
 //! region marked (§6.3). `env/x/position` is every step's post-step x;
 //! `env/x/risky` repeats it, as red points, on the steps inside the region;
 //! `env/x/threshold` is the region's bound, drawn across each episode.
+//! `reward_field/*` are bar charts over bins of x of each evaluation's reward
+//! field (`pb::RewardField`): q_r's shift μ_q − μ_p beside Lemma 4's σ_p²/β,
+//! σ_p, and the fraction of each bin's transitions in the region.
 
 use crate::config::{Config, MUJOCO_ENVS, RiskyConfig, RiskySide};
 use crate::pb;
@@ -83,4 +86,58 @@ impl RiskyTrack {
         }
         Ok(())
     }
+}
+
+/// Draws a reward field (the caller has set the step): one bar per bin of x
+/// that the evaluation visited, centred on the bin.
+pub fn reward_field(rec: &rerun::RecordingStream, f: &pb::RewardField) -> anyhow::Result<()> {
+    let b = f.count.len();
+    if f.edges.len() != b + 1 {
+        return Ok(());
+    }
+    let used: Vec<usize> = (0..b).filter(|&i| f.count[i] > 0).collect();
+    let centres: Vec<f64> = used
+        .iter()
+        .map(|&i| 0.5 * (f.edges[i] + f.edges[i + 1]))
+        .collect();
+    let widths: Vec<f32> = used
+        .iter()
+        .map(|&i| (0.9 * (f.edges[i + 1] - f.edges[i])) as f32)
+        .collect();
+    let shift = rerun::Color::from_rgb(200, 60, 160);
+    let prior = rerun::Color::from_rgb(150, 150, 150);
+    for (path, values, color) in [
+        ("reward_field/shift/variational", &f.mean_shift, shift),
+        (
+            "reward_field/shift/closed_form",
+            &f.closed_form_shift,
+            prior,
+        ),
+        ("reward_field/sigma/prior", &f.sigma_prior, prior),
+        (
+            "reward_field/sigma/variational",
+            &f.sigma_variational,
+            shift,
+        ),
+        (
+            "reward_field/risky",
+            &f.risky,
+            region_color(pb::ExitRegion::High),
+        ),
+        ("reward_field/dx/prior", &f.dx_prior, prior),
+        ("reward_field/dx/variational", &f.dx_variational, shift),
+    ] {
+        if values.len() != b {
+            continue;
+        }
+        let v: Vec<f32> = used.iter().map(|&i| values[i]).collect();
+        rec.log(
+            path,
+            &rerun::BarChart::new(v)
+                .with_abscissa(centres.clone())
+                .with_widths(widths.clone())
+                .with_color(color),
+        )?;
+    }
+    Ok(())
 }

@@ -390,3 +390,143 @@ mod tests {
         assert_eq!(np_sum::<f64>(&[]), 0.0);
     }
 }
+
+/// A geom's shape, as MuJoCo's `geom_type` and `geom_size` give it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Shape {
+    /// A plane's half extents in its local x and y (0: infinite in MuJoCo).
+    Plane {
+        half: [f64; 2],
+    },
+    Sphere {
+        radius: f64,
+    },
+    /// Along the local z axis, centred on the geom's frame.
+    Capsule {
+        radius: f64,
+        half_length: f64,
+    },
+    Cylinder {
+        radius: f64,
+        half_length: f64,
+    },
+    Ellipsoid {
+        half: [f64; 3],
+    },
+    Box {
+        half: [f64; 3],
+    },
+}
+
+/// One geom of a model: its name, shape and colour.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Geom {
+    pub name: String,
+    pub shape: Shape,
+    pub rgba: [f32; 4],
+}
+
+/// A geom's pose in the world frame: its centre and its rotation matrix
+/// (row-major, MuJoCo's `geom_xmat`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pose {
+    pub pos: [f64; 3],
+    pub mat: [f64; 9],
+}
+
+/// An environment's model for drawing: the geoms MuJoCo's forward kinematics
+/// poses from a qpos (`mj_kinematics`; no dynamics are computed). Every
+/// observation here starts with the full qpos (the x-position kept), so a
+/// recorded observation poses the body.
+pub struct Kinematics {
+    data: MjData<Arc<MjModel>>,
+    geoms: Vec<Geom>,
+    /// Index of each drawable geom in the model (meshes and height fields
+    /// are left out: none of the four tasks has one).
+    ids: Vec<usize>,
+}
+
+impl Kinematics {
+    /// The model of MuJoCo environment `name`, read from `assets`.
+    pub fn new(name: &str, assets: &Path) -> anyhow::Result<Kinematics> {
+        let task = task(name).with_context(|| format!("{name:?} is not a MuJoCo environment"))?;
+        let path = assets.join(task.spec().xml);
+        if !path.exists() {
+            anyhow::bail!(
+                "Gymnasium's MuJoCo model {} is missing: run scripts/setup (or set env.mujoco.assets)",
+                path.display()
+            );
+        }
+        let sim = Sim::load(&path, 1)?;
+        let model = sim.data.model().clone();
+        let (mut geoms, mut ids) = (Vec::new(), Vec::new());
+        for (i, ((kind, size), rgba)) in model
+            .geom_type()
+            .iter()
+            .zip(model.geom_size())
+            .zip(model.geom_rgba())
+            .enumerate()
+        {
+            let shape = match kind {
+                MjtGeomBase::mjGEOM_PLANE => Shape::Plane {
+                    half: [size[0], size[1]],
+                },
+                MjtGeomBase::mjGEOM_SPHERE => Shape::Sphere { radius: size[0] },
+                MjtGeomBase::mjGEOM_CAPSULE => Shape::Capsule {
+                    radius: size[0],
+                    half_length: size[1],
+                },
+                MjtGeomBase::mjGEOM_CYLINDER => Shape::Cylinder {
+                    radius: size[0],
+                    half_length: size[1],
+                },
+                MjtGeomBase::mjGEOM_ELLIPSOID => Shape::Ellipsoid { half: *size },
+                MjtGeomBase::mjGEOM_BOX => Shape::Box { half: *size },
+                _ => continue,
+            };
+            // A material's colour replaces the geom's own, as MuJoCo renders it.
+            let mat = model.geom_matid()[i];
+            let rgba = match usize::try_from(mat) {
+                Ok(m) => model.mat_rgba()[m],
+                Err(_) => *rgba,
+            };
+            let name = model
+                .id_to_name(MjtObjBase::mjOBJ_GEOM, i)
+                .map(str::to_string)
+                .unwrap_or_else(|| format!("geom{i}"));
+            geoms.push(Geom { name, shape, rgba });
+            ids.push(i);
+        }
+        Ok(Kinematics {
+            data: sim.data,
+            geoms,
+            ids,
+        })
+    }
+
+    /// The drawable geoms, in model order.
+    pub fn geoms(&self) -> &[Geom] {
+        &self.geoms
+    }
+
+    /// Length of the qpos that [`Kinematics::pose`] reads.
+    pub fn nq(&self) -> usize {
+        self.data.qpos().len()
+    }
+
+    /// Every drawable geom's pose at `qpos` (its first `nq` values are read;
+    /// a shorter slice leaves the rest at the model's reference pose).
+    pub fn pose(&mut self, qpos: &[f64]) -> Vec<Pose> {
+        let n = self.nq().min(qpos.len());
+        self.data.qpos_mut()[..n].copy_from_slice(&qpos[..n]);
+        self.data.kinematics();
+        let (xpos, xmat) = (self.data.geom_xpos(), self.data.geom_xmat());
+        self.ids
+            .iter()
+            .map(|&i| Pose {
+                pos: xpos[i],
+                mat: xmat[i],
+            })
+            .collect()
+    }
+}
