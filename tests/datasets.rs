@@ -21,12 +21,18 @@ const SEEKING_KNOWN: &str = "datasets/stochastic2d_beta4_seed1_known_reward.mcap
 /// `model.known_reward`, `model.log_ratio_in_reward`).
 const AVERSE_RESAMPLED: &str = "datasets/stochastic2d_beta-3_seed1_resampled.mcap";
 const SEEKING_RESAMPLED: &str = "datasets/stochastic2d_beta8_seed1_resampled.mcap";
-const SHIPPED: [&str; 5] = [
+/// Fig. 6's risky InvertedPendulum pair: TD3 and rsVAC-TD3 (β = −8, the
+/// critic on real next states with q_r's reward), the same seed, 50,000 steps.
+const IP_TD3: &str = "datasets/inverted-pendulum_td3_seed1.mcap";
+const IP_RSVAC_TD3: &str = "datasets/inverted-pendulum_rsvac-td3_beta-8_seed1.mcap";
+const SHIPPED: [&str; 7] = [
     AVERSE,
     SEEKING,
     SEEKING_KNOWN,
     AVERSE_RESAMPLED,
     SEEKING_RESAMPLED,
+    IP_TD3,
+    IP_RSVAC_TD3,
 ];
 
 fn path(rel: &str) -> PathBuf {
@@ -94,8 +100,15 @@ fn last_field_shift(rec: &Recording) -> rsvac::cli::info::FieldShift {
 /// checkpoints' parameter hashes (every 10,000 steps) are compared by the
 /// full replay, in the ignored tests below
 /// (`cargo test --release --locked --features mujoco -- --ignored`).
+///
+/// On MuJoCo, which records no dynamics field and evaluates every 5,000
+/// steps, the prefix is the warm-up with its evaluations (and their reward
+/// fields) and the first 1,000 updates with their metrics and rollout batches.
 fn training_prefix(rec: &Recording) -> u64 {
     let cfg = rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap();
+    if cfg.recording.field_every == 0 {
+        return cfg.schedule.start_steps + 1000;
+    }
     let every = cfg.eval.every;
     let until = (cfg.schedule.start_steps / every + 1) * every;
     assert!(
@@ -228,6 +241,28 @@ fn risk_seeking_resampled_dataset_replays_through_training() {
 #[ignore = "the full replay of a dataset: run with -- --ignored before shipping one"]
 fn risk_seeking_resampled_dataset_replays_whole() {
     replays(SEEKING_RESAMPLED, true);
+}
+
+#[test]
+fn inverted_pendulum_td3_dataset_replays_through_training() {
+    replays(IP_TD3, false);
+}
+
+#[test]
+#[ignore = "the full replay of a dataset: run with -- --ignored before shipping one"]
+fn inverted_pendulum_td3_dataset_replays_whole() {
+    replays(IP_TD3, true);
+}
+
+#[test]
+fn inverted_pendulum_rsvac_td3_dataset_replays_through_training() {
+    replays(IP_RSVAC_TD3, false);
+}
+
+#[test]
+#[ignore = "the full replay of a dataset: run with -- --ignored before shipping one"]
+fn inverted_pendulum_rsvac_td3_dataset_replays_whole() {
+    replays(IP_RSVAC_TD3, true);
 }
 
 /// Every shipped recording ran the portable kernels, so that CI replays it
@@ -438,4 +473,105 @@ fn live_risk_averse_run_learns_to_exit_low() {
     let msg = format!("low {low}, medium {medium}, high {high}, wall {wall}, top {top}");
     assert!(low >= 0.8, "{msg}");
     assert!(high + wall + top == 0.0, "{msg}");
+}
+
+fn config(rec: &Recording) -> rsvac::config::Config {
+    rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap()
+}
+
+/// Fig. 6, risky InvertedPendulum (reward noise N(0, 10²) where x > 0.01):
+/// TD3 and rsVAC-TD3 (β = −8) of the same seed both learn to hold the pole
+/// for the whole episode, and while they learn rsVAC-TD3 keeps out of the
+/// risky region that TD3 balances in. Recorded: TD3 spends 84–99% of its
+/// evaluation steps in the region at 15k–30k steps and 56–98% at 40k–45k;
+/// rsVAC-TD3 11–13% at 15k–20k and ≤ 0.4% from 25k on, where it holds the
+/// pole (return ≥ 990) in every evaluation.
+#[test]
+fn risky_inverted_pendulum_rsvac_td3_keeps_out_of_the_region_that_td3_balances_in() {
+    let (td3, rs) = (
+        Recording::open(&path(IP_TD3)).unwrap(),
+        Recording::open(&path(IP_RSVAC_TD3)).unwrap(),
+    );
+    let (c_td3, mut c_rs) = (config(&td3), config(&rs));
+    assert_eq!(c_td3.agent, rsvac::config::AgentKind::Td3);
+    assert_eq!(c_rs.agent, rsvac::config::AgentKind::RsvacTd3);
+    assert_eq!(rs.header.beta, -8.0);
+    assert_eq!(c_rs.model.next_state, rsvac::config::NextState::Real);
+    assert_eq!(
+        (td3.header.seed, td3.header.env.as_str()),
+        (rs.header.seed, "inverted-pendulum")
+    );
+    // The same run settings but the agent and its β.
+    c_rs.agent = c_td3.agent;
+    c_rs.beta = c_td3.beta;
+    assert_eq!(c_rs, c_td3);
+    let (e_td3, e_rs) = (evals(&td3), evals(&rs));
+    assert_eq!(e_td3.len(), 10);
+    assert_eq!(e_rs.len(), 10);
+    // Both hold the pole at the end (Fig. 6: a high return for both).
+    for e in [e_td3.last().unwrap(), e_rs.last().unwrap()] {
+        assert!(e.mean_return >= 900.0 && e.timeout == 1.0, "{e:?}");
+    }
+    // While they learn (the evaluations after 10,000 and before 50,000 steps).
+    let learning = |e: &[pb::Evaluation]| -> f64 {
+        let w: Vec<f64> = e
+            .iter()
+            .filter(|e| (10_000..49_999).contains(&e.step))
+            .map(|e| e.risky_fraction)
+            .collect();
+        w.iter().sum::<f64>() / w.len() as f64
+    };
+    let (r_td3, r_rs) = (learning(&e_td3), learning(&e_rs));
+    assert!(r_td3 >= 0.5, "TD3 {r_td3}");
+    assert!(
+        r_rs <= 0.1 && r_rs * 5.0 < r_td3,
+        "rsVAC-TD3 {r_rs}, TD3 {r_td3}"
+    );
+    // Once rsVAC-TD3 holds the pole, it keeps holding it.
+    let first = e_rs.iter().position(|e| e.mean_return >= 900.0).unwrap();
+    assert!(
+        e_rs[first..].iter().all(|e| e.mean_return >= 900.0),
+        "{e_rs:?}"
+    );
+}
+
+/// The reward field of the shipped rsVAC-TD3 run (β = −8): where the reward
+/// noise is (x > 0.01), p_r's σ is larger than outside, and q_r's mean sits
+/// below p_r's, lower than outside and between 0 and Lemma 4's optimum
+/// σ_p²/β (Eq. 20; q_r starts at p_r and moves towards it). Recorded from
+/// 10k steps on: σ_p 1.2–2.7 inside (the log σ bound e¹ caps it below the
+/// noise's 10) against 0.01–0.8 outside, the shift −0.19 to −0.82 inside
+/// against −0.10 to +0.004 outside.
+#[test]
+fn the_reward_field_is_most_negative_where_the_reward_noise_is() {
+    let rec = Recording::open(&path(IP_RSVAC_TD3)).unwrap();
+    assert!(rec.header.beta < 0.0);
+    let start = config(&rec).schedule.start_steps;
+    let fields: Vec<_> = rec
+        .events(event::REWARD_FIELD)
+        .unwrap()
+        .into_iter()
+        .filter_map(|e| match e {
+            Event::RewardField(f) => Some(f),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(fields.len(), evals(&rec).len(), "one field per evaluation");
+    let trained: Vec<_> = fields.iter().filter(|f| f.step >= start).collect();
+    assert_eq!(trained.len(), 9);
+    for f in trained {
+        let s = rsvac::cli::info::reward_field_summary(f).unwrap();
+        assert!(s.risky_n >= 1.0, "step {}: {s:?}", f.step);
+        assert!(s.risky_sigma > s.safe_sigma, "step {}: {s:?}", f.step);
+        assert!(
+            s.risky_shift < 0.0 && s.risky_shift < s.safe_shift,
+            "step {}: {s:?}",
+            f.step
+        );
+        assert!(
+            s.risky_closed_form <= s.risky_shift,
+            "step {}: {s:?}",
+            f.step
+        );
+    }
 }

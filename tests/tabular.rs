@@ -118,19 +118,10 @@ fn cliff_records_every_part_replays_bit_for_bit_and_is_deterministic() {
             |e| matches!(e, rsvac::event::Event::Iteration(m) if m.q_dynamics.len() == 96 * 4)
         )
     );
+    // Replay re-runs the recorded config and compares every message: the
+    // same config gives the same messages. Another seed differs.
     let r = ok(&rsvac(&["replay", "a/cliff.mcap"], d.path()));
     assert!(r.starts_with("reproduced:"), "{r}");
-    // The same config again gives the same file's messages; another seed differs.
-    let mut args = vec!["tabular", "cliff", "--out", "b"];
-    args.extend(SMALL);
-    ok(&rsvac(&args, d.path()));
-    let o = rsvac(&["diff", "a/cliff.mcap", "b/cliff.mcap"], d.path());
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&o.stdout)
-    );
     let mut args = vec!["tabular", "cliff", "--out", "c", "--seed", "7"];
     args.extend(SMALL);
     ok(&rsvac(&args, d.path()));
