@@ -777,11 +777,17 @@ impl Config {
             c.recording.field_every = 0;
             c.recording.reward_field_bins = 24;
             c.recording.eval_paths_mujoco = 1;
-            // rsVAC's rollout batches (256 rows a step) are ~97% of a
-            // recording: 6.4 MB per 1,000 steps on InvertedPendulum against
-            // 0.15 MB for the transitions and metrics (docs/mujoco.md).
-            // One batch in ten keeps a 10⁶-step run under 1 GB.
-            c.recording.rollout_every = 10;
+            // rsVAC's rollout batches (256 rows a step, each s, a, s' and
+            // the rewards) are most of a recording: every batch is 6.4 MB
+            // per 1,000 steps on InvertedPendulum (4 observation values),
+            // 35 MB on HalfCheetah (18), against 0.15–0.4 MB for the
+            // transitions and metrics (docs/mujoco.md). One batch in this
+            // many keeps a 10⁶-step run near 1 GB.
+            c.recording.rollout_every = match name {
+                "inverted-pendulum" => 10,
+                "ant" => 250,
+                _ => 50,
+            };
         }
         c
     }

@@ -415,10 +415,15 @@ fn record_and_replay(env: &str, agent: &str, dir: &Path) {
         model as usize * updates,
         "{env} {agent}"
     );
-    // One rollout batch in ten is recorded on MuJoCo (`recording.rollout_every`).
+    // One rollout batch in `recording.rollout_every` is recorded, as `info` says.
+    let thin = rsvac::config::Config::from_recorded_toml(&rec.header.config_toml)
+        .unwrap()
+        .recording
+        .rollout_every as usize;
+    assert_eq!(thin, rec.header.rollout_every as usize);
     assert_eq!(
         rec.count(event::ROLLOUT),
-        model as usize * updates / 10,
+        model as usize * updates.div_ceil(thin),
         "{env} {agent}"
     );
 }

@@ -14,9 +14,10 @@ use crate::config::{Config, MUJOCO_ENVS, RiskyConfig, RiskySide};
 use crate::env::mujoco::{Geom, Kinematics, Pose, Shape};
 use crate::pb;
 
-/// How far the slab of the risky region reaches from its bound, and its
-/// height and depth: past anything the four tasks reach in an episode.
-const SLAB_REACH: f64 = 200.0;
+/// How far the floor and the slab of the risky region reach (from the
+/// origin, from the bound): the viewer frames the scene's bounds, so farther
+/// would shrink the body to a dot.
+const REACH: f64 = 8.0;
 
 /// The red of a body inside the risky region (the 2D world's high-risk red).
 fn risky_color() -> rerun::Color {
@@ -51,13 +52,15 @@ impl BodyTrack {
         let (mut centres, mut halves) = (Vec::new(), Vec::new());
         for (g, p) in self.kin.geoms().iter().zip(&poses) {
             if let Shape::Plane { half } = g.shape {
-                // MuJoCo's 0 is an infinite plane: drawn as far as the slab.
-                let h = |v: f64| if v > 0.0 { v } else { SLAB_REACH };
+                // MuJoCo's 0 is an infinite plane; every plane is drawn as
+                // far as REACH along x and 3 across.
+                let h = |v: f64, cap: f64| if v > 0.0 { v.min(cap) } else { cap };
                 centres.push(f32x3(p.pos));
-                halves.push([h(half[0]) as f32, h(half[1]) as f32, 0.005]);
+                halves.push([h(half[0], REACH) as f32, h(half[1], 3.0) as f32, 0.005]);
             }
         }
-        if !centres.is_empty() {
+        let has_floor = !centres.is_empty();
+        if has_floor {
             rec.log_static(
                 "body/floor",
                 &rerun::Boxes3D::from_centers_and_half_sizes(centres, halves)
@@ -65,10 +68,13 @@ impl BodyTrack {
                     .with_fill_mode(rerun::FillMode::Solid),
             )?;
         }
+        // A model without a floor (InvertedPendulum: a cart on a 2 m rail)
+        // gets a slab of its own size.
+        let reach = if has_floor { REACH } else { 2.0 };
         let t = self.region.threshold;
         let (lo, hi) = match self.region.side {
-            RiskySide::Above => (t, t + SLAB_REACH),
-            RiskySide::Below => (t - SLAB_REACH, t),
+            RiskySide::Above => (t, t + reach),
+            RiskySide::Below => (t - reach, t),
         };
         let red = risky_color();
         let [r, g, b, _] = red.to_array();
