@@ -792,6 +792,30 @@ impl Config {
         c
     }
 
+    /// The switches in use that exist only as diagnostics, not as parts of
+    /// the method: what knowledge of the environment or exact computation a
+    /// run substitutes for a learned part (`rsvac info` lists them).
+    pub fn diagnostics(&self) -> Vec<String> {
+        let m = &self.model;
+        let mut d = Vec::new();
+        if m.known_reward {
+            d.push("model.known_reward (the environment's reward in rollouts: an oracle)".into());
+        }
+        if m.closed_form_q_r {
+            d.push("model.closed_form_q_r (q_r is Lemma 4's optimum from p_r, not trained)".into());
+        }
+        if m.exact_q_d > 0 {
+            d.push(format!(
+                "model.exact_q_d = {} (rollouts from the exact E-step's q*, not q_φ)",
+                m.exact_q_d
+            ));
+        }
+        if m.exact_value {
+            d.push("model.exact_value (Eq. 15's tilt on the exact V*, not V_ψ)".into());
+        }
+        d
+    }
+
     /// A user's config: the TOML `text` (any subset of fields) over the
     /// defaults of the environment and agent that it or the `overrides` name
     /// ([`Config::for_run`]), then the overrides.
@@ -1182,6 +1206,18 @@ fn set_path(tree: &mut toml::Table, key: &str, value: toml::Value) -> Result<(),
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The diagnostics `rsvac info` lists: none by default, each one set.
+    #[test]
+    fn diagnostic_switches_are_listed_only_when_set() {
+        let mut c = Config::default();
+        assert!(c.diagnostics().is_empty());
+        c.model.known_reward = true;
+        c.model.exact_q_d = 16;
+        let d = c.diagnostics();
+        assert_eq!(d.len(), 2, "{d:?}");
+        assert!(d[0].starts_with("model.known_reward") && d[1].starts_with("model.exact_q_d = 16"));
+    }
 
     #[test]
     fn defaults_round_trip_through_toml() {

@@ -327,6 +327,11 @@ pub fn render(rec: &Recording) -> anyhow::Result<String> {
             h.rollout_every
         )?;
     }
+    if let Ok(cfg) = crate::config::Config::from_recorded_toml(&h.config_toml) {
+        for d in cfg.diagnostics() {
+            writeln!(s, "diagnostic: {d}")?;
+        }
+    }
     if let Some(host) = rec.host()? {
         writeln!(
             s,
