@@ -508,6 +508,9 @@ fn the_resampled_e_step_records_and_replays_on_each_environment() {
             "model.log_ratio_in_reward=true",
             "--set",
             "model.next_state=variational",
+            // Every batch: the mean log-ratio below is over all 100.
+            "--set",
+            "recording.rollout_every=1",
         ];
         ok(&rsvac(&[&base[..], &out[..], extra].concat(), dir.path()));
         rollout_moves(&dir.path().join(file), -2.0)
