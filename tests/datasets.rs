@@ -437,18 +437,19 @@ fn info_checks_the_reward_models_against_the_recorded_rewards() {
 }
 
 /// A live risk-averse run with a fixed seed and the paper's settings but a
-/// shorter warm-up (8,000 steps, 5,000 of them training after 3,000 random
+/// shorter warm-up (6,000 steps, 3,000 of them training after 3,000 random
 /// ones), on the portable kernels, so that it is the same run on every x86-64
-/// host with AVX2+FMA: its last three evaluations (6k–8k steps) exit mostly
-/// low and never at the wall. Measured: 90%, 80% and 90% low, the rest medium
-/// or timed out; every evaluation from 4k steps on is 80–100% low.
+/// host with AVX2+FMA: its last three evaluations (4k–6k steps) exit mostly
+/// low and never at the wall, the top or the high-risk region. Measured on the
+/// same run continued to 8,000 steps: every evaluation from 4k steps on is
+/// 80–100% low.
 #[test]
 fn live_risk_averse_run_learns_to_exit_low() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("live.mcap");
     let o = Command::new(env!("CARGO_BIN_EXE_rsvac"))
         .args([
-            "record", "--beta", "-3", "--seed", "1", "--steps", "8000", "--out",
+            "record", "--beta", "-3", "--seed", "1", "--steps", "6000", "--out",
         ])
         .arg(&out)
         .args([
