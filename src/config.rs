@@ -117,6 +117,8 @@ pub struct Config {
     pub env: EnvConfig,
     pub schedule: ScheduleConfig,
     pub model: ModelConfig,
+    /// Diagnostic switches, apart from the method's own settings.
+    pub diagnostics: DiagnosticsConfig,
     pub sac: SacConfig,
     pub td3: Td3Config,
     pub dual_beta: DualBetaConfig,
@@ -134,6 +136,7 @@ impl Default for Config {
             env: EnvConfig::default(),
             schedule: ScheduleConfig::default(),
             model: ModelConfig::default(),
+            diagnostics: DiagnosticsConfig::default(),
             sac: SacConfig::default(),
             td3: Td3Config::default(),
             dual_beta: DualBetaConfig::default(),
@@ -369,86 +372,203 @@ pub struct ModelConfig {
     pub reward_log_std_max: f64,
     /// Initialise q_φ as a copy of p_θ (the reference copies after pretraining).
     pub variational_from_prior: bool,
-    /// Where the rollouts' next states come from: `variational` (the 2D
-    /// world's default) draws s' from the learned variational dynamics q_φ
-    /// at the policy's action, with p_θ(s'|s, a) and q_φ(s'|s, a) trained by
-    /// Eq. 12 and 15; `real` (the MuJoCo default, Table 2, which lists no
-    /// dynamics network) takes real transitions (s, a, s') from D_env and
-    /// draws only their reward from q_φ(r|s, a, s'): no dynamics model is
-    /// trained and V_ψ, which only Eq. 15 reads, is not fitted.
+    /// Where the rollouts' next states come from (a table tagged by `draw`;
+    /// [`NextState`]): `gaussian` (the 2D world's default) draws s' from the
+    /// learned Gaussian q_φ, `resampled` from Theorem 2's q* of the learned
+    /// models, `exact` (a diagnostic) from the exact E-step's q*, `real`
+    /// (the MuJoCo default, Table 2) takes real transitions from D_env.
     pub next_state: NextState,
-    /// Keep the log-ratio terms −β log q/p in the augmented reward of Eq. 11.
-    /// Off by default: App. E.1 removes them for the continuous experiments.
-    pub log_ratio_in_reward: bool,
-    /// With `log_ratio_in_reward`, also keep the reward model's term
-    /// −β log q_r/p_r (else only the dynamics' −β log q_d/p_d). Where the
-    /// reward is deterministic p_r's σ sits at e^(reward_log_std_min), and the
-    /// per-sample ratio of a q_r that tracks p_r to within SGD noise is huge.
-    pub log_ratio_reward_term: bool,
-    /// Rollout rewards from the environment's own reward function of the model
-    /// transition s → s' (where it has one: the 2D world) instead of a q_r
-    /// sample, as the authors' 2D code does. A diagnostic: it isolates what the
-    /// learned reward costs the M-step. The E-step (p_r, q_r, q_d's tilt) is
-    /// unchanged. Off by default: the paper learns p_θ(r|s, a).
-    pub known_reward: bool,
+    /// How Eq. 15's expectation over s' ~ q_d is differentiated ([`Tilt`]).
+    /// Read only where dynamics are learned (every `next_state` but `real`).
+    pub tilt: Tilt,
+    /// Which of Eq. 11's log-ratio terms the rollouts' augmented reward keeps
+    /// ([`LogRatio`]). `none` by default: App. E.1 removes them for the
+    /// continuous experiments.
+    pub log_ratio: LogRatio,
     /// The reward models read the known termination indicator done(s') as a
     /// fourth input block: [s, a, s', done(s')] (`Models::reward_input`).
     pub reward_sees_done: bool,
+}
+
+/// Where rsVAC's rollouts take s' from (`model.next_state`): a TOML table
+/// whose `draw` names the variant, e.g. `--set model.next_state.draw=resampled
+/// --set model.next_state.candidates=32`, or in one value `--set
+/// 'model.next_state={draw = "real"}'`. Each variant carries only its own
+/// settings, so no two draws can be asked for at once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "draw", rename_all = "lowercase", deny_unknown_fields)]
+pub enum NextState {
+    /// s' ~ q_φ(s'|s, π(s)): the learned Gaussian variational dynamics,
+    /// p_θ(s'|s, a) and q_φ(s'|s, a) trained by Eq. 12 and 15. (Variants
+    /// without settings are empty structs, so that a setting given to them
+    /// is rejected by name.)
+    Gaussian {},
+    /// s' from Theorem 2's optimal variational dynamics with the learned
+    /// models, q*(s'|s, a) ∝ p_θ(s'|s, a) exp((soft reward + γ (1 −
+    /// done(s')) V_ψ(s'))/β), by resampling `candidates` moves
+    /// (`model::resample_tilted`). The soft reward is p_r's (Lemma 4), or
+    /// the environment's with `diagnostics.known_reward`; q_φ still trains
+    /// (Eq. 15) and is what the recorded field shows. Any environment.
+    Resampled {
+        /// Candidate moves per draw (at least 2).
+        #[serde(default = "resampled_candidates")]
+        candidates: usize,
+        /// Where the candidates come from.
+        #[serde(default)]
+        proposal: ResampledProposal,
+    },
+    /// A diagnostic that isolates the M-step: s' from Theorem 2's exact
+    /// q*(s'|s, a) ∝ p(s'|s, a) exp((r + γ (1 − done) V*(s'))/β), V* solved
+    /// on `diagnostics.exact_grid` at the start of the run, by resampling
+    /// `candidates` moves of the true dynamics. The E-step's networks still
+    /// train, but no rollout reads q_d. The 2D world only, fixed β, with
+    /// `diagnostics.known_reward` (the exact E-step's reward is the
+    /// environment's).
+    Exact {
+        /// Candidate moves per draw (at least 2).
+        #[serde(default = "exact_candidates")]
+        candidates: usize,
+    },
+    /// The real s' of a transition (s, a, s') from D_env, whose reward alone
+    /// is drawn from q_φ(r|s, a, s'): no dynamics model is trained and V_ψ,
+    /// which only Eq. 15 reads, is not fitted (Table 2 lists no dynamics
+    /// network).
+    Real {},
+}
+
+fn resampled_candidates() -> usize {
+    16
+}
+
+fn exact_candidates() -> usize {
+    64
+}
+
+fn score_function_samples() -> usize {
+    8
+}
+
+impl NextState {
+    /// Whether the dynamics models p_θ(s'|s, a), q_φ(s'|s, a) train.
+    pub fn learns_dynamics(self) -> bool {
+        self != NextState::Real {}
+    }
+
+    /// The candidates of the resampled E-step, if this is it.
+    pub fn resampled(self) -> Option<(usize, ResampledProposal)> {
+        match self {
+            NextState::Resampled {
+                candidates,
+                proposal,
+            } => Some((candidates, proposal)),
+            _ => None,
+        }
+    }
+
+    /// The candidates of the exact E-step, if this is it.
+    pub fn exact(self) -> Option<usize> {
+        match self {
+            NextState::Exact { candidates } => Some(candidates),
+            _ => None,
+        }
+    }
+
+    /// The variant's name, as `draw` spells it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            NextState::Gaussian {} => "gaussian",
+            NextState::Resampled { .. } => "resampled",
+            NextState::Exact { .. } => "exact",
+            NextState::Real {} => "real",
+        }
+    }
+}
+
+/// How Eq. 15's expectation over s' ~ q_d is differentiated (`model.tilt`, a
+/// table tagged by `gradient`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "gradient", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Tilt {
+    /// One reparameterised sample, the gradient flowing through p_r and V_ψ
+    /// into s'.
+    Reparameterised {},
+    /// The score-function (likelihood-ratio) gradient from `samples` draws
+    /// per state with a leave-one-out baseline: it needs no gradient of the
+    /// reward, so with `diagnostics.known_reward` the tilt uses the
+    /// environment's own reward, exit steps and all.
+    ScoreFunction {
+        /// Draws per state (at least 2).
+        #[serde(default = "score_function_samples")]
+        samples: usize,
+    },
+}
+
+impl Tilt {
+    /// Draws of s' per state in Eq. 15's estimate.
+    pub fn samples(self) -> usize {
+        match self {
+            Tilt::Reparameterised {} => 1,
+            Tilt::ScoreFunction { samples } => samples,
+        }
+    }
+}
+
+/// Which log-ratio terms of Eq. 11 the rollouts' augmented reward keeps
+/// (`model.log_ratio`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LogRatio {
+    /// r̂ = r: App. E.1's reward for the continuous experiments.
+    #[default]
+    None,
+    /// Only the dynamics' −β log q_d/p_d. Where the reward is deterministic
+    /// p_r's σ sits at e^(reward_log_std_min), and the per-sample ratio of a
+    /// q_r that tracks p_r to within SGD noise is huge: this leaves it out.
+    Dynamics,
+    /// Every term the rollouts have: −β log q_d/p_d − β log q_r/p_r, or
+    /// with `next_state.draw = real` (no dynamics model) −β log q_r/p_r.
+    All,
+}
+
+impl LogRatio {
+    /// Whether the dynamics' term is in the reward.
+    pub fn dynamics(self) -> bool {
+        self != LogRatio::None
+    }
+
+    /// Whether the reward model's term is in the reward.
+    pub fn reward(self) -> bool {
+        self == LogRatio::All
+    }
+}
+
+/// Switches that exist only as diagnostics, not as parts of the method: each
+/// substitutes knowledge of the environment or an exact computation for a
+/// learned part (`rsvac info` lists those in use; [`Config::diagnostics_in_use`]).
+/// The exact E-step's draw is `model.next_state.draw = "exact"`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DiagnosticsConfig {
+    /// Rollout rewards from the environment's own reward function of the
+    /// model transition s → s' (where it has one: the 2D world) instead of a
+    /// q_r sample, as the authors' 2D code does. It isolates what the learned
+    /// reward costs the M-step. The E-step (p_r, q_r, q_d's tilt) is
+    /// unchanged. Off by default: the paper learns p_θ(r|s, a).
+    pub known_reward: bool,
     /// q_r in closed form from p_r, N(μ_p + σ_p²/β, σ_p²) (Lemma 4), instead
     /// of a network trained on Eq. 14 (`Models::variational_reward`).
     pub closed_form_q_r: bool,
-    /// How Eq. 15's expectation over s' ~ q_d is differentiated. 0 (the
-    /// default): one reparameterised sample, the gradient flowing through
-    /// p_r and V_ψ into s'. K ≥ 2: the score-function (likelihood-ratio)
-    /// gradient from K samples per state with a leave-one-out baseline, which
-    /// needs no gradient of the reward, so with `known_reward` the tilt uses
-    /// the environment's own reward, exit steps and all.
-    pub tilt_samples: usize,
-    /// The exact E-step in place of the learned q_φ in the rollouts (2D world
-    /// only, fixed β, with `known_reward`): 0 (the default) off; K ≥ 2 draws
-    /// each rollout's s' from Theorem 2's optimal variational dynamics
-    /// q*(s'|s, a) ∝ p(s'|s, a) exp((r + γ (1 − done) V*(s'))/β), V* solved on
-    /// `rsvac exact2d`'s default grid at the start of the run, by resampling K
-    /// moves of the true dynamics. A diagnostic that isolates the M-step: the
-    /// E-step's networks still train, but no rollout reads q_d.
-    pub exact_q_d: usize,
-    /// Eq. 15's tilt reads the exact optimum's V* (solved as for
-    /// `exact_q_d`; 2D world only, fixed β) instead of V_ψ, with either
-    /// estimator (`tilt_samples`). A diagnostic that separates V_ψ's error
-    /// from the learned Gaussian q_d's.
+    /// Eq. 15's tilt reads the exact optimum's V* (solved as for the exact
+    /// draw; 2D world only, fixed β) instead of V_ψ, with either estimator
+    /// (`model.tilt`). It separates V_ψ's error from the learned Gaussian
+    /// q_d's.
     pub exact_value: bool,
-    /// The grid the exact optimum is solved on for `exact_q_d` and
+    /// The grid the exact optimum is solved on for the exact draw and
     /// `exact_value` (`rsvac exact2d`'s default: 141 nodes per axis, 72
     /// headings, a 9-point noise rule per axis; about 25 s on two cores).
     pub exact_grid: ExactGrid,
-    /// Rollouts draw s' from Theorem 2's optimal variational dynamics with
-    /// the learned models, q*(s'|s, a) ∝ p_θ(s'|s, a) exp((soft reward +
-    /// γ (1 − done(s')) V_ψ(s'))/β), by resampling K candidate moves of p_θ
-    /// (`model::resample_tilted`), instead of from the Gaussian q_φ: 0 (the
-    /// default) off; K ≥ 2 candidates per rollout. The soft reward is p_r's
-    /// (Lemma 4), or the environment's with `known_reward`; q_φ still trains
-    /// (Eq. 15) and is what the recorded field shows. Any environment.
-    pub resampled_q_d: usize,
-    /// Where the resampled E-step's K candidates come from: `prior` (the
-    /// default) all from p_θ; `mixture` half from p_θ and half from the
-    /// learned Gaussian q_φ, weighed by their mixture's density, so that the
-    /// candidates reach where q* lies when it lies in p_θ's tail, and the
-    /// log-ratio's normaliser log Z is estimated from candidates drawn there.
-    pub resampled_proposal: ResampledProposal,
 }
 
-/// Where rsVAC's rollouts take s' from (`model.next_state`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum NextState {
-    /// s' ~ q_φ(s'|s, π(s)): the learned variational dynamics.
-    #[default]
-    Variational,
-    /// The real s' of a transition from D_env; only its reward is drawn.
-    Real,
-}
-
-/// The resampled E-step's proposal (`model.resampled_proposal`).
 /// The discretisation of the exact 2D solver (`crate::exact2d::Resolution`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -471,6 +591,7 @@ impl Default for ExactGrid {
     }
 }
 
+/// The resampled E-step's proposal (`model.next_state.proposal`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ResampledProposal {
@@ -494,18 +615,10 @@ impl Default for ModelConfig {
             reward_log_std_min: -5.0,
             reward_log_std_max: 1.0,
             variational_from_prior: true,
-            next_state: NextState::Variational,
-            log_ratio_in_reward: false,
-            log_ratio_reward_term: true,
-            known_reward: false,
+            next_state: NextState::Gaussian {},
+            tilt: Tilt::Reparameterised {},
+            log_ratio: LogRatio::None,
             reward_sees_done: false,
-            closed_form_q_r: false,
-            tilt_samples: 0,
-            exact_q_d: 0,
-            exact_value: false,
-            exact_grid: ExactGrid::default(),
-            resampled_q_d: 0,
-            resampled_proposal: ResampledProposal::Prior,
         }
     }
 }
@@ -761,7 +874,7 @@ impl Config {
         c.env.name = name.to_string();
         c.agent = agent;
         if MUJOCO_ENVS.contains(&name) {
-            c.model.next_state = NextState::Real;
+            c.model.next_state = NextState::Real {};
             c.beta = match (name, agent) {
                 ("inverted-pendulum", AgentKind::RsvacTd3) => -8.0,
                 _ => -1.0,
@@ -795,25 +908,29 @@ impl Config {
     /// The switches in use that exist only as diagnostics, not as parts of
     /// the method: what knowledge of the environment or exact computation a
     /// run substitutes for a learned part (`rsvac info` lists them).
-    pub fn diagnostics(&self) -> Vec<String> {
-        let m = &self.model;
-        let mut d = Vec::new();
-        if m.known_reward {
-            d.push("model.known_reward (the environment's reward in rollouts: an oracle)".into());
+    pub fn diagnostics_in_use(&self) -> Vec<String> {
+        let d = &self.diagnostics;
+        let mut out = Vec::new();
+        if d.known_reward {
+            out.push(
+                "diagnostics.known_reward (the environment's reward in rollouts: an oracle)".into(),
+            );
         }
-        if m.closed_form_q_r {
-            d.push("model.closed_form_q_r (q_r is Lemma 4's optimum from p_r, not trained)".into());
+        if d.closed_form_q_r {
+            out.push(
+                "diagnostics.closed_form_q_r (q_r is Lemma 4's optimum from p_r, not trained)"
+                    .into(),
+            );
         }
-        if m.exact_q_d > 0 {
-            d.push(format!(
-                "model.exact_q_d = {} (rollouts from the exact E-step's q*, not q_φ)",
-                m.exact_q_d
+        if let Some(k) = self.model.next_state.exact() {
+            out.push(format!(
+                "model.next_state.draw = exact, {k} candidates (rollouts from the exact E-step's q*, not q_φ)"
             ));
         }
-        if m.exact_value {
-            d.push("model.exact_value (Eq. 15's tilt on the exact V*, not V_ψ)".into());
+        if d.exact_value {
+            out.push("diagnostics.exact_value (Eq. 15's tilt on the exact V*, not V_ψ)".into());
         }
-        d
+        out
     }
 
     /// A user's config: the TOML `text` (any subset of fields) over the
@@ -839,6 +956,11 @@ impl Config {
 
     /// Parses a TOML document (missing fields take their defaults).
     pub fn from_toml(text: &str) -> Result<Config, ConfigError> {
+        let tree: toml::Table =
+            toml::from_str(text).map_err(|e| ConfigError::Parse(e.message().to_string()))?;
+        if let Some(hint) = replaced_key(&tree) {
+            return Err(ConfigError::Parse(hint));
+        }
         toml::from_str(text).map_err(|e| ConfigError::Parse(e.message().to_string()))
     }
 
@@ -860,6 +982,7 @@ impl Config {
                 t.remove(*key);
             }
         }
+        upgrade_model_switches(&mut tree);
         let text = toml::to_string(&tree).expect("a toml table serialises");
         Config::from_toml(&text)
     }
@@ -884,8 +1007,21 @@ impl Config {
                 .ok_or_else(|| ConfigError::OverrideSyntax(item.clone()))?;
             let key = key.trim();
             let raw = raw.trim();
+            let replaced = key.strip_prefix("model.").and_then(|k| k.split('.').next());
+            if let Some(hint) = replaced.and_then(replaced_hint) {
+                return Err(ConfigError::Override {
+                    key: item.clone(),
+                    reason: hint,
+                });
+            }
             let value = parse_toml_value(raw);
             set_path(&mut tree, key, value)?;
+        }
+        if let Some(hint) = replaced_key(&tree) {
+            return Err(ConfigError::Override {
+                key: overrides.join(" "),
+                reason: hint,
+            });
         }
         let text = toml::to_string(&tree).expect("a toml table serialises");
         toml::from_str(&text).map_err(|e| ConfigError::Override {
@@ -913,9 +1049,9 @@ impl Config {
                 ENVS.join(", ")
             ));
         }
-        if self.model.known_reward && self.env.name != "stochastic2d" {
+        if self.diagnostics.known_reward && self.env.name != "stochastic2d" {
             return bad(format!(
-                "model.known_reward: environment {:?} has no known reward function (only stochastic2d has)",
+                "diagnostics.known_reward: environment {:?} has no known reward function (only stochastic2d has)",
                 self.env.name
             ));
         }
@@ -950,61 +1086,46 @@ impl Config {
         {
             return bad("model log-std bounds must satisfy min < max".into());
         }
-        if m.tilt_samples == 1 {
-            return bad(
-                "model.tilt_samples must be 0 (reparameterised) or at least 2 (score function)"
-                    .into(),
-            );
+        let d = &self.diagnostics;
+        if matches!(m.tilt, Tilt::ScoreFunction { samples } if samples < 2) {
+            return bad("model.tilt.samples must be at least 2 (score function)".into());
         }
-        if m.exact_q_d == 1 {
-            return bad(
-                "model.exact_q_d must be 0 (off) or at least 2 (candidate moves per draw)".into(),
-            );
+        let candidates = m.next_state.resampled().map(|r| r.0);
+        if let Some(k) = candidates.or(m.next_state.exact()).filter(|k| *k < 2) {
+            return bad(format!(
+                "model.next_state.candidates must be at least 2 (candidate moves per draw), got {k}"
+            ));
         }
-        if m.resampled_q_d == 1 {
-            return bad(
-                "model.resampled_q_d must be 0 (off) or at least 2 (candidate moves per draw)"
-                    .into(),
-            );
-        }
-        if m.resampled_proposal != ResampledProposal::Prior && m.resampled_q_d < 2 {
-            return bad(
-                "model.resampled_proposal chooses the resampled E-step's candidates: it needs model.resampled_q_d ≥ 2"
-                    .into(),
-            );
-        }
-        if m.resampled_q_d >= 2 && m.exact_q_d >= 2 {
-            return bad(
-                "model.resampled_q_d and model.exact_q_d both choose the rollouts' s': set one"
-                    .into(),
-            );
-        }
-        if m.exact_q_d >= 2 && !m.known_reward {
-            return bad("model.exact_q_d needs model.known_reward=true: the exact E-step's reward is the environment's".into());
+        let exact = m.next_state.exact().is_some();
+        if exact && !d.known_reward {
+            return bad("model.next_state.draw = exact needs diagnostics.known_reward=true: the exact E-step's reward is the environment's".into());
         }
         for (on, key) in [
-            (m.exact_q_d >= 2, "exact_q_d"),
-            (m.exact_value, "exact_value"),
+            (exact, "model.next_state.draw = exact"),
+            (d.exact_value, "diagnostics.exact_value"),
         ] {
             if on && self.env.name != "stochastic2d" {
                 return bad(format!(
-                    "model.{key}: the exact optimum is solved for the 2D world only, not {:?}",
+                    "{key}: the exact optimum is solved for the 2D world only, not {:?}",
                     self.env.name
                 ));
             }
             if on && self.dual_beta.enabled {
                 return bad(format!(
-                    "model.{key} needs a fixed β: the exact optimum is solved once, for β, at the start (turn dual_beta off)"
+                    "{key} needs a fixed β: the exact optimum is solved once, for β, at the start (turn dual_beta off)"
                 ));
             }
         }
         if !self.agent.risk_sensitive() {
             for (on, key) in [
                 (self.dual_beta.enabled, "dual_beta.enabled"),
-                (m.known_reward, "model.known_reward"),
-                (m.exact_q_d >= 2, "model.exact_q_d"),
-                (m.exact_value, "model.exact_value"),
-                (m.resampled_q_d >= 2, "model.resampled_q_d"),
+                (d.known_reward, "diagnostics.known_reward"),
+                (d.closed_form_q_r, "diagnostics.closed_form_q_r"),
+                (d.exact_value, "diagnostics.exact_value"),
+                (
+                    m.next_state.resampled().is_some() || exact,
+                    "model.next_state.draw = resampled or exact",
+                ),
             ] {
                 if on {
                     return bad(format!(
@@ -1014,17 +1135,19 @@ impl Config {
                 }
             }
         }
-        if m.next_state == NextState::Real {
+        if !m.next_state.learns_dynamics() {
             for (on, key) in [
-                (m.known_reward, "model.known_reward"),
-                (m.exact_q_d >= 2, "model.exact_q_d"),
-                (m.exact_value, "model.exact_value"),
-                (m.resampled_q_d >= 2, "model.resampled_q_d"),
-                (m.tilt_samples >= 2, "model.tilt_samples"),
+                (d.known_reward, "diagnostics.known_reward"),
+                (d.exact_value, "diagnostics.exact_value"),
+                (matches!(m.tilt, Tilt::ScoreFunction { .. }), "model.tilt"),
+                (
+                    m.log_ratio == LogRatio::Dynamics,
+                    "model.log_ratio = dynamics",
+                ),
             ] {
                 if on {
                     return bad(format!(
-                        "{key} acts on the learned dynamics: it needs model.next_state = \"variational\""
+                        "{key} acts on the learned dynamics, which model.next_state.draw = real does not train"
                     ));
                 }
             }
@@ -1146,6 +1269,153 @@ fn mujoco_action_dim(name: &str) -> usize {
 }
 
 /// Writes every value of `top` into `base`, section by section.
+/// The model switches that earlier versions had, each with what replaced it
+/// (`model.next_state` and `model.tilt` became tagged tables, the diagnostics
+/// a section of their own). Recordings that hold them are translated
+/// ([`upgrade_model_switches`]); a user's config or override that names one
+/// is told the new spelling.
+const REPLACED: &[(&str, &str)] = &[
+    (
+        "resampled_q_d",
+        "model.next_state.draw = \"resampled\" with model.next_state.candidates = K",
+    ),
+    (
+        "resampled_proposal",
+        "model.next_state.proposal (with model.next_state.draw = \"resampled\")",
+    ),
+    (
+        "exact_q_d",
+        "model.next_state.draw = \"exact\" with model.next_state.candidates = K",
+    ),
+    (
+        "tilt_samples",
+        "model.tilt.gradient = \"score_function\" with model.tilt.samples = K",
+    ),
+    (
+        "log_ratio_in_reward",
+        "model.log_ratio = \"all\" (or \"dynamics\", or \"none\")",
+    ),
+    (
+        "log_ratio_reward_term",
+        "model.log_ratio = \"dynamics\" (only the dynamics' term) or \"all\"",
+    ),
+    ("known_reward", "diagnostics.known_reward"),
+    ("closed_form_q_r", "diagnostics.closed_form_q_r"),
+    ("exact_value", "diagnostics.exact_value"),
+    ("exact_grid", "diagnostics.exact_grid"),
+];
+
+/// One line naming a replaced model switch in `tree` and its new spelling.
+fn replaced_key(tree: &toml::Table) -> Option<String> {
+    let model = tree.get("model")?.as_table()?;
+    if let Some(toml::Value::String(v)) = model.get("next_state") {
+        return Some(format!(
+            "model.next_state = {v:?} is now a table: model.next_state.draw = \"gaussian\" (was \"variational\"), \"resampled\", \"exact\" or \"real\""
+        ));
+    }
+    model.keys().find_map(|k| replaced_hint(k))
+}
+
+/// What replaced the model switch `key` (a key of the `model` section), if
+/// it is one that earlier versions had.
+fn replaced_hint(key: &str) -> Option<String> {
+    REPLACED
+        .iter()
+        .find(|(old, _)| *old == key)
+        .map(|(old, now)| format!("model.{old} was replaced by {now} (docs/rsvac.md)"))
+}
+
+/// Translates a recorded config's model switches from the flat spelling of
+/// earlier versions (a `next_state` string, `resampled_q_d`, `exact_q_d`,
+/// `tilt_samples`, the log-ratio pair, the diagnostics among them) into the
+/// tagged tables and the `diagnostics` section: the same arithmetic, so those
+/// recordings replay. A recording already in today's spelling is untouched.
+fn upgrade_model_switches(tree: &mut toml::Table) {
+    let Some(toml::Value::Table(m)) = tree.get_mut("model") else {
+        return;
+    };
+    let int = |m: &mut toml::Table, k: &str| m.remove(k).and_then(|v| v.as_integer());
+    let flag = |m: &mut toml::Table, k: &str| m.remove(k).and_then(|v| v.as_bool());
+    let table = |pairs: &[(&str, toml::Value)]| {
+        toml::Value::Table(
+            pairs
+                .iter()
+                .map(|(k, v)| (k.to_string(), v.clone()))
+                .collect(),
+        )
+    };
+    let old = match m.get("next_state") {
+        Some(toml::Value::String(s)) => Some(s.clone()),
+        None => Some("variational".to_string()),
+        Some(_) => None,
+    };
+    if let Some(old) = old {
+        let resampled = int(m, "resampled_q_d").unwrap_or(0);
+        let proposal = m.remove("resampled_proposal");
+        let exact = int(m, "exact_q_d").unwrap_or(0);
+        let draw = |d: &str| ("draw", toml::Value::String(d.into()));
+        let next = if old == "real" {
+            table(&[draw("real")])
+        } else if exact >= 2 {
+            table(&[draw("exact"), ("candidates", toml::Value::Integer(exact))])
+        } else if resampled >= 2 {
+            let mut t = vec![
+                draw("resampled"),
+                ("candidates", toml::Value::Integer(resampled)),
+            ];
+            if let Some(p) = proposal {
+                t.push(("proposal", p));
+            }
+            table(&t)
+        } else {
+            table(&[draw("gaussian")])
+        };
+        m.insert("next_state".into(), next);
+    }
+    if let Some(k) = int(m, "tilt_samples") {
+        let gradient = |g: &str| ("gradient", toml::Value::String(g.into()));
+        let tilt = match k >= 2 {
+            true => table(&[
+                gradient("score_function"),
+                ("samples", toml::Value::Integer(k)),
+            ]),
+            false => table(&[gradient("reparameterised")]),
+        };
+        m.insert("tilt".into(), tilt);
+    }
+    let in_reward = flag(m, "log_ratio_in_reward");
+    let reward_term = flag(m, "log_ratio_reward_term").unwrap_or(true);
+    if let Some(in_reward) = in_reward {
+        let real = m
+            .get("next_state")
+            .and_then(|v| v.get("draw"))
+            .and_then(|v| v.as_str())
+            == Some("real");
+        // With real next states only the reward's term ever existed.
+        let terms = match (in_reward, reward_term) {
+            (false, _) => "none",
+            (true, true) => "all",
+            (true, false) if real => "none",
+            (true, false) => "dynamics",
+        };
+        m.insert("log_ratio".into(), toml::Value::String(terms.into()));
+    }
+    let mut moved = toml::Table::new();
+    for key in [
+        "known_reward",
+        "closed_form_q_r",
+        "exact_value",
+        "exact_grid",
+    ] {
+        if let Some(v) = m.remove(key) {
+            moved.insert(key.into(), v);
+        }
+    }
+    if !moved.is_empty() {
+        tree.insert("diagnostics".into(), toml::Value::Table(moved));
+    }
+}
+
 fn merge(base: &mut toml::Table, top: toml::Table) {
     for (k, v) in top {
         match (base.get_mut(&k), v) {
@@ -1167,7 +1437,66 @@ fn parse_toml_value(raw: &str) -> toml::Value {
     }
 }
 
+/// The tables that are one tagged choice ([`NextState`], [`Tilt`]), with
+/// their tag: an override may set the whole table, change the tag (which
+/// drops the old variant's settings: they belong to it alone), or add a
+/// setting of the variant (which the variant then accepts or rejects by name).
+const TAGGED: &[(&str, &str)] = &[("model.next_state", "draw"), ("model.tilt", "gradient")];
+
 fn set_path(tree: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), ConfigError> {
+    if let Some((path, tag)) = TAGGED.iter().find(|(p, _)| key == *p) {
+        let value = match value {
+            toml::Value::Table(t) => t,
+            toml::Value::String(v) => [(tag.to_string(), toml::Value::String(v))]
+                .into_iter()
+                .collect(),
+            _ => {
+                return Err(ConfigError::Override {
+                    key: key.into(),
+                    reason: format!(
+                        "{path} is a choice: give its {tag} (e.g. {path}.{tag}=...) or a table"
+                    ),
+                });
+            }
+        };
+        let (section, last) = path
+            .split_once('.')
+            .expect("a tagged table is in a section");
+        return match tree.get_mut(section) {
+            Some(toml::Value::Table(t)) => {
+                t.insert(last.to_string(), toml::Value::Table(value));
+                Ok(())
+            }
+            _ => Err(ConfigError::Override {
+                key: key.into(),
+                reason: format!("{section:?} is not a config section"),
+            }),
+        };
+    }
+    if let Some((path, tag)) = TAGGED
+        .iter()
+        .find(|(p, _)| key.strip_prefix(*p).is_some_and(|r| r.starts_with('.')))
+    {
+        let field = &key[path.len() + 1..];
+        let (section, last) = path
+            .split_once('.')
+            .expect("a tagged table is in a section");
+        let Some(toml::Value::Table(choice)) = tree
+            .get_mut(section)
+            .and_then(|t| t.as_table_mut())
+            .and_then(|t| t.get_mut(last))
+        else {
+            return Err(ConfigError::Override {
+                key: key.into(),
+                reason: format!("{path} is not in this config"),
+            });
+        };
+        if field == *tag && choice.get(*tag) != Some(&value) {
+            choice.clear();
+        }
+        choice.insert(field.to_string(), value);
+        return Ok(());
+    }
     let parts: Vec<&str> = key.split('.').collect();
     let (last, parents) = parts.split_last().expect("split yields at least one part");
     let mut table = tree;
@@ -1211,12 +1540,190 @@ mod tests {
     #[test]
     fn diagnostic_switches_are_listed_only_when_set() {
         let mut c = Config::default();
-        assert!(c.diagnostics().is_empty());
-        c.model.known_reward = true;
-        c.model.exact_q_d = 16;
-        let d = c.diagnostics();
+        assert!(c.diagnostics_in_use().is_empty());
+        c.diagnostics.known_reward = true;
+        c.model.next_state = NextState::Exact { candidates: 16 };
+        let d = c.diagnostics_in_use();
         assert_eq!(d.len(), 2, "{d:?}");
-        assert!(d[0].starts_with("model.known_reward") && d[1].starts_with("model.exact_q_d = 16"));
+        assert!(
+            d[0].starts_with("diagnostics.known_reward")
+                && d[1].starts_with("model.next_state.draw = exact, 16 candidates"),
+            "{d:?}"
+        );
+        c.validate().unwrap();
+    }
+
+    /// Each rollout draw is one tagged table that carries its own settings,
+    /// with defaults for the ones not given; a draw given settings it does not
+    /// have is rejected by name.
+    #[test]
+    fn the_rollout_draw_and_the_tilt_are_tagged_tables() {
+        let c = Config::default();
+        assert!(
+            c.to_toml()
+                .contains("[model.next_state]\ndraw = \"gaussian\"")
+        );
+        let set = |o: &[&str]| {
+            Config::default().with_overrides(&o.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+        };
+        let r = set(&["model.next_state.draw=resampled"]).unwrap();
+        assert_eq!(
+            r.model.next_state,
+            NextState::Resampled {
+                candidates: 16,
+                proposal: ResampledProposal::Prior
+            }
+        );
+        let r = set(&[
+            "model.next_state.draw=resampled",
+            "model.next_state.candidates=32",
+            "model.next_state.proposal=mixture",
+        ])
+        .unwrap();
+        assert_eq!(
+            r.model.next_state.resampled(),
+            Some((32, ResampledProposal::Mixture))
+        );
+        assert_eq!(Config::from_toml(&r.to_toml()).unwrap(), r);
+        let r = set(&["model.next_state={draw = \"exact\"}"]).unwrap();
+        assert_eq!(r.model.next_state.exact(), Some(64));
+        // The Gaussian draw has no candidates, the exact one no proposal.
+        let e = set(&["model.next_state.candidates=8"])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("candidates"), "{e}");
+        let e = set(&[
+            "model.next_state.draw=exact",
+            "model.next_state.proposal=mixture",
+        ])
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("proposal"), "{e}");
+        assert!(set(&["model.next_state.draw=variational"]).is_err());
+        let t = set(&["model.tilt.gradient=score_function"]).unwrap();
+        assert_eq!(t.model.tilt, Tilt::ScoreFunction { samples: 8 });
+        assert!(set(&["model.tilt.samples=8"]).is_err());
+        let one = set(&["model.tilt.gradient=score_function", "model.tilt.samples=1"]).unwrap();
+        assert!(
+            one.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("model.tilt.samples")
+        );
+        let one = set(&[
+            "model.next_state.draw=resampled",
+            "model.next_state.candidates=1",
+        ])
+        .unwrap();
+        assert!(
+            one.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("candidates")
+        );
+    }
+
+    /// A user's config or override that spells a model switch the way
+    /// earlier versions did is told, in one line, what replaced it.
+    #[test]
+    fn replaced_switches_name_their_new_spelling() {
+        for (set, now) in [
+            ("model.resampled_q_d=16", "model.next_state.draw"),
+            ("model.exact_q_d=64", "model.next_state.draw"),
+            ("model.tilt_samples=8", "model.tilt.gradient"),
+            ("model.known_reward=true", "diagnostics.known_reward"),
+            ("model.log_ratio_in_reward=true", "model.log_ratio"),
+            ("model.next_state=\"variational\"", "gaussian"),
+        ] {
+            let e = Config::default()
+                .with_overrides(&[set.into()])
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(now) && !e.contains('\n'), "{set}: {e}");
+        }
+        let e = Config::from_toml("[model]\nclosed_form_q_r = true\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("diagnostics.closed_form_q_r"), "{e}");
+    }
+
+    /// A recording made before the switches were reshaped spells them flat:
+    /// each old combination reads as the draw, tilt, log-ratio terms and
+    /// diagnostics that compute the same thing.
+    #[test]
+    fn recorded_flat_switches_read_as_the_same_choices() {
+        let old = |model: &str, extra: &str| {
+            let base = Config::default().to_toml();
+            let start = base.find("[model]\n").unwrap() + "[model]\n".len();
+            // Today's spelling out of the tree: the model's tagged tables
+            // and the diagnostics section.
+            let mut text: String = base[..start].to_string();
+            text.push_str(model);
+            let rest = &base[start..];
+            let mut skip = false;
+            for line in rest.lines() {
+                if line.starts_with('[') {
+                    skip = line.starts_with("[model.next_state]")
+                        || line.starts_with("[model.tilt]")
+                        || line.starts_with("[diagnostics");
+                }
+                if !skip && !line.starts_with("log_ratio") {
+                    text.push_str(line);
+                    text.push('\n');
+                }
+            }
+            text.push_str(extra);
+            Config::from_recorded_toml(&text).unwrap()
+        };
+        let c = old(
+            "next_state = \"variational\"\ntilt_samples = 0\nlog_ratio_in_reward = false\nlog_ratio_reward_term = true\nknown_reward = false\nclosed_form_q_r = false\nexact_q_d = 0\nexact_value = false\nresampled_q_d = 0\nresampled_proposal = \"prior\"\n",
+            "",
+        );
+        assert_eq!(c, Config::default());
+        let c = old(
+            "next_state = \"variational\"\nresampled_q_d = 16\nresampled_proposal = \"mixture\"\nexact_q_d = 0\nlog_ratio_in_reward = true\nknown_reward = true\n",
+            "",
+        );
+        assert_eq!(
+            c.model.next_state.resampled(),
+            Some((16, ResampledProposal::Mixture))
+        );
+        assert_eq!(
+            (c.model.log_ratio, c.diagnostics.known_reward),
+            (LogRatio::All, true)
+        );
+        let c = old(
+            "next_state = \"variational\"\nexact_q_d = 64\nknown_reward = true\nexact_value = true\ntilt_samples = 8\nlog_ratio_in_reward = true\nlog_ratio_reward_term = false\n",
+            "[model.exact_grid]\nnodes = 41\nheadings = 24\nquadrature = 5\n",
+        );
+        assert_eq!(c.model.next_state, NextState::Exact { candidates: 64 });
+        assert_eq!(c.model.tilt, Tilt::ScoreFunction { samples: 8 });
+        assert_eq!(c.model.log_ratio, LogRatio::Dynamics);
+        assert!(c.diagnostics.exact_value && c.diagnostics.known_reward);
+        assert_eq!(c.diagnostics.exact_grid.nodes, 41);
+        c.validate().unwrap();
+        // With real next states the dynamics' term never existed.
+        let c = old(
+            "next_state = \"real\"\nlog_ratio_in_reward = true\nlog_ratio_reward_term = false\n",
+            "",
+        );
+        assert_eq!(
+            (c.model.next_state, c.model.log_ratio),
+            (NextState::Real {}, LogRatio::None)
+        );
+        let c = old("next_state = \"real\"\nlog_ratio_in_reward = true\n", "");
+        assert_eq!(c.model.log_ratio, LogRatio::All);
+        // Older still: no next_state at all was the learned dynamics.
+        assert_eq!(old("", "").model.next_state, NextState::Gaussian {});
+        // Today's spelling reads back unchanged.
+        let mut c = Config::default();
+        c.model.next_state = NextState::Resampled {
+            candidates: 8,
+            proposal: ResampledProposal::Mixture,
+        };
+        c.model.log_ratio = LogRatio::Dynamics;
+        c.diagnostics.known_reward = true;
+        assert_eq!(Config::from_recorded_toml(&c.to_toml()).unwrap(), c);
     }
 
     #[test]
@@ -1319,7 +1826,7 @@ mod tests {
             (c.model.model_buffer, c.eval.every, c.sac.target_entropy),
             (256, 10_000, -6.0)
         );
-        assert_eq!((c.model.next_state, c.beta), (NextState::Real, -1.0));
+        assert_eq!((c.model.next_state, c.beta), (NextState::Real {}, -1.0));
         let c = Config::from_user(
             None,
             &[
@@ -1328,10 +1835,10 @@ mod tests {
             ],
         )
         .unwrap();
-        assert_eq!((c.model.next_state, c.beta), (NextState::Real, -8.0));
+        assert_eq!((c.model.next_state, c.beta), (NextState::Real {}, -8.0));
         let c = Config::from_user(None, &[]).unwrap();
         assert_eq!(c, Config::default());
-        assert_eq!(c.model.next_state, NextState::Variational);
+        assert_eq!(c.model.next_state, NextState::Gaussian {});
         let file = "[env]\nname = \"inverted-pendulum\"\n[sac]\ngamma = 0.95\n";
         let c = Config::from_user(Some(file), &["eval.every=500".into()]).unwrap();
         assert_eq!(
@@ -1382,13 +1889,19 @@ mod tests {
                 "{e}"
             );
             c.dual_beta.enabled = false;
-            c.model.known_reward = true;
+            c.diagnostics.known_reward = true;
             assert!(
                 c.validate()
                     .unwrap_err()
                     .to_string()
-                    .contains("known_reward")
+                    .contains("diagnostics.known_reward")
             );
+            c.diagnostics.known_reward = false;
+            c.model.next_state = NextState::Resampled {
+                candidates: 4,
+                proposal: ResampledProposal::Prior,
+            };
+            assert!(c.validate().unwrap_err().to_string().contains("resampled"));
         }
         let c = Config::from_toml("agent = \"dqn\"\n")
             .unwrap_err()

@@ -1,8 +1,8 @@
 //! The exact optimum of rsVAC's objective on the stochastic 2D world, by value
 //! iteration on a grid: the reference that learned policies are measured
 //! against, and the oracles it offers the trainer's diagnostics: V* in place
-//! of V_ψ (`model.exact_value`, through [`crate::model::ValueOracle`]) and
-//! draws of the exact q* (`model.exact_q_d`, [`Solution::sample_tilted`]).
+//! of V_ψ (`diagnostics.exact_value`, through [`crate::model::ValueOracle`]) and
+//! draws of the exact q* (`model.next_state.draw = exact`, [`Solution::sample_tilted`]).
 //! It builds on the environment's rules and the model's resampler; neither
 //! depends on it.
 //!
@@ -473,7 +473,7 @@ pub fn evaluate_policy(
 }
 
 /// V* at a model state, read by the tilt of Eq. 15 in place of V_ψ
-/// (`model.exact_value`), with the bilinear interpolant's gradient.
+/// (`diagnostics.exact_value`), with the bilinear interpolant's gradient.
 impl crate::model::ValueOracle for Solution {
     fn value(&self, s: &[f32]) -> f64 {
         Solution::value(self, [s[0] as f64, s[1] as f64])
@@ -493,7 +493,7 @@ mod tests {
 
     use crate::model::{ValueOracle, ValueTarget};
 
-    /// `model.exact_value`: the tilt reads V* and its gradient flows back
+    /// `diagnostics.exact_value`: the tilt reads V* and its gradient flows back
     /// to the model states as the interpolant's slope.
     #[test]
     fn the_exact_value_op_has_the_interpolants_gradient() {
@@ -734,7 +734,7 @@ mod tests {
         assert!(neutral - averse > 10.0, "{neutral} {averse}");
     }
 
-    /// The trainer's default grid (`model.exact_grid`) is the solver's, so
+    /// The trainer's default grid (`diagnostics.exact_grid`) is the solver's, so
     /// recordings made before the field existed replay on the grid they ran.
     #[test]
     fn the_configs_default_grid_is_the_solvers() {

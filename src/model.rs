@@ -96,13 +96,13 @@ pub struct Models {
     opt_q: Mutex<Adam>,
     /// `model.reward_sees_done`: the reward models also read done(s').
     reward_sees_done: bool,
-    /// `model.closed_form_q_r`: q_r is Lemma 4's optimum given p_r, not a
-    /// trained network.
+    /// `diagnostics.closed_form_q_r`: q_r is Lemma 4's optimum given p_r,
+    /// not a trained network.
     closed_form_q_r: bool,
-    /// `model.tilt_samples`: 0 reparameterised, K ≥ 2 score function.
-    tilt_samples: usize,
-    /// Whether the dynamics models train (`model.next_state = variational`);
-    /// with `real` only the reward models do.
+    /// `model.tilt`: how Eq. 15 is differentiated.
+    tilt: crate::config::Tilt,
+    /// Whether the dynamics models train (every `model.next_state.draw` but
+    /// `real`); with `real` only the reward models do.
     learn_dynamics: bool,
 }
 
@@ -114,10 +114,10 @@ pub struct ValueTarget<'a> {
     pub gamma: f64,
     pub is_terminal: &'a dyn Fn(&[f32]) -> bool,
     pub clip: Option<f32>,
-    /// The environment's reward of s → s' (`model.known_reward`): with
-    /// `model.tilt_samples` ≥ 2 the tilt uses it in place of p_r's.
+    /// The environment's reward of s → s' (`diagnostics.known_reward`): with
+    /// `model.tilt` the score function the tilt uses it in place of p_r's.
     pub known_reward: Option<&'a KnownReward<'a>>,
-    /// A known value in place of V_ψ (`model.exact_value`: the exact
+    /// A known value in place of V_ψ (`diagnostics.exact_value`: the exact
     /// optimum's V*), with its gradient for the reparameterised tilt.
     pub exact_value: Option<&'a Arc<dyn ValueOracle>>,
 }
@@ -225,14 +225,21 @@ impl Models {
             q_d,
             q_r,
             reward_sees_done: cfg.reward_sees_done,
-            closed_form_q_r: cfg.closed_form_q_r,
-            tilt_samples: cfg.tilt_samples,
-            learn_dynamics: cfg.next_state == crate::config::NextState::Variational,
+            closed_form_q_r: false,
+            tilt: cfg.tilt,
+            learn_dynamics: cfg.next_state.learns_dynamics(),
         })
     }
 
+    /// With `on` (`diagnostics.closed_form_q_r`), q_r is Lemma 4's optimum
+    /// given the current p_r, N(μ_p + σ_p²/β, σ_p²), instead of its network.
+    pub fn with_closed_form_q_r(mut self, on: bool) -> Self {
+        self.closed_form_q_r = on;
+        self
+    }
+
     /// q_r's (mean, log σ) at the reward input `sas`, without gradients to
-    /// the models: the trained network's, or with `model.closed_form_q_r` the
+    /// the models: the trained network's, or with `diagnostics.closed_form_q_r` the
     /// maximiser of Eq. 14 for the Gaussian prior (Lemma 4, Eq. 20),
     /// N(μ_p + σ_p²/β, σ_p²), which is exact and never lags p_r.
     pub fn variational_reward(&self, sas: &Tensor, beta: f64) -> Result<(Tensor, Tensor)> {
@@ -271,7 +278,7 @@ impl Models {
         self.reward_sees_done
     }
 
-    /// Whether the dynamics models train (`model.next_state = variational`).
+    /// Whether the dynamics models train (every `model.next_state.draw` but `real`).
     pub fn learns_dynamics(&self) -> bool {
         self.learn_dynamics
     }
@@ -336,7 +343,7 @@ impl Models {
             }
             return Ok([0.0, loss_r.to_scalar()?, 0.0, kl_r.to_scalar()?]);
         }
-        let (loss_d, kl_d) = if self.tilt_samples >= 2 {
+        let (loss_d, kl_d) = if self.tilt.samples() > 1 {
             variational_dynamics_loss_score(self, b, beta, target, eps_d)?
         } else {
             variational_dynamics_loss(self, b, beta, target, eps_d)?
@@ -482,7 +489,7 @@ fn log_tilt(
             for i in 0..n {
                 let at = i * ds..(i + 1) * ds;
                 let r = r(&s[at.clone()], &s2[at]).ok_or_else(|| {
-                    candle_core::Error::Msg("model.known_reward: no known reward".into())
+                    candle_core::Error::Msg("diagnostics.known_reward: no known reward".into())
                 })?;
                 v.push((r as f64 / beta) as f32);
             }
@@ -500,12 +507,12 @@ fn log_tilt(
 }
 
 /// Draws s' from Theorem 2's optimal variational dynamics with the learned
-/// models in place of the true ones (`model.resampled_q_d`):
+/// models in place of the true ones (`model.next_state.draw = resampled`):
 /// q*(s'|s, a) ∝ p_θ(s'|s, a) exp f(s') with f of [`log_tilt`], by
 /// self-normalised importance resampling of K candidate moves (`eps` is
 /// [K·n, ds], candidate j of row i at j·n + i; `picks` one uniform per row).
 /// The candidates are p_θ's moves, or with `from_q_d` = q_φ's (μ, log σ)
-/// (`model.resampled_proposal=mixture`) the odd ones are q_φ's, weighed by
+/// (`model.next_state.proposal = mixture`) the odd ones are q_φ's, weighed by
 /// the deterministic mixture's balance heuristic (Veach & Guibas 1995):
 /// w = p_θ exp f / ((K_p p_θ + K_q q_φ)/K). Unlike the Gaussian q_φ, q* can
 /// take any shape, e.g. the truncation of p_θ where a wall cuts its mass off
@@ -712,7 +719,7 @@ mod tests {
         );
     }
 
-    /// `model.resampled_q_d`: for a value linear in y, Theorem 2's q* of a
+    /// `model.next_state.draw = resampled`: for a value linear in y, Theorem 2's q* of a
     /// Gaussian p_θ is p_θ shifted by σ_y² γ c/β in y, and the mean of log
     /// q*/p_θ is their KL, σ_y² (γ c/β)²/2; the resampler's draws and ratios
     /// match both, for both signs of β (one σ_y, up for β > 0 and down for
@@ -725,7 +732,7 @@ mod tests {
         }
     }
 
-    /// `model.resampled_proposal=mixture`: where q* lies in p_θ's tail (3σ_y
+    /// `model.next_state.proposal = mixture`: where q* lies in p_θ's tail (3σ_y
     /// out, KL 4.5 nats), K = 64 moves of p_θ alone fall short of it (they
     /// measured 2.0σ_y and 2.3 nats), but with half the candidates from a q_φ
     /// near q* (at 2.4σ_y) both the draws' mean and the log-ratio's
@@ -788,7 +795,7 @@ mod tests {
         }
     }
 
-    /// With `model.next_state = real` (no dynamics to learn), the E-step's
+    /// With `model.next_state.draw = real` (no dynamics to learn), the E-step's
     /// two steps train the reward models alone: q_r reaches Lemma 4's
     /// N(μ_p + σ_p²/β, σ_p²) for both signs of β, and p_d, q_d never move.
     #[test]
@@ -802,7 +809,7 @@ mod tests {
                 lr: 3e-3,
                 reward_log_std_min: -3.0,
                 reward_log_std_max: 2.0,
-                next_state: crate::config::NextState::Real,
+                next_state: crate::config::NextState::Real {},
                 ..Default::default()
             };
             let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
@@ -901,7 +908,7 @@ mod tests {
     /// does not depend on s') drives q_d to the closed-form tilt of
     /// Theorem 2: p_d = N(μ, σ²) gives q_d* ∝ p_d·exp(γ c s'/β) = N(μ + γ c σ²/β, σ²),
     /// here μ ± 0.09 for β = ±1, by the reparameterised gradient and by the
-    /// score function (`model.tilt_samples` = 8) alike.
+    /// score function (`model.tilt.gradient = score_function`, 8 samples) alike.
     #[test]
     fn variational_dynamics_converge_to_the_value_tilted_gaussian() {
         let dev = Device::Cpu;
@@ -982,7 +989,7 @@ mod tests {
         }
     }
 
-    /// `model.closed_form_q_r`: q_r is N(μ_p + σ_p²/β, σ_p²) of the current
+    /// `diagnostics.closed_form_q_r`: q_r is N(μ_p + σ_p²/β, σ_p²) of the current
     /// p_r at every input, for both signs of β, and the E-step leaves q_r's
     /// network untouched.
     #[test]
@@ -992,10 +999,11 @@ mod tests {
         let mut noise = Stream::new(5, StreamName::Model);
         let cfg = ModelConfig {
             hidden: vec![16],
-            closed_form_q_r: true,
             ..Default::default()
         };
-        let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
+        let m = Models::new(1, 1, &cfg, &mut init, &dev)
+            .unwrap()
+            .with_closed_form_q_r(true);
         let never = |_: &[f32]| false;
         let value = Mlp::new("v", &[1, 8, 1], &mut init, &dev).unwrap();
         let target = ValueTarget {

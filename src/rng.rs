@@ -30,10 +30,10 @@ pub enum StreamName {
     /// Minibatch and rollout start-state indices.
     Buffer,
     /// The exact E-step's candidate moves and resampling draws
-    /// (`model.exact_q_d`), apart so that they shift no other draw.
+    /// (`model.next_state.draw = exact`), apart so that they shift no other draw.
     ExactEStep,
     /// The resampled E-step's candidate moves and resampling draws
-    /// (`model.resampled_q_d`), apart so that they shift no other draw.
+    /// (`model.next_state.draw = resampled`), apart so that they shift no other draw.
     ResampledEStep,
 }
 

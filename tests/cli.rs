@@ -329,62 +329,61 @@ fn bad_input_gets_one_clear_line_and_a_nonzero_exit() {
         "expected `portable` or `native`",
     );
     one_line_error(
-        &["record", "--set", "model.tilt_samples=1"],
-        r,
-        1,
-        "model.tilt_samples must be 0",
-    );
-    one_line_error(
-        &["record", "--set", "model.exact_q_d=1"],
-        r,
-        1,
-        "model.exact_q_d must be 0",
-    );
-    one_line_error(
-        &["record", "--set", "model.resampled_q_d=1"],
-        r,
-        1,
-        "model.resampled_q_d must be 0",
-    );
-    one_line_error(
-        &["record", "--set", "model.resampled_proposal=mixture"],
-        r,
-        1,
-        "it needs model.resampled_q_d ≥ 2",
-    );
-    one_line_error(
         &[
             "record",
             "--set",
-            "model.resampled_q_d=8",
+            "model.tilt.gradient=score_function",
             "--set",
-            "model.exact_q_d=8",
-            "--set",
-            "model.known_reward=true",
+            "model.tilt.samples=1",
         ],
         r,
         1,
-        "both choose the rollouts' s'",
-    );
-    one_line_error(
-        &["record", "--set", "model.exact_q_d=64"],
-        r,
-        1,
-        "model.exact_q_d needs model.known_reward=true",
+        "model.tilt.samples must be at least 2",
     );
     one_line_error(
         &[
             "record",
             "--set",
-            "model.exact_q_d=64",
+            "model.next_state.draw=resampled",
             "--set",
-            "model.known_reward=true",
+            "model.next_state.candidates=1",
+        ],
+        r,
+        1,
+        "model.next_state.candidates must be at least 2",
+    );
+    // A draw given a setting it does not have, and an old spelling.
+    one_line_error(
+        &["record", "--set", "model.next_state.proposal=mixture"],
+        r,
+        1,
+        "proposal",
+    );
+    one_line_error(
+        &["record", "--set", "model.resampled_q_d=8"],
+        r,
+        1,
+        "model.resampled_q_d was replaced by model.next_state.draw",
+    );
+    one_line_error(
+        &["record", "--set", "model.next_state.draw=exact"],
+        r,
+        1,
+        "model.next_state.draw = exact needs diagnostics.known_reward=true",
+    );
+    one_line_error(
+        &[
+            "record",
+            "--set",
+            "model.next_state.draw=exact",
+            "--set",
+            "diagnostics.known_reward=true",
             "--set",
             "dual_beta.enabled=true",
         ],
         r,
         1,
-        "model.exact_q_d needs a fixed β",
+        "model.next_state.draw = exact needs a fixed β",
     );
     if cfg!(feature = "mujoco") {
         one_line_error(
@@ -393,7 +392,7 @@ fn bad_input_gets_one_clear_line_and_a_nonzero_exit() {
                 "--env",
                 "half-cheetah",
                 "--set",
-                "model.known_reward=true",
+                "diagnostics.known_reward=true",
             ],
             r,
             1,
@@ -545,7 +544,7 @@ fn print_config_round_trips_as_a_config_file() {
     assert_eq!((c.beta, c.sac.alpha), (-3.0, 0.1));
 }
 
-/// `model.log_ratio_reward_term=false` keeps only the dynamics' −β log q_d/p_d.
+/// `model.log_ratio=dynamics` keeps only the dynamics' −β log q_d/p_d.
 /// Both runs agree until q_φ first leaves p_θ (r̂ = r while q = p); in that
 /// rollout batch they sample the same rewards, and the one-term r̂ differs
 /// from both r and the two-term r̂.
@@ -564,16 +563,8 @@ fn the_reward_log_ratio_term_can_be_left_out() {
             })
             .collect()
     };
-    let both = rollouts("both.mcap", &["--set", "model.log_ratio_in_reward=true"]);
-    let dynamics = rollouts(
-        "dyn.mcap",
-        &[
-            "--set",
-            "model.log_ratio_in_reward=true",
-            "--set",
-            "model.log_ratio_reward_term=false",
-        ],
-    );
+    let both = rollouts("both.mcap", &["--set", "model.log_ratio=all"]);
+    let dynamics = rollouts("dyn.mcap", &["--set", "model.log_ratio=dynamics"]);
     let i = both
         .iter()
         .position(|b| b.augmented_reward != b.reward)
@@ -588,40 +579,42 @@ fn the_reward_log_ratio_term_can_be_left_out() {
     assert_ne!(d.augmented_reward, b.augmented_reward);
 }
 
-/// `model.exact_q_d`: the rollouts' moves come from the exact E-step's q*,
+/// `model.next_state.draw = exact`: the rollouts' moves come from the exact E-step's q*,
 /// which at β = 2 pulls them down towards the bottom's payoff (the learned
 /// q_φ starts as a copy of p_θ, which has no such pull), their log q*/p is
 /// a KL estimate (≥ 0 on average), and the run replays bit for bit.
 #[test]
 fn the_exact_e_step_tilts_the_rollouts_and_replays() {
     let d = Dir::new();
-    let path = record_tilted(&d, "exact.mcap", &["--set", "model.exact_q_d=64"]);
+    let path = record_tilted(&d, "exact.mcap", &["--set", "model.next_state.draw=exact"]);
     assert_tilted_down_and_replays(&d, &path);
 }
 
-/// `model.resampled_q_d`: the rollouts' moves are resampled from p_θ's by
+/// `model.next_state.draw = resampled`: the rollouts' moves are resampled from p_θ's by
 /// Theorem 2's tilt. At β = 2, with the environment's reward and V* in the
 /// tilt (300 steps leave V_ψ nearly flat), it pulls them down towards the
 /// bottom's payoff; their log q*/p_θ is a KL estimate (≥ 0 on average), and
 /// the run replays bit for bit. The same with half the candidates from q_φ
-/// (`model.resampled_proposal=mixture`), whose draws differ.
+/// (`model.next_state.proposal = mixture`), whose draws differ.
 #[test]
 fn the_resampled_e_step_tilts_the_rollouts_and_replays() {
     let d = Dir::new();
     let mut moves = Vec::new();
     for proposal in ["prior", "mixture"] {
         let name = format!("resampled-{proposal}.mcap");
-        let proposal = format!("model.resampled_proposal={proposal}");
+        let proposal = format!("model.next_state.proposal={proposal}");
         let path = record_tilted(
             &d,
             &name,
             &[
                 "--set",
-                "model.resampled_q_d=32",
+                "model.next_state.draw=resampled",
+                "--set",
+                "model.next_state.candidates=32",
                 "--set",
                 &proposal,
                 "--set",
-                "model.exact_value=true",
+                "diagnostics.exact_value=true",
             ],
         );
         assert_tilted_down_and_replays(&d, &path);
@@ -646,11 +639,11 @@ fn the_resampled_e_step_tilts_the_rollouts_and_replays() {
 /// (the default grid takes about 25 s), which the tilt's direction survives.
 const COARSE_EXACT_GRID: [&str; 6] = [
     "--set",
-    "model.exact_grid.nodes=41",
+    "diagnostics.exact_grid.nodes=41",
     "--set",
-    "model.exact_grid.headings=24",
+    "diagnostics.exact_grid.headings=24",
     "--set",
-    "model.exact_grid.quadrature=5",
+    "diagnostics.exact_grid.quadrature=5",
 ];
 
 /// Records the tiny run at β = 2 with the environment's reward, Eq. 11's
@@ -661,9 +654,9 @@ fn record_tilted(d: &Dir, name: &str, extra: &[&str]) -> PathBuf {
         "--beta",
         "2",
         "--set",
-        "model.known_reward=true",
+        "diagnostics.known_reward=true",
         "--set",
-        "model.log_ratio_in_reward=true",
+        "model.log_ratio=all",
     ];
     d.record(name, &[&common[..], &COARSE_EXACT_GRID, extra].concat())
 }
@@ -704,9 +697,12 @@ fn assert_tilted_down_and_replays(d: &Dir, path: &Path) {
 fn the_parallel_e_step_gives_the_same_bits_as_the_sequential_one() {
     let d = Dir::new();
     for (log_ratio, lr) in [
-        ("false", "model.log_ratio_in_reward=false"),
-        ("true", "model.log_ratio_in_reward=true"),
-        ("resampled", "model.resampled_q_d=8"),
+        ("false", "model.log_ratio=none"),
+        ("true", "model.log_ratio=all"),
+        (
+            "resampled",
+            "model.next_state={draw = \"resampled\", candidates = 8}",
+        ),
     ] {
         let (par, seq) = (
             format!("par-{log_ratio}.mcap"),
@@ -838,7 +834,7 @@ fn dual_beta_moves_beta_logs_it_every_update_and_replays() {
         "--set",
         "td3.hidden=[32, 32]",
         "--set",
-        "model.next_state=real",
+        "model.next_state.draw=real",
         "--set",
         "dual_beta.enabled=true",
         "--set",
@@ -951,7 +947,7 @@ fn the_model_free_agents_record_replay_and_retrain_offline() {
     }
 }
 
-/// rsVAC on TD3 with real next states (`model.next_state = real`, the MuJoCo
+/// rsVAC on TD3 with real next states (`model.next_state.draw = real`, the MuJoCo
 /// default): every rollout is a recorded transition (s, a, s') with a reward
 /// drawn from q_r, the dynamics models never move, and the run replays; with
 /// the learned variational dynamics it draws its own s' and replays too.
@@ -975,9 +971,9 @@ fn rsvac_td3_relabels_real_transitions_or_rolls_out_the_learned_dynamics() {
             .chain(s2.iter().map(f))
             .collect()
     };
-    for next_state in ["real", "variational"] {
+    for next_state in ["real", "gaussian"] {
         let mut args = small.to_vec();
-        let set = format!("model.next_state={next_state}");
+        let set = format!("model.next_state.draw={next_state}");
         args.extend(["--set", &set]);
         let name = format!("{next_state}.mcap");
         let path = d.record(&name, &args);

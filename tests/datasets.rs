@@ -13,12 +13,12 @@ use rsvac::recording::Recording;
 const AVERSE: &str = "datasets/stochastic2d_beta-3_seed2.mcap";
 const SEEKING: &str = "datasets/stochastic2d_beta8_seed2.mcap";
 /// β = 4 with the environment's reward in the rollouts and the score-function
-/// tilt (`model.known_reward`, `model.tilt_samples=8`).
+/// tilt (`diagnostics.known_reward`, `model.tilt.gradient=score_function`, 8 samples).
 const SEEKING_KNOWN: &str = "datasets/stochastic2d_beta4_seed1_known_reward.mcap";
 /// One setting at both signs of β: the resampled E-step with the mixture
 /// proposal, the environment's reward and Eq. 11's log-ratio
-/// (`model.resampled_q_d=16`, `model.resampled_proposal=mixture`,
-/// `model.known_reward`, `model.log_ratio_in_reward`).
+/// (`model.next_state.draw=resampled`, 16 candidates, `proposal=mixture`,
+/// `diagnostics.known_reward`, `model.log_ratio=all`).
 const AVERSE_RESAMPLED: &str = "datasets/stochastic2d_beta-3_seed1_resampled.mcap";
 const SEEKING_RESAMPLED: &str = "datasets/stochastic2d_beta8_seed1_resampled.mcap";
 /// Fig. 6's risky InvertedPendulum pair: TD3 and rsVAC-TD3 (β = −8, the
@@ -321,7 +321,11 @@ fn risk_seeking_policy_exits_mostly_in_the_high_risk_region() {
 fn risk_seeking_policy_with_the_known_reward_exits_mostly_high() {
     let rec = Recording::open(&path(SEEKING_KNOWN)).unwrap();
     let cfg = rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap();
-    assert!(rec.header.beta > 0.0 && cfg.model.known_reward && cfg.model.tilt_samples >= 2);
+    assert!(
+        rec.header.beta > 0.0
+            && cfg.diagnostics.known_reward
+            && cfg.model.tilt == rsvac::config::Tilt::ScoreFunction { samples: 8 }
+    );
     let [low, medium, high, wall, top] = last_fractions(&rec, 10);
     let msg = format!("low {low}, medium {medium}, high {high}, wall {wall}, top {top}");
     assert!(high > 0.5, "{msg}");
@@ -345,11 +349,11 @@ fn one_resampled_e_step_setting_is_risk_averse_and_risk_seeking_by_betas_sign() 
         rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap()
     };
     let (a, mut b) = (config(&averse), config(&seeking));
-    assert!(a.model.resampled_q_d >= 2 && a.model.log_ratio_in_reward && a.model.known_reward);
     assert_eq!(
-        a.model.resampled_proposal,
-        rsvac::config::ResampledProposal::Mixture
+        a.model.next_state.resampled(),
+        Some((16, rsvac::config::ResampledProposal::Mixture))
     );
+    assert!(a.model.log_ratio == rsvac::config::LogRatio::All && a.diagnostics.known_reward);
     assert!(averse.header.beta < 0.0 && seeking.header.beta > 0.0);
     b.beta = a.beta;
     assert_eq!(a, b, "the two recordings differ in β alone");
@@ -497,7 +501,7 @@ fn risky_inverted_pendulum_rsvac_td3_keeps_out_of_the_region_that_td3_balances_i
     assert_eq!(c_td3.agent, rsvac::config::AgentKind::Td3);
     assert_eq!(c_rs.agent, rsvac::config::AgentKind::RsvacTd3);
     assert_eq!(rs.header.beta, -8.0);
-    assert_eq!(c_rs.model.next_state, rsvac::config::NextState::Real);
+    assert_eq!(c_rs.model.next_state, rsvac::config::NextState::Real {});
     assert_eq!(
         (td3.header.seed, td3.header.env.as_str()),
         (rs.header.seed, "inverted-pendulum")

@@ -481,7 +481,7 @@ fn rollout_moves(path: &Path, beta: f32) -> (Vec<f32>, f64) {
     (moves, ratio / n as f64)
 }
 
-/// The resampled E-step (`model.resampled_q_d`, half the candidates from
+/// The resampled E-step (`model.next_state.draw = resampled`, half the candidates from
 /// q_φ) on every MuJoCo task, where no reward function is known and the
 /// tilt reads p_r's soft reward: the rollouts' moves differ from those of
 /// the same seed's run with the Gaussian q_φ, their mean log q*/p_θ is
@@ -505,9 +505,9 @@ fn the_resampled_e_step_records_and_replays_on_each_environment() {
             file,
             "-q",
             "--set",
-            "model.log_ratio_in_reward=true",
+            "model.log_ratio=all",
             "--set",
-            "model.next_state=variational",
+            "model.next_state.draw=gaussian",
             // Every batch: the mean log-ratio below is over all 100.
             "--set",
             "recording.rollout_every=1",
@@ -520,9 +520,11 @@ fn the_resampled_e_step_records_and_replays_on_each_environment() {
         let (gaussian, _) = record(env, &format!("{env}_gaussian.mcap"), &[]);
         let resampled_e_step = [
             "--set",
-            "model.resampled_q_d=4",
+            "model.next_state.draw=resampled",
             "--set",
-            "model.resampled_proposal=mixture",
+            "model.next_state.candidates=4",
+            "--set",
+            "model.next_state.proposal=mixture",
         ];
         let (resampled, ratio) = record(env, &file, &resampled_e_step);
         let (out, _) = ok(&rsvac(&["replay", &file, "-q"], dir.path()));

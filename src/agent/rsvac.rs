@@ -92,7 +92,7 @@ struct MainSide {
     rollout: Option<pb::RolloutBatch>,
     stats: AcStats,
     /// The last batch's start states, where V_ψ is fitted, and its target
-    /// there (none with `model.next_state = real`).
+    /// there (none with `model.next_state.draw = real`).
     obs: Tensor,
     v_target: Option<Tensor>,
     /// Rollouts, critic and actor updates, V_ψ's target.
@@ -131,27 +131,27 @@ struct RolloutInputs {
     eps_a: Tensor,
     eps_d: Tensor,
     eps_r: Tensor,
-    /// With `model.exact_q_d` = K: 2K standard normals per rollout (its K
+    /// With `model.next_state.draw = exact` and K candidates: 2K standard normals per rollout (its K
     /// candidate moves) and one uniform (the resampling draw).
     exact: Option<(Vec<f64>, Vec<f64>)>,
-    /// With `model.resampled_q_d` = K: K candidate moves' noise per rollout
+    /// With `model.next_state.draw = resampled` and K candidates: K candidate moves' noise per rollout
     /// [K·n, ds] (candidate j of row i at j·n + i) and one uniform per row.
     resampled: Option<Resampling>,
 }
 
-/// The inputs of one batch of `model.next_state = real` rollouts.
+/// The inputs of one batch of `model.next_state.draw = real` rollouts.
 struct Relabel {
     rows: crate::buffer::Rows,
     eps_r: Tensor,
 }
 
-/// The resampled E-step's draws for one rollout batch (`model.resampled_q_d`).
+/// The resampled E-step's draws for one rollout batch (`model.next_state.draw = resampled`).
 struct Resampling {
     /// Standard normals [K·n, ds]: candidate j of row i at j·n + i.
     eps: Tensor,
     /// One uniform per row: which candidate it takes.
     picks: Vec<f64>,
-    /// Odd candidates from q_φ (`model.resampled_proposal=mixture`).
+    /// Odd candidates from q_φ (`model.next_state.proposal = mixture`).
     from_q_d: bool,
 }
 
@@ -176,13 +176,13 @@ pub struct Rsvac {
     rng_model: Stream,
     rng_actor: Stream,
     rng_buffer: Stream,
-    /// The exact optimum for this run's β (`model.exact_q_d`,
-    /// `model.exact_value`), and the exact E-step's own stream (`exact_q_d`).
+    /// The exact optimum for this run's β (`model.next_state.draw = exact`,
+    /// `diagnostics.exact_value`), and the exact E-step's own stream.
     exact: Option<Arc<exact2d::Solution>>,
-    /// Its V*, which the tilt reads in place of V_ψ (`model.exact_value`).
+    /// Its V*, which the tilt reads in place of V_ψ (`diagnostics.exact_value`).
     exact_value: Option<Arc<dyn ValueOracle>>,
     rng_exact: Option<Stream>,
-    /// The resampled E-step's stream (`model.resampled_q_d`).
+    /// The resampled E-step's stream (`model.next_state.draw = resampled`).
     rng_resampled: Option<Stream>,
     ds: usize,
     da: usize,
@@ -204,7 +204,8 @@ impl Rsvac {
         let (ds, da) = (probe.obs_dim(), probe.action_dim());
         let squash = super::squash(cfg);
         let mut init = Stream::new(seed, StreamName::Init);
-        let models = Models::new(ds, da, &cfg.model, &mut init, &dev)?;
+        let models = Models::new(ds, da, &cfg.model, &mut init, &dev)?
+            .with_closed_form_q_r(cfg.diagnostics.closed_form_q_r);
         let (ac, value): (Box<dyn MStep>, ValueCritic) = match cfg.agent {
             AgentKind::RsvacTd3 => {
                 let td3 = Td3Nets::new(ds, da, squash, &cfg.td3, &mut init, &dev)?;
@@ -223,7 +224,7 @@ impl Rsvac {
             .dual_beta
             .enabled
             .then(|| DualBeta::new(beta, cfg.dual_beta.epsilon, cfg.dual_beta.lr));
-        let exact = match cfg.model.exact_q_d >= 2 || cfg.model.exact_value {
+        let exact = match cfg.model.next_state.exact().is_some() || cfg.diagnostics.exact_value {
             false => None,
             true => {
                 let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -232,26 +233,26 @@ impl Rsvac {
                     ac.gamma(),
                     beta.get(),
                     exact2d::Resolution {
-                        nodes: cfg.model.exact_grid.nodes,
-                        headings: cfg.model.exact_grid.headings,
-                        quadrature: cfg.model.exact_grid.quadrature,
+                        nodes: cfg.diagnostics.exact_grid.nodes,
+                        headings: cfg.diagnostics.exact_grid.headings,
+                        quadrature: cfg.diagnostics.exact_grid.quadrature,
                     },
                     1e-4,
                     2000,
                     threads,
                 )
-                .context("solving the exact optimum (model.exact_q_d, model.exact_value)")?;
+                .context("solving the exact optimum (model.next_state.draw = exact, diagnostics.exact_value)")?;
                 Some(Arc::new(sol))
             }
         };
         let exact_value = exact
             .clone()
-            .filter(|_| cfg.model.exact_value)
+            .filter(|_| cfg.diagnostics.exact_value)
             .map(|sol| sol as Arc<dyn ValueOracle>);
-        let rng_exact =
-            (cfg.model.exact_q_d >= 2).then(|| Stream::new(seed, StreamName::ExactEStep));
-        let rng_resampled =
-            (cfg.model.resampled_q_d >= 2).then(|| Stream::new(seed, StreamName::ResampledEStep));
+        let rng_exact = (cfg.model.next_state.exact().is_some())
+            .then(|| Stream::new(seed, StreamName::ExactEStep));
+        let rng_resampled = (cfg.model.next_state.resampled().is_some())
+            .then(|| Stream::new(seed, StreamName::ResampledEStep));
         Ok(Rsvac {
             beta,
             dual,
@@ -331,7 +332,7 @@ impl Rsvac {
     /// step. Emits the metrics (and the rollout batch).
     ///
     /// Dependencies, which fix the result whatever the threads do: the rollouts
-    /// read q_φ (and p_θ with `model.log_ratio_in_reward`) before the E-step
+    /// read q_φ (and p_θ with `model.log_ratio`) before the E-step
     /// steps them (a channel orders the two); the critic/actor updates read
     /// only D_model and their own networks; the E-step reads V_ψ before its
     /// step. All noise and minibatches are drawn on this thread in a fixed order.
@@ -354,7 +355,7 @@ impl Rsvac {
             };
             let nb = self.cfg.model.batch_size;
             let batch = self.real_batch(nb)?;
-            let k = self.cfg.model.tilt_samples.max(1);
+            let k = self.cfg.model.tilt.samples();
             // No dynamics model to step: no noise for it.
             let eps_d = self.noise(StreamName::Model, if real { 0 } else { nb * k }, self.ds)?;
             let eps_r = self.noise(StreamName::Model, nb, 1)?;
@@ -364,7 +365,7 @@ impl Rsvac {
         };
 
         // 2. E-step ‖ rollouts, critic and actor updates, V_ψ's target.
-        let resampled = self.cfg.model.resampled_q_d >= 2;
+        let resampled = self.cfg.model.next_state.resampled().is_some();
         if resampled && r_inputs.is_some() {
             // The rollouts read V_ψ: its last step must be done.
             self.settle_value(out)?;
@@ -372,9 +373,9 @@ impl Rsvac {
         let beta = self.current_beta().get();
         let gamma = self.ac.gamma();
         let clip = self.probe.model_clip();
-        let log_ratio = self.cfg.model.log_ratio_in_reward;
-        let reward_term = self.cfg.model.log_ratio_reward_term;
-        let known = self.cfg.model.known_reward;
+        let log_ratio = self.cfg.model.log_ratio.dynamics();
+        let reward_term = self.cfg.model.log_ratio.reward();
+        let known = self.cfg.diagnostics.known_reward;
         let Rsvac {
             cfg,
             dev,
@@ -393,7 +394,9 @@ impl Rsvac {
             ..
         } = self;
         let exact_value = exact_value.as_ref();
-        let exact = exact.as_deref().filter(|_| cfg.model.exact_q_d >= 2);
+        let exact = exact
+            .as_deref()
+            .filter(|_| cfg.model.next_state.exact().is_some());
         let (models, probe, value) = (&*models, &**probe, &**value);
         // Dropped once the rollouts have read the models.
         let (read_tx, read_rx) = std::sync::mpsc::channel::<()>();
@@ -587,7 +590,7 @@ impl Rsvac {
         Ok(())
     }
 
-    /// The draws of `model.next_state = real`'s rollouts: real transitions
+    /// The draws of `model.next_state.draw = real`'s rollouts: real transitions
     /// from D_env and their reward noise.
     fn relabel_inputs(&mut self) -> anyhow::Result<Relabel> {
         let n = self.cfg.schedule.rollouts;
@@ -604,18 +607,23 @@ impl Rsvac {
         let eps_a = self.noise(StreamName::Actor, n, self.ac.noise_width())?;
         let eps_d = self.noise(StreamName::Model, n, self.ds)?;
         let eps_r = self.noise(StreamName::Model, n, 1)?;
-        let k = self.cfg.model.exact_q_d;
+        let k = self.cfg.model.next_state.exact().unwrap_or(0);
         let exact = self.rng_exact.as_mut().map(|rng| {
             let moves = (0..n * k * 2).map(|_| rng.normal_f64()).collect();
             let picks = (0..n).map(|_| rng.uniform_f64(0.0, 1.0)).collect();
             (moves, picks)
         });
-        let k = self.cfg.model.resampled_q_d;
+        let (k, proposal) = self
+            .cfg
+            .model
+            .next_state
+            .resampled()
+            .unwrap_or((0, ResampledProposal::Prior));
         let resampled = match self.rng_resampled.as_mut() {
             Some(rng) => {
                 let eps = normals(rng, n * k, self.ds, &self.dev)?;
                 let picks = (0..n).map(|_| rng.uniform_f64(0.0, 1.0)).collect();
-                let from_q_d = self.cfg.model.resampled_proposal == ResampledProposal::Mixture;
+                let from_q_d = proposal == ResampledProposal::Mixture;
                 Some(Resampling {
                     eps,
                     picks,
@@ -888,7 +896,7 @@ fn normals(rng: &mut Stream, n: usize, d: usize, dev: &Device) -> anyhow::Result
 #[derive(Debug, Clone, Copy)]
 struct RewardRule {
     /// The environment's reward of s → s' instead of a q_r sample
-    /// (`model.known_reward`; then there is no reward log-ratio).
+    /// (`diagnostics.known_reward`; then there is no reward log-ratio).
     known: bool,
     dynamics: bool,
     reward: bool,
@@ -897,9 +905,9 @@ struct RewardRule {
 /// One-step branched rollouts (Janner et al. 2019) from real start states
 /// under q_φ, into D_model, with r̂ = r − β log(q_d/p_d) − β log(q_r/p_r)
 /// (Eq. 11) with the terms `log_ratio` keeps; r̂ = r with none (App. E.1).
-/// With `exact` (`model.exact_q_d`) s' is a draw of the exact E-step's q*
+/// With `exact` (`model.next_state.draw = exact`) s' is a draw of the exact E-step's q*
 /// instead, and log(q_d/p_d) is q*'s against the true dynamics; with `tilt`
-/// (`model.resampled_q_d`) a draw of Theorem 2's q* with the learned p_θ and
+/// (`model.next_state.draw = resampled`) a draw of Theorem 2's q* with the learned p_θ and
 /// V_ψ ([`crate::model::resample_tilted`]), log(q_d/p_d) q*'s against p_θ.
 #[allow(clippy::too_many_arguments)]
 fn rollouts(
@@ -1016,7 +1024,9 @@ fn rollouts(
             let r_env = probe
                 .known_reward(&starts[i * ds..(i + 1) * ds], &next_h[i * ds..(i + 1) * ds])
                 .ok_or_else(|| {
-                    anyhow::anyhow!("model.known_reward: this environment has no known reward")
+                    anyhow::anyhow!(
+                        "diagnostics.known_reward: this environment has no known reward"
+                    )
                 })?;
             aug_h[i] = r_env + (aug_h[i] - reward_h[i]);
             reward_h[i] = r_env;
@@ -1043,7 +1053,7 @@ fn rollouts(
     })
 }
 
-/// The rollouts of `model.next_state = real` (Table 2's MuJoCo setting, which
+/// The rollouts of `model.next_state.draw = real` (Table 2's MuJoCo setting, which
 /// learns no dynamics): n real transitions (s, a, s', done) from D_env, each
 /// with a reward r ~ q_φ(r|s, a, s') (Eq. 14's variational reward model, or
 /// its closed form), into D_model with r̂ = r − β log(q_r/p_r) (Eq. 11's

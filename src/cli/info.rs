@@ -79,7 +79,8 @@ pub fn render_rewards(rec: &Recording, last: usize) -> anyhow::Result<String> {
     let (ds, da) = (first.obs.len(), first.action.len());
     let dev = Device::Cpu;
     let mut init = crate::rng::Stream::new(0, crate::rng::StreamName::Init);
-    let models = crate::model::Models::new(ds, da, &cfg.model, &mut init, &dev)?;
+    let models = crate::model::Models::new(ds, da, &cfg.model, &mut init, &dev)?
+        .with_closed_form_q_r(cfg.diagnostics.closed_form_q_r);
     crate::recording::weights::load_into(
         rec,
         &name,
@@ -328,7 +329,7 @@ pub fn render(rec: &Recording) -> anyhow::Result<String> {
         )?;
     }
     if let Ok(cfg) = crate::config::Config::from_recorded_toml(&h.config_toml) {
-        for d in cfg.diagnostics() {
+        for d in cfg.diagnostics_in_use() {
             writeln!(s, "diagnostic: {d}")?;
         }
     }

@@ -53,7 +53,7 @@ pub trait Env: Send + Sync {
         None
     }
     /// The environment's reward for a model transition `obs → next_obs`, if
-    /// it is a function of the two states (`model.known_reward`).
+    /// it is a function of the two states (`diagnostics.known_reward`).
     fn known_reward(&self, _obs: &[f32], _next_obs: &[f32]) -> Option<f32> {
         None
     }

@@ -245,7 +245,7 @@ mod tests {
         Stochastic2d::new(cfg, 1000, Stream::new(1, StreamName::Env))
     }
 
-    /// `model.known_reward`: the reward the learner computes for a transition
+    /// `diagnostics.known_reward`: the reward the learner computes for a transition
     /// s → s' is the one the environment paid for it.
     #[test]
     fn known_reward_is_the_environments_reward_of_the_transition() {
