@@ -37,6 +37,7 @@ pub mod env;
 pub mod evaluation;
 pub mod event;
 pub mod exact2d;
+pub mod figure;
 pub mod model;
 pub mod nn;
 pub mod recording;

@@ -68,6 +68,37 @@ fn same_seed_gives_identical_recordings_and_another_seed_differs() {
     assert!(out.contains("first difference"), "{out}");
 }
 
+/// `rsvac figure mujoco` draws the MuJoCo tasks: a 2D recording, a missing
+/// path or a directory without recordings is one line and exit 1, and no
+/// figure is written.
+#[test]
+fn figure_refuses_what_it_cannot_draw_in_one_line() {
+    let d = Dir::new();
+    d.record("2d.mcap", &["--steps", "120"]);
+    let r = d.root();
+    one_line_error(
+        &["figure", "mujoco", "2d.mcap", "--out", "f"],
+        r,
+        1,
+        "is not a MuJoCo task",
+    );
+    one_line_error(
+        &["figure", "mujoco", "nope.mcap", "--out", "f"],
+        r,
+        1,
+        "no such file or directory",
+    );
+    std::fs::create_dir(d.path("empty")).unwrap();
+    one_line_error(
+        &["figure", "mujoco", "empty", "--out", "f"],
+        r,
+        1,
+        "no recordings (.mcap) in empty",
+    );
+    one_line_error(&["figure", "nope", "2d.mcap"], r, 2, "nope");
+    assert!(!d.path("f.svg").exists() && !d.path("f.csv").exists());
+}
+
 #[test]
 fn record_then_replay_verifies_every_step_and_checkpoint() {
     let d = Dir::new();

@@ -461,6 +461,50 @@ fn a_short_run_of_every_agent_on_each_environment_records_and_replays() {
             record_and_replay(env, agent.as_str(), dir.path());
         }
     }
+    // The figure of all of them: one curve per task and agent, one seed
+    // each, whose CSV rows are the recordings' own evaluations.
+    let (out, _) = ok(&rsvac(
+        &["figure", "mujoco", ".", "--out", "fig/all", "-q"],
+        dir.path(),
+    ));
+    let n = MUJOCO_ENVS.len() * rsvac::config::AgentKind::ALL.len();
+    assert!(
+        out.contains(&format!("drew {n} curves from {n} recordings")),
+        "{out}"
+    );
+    let csv = std::fs::read_to_string(dir.path().join("fig/all.csv")).unwrap();
+    let svg = std::fs::read_to_string(dir.path().join("fig/all.svg")).unwrap();
+    assert!(svg.contains("half-cheetah: return") && svg.contains("rsvac-td3 β="));
+    let mut rows = 0;
+    for env in MUJOCO_ENVS {
+        for agent in rsvac::config::AgentKind::ALL {
+            let path = dir.path().join(format!("{env}-{}.mcap", agent.as_str()));
+            let rec = rsvac::recording::Recording::open(&path).unwrap();
+            for e in rec.events(rsvac::event::EVAL).unwrap() {
+                let rsvac::event::Event::Eval(e) = e else {
+                    unreachable!()
+                };
+                let beta = match agent.risk_sensitive() {
+                    true => rec.header.beta.to_string(),
+                    false => String::new(),
+                };
+                let row = format!("{env},{},{beta},false,", agent.as_str());
+                let tail = format!(
+                    ",{},1,{},0,{},0\n",
+                    e.step + 1,
+                    e.mean_return,
+                    100.0 * e.risky_fraction
+                );
+                assert!(
+                    csv.lines()
+                        .any(|l| l.starts_with(&row) && format!("{l}\n").ends_with(&tail)),
+                    "{row}…{tail} not in\n{csv}"
+                );
+                rows += 1;
+            }
+        }
+    }
+    assert_eq!(csv.lines().count(), rows + 1, "{csv}");
 }
 
 /// The moves s' − s of every recorded rollout batch, and the mean of their

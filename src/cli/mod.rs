@@ -6,6 +6,7 @@ pub mod bench;
 pub mod bench_env;
 pub mod diff;
 pub mod exact2d;
+pub mod figure;
 pub mod info;
 pub mod record;
 pub mod replay;
@@ -51,6 +52,8 @@ pub enum Command {
     Exact2d(exact2d::Exact2dArgs),
     /// Draw a recording in the Rerun viewer (live over gRPC, or into an .rrd file).
     View(view::ViewArgs),
+    /// The paper's figures from recordings: mean ± std over seeds (SVG and CSV).
+    Figure(figure::FigureArgs),
 }
 
 /// Overrides shared by `record` and `replay`.

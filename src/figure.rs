@@ -1,0 +1,555 @@
+//! Figures from recordings (`rsvac figure`). Reads recordings only, never
+//! re-runs anything: each recording is one cell of an experiment (its
+//! environment, agent and β) and one seed; the figure draws, per cell, the
+//! mean ± one standard deviation over its seeds of every evaluation against
+//! environment steps, as §6.3's Figs. 6, 8 and 9 do: the return on top and the
+//! percentage of evaluation steps in the risky region below, one column per
+//! task. The numbers drawn are also written as CSV, so that a table in the
+//! docs and the picture come from one computation.
+//!
+//! The standard deviation is the population one (over the n seeds, divided
+//! by n), as NumPy's `std` computes it.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use plotters::prelude::*;
+
+use crate::config::{AgentKind, Config, MUJOCO_ENVS};
+use crate::event::{self, Event};
+use crate::recording::Recording;
+
+/// What a figure groups its recordings by: the task, the agent and, for the
+/// risk-sensitive agents, β (its initial value under dual β).
+#[derive(Debug, Clone, PartialEq, PartialOrd)]
+pub struct Cell {
+    pub env: String,
+    pub agent: String,
+    /// None for the risk-neutral agents, whose β is unused.
+    pub beta: Option<f64>,
+    /// β is optimised (App. C) from `beta`.
+    pub dual: bool,
+}
+
+impl Cell {
+    /// The curve's name in the legend and the CSV.
+    pub fn label(&self) -> String {
+        match (self.beta, self.dual) {
+            (None, _) => self.agent.clone(),
+            (Some(b), false) => format!("{} β={b}", self.agent),
+            (Some(b), true) => format!("{} β₀={b} (dual)", self.agent),
+        }
+    }
+}
+
+/// One evaluation of one run (§6.3: 20 deterministic episodes).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Point {
+    /// Environment steps taken when it ran (the evaluation's step + 1, as
+    /// `rsvac info --evals` prints it).
+    pub steps: u64,
+    pub mean_return: f64,
+    /// Fraction of its steps in the risky region, 0–1.
+    pub risky: f64,
+}
+
+/// One recording: its cell, seed and evaluations.
+#[derive(Debug, Clone)]
+pub struct Run {
+    pub path: PathBuf,
+    pub cell: Cell,
+    pub seed: u64,
+    /// The run's planned length (the header's), against which a run that
+    /// has not finished is told apart.
+    pub total_steps: u64,
+    pub points: Vec<Point>,
+}
+
+/// A cell's curve at one evaluation: over the seeds that reached it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row {
+    pub steps: u64,
+    pub seeds: usize,
+    pub return_mean: f64,
+    pub return_std: f64,
+    /// Percent, 0–100.
+    pub risky_mean: f64,
+    pub risky_std: f64,
+}
+
+/// A cell, the seeds found for it and its rows, in order of steps.
+#[derive(Debug, Clone)]
+pub struct Curve {
+    pub cell: Cell,
+    pub seeds: Vec<u64>,
+    pub rows: Vec<Row>,
+    /// What is missing: seeds whose run stopped short of the others.
+    pub notes: Vec<String>,
+}
+
+/// Reads one recording's cell and evaluations.
+pub fn load(path: &Path) -> anyhow::Result<Run> {
+    let rec = Recording::open(path)?;
+    let h = &rec.header;
+    let agent = AgentKind::ALL
+        .iter()
+        .find(|a| a.as_str() == h.agent)
+        .copied()
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}: agent {:?} is not one this version knows",
+                path.display(),
+                h.agent
+            )
+        })?;
+    let dual = Config::from_recorded_toml(&h.config_toml)
+        .map(|c| c.dual_beta.enabled)
+        .unwrap_or(false);
+    let cell = Cell {
+        env: h.env.clone(),
+        agent: h.agent.clone(),
+        beta: agent.risk_sensitive().then_some(h.beta),
+        dual: dual && agent.risk_sensitive(),
+    };
+    let points = rec
+        .events(event::EVAL)?
+        .into_iter()
+        .filter_map(|e| match e {
+            Event::Eval(e) => Some(Point {
+                steps: e.step + 1,
+                mean_return: e.mean_return,
+                risky: e.risky_fraction,
+            }),
+            _ => None,
+        })
+        .collect();
+    Ok(Run {
+        path: path.to_path_buf(),
+        cell,
+        seed: h.seed,
+        total_steps: h.total_steps,
+        points,
+    })
+}
+
+/// The `.mcap` files among `paths`: files as given, directories searched
+/// recursively, in sorted order.
+pub fn recordings(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> anyhow::Result<()> {
+        let entries = std::fs::read_dir(dir)
+            .map_err(|e| anyhow::anyhow!("cannot read directory {}: {e}", dir.display()))?;
+        let mut paths: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        paths.sort();
+        for p in paths {
+            if p.is_dir() {
+                walk(&p, out)?;
+            } else if p.extension().is_some_and(|x| x == "mcap") {
+                out.push(p);
+            }
+        }
+        Ok(())
+    }
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            walk(p, &mut out)?;
+        } else if p.exists() {
+            out.push(p.clone());
+        } else {
+            anyhow::bail!("{}: no such file or directory", p.display());
+        }
+    }
+    if out.is_empty() {
+        anyhow::bail!("no recordings (.mcap) in {}", join(paths));
+    }
+    Ok(out)
+}
+
+fn join(paths: &[PathBuf]) -> String {
+    paths
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Mean and population standard deviation.
+fn mean_std(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+/// Groups runs into one curve per cell (ordered by task, as §6.3 lists them,
+/// then agent and β). Two recordings of the same cell and seed are an error
+/// that names both: a mean over them would count one seed twice.
+pub fn curves(runs: &[Run]) -> anyhow::Result<Vec<Curve>> {
+    let mut cells: Vec<(Cell, Vec<&Run>)> = Vec::new();
+    for run in runs {
+        match cells.iter_mut().find(|(c, _)| *c == run.cell) {
+            Some((_, v)) => {
+                if let Some(twin) = v.iter().find(|r| r.seed == run.seed) {
+                    anyhow::bail!(
+                        "{} and {} are the same cell ({}, {}) and seed {}: remove one",
+                        twin.path.display(),
+                        run.path.display(),
+                        run.cell.env,
+                        run.cell.label(),
+                        run.seed
+                    );
+                }
+                v.push(run);
+            }
+            None => cells.push((run.cell.clone(), vec![run])),
+        }
+    }
+    let task = |env: &str| {
+        MUJOCO_ENVS
+            .iter()
+            .position(|e| *e == env)
+            .unwrap_or(usize::MAX)
+    };
+    let key = |c: &Cell| {
+        let beta = c.beta.unwrap_or(f64::NEG_INFINITY);
+        (task(&c.env), c.env.clone(), c.agent.clone(), beta, c.dual)
+    };
+    cells.sort_by(|(a, _), (b, _)| {
+        key(a)
+            .partial_cmp(&key(b))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    let mut out = Vec::new();
+    for (cell, mut runs) in cells {
+        runs.sort_by_key(|r| r.seed);
+        let mut at: BTreeMap<u64, Vec<Point>> = BTreeMap::new();
+        for r in &runs {
+            for p in &r.points {
+                at.entry(p.steps).or_default().push(*p);
+            }
+        }
+        let rows = at
+            .into_iter()
+            .map(|(steps, ps)| {
+                let ret: Vec<f64> = ps.iter().map(|p| p.mean_return).collect();
+                let risky: Vec<f64> = ps.iter().map(|p| 100.0 * p.risky).collect();
+                let ((return_mean, return_std), (risky_mean, risky_std)) =
+                    (mean_std(&ret), mean_std(&risky));
+                Row {
+                    steps,
+                    seeds: ps.len(),
+                    return_mean,
+                    return_std,
+                    risky_mean,
+                    risky_std,
+                }
+            })
+            .collect::<Vec<_>>();
+        let longest = runs.iter().map(|r| r.points.len()).max().unwrap_or(0);
+        let notes = runs
+            .iter()
+            .filter(|r| r.points.len() < longest)
+            .map(|r| {
+                format!(
+                    "{} {}: seed {} has {} of {} evaluations ({})",
+                    cell.env,
+                    cell.label(),
+                    r.seed,
+                    r.points.len(),
+                    longest,
+                    r.path.display()
+                )
+            })
+            .collect();
+        out.push(Curve {
+            seeds: runs.iter().map(|r| r.seed).collect(),
+            cell,
+            rows,
+            notes,
+        });
+    }
+    Ok(out)
+}
+
+/// The plotted numbers, one line per cell and evaluation.
+pub fn csv(curves: &[Curve]) -> String {
+    let mut s = String::from(
+        "env,agent,beta,dual_beta,label,steps,seeds,return_mean,return_std,risky_pct_mean,risky_pct_std\n",
+    );
+    for c in curves {
+        let beta = c.cell.beta.map(|b| b.to_string()).unwrap_or_default();
+        for r in &c.rows {
+            let _ = writeln!(
+                s,
+                "{},{},{},{},\"{}\",{},{},{},{},{},{}",
+                c.cell.env,
+                c.cell.agent,
+                beta,
+                c.cell.dual,
+                c.cell.label(),
+                r.steps,
+                r.seeds,
+                r.return_mean,
+                r.return_std,
+                r.risky_mean,
+                r.risky_std
+            );
+        }
+    }
+    s
+}
+
+/// The curves as a text table, per cell: what the figure draws, in numbers.
+pub fn table(curves: &[Curve]) -> String {
+    let mut s = String::new();
+    for c in curves {
+        let seeds: Vec<String> = c.seeds.iter().map(|x| x.to_string()).collect();
+        let _ = writeln!(
+            s,
+            "{} {} (seeds {}):\n     steps seeds       return (± std)    % risky (± std)",
+            c.cell.env,
+            c.cell.label(),
+            seeds.join(", ")
+        );
+        for r in &c.rows {
+            let _ = writeln!(
+                s,
+                "  {:>8} {:>5} {:>10.1} ± {:<8.1} {:>6.1} ± {:<6.1}",
+                r.steps, r.seeds, r.return_mean, r.return_std, r.risky_mean, r.risky_std
+            );
+        }
+    }
+    s
+}
+
+type DynErr = Box<dyn std::error::Error + Send + Sync>;
+
+fn err(e: impl std::fmt::Display) -> DynErr {
+    e.to_string().into()
+}
+
+/// One colour per curve, in the order of the legend (matplotlib's tab10).
+const COLORS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+];
+
+/// Figs. 6, 8 and 9's shape as an SVG: one column per task, the return on
+/// top and the % of evaluation steps in the risky region below; one colour
+/// per label (the same in every column), each curve the mean over seeds with
+/// a band of ± one standard deviation.
+pub fn draw_mujoco(path: &Path, curves: &[Curve]) -> Result<(), DynErr> {
+    let mut envs: Vec<&str> = Vec::new();
+    for c in curves {
+        if !envs.contains(&c.cell.env.as_str()) {
+            envs.push(&c.cell.env);
+        }
+    }
+    let mut labels: Vec<String> = Vec::new();
+    for c in curves {
+        if !labels.contains(&c.cell.label()) {
+            labels.push(c.cell.label());
+        }
+    }
+    let color = |label: &str| {
+        let i = labels.iter().position(|l| l == label).unwrap_or(0);
+        COLORS[i % COLORS.len()]
+    };
+    let width = 520 * envs.len().max(1) as u32;
+    let root = SVGBackend::new(path, (width, 760)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let columns = root.split_evenly((1, envs.len().max(1)));
+    for (col, env) in columns.iter().zip(&envs) {
+        let (top, bottom) = col.split_vertically(380);
+        let here: Vec<&Curve> = curves.iter().filter(|c| c.cell.env == *env).collect();
+        let x_max = here
+            .iter()
+            .flat_map(|c| c.rows.iter().map(|r| r.steps))
+            .max()
+            .unwrap_or(1) as f64;
+        let (lo, hi) =
+            here.iter()
+                .flat_map(|c| c.rows.iter())
+                .fold((f64::MAX, f64::MIN), |(l, h), r| {
+                    (
+                        l.min(r.return_mean - r.return_std),
+                        h.max(r.return_mean + r.return_std),
+                    )
+                });
+        let pad = ((hi - lo) * 0.05).max(1.0);
+        for (panel, is_return) in [(&top, true), (&bottom, false)] {
+            let y = match is_return {
+                true => (lo - pad)..(hi + pad),
+                false => -2.0..102.0,
+            };
+            let mut chart = ChartBuilder::on(panel)
+                .caption(
+                    match is_return {
+                        true => format!("{env}: return"),
+                        false => format!("{env}: % of steps in the risky region"),
+                    },
+                    ("sans-serif", 17),
+                )
+                .margin(10)
+                .x_label_area_size(36)
+                .y_label_area_size(54)
+                .build_cartesian_2d(0.0..x_max, y)
+                .map_err(err)?;
+            chart
+                .configure_mesh()
+                .x_desc("environment steps")
+                .y_desc(if is_return { "return" } else { "% risky" })
+                .x_label_formatter(&|x| format!("{}k", (x / 1000.0).round()))
+                .y_label_formatter(&|y| format!("{y:.0}"))
+                .light_line_style(RGBColor(240, 240, 240))
+                .draw()
+                .map_err(err)?;
+            for c in &here {
+                let col = color(&c.cell.label());
+                // (steps, mean, std) of the panel's quantity.
+                let pts: Vec<(f64, f64, f64)> = c
+                    .rows
+                    .iter()
+                    .map(|r| match is_return {
+                        true => (r.steps as f64, r.return_mean, r.return_std),
+                        false => (r.steps as f64, r.risky_mean, r.risky_std),
+                    })
+                    .collect();
+                let mean: Vec<(f64, f64)> = pts.iter().map(|&(x, m, _)| (x, m)).collect();
+                let band: Vec<(f64, f64)> = pts
+                    .iter()
+                    .map(|&(x, m, s)| (x, m + s))
+                    .chain(pts.iter().rev().map(|&(x, m, s)| (x, m - s)))
+                    .collect();
+                chart
+                    .draw_series(std::iter::once(Polygon::new(band, col.mix(0.18).filled())))
+                    .map_err(err)?;
+                let seeds = c.seeds.len();
+                chart
+                    .draw_series(LineSeries::new(mean, col.stroke_width(2)))
+                    .map_err(err)?
+                    .label(format!(
+                        "{} ({seeds} seed{})",
+                        c.cell.label(),
+                        if seeds == 1 { "" } else { "s" }
+                    ))
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2))
+                    });
+            }
+            if is_return {
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK.mix(0.3))
+                    .position(SeriesLabelPosition::UpperLeft)
+                    .draw()
+                    .map_err(err)?;
+            }
+        }
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(agent: &str, beta: Option<f64>, seed: u64, points: &[(u64, f64, f64)]) -> Run {
+        Run {
+            path: PathBuf::from(format!("{agent}-{seed}.mcap")),
+            cell: Cell {
+                env: "inverted-pendulum".into(),
+                agent: agent.into(),
+                beta,
+                dual: false,
+            },
+            seed,
+            total_steps: 10_000,
+            points: points
+                .iter()
+                .map(|&(steps, mean_return, risky)| Point {
+                    steps,
+                    mean_return,
+                    risky,
+                })
+                .collect(),
+        }
+    }
+
+    /// Two seeds with set evaluations: the mean, the population standard
+    /// deviation and the percentage are exact; a seed that stopped early
+    /// leaves later rows to the others and is named.
+    #[test]
+    fn the_curve_is_the_mean_and_std_over_seeds_at_each_evaluation() {
+        let runs = [
+            run("td3", None, 1, &[(5000, 10.0, 0.2), (10000, 900.0, 0.5)]),
+            run("td3", None, 2, &[(5000, 30.0, 0.4), (10000, 1000.0, 0.1)]),
+            run("td3", None, 3, &[(5000, 20.0, 0.3)]),
+            run("rsvac-td3", Some(-8.0), 1, &[(5000, 7.0, 0.0)]),
+        ];
+        let c = curves(&runs).unwrap();
+        assert_eq!(c.len(), 2);
+        let td3 = c.iter().find(|c| c.cell.agent == "td3").unwrap();
+        assert_eq!(td3.seeds, vec![1, 2, 3]);
+        let r = td3.rows[0];
+        assert_eq!((r.steps, r.seeds, r.return_mean), (5000, 3, 20.0));
+        assert!((r.return_std - (200.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert!((r.risky_mean - 30.0).abs() < 1e-12);
+        assert!((r.risky_std - (200.0f64 / 3.0).sqrt()).abs() < 1e-9);
+        let r = td3.rows[1];
+        assert_eq!(
+            (r.steps, r.seeds, r.return_mean, r.return_std),
+            (10000, 2, 950.0, 50.0)
+        );
+        assert!((r.risky_mean - 30.0).abs() < 1e-12 && (r.risky_std - 20.0).abs() < 1e-12);
+        assert_eq!(td3.notes.len(), 1);
+        assert!(
+            td3.notes[0].contains("seed 3 has 1 of 2"),
+            "{:?}",
+            td3.notes
+        );
+        let rs = c.iter().find(|c| c.cell.agent == "rsvac-td3").unwrap();
+        assert_eq!(rs.cell.label(), "rsvac-td3 β=-8");
+        assert_eq!((rs.rows[0].return_mean, rs.rows[0].return_std), (7.0, 0.0));
+        let csv = csv(&c);
+        assert!(
+            csv.contains("inverted-pendulum,td3,,false,\"td3\",10000,2,950,50,30"),
+            "{csv}"
+        );
+    }
+
+    /// Two recordings of one cell and seed would count it twice.
+    #[test]
+    fn a_seed_recorded_twice_is_an_error_naming_both_files() {
+        let a = run("td3", None, 1, &[(5000, 1.0, 0.0)]);
+        let mut b = a.clone();
+        b.path = PathBuf::from("copy.mcap");
+        let e = curves(&[a, b]).unwrap_err().to_string();
+        assert!(e.contains("td3-1.mcap") && e.contains("copy.mcap"), "{e}");
+    }
+
+    /// Each β of an rsVAC agent is a curve of its own (Fig. 8).
+    #[test]
+    fn each_beta_is_its_own_curve_and_the_svg_is_written() {
+        let runs = [
+            run("rsvac-sac", Some(-8.0), 1, &[(5000, 1.0, 0.0)]),
+            run("rsvac-sac", Some(8.0), 1, &[(5000, 2.0, 1.0)]),
+        ];
+        let c = curves(&runs).unwrap();
+        assert_eq!(c.len(), 2);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("f.svg");
+        draw_mujoco(&path, &c).unwrap();
+        let svg = std::fs::read_to_string(&path).unwrap();
+        assert!(svg.contains("rsvac-sac β=-8 (1 seed)") && svg.contains("rsvac-sac β=8"));
+    }
+}
