@@ -472,16 +472,6 @@ impl NextState {
             _ => None,
         }
     }
-
-    /// The variant's name, as `draw` spells it.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            NextState::Gaussian {} => "gaussian",
-            NextState::Resampled { .. } => "resampled",
-            NextState::Exact { .. } => "exact",
-            NextState::Real {} => "real",
-        }
-    }
 }
 
 /// How Eq. 15's expectation over s' ~ q_d is differentiated (`model.tilt`, a
@@ -961,7 +951,8 @@ impl Config {
         if let Some(hint) = replaced_key(&tree) {
             return Err(ConfigError::Parse(hint));
         }
-        toml::from_str(text).map_err(|e| ConfigError::Parse(e.message().to_string()))
+        tree.try_into()
+            .map_err(|e| ConfigError::Parse(e.message().to_string()))
     }
 
     /// Parses the config a recording's header holds. A recording stores the
@@ -1016,12 +1007,6 @@ impl Config {
             }
             let value = parse_toml_value(raw);
             set_path(&mut tree, key, value)?;
-        }
-        if let Some(hint) = replaced_key(&tree) {
-            return Err(ConfigError::Override {
-                key: overrides.join(" "),
-                reason: hint,
-            });
         }
         let text = toml::to_string(&tree).expect("a toml table serialises");
         toml::from_str(&text).map_err(|e| ConfigError::Override {

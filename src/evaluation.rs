@@ -101,14 +101,13 @@ pub fn evaluate(
         returns.push(ret);
     }
     let n = episodes as f64;
-    let mean = returns.iter().sum::<f64>() / n;
-    let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n;
+    let (mean, std_return) = mean_std(&returns);
     let frac = |i: usize| counts[i] as f64 / n;
     let e = pb::Evaluation {
         step,
         episodes,
         mean_return: mean,
-        std_return: var.sqrt(),
+        std_return,
         returns,
         mean_length: lengths as f64 / n,
         low: frac(pb::ExitRegion::Low as usize),
@@ -122,4 +121,13 @@ pub fn evaluate(
         terminated: ended as f64 / n,
     };
     Ok((e, visited))
+}
+
+/// The mean and the population standard deviation (divided by n, as NumPy's
+/// `std`) of `xs`: an evaluation's over its episodes, a figure's over seeds.
+pub fn mean_std(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
 }

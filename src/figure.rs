@@ -17,8 +17,10 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use crate::config::{AgentKind, Config, MUJOCO_ENVS};
+use crate::evaluation::mean_std;
 use crate::event::{self, Event};
 use crate::recording::Recording;
+use crate::tabular::figures::{DynErr, err};
 
 /// What a figure groups its recordings by: the task, the agent and, for the
 /// risk-sensitive agents, β (its initial value under dual β).
@@ -60,9 +62,6 @@ pub struct Run {
     pub path: PathBuf,
     pub cell: Cell,
     pub seed: u64,
-    /// The run's planned length (the header's), against which a run that
-    /// has not finished is told apart.
-    pub total_steps: u64,
     pub points: Vec<Point>,
 }
 
@@ -128,7 +127,6 @@ pub fn load(path: &Path) -> anyhow::Result<Run> {
         path: path.to_path_buf(),
         cell,
         seed: h.seed,
-        total_steps: h.total_steps,
         points,
     })
 }
@@ -172,14 +170,6 @@ fn join(paths: &[PathBuf]) -> String {
         .map(|p| p.display().to_string())
         .collect::<Vec<_>>()
         .join(", ")
-}
-
-/// Mean and population standard deviation.
-fn mean_std(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len() as f64;
-    let mean = xs.iter().sum::<f64>() / n;
-    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
-    (mean, var.sqrt())
 }
 
 /// Groups runs into one curve per cell (ordered by task, as §6.3 lists them,
@@ -321,12 +311,6 @@ pub fn table(curves: &[Curve]) -> String {
         }
     }
     s
-}
-
-type DynErr = Box<dyn std::error::Error + Send + Sync>;
-
-fn err(e: impl std::fmt::Display) -> DynErr {
-    e.to_string().into()
 }
 
 /// One colour per curve, in the order of the legend (matplotlib's tab10).
@@ -473,7 +457,6 @@ mod tests {
                 dual: false,
             },
             seed,
-            total_steps: 10_000,
             points: points
                 .iter()
                 .map(|&(steps, mean_return, risky)| Point {

@@ -9,9 +9,12 @@ use super::experiments::CliffSummary;
 use super::gridworld::Grid;
 use crate::pb;
 
-type DynErr = Box<dyn std::error::Error + Send + Sync>;
+/// A drawing error (plotters' backends' errors are generic); shared with
+/// `crate::figure`.
+pub type DynErr = Box<dyn std::error::Error + Send + Sync>;
 
-fn err(e: impl std::fmt::Display) -> DynErr {
+/// Any drawing error as a [`DynErr`].
+pub fn err(e: impl std::fmt::Display) -> DynErr {
     e.to_string().into()
 }
 
