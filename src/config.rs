@@ -273,6 +273,21 @@ pub struct Stochastic2dConfig {
     /// the variational dynamics cannot send the learned reward model and
     /// value critic far outside the data they were fitted on.
     pub model_clip: f64,
+    /// What an action is: `direction` (§6.2: a unit vector, ‖a‖ = 1; the
+    /// actor's heading angle) or `box` (the authors' 2D code: a ∈ [−1, 1]²
+    /// clipped per coordinate, steps up to √2 long, a tanh-squashed Gaussian actor).
+    pub action: ActionKind2d,
+}
+
+/// The 2D world's action (`env.stochastic2d.action`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ActionKind2d {
+    /// A unit direction (§6.2).
+    #[default]
+    Direction,
+    /// A vector in [−1, 1]², clipped per coordinate.
+    Box,
 }
 
 impl Default for Stochastic2dConfig {
@@ -286,6 +301,7 @@ impl Default for Stochastic2dConfig {
             top_reward: -100.0,
             start_noise_std: 0.0,
             model_clip: 8.0,
+            action: ActionKind2d::Direction,
         }
     }
 }
@@ -385,6 +401,10 @@ pub struct ModelConfig {
     /// ([`LogRatio`]). `none` by default: App. E.1 removes them for the
     /// continuous experiments.
     pub log_ratio: LogRatio,
+    /// How each kept log-ratio term of Eq. 11 is estimated ([`LogRatioEstimate`]):
+    /// at the transition's own sample (`sample`), as its expectation in
+    /// closed form (`kl`), or as one mean over the rollout batch (`batch_mean`).
+    pub log_ratio_estimate: LogRatioEstimate,
     /// The reward models read the known termination indicator done(s') as a
     /// fourth input block: [s, a, s', done(s')] (`Models::reward_input`).
     pub reward_sees_done: bool,
@@ -532,6 +552,24 @@ impl LogRatio {
     }
 }
 
+/// How a kept log-ratio term of Eq. 11, −β log q(x)/p(x) at the rollout's
+/// draw x (s' for the dynamics, r for the reward), enters r̂
+/// (`model.log_ratio_estimate`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LogRatioEstimate {
+    /// Each transition's own log q(x)/p(x) at its draw: Eq. 11 as written.
+    #[default]
+    Sample,
+    /// Its expectation under q given (s, a), in closed form: KL(q(·|s, a) ‖
+    /// p(·|s, a)) of the two Gaussians. The same mean as `sample` without the
+    /// draw's noise; needs the Gaussian q_φ (`next_state.draw` = gaussian or real).
+    Kl,
+    /// One mean of the per-sample terms over the step's rollout batch, the
+    /// same constant for every transition (the authors' 2D code).
+    BatchMean,
+}
+
 /// Switches that exist only as diagnostics, not as parts of the method: each
 /// substitutes knowledge of the environment or an exact computation for a
 /// learned part (`rsvac info` lists those in use; [`Config::diagnostics_in_use`]).
@@ -608,6 +646,7 @@ impl Default for ModelConfig {
             next_state: NextState::Gaussian {},
             tilt: Tilt::Reparameterised {},
             log_ratio: LogRatio::None,
+            log_ratio_estimate: LogRatioEstimate::Sample,
             reward_sees_done: false,
         }
     }
@@ -656,6 +695,13 @@ pub struct SacConfig {
     /// itself (the paper, the reference); τ < 1 a slow copy, θ' ← τθ + (1 − τ)θ'
     /// after each of V_ψ's steps, as the target critics are to the critics.
     pub value_tau: f64,
+    /// Clip the critic's target y (Eq. 16) to [−c, c]; 0, the default, clips
+    /// nothing (the paper is silent; the authors' 2D code clips to ±100).
+    pub target_clip: f64,
+    /// Step the actor before the critic in each update, so that Eq. 17 reads
+    /// the critic before its step (the authors' code); false, the default,
+    /// steps the critic first (pranz24's SAC, Haarnoja et al.).
+    pub actor_first: bool,
 }
 
 impl Default for SacConfig {
@@ -675,6 +721,8 @@ impl Default for SacConfig {
             heading_density: HeadingDensity::Wrapped,
             twin_min: true,
             value_tau: 1.0,
+            target_clip: 0.0,
+            actor_first: false,
         }
     }
 }
@@ -1179,6 +1227,26 @@ impl Config {
                 "sac.value_tau must lie in (0, 1], got {}",
                 sac.value_tau
             ));
+        }
+        if sac.target_clip < 0.0 {
+            return bad(format!(
+                "sac.target_clip must be ≥ 0 (0 clips nothing), got {}",
+                sac.target_clip
+            ));
+        }
+        if m.log_ratio_estimate != LogRatioEstimate::Sample && m.log_ratio == LogRatio::None {
+            return bad(
+                "model.log_ratio_estimate is how the kept log-ratio terms are estimated: set model.log_ratio = dynamics or all"
+                    .into(),
+            );
+        }
+        if m.log_ratio_estimate == LogRatioEstimate::Kl
+            && (m.next_state.resampled().is_some() || m.next_state.exact().is_some())
+        {
+            return bad(
+                "model.log_ratio_estimate = kl is the Gaussian q_φ's KL: it needs model.next_state.draw = gaussian or real"
+                    .into(),
+            );
         }
         if sac.alpha < 0.0 || sac.lr <= 0.0 || m.lr <= 0.0 {
             return bad("learning rates must be > 0 and sac.alpha ≥ 0".into());

@@ -610,6 +610,63 @@ fn the_reward_log_ratio_term_can_be_left_out() {
     assert_ne!(d.augmented_reward, b.augmented_reward);
 }
 
+/// `model.log_ratio_estimate`: with `sample` each transition's term
+/// (r − r̂)/β is its own log q_d/p_d, negative for some draws; with `kl` it is
+/// the closed-form KL(q_d ‖ p_d) of its (s, a), never negative and not one
+/// number for the batch; with `batch_mean` one number per rollout batch.
+/// The batch-mean run replays bit for bit.
+#[test]
+fn the_log_ratio_is_estimated_per_draw_in_closed_form_or_per_batch() {
+    let d = Dir::new();
+    for estimate in ["sample", "kl", "batch_mean"] {
+        let name = format!("{estimate}.mcap");
+        let set = format!("model.log_ratio_estimate={estimate}");
+        let path = d.record(
+            &name,
+            &[
+                "--beta",
+                "2",
+                "--set",
+                "model.log_ratio=dynamics",
+                "--set",
+                &set,
+            ],
+        );
+        let rec = rsvac::recording::Recording::open(&path).unwrap();
+        let (mut batches, mut negative, mut spread) = (0, false, 0.0f32);
+        for e in rec.all_events().unwrap() {
+            let rsvac::event::Event::Rollout(b) = e else {
+                continue;
+            };
+            let terms: Vec<f32> = (0..b.n as usize)
+                .map(|i| (b.reward[i] - b.augmented_reward[i]) / 2.0)
+                .collect();
+            if terms.iter().all(|t| *t == 0.0) {
+                continue; // q_φ = p_θ still
+            }
+            batches += 1;
+            negative |= terms.iter().any(|t| *t < -1e-6);
+            let (lo, hi) = terms
+                .iter()
+                .fold((f32::MAX, f32::MIN), |(lo, hi), t| (lo.min(*t), hi.max(*t)));
+            spread = spread.max((hi - lo) / hi.abs().max(lo.abs()).max(1e-3));
+        }
+        assert!(
+            batches >= 100,
+            "{estimate}: {batches} batches with a log-ratio"
+        );
+        match estimate {
+            "sample" => assert!(negative && spread > 0.5, "{estimate}: {negative} {spread}"),
+            "kl" => assert!(!negative && spread > 0.1, "{estimate}: {negative} {spread}"),
+            _ => assert!(spread < 1e-3, "{estimate}: spread {spread}"),
+        }
+    }
+    let o = rsvac(&["replay", "batch_mean.mcap", "-q"], d.root());
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
+}
+
 /// `model.next_state.draw = exact`: the rollouts' moves come from the exact E-step's q*,
 /// which at β = 2 pulls them down towards the bottom's payoff (the learned
 /// q_φ starts as a copy of p_θ, which has no such pull), their log q*/p is

@@ -17,7 +17,7 @@ pub mod rsvac;
 pub mod sac;
 pub mod td3;
 
-use crate::config::{AgentKind, Config};
+use crate::config::{ActionKind2d, AgentKind, Config};
 use crate::env::Env;
 use crate::nn::Mlp;
 use crate::pb;
@@ -74,7 +74,9 @@ pub trait Agent {
 /// world, boxes in [−1, 1]^d elsewhere (`actor::Squash`).
 pub fn squash(cfg: &Config) -> actor::Squash {
     match cfg.env.name.as_str() {
-        "stochastic2d" => actor::Squash::Heading(cfg.sac.heading_density),
+        "stochastic2d" if cfg.env.stochastic2d.action == ActionKind2d::Direction => {
+            actor::Squash::Heading(cfg.sac.heading_density)
+        }
         _ => actor::Squash::Tanh,
     }
 }

@@ -39,7 +39,7 @@ use super::sac::{ModelBatch, Sac, ValueCritic};
 use super::td3::Td3Nets;
 use crate::beta::{Beta, DualBeta};
 use crate::buffer::Buffer;
-use crate::config::{AgentKind, Config, ResampledProposal};
+use crate::config::{AgentKind, Config, LogRatioEstimate, ResampledProposal};
 use crate::env::Env;
 use crate::event::Event;
 use crate::exact2d;
@@ -376,6 +376,7 @@ impl Rsvac {
         let log_ratio = self.cfg.model.log_ratio.dynamics();
         let reward_term = self.cfg.model.log_ratio.reward();
         let known = self.cfg.diagnostics.known_reward;
+        let estimate = self.cfg.model.log_ratio_estimate;
         let Rsvac {
             cfg,
             dev,
@@ -436,6 +437,7 @@ impl Rsvac {
                     models,
                     beta,
                     log_ratio && reward_term,
+                    estimate,
                     d_model,
                     (*ds, *da),
                     dev,
@@ -467,6 +469,7 @@ impl Rsvac {
                             known,
                             dynamics: log_ratio,
                             reward: log_ratio && reward_term && !known,
+                            estimate,
                         },
                         probe,
                         exact,
@@ -900,6 +903,8 @@ struct RewardRule {
     known: bool,
     dynamics: bool,
     reward: bool,
+    /// How the kept terms are estimated (`model.log_ratio_estimate`).
+    estimate: LogRatioEstimate,
 }
 
 /// One-step branched rollouts (Janner et al. 2019) from real start states
@@ -998,20 +1003,34 @@ fn rollouts(
     let reward = (&mu_qr + (ls_qr.exp()? * &eps_r)?)?;
     let mut augmented = reward.clone();
     if rule.dynamics {
+        let kl = rule.estimate == LogRatioEstimate::Kl;
         let mut ratio = match tilt_ratio {
             Some(ratio) => ratio,
             None => {
                 let (mu_p, ls_p) = models.p_d.dist_frozen(&sa)?;
-                let delta = (&next - &obs)?;
-                (gaussian::log_prob(&delta, &mu_q, &ls_q)?
-                    - gaussian::log_prob(&delta, &mu_p, &ls_p)?)?
+                match kl {
+                    true => gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?,
+                    false => {
+                        let delta = (&next - &obs)?;
+                        (gaussian::log_prob(&delta, &mu_q, &ls_q)?
+                            - gaussian::log_prob(&delta, &mu_p, &ls_p)?)?
+                    }
+                }
             }
         };
         if rule.reward {
             let (mu_pr, ls_pr) = models.p_r.dist_frozen(&sas)?;
-            let ratio_r = (gaussian::log_prob(&reward, &mu_qr, &ls_qr)?
-                - gaussian::log_prob(&reward, &mu_pr, &ls_pr)?)?;
+            let ratio_r = match kl {
+                true => gaussian::kl(&mu_qr, &ls_qr, &mu_pr, &ls_pr)?,
+                false => {
+                    (gaussian::log_prob(&reward, &mu_qr, &ls_qr)?
+                        - gaussian::log_prob(&reward, &mu_pr, &ls_pr)?)?
+                }
+            };
             ratio = (ratio + ratio_r)?;
+        }
+        if rule.estimate == LogRatioEstimate::BatchMean {
+            ratio = ratio.mean_all()?.broadcast_as((n, 1))?.contiguous()?;
         }
         augmented = (augmented - (ratio * beta)?)?;
     }
@@ -1066,6 +1085,7 @@ fn relabel(
     models: &Models,
     beta: f64,
     reward_term: bool,
+    estimate: LogRatioEstimate,
     d_model: &mut Buffer,
     (ds, da): (usize, usize),
     dev: &Device,
@@ -1082,8 +1102,16 @@ fn relabel(
     let augmented = match reward_term {
         true => {
             let (mu_p, ls_p) = models.p_r.dist_frozen(&sas)?;
-            let ratio = (gaussian::log_prob(&reward, &mu_q, &ls_q)?
-                - gaussian::log_prob(&reward, &mu_p, &ls_p)?)?;
+            let mut ratio = match estimate {
+                LogRatioEstimate::Kl => gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?,
+                _ => {
+                    (gaussian::log_prob(&reward, &mu_q, &ls_q)?
+                        - gaussian::log_prob(&reward, &mu_p, &ls_p)?)?
+                }
+            };
+            if estimate == LogRatioEstimate::BatchMean {
+                ratio = ratio.mean_all()?.broadcast_as((n, 1))?.contiguous()?;
+            }
             (&reward - (ratio * beta)?)?
         }
         false => reward.clone(),

@@ -189,7 +189,7 @@ impl Sac {
         let alpha = self.alpha();
         let gamma = self.cfg.gamma;
 
-        // Critic, Eq. 16.
+        // Critic's target, Eq. 16; clipped to [−c, c] with `sac.target_clip`.
         let next = self.actor.sample(&b.next_obs, eps_next, true)?;
         let sa_next = cat(&[&b.next_obs, &next.action])?;
         let q_next = self.twins(
@@ -198,20 +198,39 @@ impl Sac {
         )?;
         let v_next = (q_next - (next.log_pi * alpha)?)?;
         let not_done = (b.done.neg()? + 1.0)?;
-        let y = (&b.reward + ((v_next * not_done)? * gamma)?)?.detach();
+        let mut y = (&b.reward + ((v_next * not_done)? * gamma)?)?.detach();
+        let c = self.cfg.target_clip;
+        if c > 0.0 {
+            y = y.clamp(-c, c)?;
+        }
+
+        // Actor, Eq. 17, at the real start states: with `sac.actor_first`
+        // before the critic's step, so that both steps read the networks as
+        // they were before this update (the authors' order), else after it.
+        let actor_step = |sac: &mut Sac| -> Result<(Tensor, Tensor)> {
+            let pi = sac.actor.sample(&b.obs, eps_pi, false)?;
+            let q_pi = sac.min_q_frozen(&cat(&[&b.obs, &pi.action])?)?;
+            let actor_loss = ((&pi.log_pi * alpha)? - &q_pi)?.mean_all()?;
+            sac.opt_actor.backward_step(&actor_loss)?;
+            Ok((pi.log_pi, actor_loss))
+        };
+        let first = match self.cfg.actor_first {
+            true => Some(actor_step(self)?),
+            false => None,
+        };
+
+        // Critic, Eq. 16.
         let sa = cat(&[&b.obs, &b.action])?;
         let q1 = self.q1.forward(&sa)?;
         let q2 = self.q2.forward(&sa)?;
         let critic_loss = ((&q1 - &y)?.sqr()?.mean_all()? + (&q2 - &y)?.sqr()?.mean_all()?)?;
         self.opt_critic.backward_step(&critic_loss)?;
 
-        // Actor, Eq. 17, at the real start states.
-        let pi = self.actor.sample(&b.obs, eps_pi, false)?;
-        let q_pi = self.min_q_frozen(&cat(&[&b.obs, &pi.action])?)?;
-        let actor_loss = ((&pi.log_pi * alpha)? - &q_pi)?.mean_all()?;
-        self.opt_actor.backward_step(&actor_loss)?;
-
-        let log_pi_mean = pi.log_pi.mean_all()?.to_scalar::<f32>()? as f64;
+        let (log_pi, actor_loss) = match first {
+            Some(done) => done,
+            None => actor_step(self)?,
+        };
+        let log_pi_mean = log_pi.mean_all()?.to_scalar::<f32>()? as f64;
         if self.cfg.alpha_auto {
             // J(α) = E[−α (log π + H̄)], gradient w.r.t. log α, Adam(lr) on log α.
             let g = -alpha * (log_pi_mean + self.cfg.target_entropy);
@@ -492,6 +511,94 @@ mod tests {
                 assert_ne!(tilt, now);
             }
         }
+    }
+
+    /// `target_clip` holds the critic's target in [−c, c]: critics fitted to
+    /// a reward of ±1000 with γ = 0 settle near ±c with it and far outside
+    /// without. `actor_first` steps the actor on the critic as it was before
+    /// the update: the critic's step is the same bits in either order, the
+    /// actor's is not, and its loss is the one the old critic gives.
+    #[test]
+    fn the_target_clip_and_the_actor_first_order() {
+        let dev = Device::Cpu;
+        let mut s = Stream::new(9, StreamName::Model);
+        let n = 32;
+        let obs = Tensor::from_vec(s.normals(n * 2), (n, 2), &dev).unwrap();
+        let action = Tensor::from_vec(s.normals(n * 2), (n, 2), &dev).unwrap();
+        let batch = |r: f32| ModelBatch {
+            obs: obs.clone(),
+            action: action.clone(),
+            reward: Tensor::full(r, (n, 1), &dev).unwrap(),
+            next_obs: obs.clone(),
+            done: Tensor::zeros((n, 1), candle_core::DType::F32, &dev).unwrap(),
+        };
+        let eps = Tensor::from_vec(s.normals(n), (n, 1), &dev).unwrap();
+        let build = |target_clip: f64, actor_first: bool| {
+            let cfg = SacConfig {
+                hidden: vec![16],
+                gamma: 0.0,
+                lr: 1e-2,
+                target_clip,
+                actor_first,
+                ..Default::default()
+            };
+            let mut init = Stream::new(5, StreamName::Init);
+            Sac::new(
+                2,
+                2,
+                Squash::Heading(cfg.heading_density),
+                &cfg,
+                &mut init,
+                &dev,
+            )
+            .unwrap()
+            .0
+        };
+        let sa = cat(&[&obs, &action]).unwrap();
+        for (clip, r) in [(0.0, 1000.0), (100.0, 1000.0), (100.0, -1000.0)] {
+            let mut sac = build(clip, false);
+            for _ in 0..1500 {
+                sac.update(&batch(r), &eps, &eps).unwrap();
+            }
+            let q = sac.q1.forward(&sa).unwrap().mean_all().unwrap();
+            let q = q.to_scalar::<f32>().unwrap();
+            match clip {
+                0.0 => assert!(q > 300.0, "unclipped: {q}"),
+                _ => assert!((q - 100.0 * r.signum()).abs() < 10.0, "clipped: {q}"),
+            }
+        }
+        let b = batch(1000.0);
+        let params = |m: &Mlp| -> Vec<f32> {
+            m.vars()
+                .iter()
+                .flat_map(|v| v.flatten_all().unwrap().to_vec1::<f32>().unwrap())
+                .collect()
+        };
+        let (mut critic_first, mut actor_first) = (build(0.0, false), build(0.0, true));
+        let old = build(0.0, false);
+        let pi = old.actor.sample(&obs, &eps, false).unwrap();
+        let q_pi = old
+            .min_q_frozen(&cat(&[&obs, &pi.action]).unwrap())
+            .unwrap();
+        let alpha = old.alpha();
+        let want = ((&pi.log_pi * alpha).unwrap() - &q_pi)
+            .unwrap()
+            .mean_all()
+            .unwrap();
+        let want = want.to_scalar::<f32>().unwrap();
+        let a = critic_first.update(&b, &eps, &eps).unwrap();
+        let f = actor_first.update(&b, &eps, &eps).unwrap();
+        assert_eq!(params(&critic_first.q1), params(&actor_first.q1));
+        assert_eq!(a.critic_loss, f.critic_loss);
+        assert_ne!(
+            params(&critic_first.actor.net),
+            params(&actor_first.actor.net)
+        );
+        assert_eq!(
+            f.actor_loss, want,
+            "the actor read the critic before its step"
+        );
+        assert_ne!(a.actor_loss, want);
     }
 
     /// `twin_min` picks between the twins' minimum and their mean, row by row.

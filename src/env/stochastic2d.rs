@@ -26,7 +26,7 @@
 //! for the top edge.
 
 use super::{Env, FieldProbe, Info, StepResult};
-use crate::config::Stochastic2dConfig;
+use crate::config::{ActionKind2d, Stochastic2dConfig};
 use crate::pb::ExitRegion;
 use crate::rng::Stream;
 
@@ -166,10 +166,12 @@ impl Env for Stochastic2d {
     fn step(&mut self, action: &[f32]) -> StepResult {
         let (ax, ay) = (action[0] as f64, action[1] as f64);
         let norm = (ax * ax + ay * ay).sqrt();
-        let dir = if norm > 0.0 && norm.is_finite() {
-            [ax / norm, ay / norm]
-        } else {
-            [0.0, 0.0]
+        let dir = match self.cfg.action {
+            ActionKind2d::Box if ax.is_finite() && ay.is_finite() => {
+                [ax.clamp(-1.0, 1.0), ay.clamp(-1.0, 1.0)]
+            }
+            ActionKind2d::Direction if norm > 0.0 && norm.is_finite() => [ax / norm, ay / norm],
+            _ => [0.0, 0.0],
         };
         let sd = self.cfg.noise_std;
         let noise = [sd * self.rng.normal_f64(), sd * self.rng.normal_f64()];
