@@ -277,6 +277,29 @@ pub struct Stochastic2dConfig {
     /// actor's heading angle) or `box` (the authors' 2D code: a ∈ [−1, 1]²
     /// clipped per coordinate, steps up to √2 long, a tanh-squashed Gaussian actor).
     pub action: ActionKind2d,
+    /// When an exit ends the episode and pays (`Exit2d`): `crossing`, the
+    /// move that leaves the square; `next_step` (the authors' 2D code), the
+    /// step after it, whose start state lies outside.
+    pub exit: Exit2d,
+}
+
+/// When the 2D world's exits end the episode (`env.stochastic2d.exit`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Exit2d {
+    /// The move that leaves the square ends the episode and pays the edge's
+    /// bonus at the crossing point: reward and termination are functions of
+    /// the move s → s'.
+    #[default]
+    Crossing,
+    /// The move that leaves is an ordinary step; the next one, from the state
+    /// outside, ends the episode and pays that state's bonus (a side if
+    /// |x| > 7, else the top if y > 7, else the bottom's 100|x|/7): reward and
+    /// termination are functions of the start state alone, as in the
+    /// authors' 2D code, so that a learned reward model need only learn r(s)
+    /// and the exits' value is V_ψ's at the states outside, where real
+    /// transitions start.
+    NextStep,
 }
 
 /// The 2D world's action (`env.stochastic2d.action`).
@@ -302,6 +325,7 @@ impl Default for Stochastic2dConfig {
             start_noise_std: 0.0,
             model_clip: 8.0,
             action: ActionKind2d::Direction,
+            exit: Exit2d::Crossing,
         }
     }
 }
@@ -1146,6 +1170,11 @@ impl Config {
             if on && self.dual_beta.enabled {
                 return bad(format!(
                     "{key} needs a fixed β: the exact optimum is solved once, for β, at the start (turn dual_beta off)"
+                ));
+            }
+            if on && self.env.stochastic2d.exit != Exit2d::Crossing {
+                return bad(format!(
+                    "{key}: the exact optimum is solved for exits that end on the crossing move (env.stochastic2d.exit = crossing)"
                 ));
             }
         }

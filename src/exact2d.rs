@@ -512,11 +512,11 @@ mod tests {
             &Device::Cpu,
         )
         .unwrap();
-        let never = |_: &[f32]| false;
+        let never = |_: &[f32], _: &[f32]| false;
         let target = ValueTarget {
             value: &net,
             gamma: 0.9,
-            is_terminal: &never,
+            ends: &never,
             clip: None,
             known_reward: None,
             exact_value: Some(&oracle),

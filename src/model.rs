@@ -112,7 +112,8 @@ pub struct Models {
 pub struct ValueTarget<'a> {
     pub value: &'a Mlp,
     pub gamma: f64,
-    pub is_terminal: &'a dyn Fn(&[f32]) -> bool,
+    /// Whether the model transition s → s' ends the episode ([`crate::env::Env::ends`]).
+    pub ends: &'a dyn Fn(&[f32], &[f32]) -> bool,
     pub clip: Option<f32>,
     /// The environment's reward of s → s' (`diagnostics.known_reward`): with
     /// `model.tilt` the score function the tilt uses it in place of p_r's.
@@ -405,7 +406,7 @@ pub fn variational_dynamics_loss(
     let (mu_p, ls_p) = m.p_d.dist_frozen(&sa)?;
     let (mu_p, ls_p) = (mu_p.detach(), ls_p.detach());
     let next = clip_state(((&b.obs + &mu_q)? + (ls_q.exp()? * eps)?)?, target.clip)?;
-    let alive = alive_mask(&next, target.is_terminal)?;
+    let alive = alive_mask(&b.obs, &next, target.ends)?;
     let dead = dead_flags(m, &alive)?;
     let sas = m.reward_input(&b.obs, &b.action, &next, dead.as_ref())?;
     let (mu_r, ls_r) = m.p_r.dist_frozen(&sas)?;
@@ -480,7 +481,7 @@ fn log_tilt(
     target: &ValueTarget<'_>,
 ) -> Result<Tensor> {
     let (n, ds) = obs.dims2()?;
-    let alive = alive_mask(next, target.is_terminal)?;
+    let alive = alive_mask(obs, next, target.ends)?;
     let reward = match target.known_reward {
         Some(r) => {
             let s = obs.flatten_all()?.to_vec1::<f32>()?;
@@ -613,13 +614,19 @@ fn dead_flags(m: &Models, alive: &Tensor) -> Result<Option<Tensor>> {
         .transpose()
 }
 
-/// 1 − done(s') per row, as an [n, 1] constant.
-pub fn alive_mask(next: &Tensor, is_terminal: &dyn Fn(&[f32]) -> bool) -> Result<Tensor> {
+/// 1 − done(s → s') per row, as an [n, 1] constant.
+pub fn alive_mask(
+    obs: &Tensor,
+    next: &Tensor,
+    ends: &dyn Fn(&[f32], &[f32]) -> bool,
+) -> Result<Tensor> {
     let (n, d) = next.dims2()?;
     let host = next.detach().flatten_all()?.to_vec1::<f32>()?;
+    let from = obs.detach().flatten_all()?.to_vec1::<f32>()?;
     let alive: Vec<f32> = host
         .chunks_exact(d)
-        .map(|s| if is_terminal(s) { 0.0 } else { 1.0 })
+        .zip(from.chunks_exact(obs.dim(1)?))
+        .map(|(s2, s)| if ends(s, s2) { 0.0 } else { 1.0 })
         .collect();
     Tensor::from_vec(alive, (n, 1), next.device())
 }
@@ -666,7 +673,7 @@ mod tests {
         let (mu_p, ls_p) = m.p_d.dist_frozen(&cat(&[&obs, &action]).unwrap()).unwrap();
         let mu0 = mu_p.to_vec2::<f32>().unwrap()[0].clone();
         let sd_y = ls_p.to_vec2::<f32>().unwrap()[0][1].exp() as f64;
-        let never = |_: &[f32]| false;
+        let never = |_: &[f32], _: &[f32]| false;
         let zero = |_: &[f32], _: &[f32]| Some(0.0f32);
         let mut rng = Stream::new(3, StreamName::Model);
         // q* shifts p_θ by σ_y² γ c/β: this c makes it `shift`·σ_y.
@@ -676,7 +683,7 @@ mod tests {
         let target = ValueTarget {
             value: &net,
             gamma,
-            is_terminal: &never,
+            ends: &never,
             clip: None,
             known_reward: Some(&zero),
             exact_value: Some(&sol),
@@ -822,11 +829,11 @@ mod tests {
             };
             let (p_d0, q_d0) = (params(&m.p_d.net), params(&m.q_d.net));
             let value = Mlp::new("value", &[1, 4, 1], &mut init, &dev).unwrap();
-            let never = |_: &[f32]| false;
+            let never = |_: &[f32], _: &[f32]| false;
             let target = ValueTarget {
                 value: &value,
                 gamma: 0.99,
-                is_terminal: &never,
+                ends: &never,
                 clip: None,
                 known_reward: None,
                 exact_value: None,
@@ -932,11 +939,11 @@ mod tests {
                 var.set(&Tensor::from_vec(vec![v], var.shape(), &dev).unwrap())
                     .unwrap();
             }
-            let never = |_: &[f32]| false;
+            let never = |_: &[f32], _: &[f32]| false;
             let target = ValueTarget {
                 value: &value,
                 gamma: 0.5,
-                is_terminal: &never,
+                ends: &never,
                 clip: None,
                 known_reward: None,
                 exact_value: None,
@@ -1004,12 +1011,12 @@ mod tests {
         let m = Models::new(1, 1, &cfg, &mut init, &dev)
             .unwrap()
             .with_closed_form_q_r(true);
-        let never = |_: &[f32]| false;
+        let never = |_: &[f32], _: &[f32]| false;
         let value = Mlp::new("v", &[1, 8, 1], &mut init, &dev).unwrap();
         let target = ValueTarget {
             value: &value,
             gamma: 0.5,
-            is_terminal: &never,
+            ends: &never,
             clip: None,
             known_reward: None,
             exact_value: None,

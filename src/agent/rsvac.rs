@@ -413,14 +413,14 @@ impl Rsvac {
             let prior = models.prior_step(&batch)?;
             // The rollouts read q_φ, which this step changes.
             read_rx.recv().ok();
-            let is_terminal = |s: &[f32]| probe.is_terminal(s);
+            let ends = |s: &[f32], s2: &[f32]| probe.ends(s, s2);
             let env_reward = |s: &[f32], s2: &[f32]| probe.known_reward(s, s2);
             // The last step's V_ψ step ran before this, on the same thread.
             let value = lock_value(value)?;
             let target = ValueTarget {
                 value: value.tilt_net(),
                 gamma,
-                is_terminal: &is_terminal,
+                ends: &ends,
                 clip,
                 known_reward: known.then_some(&env_reward as &crate::model::KnownReward<'_>),
                 exact_value,
@@ -448,12 +448,12 @@ impl Rsvac {
                         true => Some(lock_value(value)?),
                         false => None,
                     };
-                    let is_terminal = |s: &[f32]| probe.is_terminal(s);
+                    let ends = |s: &[f32], s2: &[f32]| probe.ends(s, s2);
                     let env_reward = |s: &[f32], s2: &[f32]| probe.known_reward(s, s2);
                     let tilt = v_psi.as_ref().map(|v| ValueTarget {
                         value: v.tilt_net(),
                         gamma,
-                        is_terminal: &is_terminal,
+                        ends: &ends,
                         clip,
                         known_reward: known
                             .then_some(&env_reward as &crate::model::KnownReward<'_>),
@@ -711,9 +711,10 @@ impl Rsvac {
             .reward_sees_done()
             .then(|| {
                 let flags = visited
-                    .next_obs
+                    .obs
                     .chunks_exact(ds)
-                    .map(|s| f32::from(u8::from(self.probe.is_terminal(s))))
+                    .zip(visited.next_obs.chunks_exact(ds))
+                    .map(|(s, s2)| f32::from(u8::from(self.probe.ends(s, s2))))
                     .collect();
                 Tensor::from_vec(flags, (n, 1), &self.dev)
             })
@@ -987,9 +988,10 @@ fn rollouts(
             (next, next_h, None)
         }
     };
-    let done: Vec<bool> = next_h
+    let done: Vec<bool> = starts
         .chunks_exact(ds)
-        .map(|s| probe.is_terminal(s))
+        .zip(next_h.chunks_exact(ds))
+        .map(|(s, s2)| probe.ends(s, s2))
         .collect();
     let done_t = models
         .reward_sees_done()

@@ -69,6 +69,11 @@ pub fn run(a: Exact2dArgs) -> anyhow::Result<u8> {
         }
         None => build_config(a.config.as_ref(), None, &a.set)?,
     };
+    if cfg.env.stochastic2d.exit != crate::config::Exit2d::Crossing {
+        anyhow::bail!(
+            "exact2d solves the world whose exits end on the crossing move; this config has env.stochastic2d.exit = next_step"
+        );
+    }
     if cfg.env.name != "stochastic2d" {
         anyhow::bail!(
             "exact2d solves the stochastic2d world; this config's environment is {:?}",

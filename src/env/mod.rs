@@ -48,6 +48,13 @@ pub trait Env: Send + Sync {
     /// The known termination function, used to end model rollouts (as MBPO
     /// does): true when `next_obs` is a terminal state.
     fn is_terminal(&self, next_obs: &[f32]) -> bool;
+    /// Whether the model transition `obs → next_obs` ends the episode: by
+    /// default where it lands ([`Env::is_terminal`]); an environment whose
+    /// episodes end on the step after leaving (the 2D world's `exit =
+    /// next_step`) says so from `obs`.
+    fn ends(&self, _obs: &[f32], next_obs: &[f32]) -> bool {
+        self.is_terminal(next_obs)
+    }
     /// Model next states are clipped to [−c, c] per coordinate, if set.
     fn model_clip(&self) -> Option<f32> {
         None
@@ -113,6 +120,9 @@ impl Env for Rescaled {
     }
     fn is_terminal(&self, next_obs: &[f32]) -> bool {
         self.inner.is_terminal(next_obs)
+    }
+    fn ends(&self, obs: &[f32], next_obs: &[f32]) -> bool {
+        self.inner.ends(obs, next_obs)
     }
     fn model_clip(&self) -> Option<f32> {
         self.inner.model_clip()

@@ -26,7 +26,7 @@
 //! for the top edge.
 
 use super::{Env, FieldProbe, Info, StepResult};
-use crate::config::{ActionKind2d, Stochastic2dConfig};
+use crate::config::{ActionKind2d, Exit2d, Stochastic2dConfig};
 use crate::pb::ExitRegion;
 use crate::rng::Stream;
 
@@ -128,6 +128,35 @@ pub fn exit(
     Some((region, p))
 }
 
+/// With `exit = next_step`: the region of a state outside the square and the
+/// point its bonus is paid at (the state itself), by the authors' order:
+/// a side if |x| > h, else the top if y > h, else the bottom; `None` inside.
+pub fn outside(cfg: &Stochastic2dConfig, s: [f64; 2]) -> Option<(ExitRegion, [f64; 2])> {
+    let h = cfg.half_width;
+    if s[0].abs() > h {
+        Some((ExitRegion::Wall, s))
+    } else if s[1] > h {
+        Some((ExitRegion::Top, s))
+    } else if s[1] < -h {
+        Some((bottom_region(cfg, s[0]), s))
+    } else {
+        None
+    }
+}
+
+/// How the step `from → to` ends: the exit region and the point its bonus
+/// is paid at, or `None` for an ordinary step (`exit` decides which).
+pub fn step_exit(
+    cfg: &Stochastic2dConfig,
+    from: [f64; 2],
+    to: [f64; 2],
+) -> Option<(ExitRegion, [f64; 2])> {
+    match cfg.exit {
+        Exit2d::Crossing => exit(cfg, from, to),
+        Exit2d::NextStep => outside(cfg, from),
+    }
+}
+
 /// The reward of a step that leaves through `region` at `p`: the per-step
 /// reward plus the edge's bonus (the bottom's grows with |x| at the crossing).
 pub fn exit_reward(cfg: &Stochastic2dConfig, region: ExitRegion, p: [f64; 2]) -> f64 {
@@ -179,7 +208,7 @@ impl Env for Stochastic2d {
         let to = [from[0] + dir[0] + noise[0], from[1] + dir[1] + noise[1]];
         self.pos = to;
         self.t += 1;
-        let (reward, terminated, region) = match exit(&self.cfg, from, to) {
+        let (reward, terminated, region) = match step_exit(&self.cfg, from, to) {
             None => (self.cfg.step_reward, false, ExitRegion::None),
             Some((region, p)) => (exit_reward(&self.cfg, region, p), true, region),
         };
@@ -202,10 +231,17 @@ impl Env for Stochastic2d {
         next_obs[0].abs() > h || next_obs[1].abs() > h
     }
 
+    fn ends(&self, obs: &[f32], next_obs: &[f32]) -> bool {
+        match self.cfg.exit {
+            Exit2d::Crossing => self.is_terminal(next_obs),
+            Exit2d::NextStep => self.is_terminal(obs),
+        }
+    }
+
     fn known_reward(&self, obs: &[f32], next_obs: &[f32]) -> Option<f32> {
         let from = [obs[0] as f64, obs[1] as f64];
         let to = [next_obs[0] as f64, next_obs[1] as f64];
-        Some(match exit(&self.cfg, from, to) {
+        Some(match step_exit(&self.cfg, from, to) {
             Some((region, p)) => exit_reward(&self.cfg, region, p),
             None => self.cfg.step_reward,
         } as f32)
@@ -275,6 +311,64 @@ mod tests {
             };
         }
         assert!(steps > exits);
+    }
+
+    /// `exit = next_step`: the move that leaves is an ordinary step; the next
+    /// one, from outside, ends the episode and pays that state's bonus; the
+    /// learner's `ends` and `known_reward` say the same of every transition
+    /// (with random headings over 200 episodes); box actions move by the
+    /// clipped vector itself.
+    #[test]
+    fn exits_on_the_next_step_pay_the_outside_states_bonus() {
+        let mut e = env(0.0);
+        e.cfg.exit = Exit2d::NextStep;
+        e.reset();
+        let mut rewards = Vec::new();
+        let r = loop {
+            let r = e.step(&[1.0, -1.0]);
+            rewards.push(r.reward);
+            if r.terminated {
+                break r;
+            }
+            assert!(rewards.len() < 12);
+        };
+        // Unit diagonal steps of 1/√2: the 10th leaves (x = y = 7.07), the 11th ends.
+        assert_eq!(rewards.len(), 11);
+        assert!(rewards[..10].iter().all(|r| *r == -0.1));
+        assert_eq!(r.info.exit_region, ExitRegion::Wall);
+        assert_eq!(r.reward, -0.1 - 100.0);
+        let mut e = env(0.5);
+        e.cfg.exit = Exit2d::NextStep;
+        e.cfg.action = ActionKind2d::Box;
+        let mut rng = Stream::new(3, StreamName::Policy);
+        let (mut episodes, mut bottom) = (0, 0);
+        let mut obs = e.reset();
+        while episodes < 200 {
+            let a = [rng.uniform(-1.5, 1.5), rng.uniform(-1.5, 1.0)];
+            let r = e.step(&a);
+            let s: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
+            let s2: Vec<f32> = r.next_obs.iter().map(|&v| v as f32).collect();
+            let known = e.known_reward(&s, &s2).unwrap();
+            assert!(
+                (known as f64 - r.reward).abs() < 1e-3,
+                "{known} vs {}",
+                r.reward
+            );
+            assert_eq!(e.ends(&s, &s2), r.terminated);
+            assert_eq!(r.terminated, e.is_terminal(&s));
+            if r.terminated && s[1] < -7.0 && s[0].abs() <= 7.0 {
+                bottom += 1;
+                let bonus = 100.0 / 7.0 * s[0].abs() as f64 - 0.1;
+                assert!((r.reward - bonus).abs() < 1e-4, "{} vs {bonus}", r.reward);
+            }
+            obs = if r.terminated || r.truncated {
+                episodes += 1;
+                e.reset()
+            } else {
+                r.next_obs
+            };
+        }
+        assert!(bottom > 20, "{bottom} bottom exits");
     }
 
     #[test]
