@@ -586,8 +586,9 @@ pub enum LogRatioEstimate {
     #[default]
     Sample,
     /// Its expectation under q given (s, a), in closed form: KL(q(·|s, a) ‖
-    /// p(·|s, a)) of the two Gaussians. The same mean as `sample` without the
-    /// draw's noise; needs the Gaussian q_φ (`next_state.draw` = gaussian or real).
+    /// p(·|s, a)) of the two Gaussians, the same mean as `sample` without the
+    /// draw's noise. A resampled or exact draw has no closed form: its term is
+    /// the draw's own estimate, as with `sample`.
     Kl,
     /// One mean of the per-sample terms over the step's rollout batch, the
     /// same constant for every transition (the authors' 2D code).
@@ -1266,14 +1267,6 @@ impl Config {
         if m.log_ratio_estimate != LogRatioEstimate::Sample && m.log_ratio == LogRatio::None {
             return bad(
                 "model.log_ratio_estimate is how the kept log-ratio terms are estimated: set model.log_ratio = dynamics or all"
-                    .into(),
-            );
-        }
-        if m.log_ratio_estimate == LogRatioEstimate::Kl
-            && (m.next_state.resampled().is_some() || m.next_state.exact().is_some())
-        {
-            return bad(
-                "model.log_ratio_estimate = kl is the Gaussian q_φ's KL: it needs model.next_state.draw = gaussian or real"
                     .into(),
             );
         }

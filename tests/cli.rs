@@ -667,6 +667,58 @@ fn the_log_ratio_is_estimated_per_draw_in_closed_form_or_per_batch() {
     assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
 }
 
+/// The authors' 2D learner as options (box actions, exits on the next step,
+/// the batch-mean log-ratio, the clipped target, the actor first) records
+/// and replays bit for bit; its rollouts end exactly where they start
+/// outside the square, whatever s' is, and its evaluation episodes end on a
+/// step that starts outside.
+#[test]
+fn the_authors_2d_choices_record_and_replay() {
+    let d = Dir::new();
+    let sets = [
+        "env.stochastic2d.action=box",
+        "env.stochastic2d.exit=next_step",
+        "model.log_ratio=dynamics",
+        "model.log_ratio_estimate=batch_mean",
+        "sac.target_clip=100",
+        "sac.actor_first=true",
+    ];
+    let mut args = vec!["--beta", "-1"];
+    for s in &sets {
+        args.extend(["--set", s]);
+    }
+    let path = d.record("authors.mcap", &args);
+    let rec = rsvac::recording::Recording::open(&path).unwrap();
+    let (mut rows, mut outside) = (0, 0);
+    for e in rec.all_events().unwrap() {
+        if let rsvac::event::Event::Rollout(b) = e {
+            for i in 0..b.n as usize {
+                let s = &b.obs[2 * i..2 * i + 2];
+                let out = s[0].abs() > 7.0 || s[1].abs() > 7.0;
+                assert_eq!(b.done[i], out, "row {i}: {s:?}");
+                rows += 1;
+                outside += out as usize;
+            }
+        }
+    }
+    assert!(
+        rows >= 200 * 128 && outside > 0,
+        "{rows} rows, {outside} outside"
+    );
+    let mut ends = 0;
+    for t in rec.transitions().unwrap() {
+        let out = t.obs[0].abs() > 7.0 || t.obs[1].abs() > 7.0;
+        assert_eq!(t.terminated, out, "{:?}", t.obs);
+        assert!(t.action.iter().all(|a| a.abs() <= 1.0));
+        ends += t.terminated as usize;
+    }
+    assert!(ends >= 5, "{ends} episodes ended");
+    let o = rsvac(&["replay", "authors.mcap", "-q"], d.root());
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
+}
+
 /// `model.next_state.draw = exact`: the rollouts' moves come from the exact E-step's q*,
 /// which at β = 2 pulls them down towards the bottom's payoff (the learned
 /// q_φ starts as a copy of p_θ, which has no such pull), their log q*/p is
