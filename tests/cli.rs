@@ -154,6 +154,19 @@ fn replay(d: &Dir, file: &Path, extra: &[&str]) -> (Option<i32>, String, String)
     (o.status.code(), out, err)
 }
 
+/// The rollout batches a recording holds, in order.
+fn rollout_batches(path: &Path) -> Vec<rsvac::pb::RolloutBatch> {
+    let rec = rsvac::recording::Recording::open(path).unwrap();
+    rec.events(rsvac::event::ROLLOUT)
+        .unwrap()
+        .into_iter()
+        .filter_map(|e| match e {
+            rsvac::event::Event::Rollout(b) => Some(b),
+            _ => None,
+        })
+        .collect()
+}
+
 /// A copy of `src` with one bit of the first action of step `step` flipped.
 fn with_altered_action(d: &Dir, src: &Path, step: u32) -> PathBuf {
     let bad = d.path(&format!("bad-action{step}.mcap"));
@@ -582,18 +595,7 @@ fn print_config_round_trips_as_a_config_file() {
 #[test]
 fn the_reward_log_ratio_term_can_be_left_out() {
     let d = Dir::new();
-    let rollouts = |name: &str, extra: &[&str]| -> Vec<rsvac::pb::RolloutBatch> {
-        let path = d.record(name, extra);
-        let rec = rsvac::recording::Recording::open(&path).unwrap();
-        rec.all_events()
-            .unwrap()
-            .into_iter()
-            .filter_map(|e| match e {
-                rsvac::event::Event::Rollout(r) => Some(r),
-                _ => None,
-            })
-            .collect()
-    };
+    let rollouts = |name: &str, extra: &[&str]| rollout_batches(&d.record(name, extra));
     let both = rollouts("both.mcap", &["--set", "model.log_ratio=all"]);
     let dynamics = rollouts("dyn.mcap", &["--set", "model.log_ratio=dynamics"]);
     let i = both
@@ -632,12 +634,8 @@ fn the_log_ratio_is_estimated_per_draw_in_closed_form_or_per_batch() {
                 &set,
             ],
         );
-        let rec = rsvac::recording::Recording::open(&path).unwrap();
         let (mut batches, mut negative, mut spread) = (0, false, 0.0f32);
-        for e in rec.all_events().unwrap() {
-            let rsvac::event::Event::Rollout(b) = e else {
-                continue;
-            };
+        for b in rollout_batches(&path) {
             let terms: Vec<f32> = (0..b.n as usize)
                 .map(|i| (b.reward[i] - b.augmented_reward[i]) / 2.0)
                 .collect();
@@ -661,9 +659,8 @@ fn the_log_ratio_is_estimated_per_draw_in_closed_form_or_per_batch() {
             _ => assert!(spread < 1e-3, "{estimate}: spread {spread}"),
         }
     }
-    let o = rsvac(&["replay", "batch_mean.mcap", "-q"], d.root());
-    let (out, err) = text(&o);
-    assert!(o.status.success(), "{out}{err}");
+    let (code, out, err) = replay(&d, &d.path("batch_mean.mcap"), &[]);
+    assert_eq!(code, Some(0), "{out}{err}");
     assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
 }
 
@@ -688,19 +685,17 @@ fn the_authors_2d_choices_record_and_replay() {
         args.extend(["--set", s]);
     }
     let path = d.record("authors.mcap", &args);
-    let rec = rsvac::recording::Recording::open(&path).unwrap();
     let (mut rows, mut outside) = (0, 0);
-    for e in rec.all_events().unwrap() {
-        if let rsvac::event::Event::Rollout(b) = e {
-            for i in 0..b.n as usize {
-                let s = &b.obs[2 * i..2 * i + 2];
-                let out = s[0].abs() > 7.0 || s[1].abs() > 7.0;
-                assert_eq!(b.done[i], out, "row {i}: {s:?}");
-                rows += 1;
-                outside += out as usize;
-            }
+    for b in rollout_batches(&path) {
+        for i in 0..b.n as usize {
+            let s = &b.obs[2 * i..2 * i + 2];
+            let out = s[0].abs() > 7.0 || s[1].abs() > 7.0;
+            assert_eq!(b.done[i], out, "row {i}: {s:?}");
+            rows += 1;
+            outside += out as usize;
         }
     }
+    let rec = rsvac::recording::Recording::open(&path).unwrap();
     assert!(
         rows >= 200 * 128 && outside > 0,
         "{rows} rows, {outside} outside"
@@ -713,9 +708,8 @@ fn the_authors_2d_choices_record_and_replay() {
         ends += t.terminated as usize;
     }
     assert!(ends >= 5, "{ends} episodes ended");
-    let o = rsvac(&["replay", "authors.mcap", "-q"], d.root());
-    let (out, err) = text(&o);
-    assert!(o.status.success(), "{out}{err}");
+    let (code, out, err) = replay(&d, &path, &[]);
+    assert_eq!(code, Some(0), "{out}{err}");
     assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
 }
 

@@ -1005,35 +1005,20 @@ fn rollouts(
     let reward = (&mu_qr + (ls_qr.exp()? * &eps_r)?)?;
     let mut augmented = reward.clone();
     if rule.dynamics {
-        let kl = rule.estimate == LogRatioEstimate::Kl;
         let mut ratio = match tilt_ratio {
             Some(ratio) => ratio,
             None => {
                 let (mu_p, ls_p) = models.p_d.dist_frozen(&sa)?;
-                match kl {
-                    true => gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?,
-                    false => {
-                        let delta = (&next - &obs)?;
-                        (gaussian::log_prob(&delta, &mu_q, &ls_q)?
-                            - gaussian::log_prob(&delta, &mu_p, &ls_p)?)?
-                    }
-                }
+                let delta = (&next - &obs)?;
+                log_ratio(&delta, (&mu_q, &ls_q), (&mu_p, &ls_p), rule.estimate)?
             }
         };
         if rule.reward {
             let (mu_pr, ls_pr) = models.p_r.dist_frozen(&sas)?;
-            let ratio_r = match kl {
-                true => gaussian::kl(&mu_qr, &ls_qr, &mu_pr, &ls_pr)?,
-                false => {
-                    (gaussian::log_prob(&reward, &mu_qr, &ls_qr)?
-                        - gaussian::log_prob(&reward, &mu_pr, &ls_pr)?)?
-                }
-            };
-            ratio = (ratio + ratio_r)?;
+            let q_r = (&mu_qr, &ls_qr);
+            ratio = (ratio + log_ratio(&reward, q_r, (&mu_pr, &ls_pr), rule.estimate)?)?;
         }
-        if rule.estimate == LogRatioEstimate::BatchMean {
-            ratio = ratio.mean_all()?.broadcast_as((n, 1))?.contiguous()?;
-        }
+        let ratio = per_batch(ratio, rule.estimate)?;
         augmented = (augmented - (ratio * beta)?)?;
     }
     let action_h = host(&action)?;
@@ -1104,16 +1089,8 @@ fn relabel(
     let augmented = match reward_term {
         true => {
             let (mu_p, ls_p) = models.p_r.dist_frozen(&sas)?;
-            let mut ratio = match estimate {
-                LogRatioEstimate::Kl => gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?,
-                _ => {
-                    (gaussian::log_prob(&reward, &mu_q, &ls_q)?
-                        - gaussian::log_prob(&reward, &mu_p, &ls_p)?)?
-                }
-            };
-            if estimate == LogRatioEstimate::BatchMean {
-                ratio = ratio.mean_all()?.broadcast_as((n, 1))?.contiguous()?;
-            }
+            let ratio = log_ratio(&reward, (&mu_q, &ls_q), (&mu_p, &ls_p), estimate)?;
+            let ratio = per_batch(ratio, estimate)?;
             (&reward - (ratio * beta)?)?
         }
         false => reward.clone(),
@@ -1139,6 +1116,30 @@ fn relabel(
         augmented_reward: aug_h,
         done,
     })
+}
+
+/// One Eq. 11 term log q(x)/p(x) per row [n, 1], for Gaussians q and p
+/// given as (mean, log σ): at the rollout's draw `x`, or with
+/// `LogRatioEstimate::Kl` its expectation under q in closed form, KL(q ‖ p).
+fn log_ratio(
+    x: &Tensor,
+    (mu_q, ls_q): (&Tensor, &Tensor),
+    (mu_p, ls_p): (&Tensor, &Tensor),
+    estimate: LogRatioEstimate,
+) -> candle_core::Result<Tensor> {
+    match estimate {
+        LogRatioEstimate::Kl => gaussian::kl(mu_q, ls_q, mu_p, ls_p),
+        _ => gaussian::log_prob(x, mu_q, ls_q)? - gaussian::log_prob(x, mu_p, ls_p)?,
+    }
+}
+
+/// The summed terms as r̂ charges them: per row, or with
+/// `LogRatioEstimate::BatchMean` their mean for every row.
+fn per_batch(ratio: Tensor, estimate: LogRatioEstimate) -> candle_core::Result<Tensor> {
+    match estimate {
+        LogRatioEstimate::BatchMean => ratio.mean_all()?.broadcast_as(ratio.shape())?.contiguous(),
+        _ => Ok(ratio),
+    }
 }
 
 /// An actor-critic minibatch from D_model: the whole buffer when the batch

@@ -283,41 +283,64 @@ mod tests {
         Stochastic2d::new(cfg, 1000, Stream::new(1, StreamName::Env))
     }
 
-    /// `diagnostics.known_reward`: the reward the learner computes for a transition
-    /// s → s' is the one the environment paid for it.
+    /// `diagnostics.known_reward` and `Env::ends`: over 200 random episodes
+    /// the reward and the done flag the learner computes for each transition
+    /// s → s' are the ones the environment gave it, in the default world
+    /// (headings, exits on the crossing) and in the authors' (box actions,
+    /// exits on the next step: an episode ends exactly on a step that starts
+    /// outside, and a bottom exit pays the bonus of that state's x).
     #[test]
-    fn known_reward_is_the_environments_reward_of_the_transition() {
-        let mut e = env(0.5);
-        let mut rng = Stream::new(3, StreamName::Policy);
-        let (mut exits, mut steps) = (0, 0);
-        let mut obs = e.reset();
-        while exits < 200 {
-            let th = rng.uniform(-3.2, 3.2);
-            let r = e.step(&[th.cos(), th.sin()]);
-            let s: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
-            let s2: Vec<f32> = r.next_obs.iter().map(|&v| v as f32).collect();
-            let known = e.known_reward(&s, &s2).unwrap();
-            assert!(
-                (known as f64 - r.reward).abs() < 1e-3,
-                "{known} vs {}",
-                r.reward
-            );
-            steps += 1;
-            obs = if r.terminated || r.truncated {
-                exits += 1;
-                e.reset()
-            } else {
-                r.next_obs
-            };
+    fn known_reward_and_ends_are_the_environments_reward_and_done() {
+        for authors in [false, true] {
+            let mut e = env(0.5);
+            if authors {
+                e.cfg.exit = Exit2d::NextStep;
+                e.cfg.action = ActionKind2d::Box;
+            }
+            let mut rng = Stream::new(3, StreamName::Policy);
+            let (mut exits, mut steps, mut bottom) = (0, 0, 0);
+            let mut obs = e.reset();
+            while exits < 200 {
+                let a = match authors {
+                    false => {
+                        let th = rng.uniform(-3.2, 3.2);
+                        [th.cos(), th.sin()]
+                    }
+                    true => [rng.uniform(-1.5, 1.5), rng.uniform(-1.5, 1.0)],
+                };
+                let r = e.step(&a);
+                let s: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
+                let s2: Vec<f32> = r.next_obs.iter().map(|&v| v as f32).collect();
+                let known = e.known_reward(&s, &s2).unwrap();
+                assert!(
+                    (known as f64 - r.reward).abs() < 1e-3,
+                    "{known} vs {}",
+                    r.reward
+                );
+                assert_eq!(e.ends(&s, &s2), r.terminated);
+                if authors {
+                    assert_eq!(r.terminated, e.is_terminal(&s));
+                    if r.terminated && s[1] < -7.0 && s[0].abs() <= 7.0 {
+                        bottom += 1;
+                        let bonus = 100.0 / 7.0 * s[0].abs() as f64 - 0.1;
+                        assert!((r.reward - bonus).abs() < 1e-4, "{} vs {bonus}", r.reward);
+                    }
+                }
+                steps += 1;
+                obs = if r.terminated || r.truncated {
+                    exits += 1;
+                    e.reset()
+                } else {
+                    r.next_obs
+                };
+            }
+            assert!(steps > exits);
+            assert!(!authors || bottom > 20, "{bottom} bottom exits");
         }
-        assert!(steps > exits);
     }
 
     /// `exit = next_step`: the move that leaves is an ordinary step; the next
-    /// one, from outside, ends the episode and pays that state's bonus; the
-    /// learner's `ends` and `known_reward` say the same of every transition
-    /// (with random headings over 200 episodes); box actions move by the
-    /// clipped vector itself.
+    /// one, from outside, ends the episode and pays that state's bonus.
     #[test]
     fn exits_on_the_next_step_pay_the_outside_states_bonus() {
         let mut e = env(0.0);
@@ -337,38 +360,6 @@ mod tests {
         assert!(rewards[..10].iter().all(|r| *r == -0.1));
         assert_eq!(r.info.exit_region, ExitRegion::Wall);
         assert_eq!(r.reward, -0.1 - 100.0);
-        let mut e = env(0.5);
-        e.cfg.exit = Exit2d::NextStep;
-        e.cfg.action = ActionKind2d::Box;
-        let mut rng = Stream::new(3, StreamName::Policy);
-        let (mut episodes, mut bottom) = (0, 0);
-        let mut obs = e.reset();
-        while episodes < 200 {
-            let a = [rng.uniform(-1.5, 1.5), rng.uniform(-1.5, 1.0)];
-            let r = e.step(&a);
-            let s: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
-            let s2: Vec<f32> = r.next_obs.iter().map(|&v| v as f32).collect();
-            let known = e.known_reward(&s, &s2).unwrap();
-            assert!(
-                (known as f64 - r.reward).abs() < 1e-3,
-                "{known} vs {}",
-                r.reward
-            );
-            assert_eq!(e.ends(&s, &s2), r.terminated);
-            assert_eq!(r.terminated, e.is_terminal(&s));
-            if r.terminated && s[1] < -7.0 && s[0].abs() <= 7.0 {
-                bottom += 1;
-                let bonus = 100.0 / 7.0 * s[0].abs() as f64 - 0.1;
-                assert!((r.reward - bonus).abs() < 1e-4, "{} vs {bonus}", r.reward);
-            }
-            obs = if r.terminated || r.truncated {
-                episodes += 1;
-                e.reset()
-            } else {
-                r.next_obs
-            };
-        }
-        assert!(bottom > 20, "{bottom} bottom exits");
     }
 
     #[test]
