@@ -155,8 +155,7 @@ fn replay(d: &Dir, file: &Path, extra: &[&str]) -> (Option<i32>, String, String)
 }
 
 /// The rollout batches a recording holds, in order.
-fn rollout_batches(path: &Path) -> Vec<rsvac::pb::RolloutBatch> {
-    let rec = rsvac::recording::Recording::open(path).unwrap();
+fn rollout_batches(rec: &rsvac::recording::Recording) -> Vec<rsvac::pb::RolloutBatch> {
     rec.events(rsvac::event::ROLLOUT)
         .unwrap()
         .into_iter()
@@ -595,7 +594,9 @@ fn print_config_round_trips_as_a_config_file() {
 #[test]
 fn the_reward_log_ratio_term_can_be_left_out() {
     let d = Dir::new();
-    let rollouts = |name: &str, extra: &[&str]| rollout_batches(&d.record(name, extra));
+    let rollouts = |name: &str, extra: &[&str]| {
+        rollout_batches(&rsvac::recording::Recording::open(&d.record(name, extra)).unwrap())
+    };
     let both = rollouts("both.mcap", &["--set", "model.log_ratio=all"]);
     let dynamics = rollouts("dyn.mcap", &["--set", "model.log_ratio=dynamics"]);
     let i = both
@@ -635,7 +636,7 @@ fn the_log_ratio_is_estimated_per_draw_in_closed_form_or_per_batch() {
             ],
         );
         let (mut batches, mut negative, mut spread) = (0, false, 0.0f32);
-        for b in rollout_batches(&path) {
+        for b in rollout_batches(&rsvac::recording::Recording::open(&path).unwrap()) {
             let terms: Vec<f32> = (0..b.n as usize)
                 .map(|i| (b.reward[i] - b.augmented_reward[i]) / 2.0)
                 .collect();
@@ -685,8 +686,9 @@ fn the_authors_2d_choices_record_and_replay() {
         args.extend(["--set", s]);
     }
     let path = d.record("authors.mcap", &args);
+    let rec = rsvac::recording::Recording::open(&path).unwrap();
     let (mut rows, mut outside) = (0, 0);
-    for b in rollout_batches(&path) {
+    for b in rollout_batches(&rec) {
         for i in 0..b.n as usize {
             let s = &b.obs[2 * i..2 * i + 2];
             let out = s[0].abs() > 7.0 || s[1].abs() > 7.0;
@@ -695,7 +697,6 @@ fn the_authors_2d_choices_record_and_replay() {
             outside += out as usize;
         }
     }
-    let rec = rsvac::recording::Recording::open(&path).unwrap();
     assert!(
         rows >= 200 * 128 && outside > 0,
         "{rows} rows, {outside} outside"
