@@ -266,8 +266,9 @@ pub struct Stochastic2dConfig {
     pub side_reward: f64,
     /// Bonus for leaving through the top; the paper is silent, the reference uses −100.
     pub top_reward: f64,
-    /// Std of Gaussian noise on the start state (0 = exactly the centre, as the
-    /// paper says; the reference uses 0.1).
+    /// Std of Gaussian noise on the start state. The paper starts the agent
+    /// "in the middle"; the default 0.1 (the authors' code) is the middle to
+    /// within a fifth of one step's noise, and 0 is exactly the centre.
     pub start_noise_std: f64,
     /// Model next states are clipped to |x|, |y| ≤ this (the reference: 8), so
     /// the variational dynamics cannot send the learned reward model and
@@ -322,7 +323,7 @@ impl Default for Stochastic2dConfig {
             bottom_reward_per_x: 100.0 / 7.0,
             side_reward: -100.0,
             top_reward: -100.0,
-            start_noise_std: 0.0,
+            start_noise_std: 0.1,
             model_clip: 8.0,
             action: ActionKind2d::Direction,
             exit: Exit2d::Crossing,
@@ -404,7 +405,8 @@ pub struct ModelConfig {
     pub env_buffer: usize,
     /// Capacity of the model buffer D_model. Table 1: 128.
     pub model_buffer: usize,
-    /// Bounds of the dynamics log σ (reference clamps log σ² to [−5, 1]).
+    /// Bounds of the dynamics log σ. The paper is silent; the authors' code
+    /// clamps log σ² to [−5, 1], i.e. log σ to [−2.5, 0.5], the default.
     pub dynamics_log_std_min: f64,
     pub dynamics_log_std_max: f64,
     /// Bounds of the reward log σ (reference, MuJoCo: log σ² in [−1, 2]).
@@ -430,7 +432,11 @@ pub struct ModelConfig {
     /// closed form (`kl`), or as one mean over the rollout batch (`batch_mean`).
     pub log_ratio_estimate: LogRatioEstimate,
     /// The reward models read the known termination indicator done(s') as a
-    /// fourth input block: [s, a, s', done(s')] (`Models::reward_input`).
+    /// fourth input block: [s, a, s', done(s')] (`Models::reward_input`). The
+    /// paper is silent on the models' inputs; the default (true) lets p_r fit
+    /// the 2D world's exit rewards, a jump at the square's edge, which a
+    /// Gaussian in [s, a, s'] smears (docs/results-2d.md). MuJoCo runs keep
+    /// [s, a, s'] ([`Config::for_run`]).
     pub reward_sees_done: bool,
 }
 
@@ -663,8 +669,8 @@ impl Default for ModelConfig {
             batch_size: 128,
             env_buffer: 1_000_000,
             model_buffer: 128,
-            dynamics_log_std_min: -5.0,
-            dynamics_log_std_max: 1.0,
+            dynamics_log_std_min: -2.5,
+            dynamics_log_std_max: 0.5,
             reward_log_std_min: -5.0,
             reward_log_std_max: 1.0,
             variational_from_prior: true,
@@ -672,7 +678,7 @@ impl Default for ModelConfig {
             tilt: Tilt::Reparameterised {},
             log_ratio: LogRatio::None,
             log_ratio_estimate: LogRatioEstimate::Sample,
-            reward_sees_done: false,
+            reward_sees_done: true,
         }
     }
 }
@@ -720,12 +726,15 @@ pub struct SacConfig {
     /// itself (the paper, the reference); τ < 1 a slow copy, θ' ← τθ + (1 − τ)θ'
     /// after each of V_ψ's steps, as the target critics are to the critics.
     pub value_tau: f64,
-    /// Clip the critic's target y (Eq. 16) to [−c, c]; 0, the default, clips
-    /// nothing (the paper is silent; the authors' 2D code clips to ±100).
+    /// Clip the critic's target y (Eq. 16) to [−c, c]; 0 clips nothing. The
+    /// paper is silent; the default 100 is the authors' 2D code's clip
+    /// (docs/results-2d.md, "Fig. 5 at the authors' β = ±1"). MuJoCo runs
+    /// clip nothing ([`Config::for_run`]).
     pub target_clip: f64,
     /// Step the actor before the critic in each update, so that Eq. 17 reads
-    /// the critic before its step (the authors' code); false, the default,
-    /// steps the critic first (pranz24's SAC, Haarnoja et al.).
+    /// the critic before its step (the authors' code, the default); false
+    /// steps the critic first (pranz24's SAC, Haarnoja et al.; MuJoCo runs,
+    /// [`Config::for_run`]).
     pub actor_first: bool,
 }
 
@@ -746,8 +755,8 @@ impl Default for SacConfig {
             heading_density: HeadingDensity::Wrapped,
             twin_min: true,
             value_tau: 1.0,
-            target_clip: 0.0,
-            actor_first: false,
+            target_clip: 100.0,
+            actor_first: true,
         }
     }
 }
@@ -799,10 +808,21 @@ pub const SAC_LOG_STD_CAP: f64 = 5.0;
 
 /// Fields added since recording format v1 whose default changed the
 /// arithmetic, with the value the code before them ran: (section, key, value).
+/// The value is a TOML literal (`"clamp"`, `0.0`, `false`).
 pub const RECORDED_BEFORE: &[(&str, &str, &str)] = &[
-    ("sac", "log_std_bound", "clamp"),
-    ("sac", "heading_density", "line"),
+    ("sac", "log_std_bound", "\"clamp\""),
+    ("sac", "heading_density", "\"line\""),
+    ("sac", "target_clip", "0.0"),
+    ("sac", "actor_first", "false"),
+    ("model", "reward_sees_done", "false"),
 ];
+
+/// A [`RECORDED_BEFORE`] value as TOML.
+fn recorded_literal(literal: &str) -> toml::Value {
+    let mut t: toml::Table =
+        toml::from_str(&format!("v = {literal}")).expect("RECORDED_BEFORE holds TOML literals");
+    t.remove("v").expect("the literal was parsed under `v`")
+}
 
 /// Fields that recordings may hold but this version no longer has, because
 /// nothing ever read them (they changed no arithmetic): dropped when a
@@ -947,6 +967,13 @@ impl Config {
             c.sac.log_std_min = -20.0;
             c.sac.log_std_max = 2.0;
             c.sac.target_entropy = -(mujoco_action_dim(name) as f64);
+            // The 2D world's defaults from the authors' 2D code and the
+            // done-aware reward (docs/results-2d.md) were measured there
+            // only; Fig. 6's runs (docs/mujoco.md) use the paper's SAC and a
+            // reward model on [s, a, s'].
+            c.sac.target_clip = 0.0;
+            c.sac.actor_first = false;
+            c.model.reward_sees_done = false;
             c.schedule.rollouts = 256;
             c.model.model_buffer = 256;
             c.eval.every = 10_000;
@@ -1038,7 +1065,7 @@ impl Config {
         for (section, key, value) in RECORDED_BEFORE {
             if let Some(toml::Value::Table(t)) = tree.get_mut(*section) {
                 t.entry(key.to_string())
-                    .or_insert_with(|| toml::Value::String(value.to_string()));
+                    .or_insert_with(|| recorded_literal(value));
             }
         }
         for (section, key) in RECORDED_REMOVED {
@@ -1819,11 +1846,22 @@ mod tests {
         let old: String = c
             .to_toml()
             .lines()
-            .filter(|l| !l.starts_with("log_std_bound") && !l.starts_with("heading_density"))
+            .filter(|l| {
+                !RECORDED_BEFORE
+                    .iter()
+                    .any(|(_, key, _)| l.starts_with(&format!("{key} =")))
+            })
             .map(|l| format!("{l}\n"))
             .collect();
         let r = Config::from_recorded_toml(&old).unwrap();
         assert_eq!(r.sac.log_std_bound, LogStdBound::Clamp);
+        // Fields whose default changed since: the code before them clipped
+        // no critic target, stepped the critic first and fed the reward
+        // models [s, a, s'].
+        assert_ne!(c.sac.target_clip, 0.0);
+        assert!(c.sac.actor_first && c.model.reward_sees_done);
+        assert_eq!(r.sac.target_clip, 0.0);
+        assert!(!r.sac.actor_first && !r.model.reward_sees_done);
         // A field that was removed (read by nothing) is dropped from a
         // recording's config, and rejected in a user's.
         let with_epoch = c

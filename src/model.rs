@@ -274,6 +274,11 @@ impl Models {
         }
     }
 
+    /// [`Models::reward_input`] of a real batch's transitions.
+    pub fn batch_reward_input(&self, b: &RealBatch) -> Result<Tensor> {
+        self.reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))
+    }
+
     /// Whether the reward models read done(s') (`model.reward_sees_done`).
     pub fn reward_sees_done(&self) -> bool {
         self.reward_sees_done
@@ -292,7 +297,7 @@ impl Models {
     /// J_d(θ) = −E[log p_θ(s'|s, a)], J_r(θ) = −E[log p_θ(r|s, a, s')].
     pub fn prior_step(&self, b: &RealBatch) -> Result<(f32, f32)> {
         if !self.learn_dynamics {
-            let sas = self.reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))?;
+            let sas = self.batch_reward_input(b)?;
             let (mu_r, ls_r) = self.p_r.dist(&sas)?;
             let nll_r = gaussian::log_prob(&b.reward, &mu_r, &ls_r)?
                 .mean_all()?
@@ -306,7 +311,7 @@ impl Models {
         let nll_d = gaussian::log_prob(&delta, &mu_d, &ls_d)?
             .mean_all()?
             .neg()?;
-        let sas = self.reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))?;
+        let sas = self.batch_reward_input(b)?;
         let (mu_r, ls_r) = self.p_r.dist(&sas)?;
         let nll_r = gaussian::log_prob(&b.reward, &mu_r, &ls_r)?
             .mean_all()?
@@ -327,7 +332,7 @@ impl Models {
         eps_d: &Tensor,
         eps_r: &Tensor,
     ) -> Result<[f32; 4]> {
-        let sas = self.reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))?;
+        let sas = self.batch_reward_input(b)?;
         let (loss_r, kl_r) = if self.closed_form_q_r {
             // Nothing to train: Eq. 14's optimum, its value log E_p[exp(r/β)]
             // = μ_p/β + σ_p²/(2β²) and its KL σ_p²/(2β²), for the metrics.
@@ -787,14 +792,7 @@ mod tests {
                 let batch = b(&mut noise);
                 m.prior_step(&batch).unwrap();
                 let eps = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
-                let sas = m
-                    .reward_input(
-                        &batch.obs,
-                        &batch.action,
-                        &batch.next_obs,
-                        Some(&batch.done),
-                    )
-                    .unwrap();
+                let sas = m.batch_reward_input(&batch).unwrap();
                 let (loss, _) = variational_reward_loss(&m.q_r, &m.p_r, &sas, beta, &eps).unwrap();
                 m.opt_q.lock().unwrap().backward_step(&loss).unwrap();
             }
@@ -877,7 +875,7 @@ mod tests {
     /// p_r fits the batches' rewards N(1, 0.5²) and q_r is Lemma 4's tilt of
     /// it, N(μ_p + σ_p²/β, σ_p²), on average over `batch`.
     fn assert_q_r_tilted(m: &Models, batch: &RealBatch, beta: f64, what: &str) {
-        let sas = cat(&[&batch.obs, &batch.action, &batch.next_obs]).unwrap();
+        let sas = m.batch_reward_input(batch).unwrap();
         let (mp, lp) = m.p_r.dist(&sas).unwrap();
         let (mq, lq) = m.q_r.dist(&sas).unwrap();
         let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
@@ -1042,9 +1040,7 @@ mod tests {
             let [_, _, _, kl_r] = m
                 .variational_step(&b, beta, &target, &eps_d, &eps_r)
                 .unwrap();
-            let sas = m
-                .reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))
-                .unwrap();
+            let sas = m.batch_reward_input(&b).unwrap();
             let (mq, lq) = m.variational_reward(&sas, beta).unwrap();
             let (mp, lp) = m.p_r.dist(&sas).unwrap();
             let v = |t: Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
@@ -1110,9 +1106,7 @@ mod tests {
                 m.prior_step(&batch(&mut noise)).unwrap();
             }
             let b = batch(&mut noise);
-            let sas = m
-                .reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))
-                .unwrap();
+            let sas = m.batch_reward_input(&b).unwrap();
             let (mu, _) = m.p_r.dist(&sas).unwrap();
             let err = (mu - &b.reward).unwrap().abs().unwrap().mean_all().unwrap();
             err.to_scalar::<f32>().unwrap() as f64

@@ -21,13 +21,20 @@ const SEEKING_KNOWN: &str = "datasets/stochastic2d_beta4_seed1_known_reward.mcap
 /// `diagnostics.known_reward`, `model.log_ratio=all`).
 const AVERSE_RESAMPLED: &str = "datasets/stochastic2d_beta-3_seed1_resampled.mcap";
 const SEEKING_RESAMPLED: &str = "datasets/stochastic2d_beta8_seed1_resampled.mcap";
+/// Fig. 5 at the authors' β = ±1 with the defaults, nothing set but β, the
+/// seed and the recording's own options (docs/results-2d.md, "Fig. 5 at the
+/// authors' β = ±1").
+const DEFAULTS_MINUS_1: &str = "datasets/stochastic2d_beta-1_seed2.mcap";
+const DEFAULTS_PLUS_1: &str = "datasets/stochastic2d_beta1_seed1.mcap";
 /// Fig. 6's risky InvertedPendulum pair: TD3 and rsVAC-TD3 (β = −8, the
 /// critic on real next states with q_r's reward), the same seed, 50,000 steps.
 const IP_TD3: &str = "datasets/inverted-pendulum_td3_seed1.mcap";
 const IP_RSVAC_TD3: &str = "datasets/inverted-pendulum_rsvac-td3_beta-8_seed1.mcap";
-const SHIPPED: [&str; 7] = [
+const SHIPPED: [&str; 9] = [
     AVERSE,
     SEEKING,
+    DEFAULTS_MINUS_1,
+    DEFAULTS_PLUS_1,
     SEEKING_KNOWN,
     AVERSE_RESAMPLED,
     SEEKING_RESAMPLED,
@@ -244,6 +251,28 @@ fn risk_seeking_resampled_dataset_replays_whole() {
 }
 
 #[test]
+fn defaults_at_beta_minus_1_dataset_replays_through_training() {
+    replays(DEFAULTS_MINUS_1, false);
+}
+
+#[test]
+#[ignore = "the full replay of a dataset: run with -- --ignored before shipping one"]
+fn defaults_at_beta_minus_1_dataset_replays_whole() {
+    replays(DEFAULTS_MINUS_1, true);
+}
+
+#[test]
+fn defaults_at_beta_plus_1_dataset_replays_through_training() {
+    replays(DEFAULTS_PLUS_1, false);
+}
+
+#[test]
+#[ignore = "the full replay of a dataset: run with -- --ignored before shipping one"]
+fn defaults_at_beta_plus_1_dataset_replays_whole() {
+    replays(DEFAULTS_PLUS_1, true);
+}
+
+#[test]
 fn inverted_pendulum_td3_dataset_replays_through_training() {
     replays(IP_TD3, false);
 }
@@ -440,13 +469,16 @@ fn info_checks_the_reward_models_against_the_recorded_rewards() {
     }
 }
 
-/// A live risk-averse run with a fixed seed and the paper's settings but a
-/// shorter warm-up (6,000 steps, 3,000 of them training after 3,000 random
-/// ones), on the portable kernels, so that it is the same run on every x86-64
-/// host with AVX2+FMA: its last three evaluations (4k–6k steps) exit mostly
-/// low and never at the wall, the top or the high-risk region. Measured on the
-/// same run continued to 8,000 steps: every evaluation from 4k steps on is
-/// 80–100% low.
+/// A live risk-averse run with a fixed seed and the plain learner
+/// (`docs/stochastic2d-plain.toml`: the paper's settings without the
+/// authors' silent choices) but a shorter warm-up (6,000 steps, 3,000 of them
+/// training after 3,000 random ones), on the portable kernels, so that it is
+/// the same run on every x86-64 host with AVX2+FMA: its last three
+/// evaluations (4k–6k steps) exit mostly low and never at the wall, the top
+/// or the high-risk region. Measured on the same run continued to 8,000
+/// steps: every evaluation from 4k steps on is 80–100% low. (With today's
+/// defaults the same seed is 100% low at 4k steps and then times out in most
+/// episodes, docs/results-2d.md.)
 #[test]
 fn live_risk_averse_run_learns_to_exit_low() {
     let dir = tempfile::tempdir().unwrap();
@@ -456,6 +488,8 @@ fn live_risk_averse_run_learns_to_exit_low() {
             "record", "--beta", "-3", "--seed", "1", "--steps", "6000", "--out",
         ])
         .arg(&out)
+        .arg("--config")
+        .arg(path("docs/stochastic2d-plain.toml"))
         .args([
             "--set",
             "schedule.start_steps=3000",
@@ -579,4 +613,121 @@ fn the_reward_field_is_most_negative_where_the_reward_noise_is() {
             f.step
         );
     }
+}
+
+/// The `--beta`, `--seed`, `--steps` and `--set`s that every 2D dataset's
+/// command in datasets/README.md shares, for the recording whose config is
+/// `recorded`.
+fn dataset_command_sets(recorded: &rsvac::config::Config) -> Vec<String> {
+    vec![
+        format!("beta={}", recorded.beta),
+        format!("seed={}", recorded.seed),
+        "steps=30000".into(),
+        "recording.rollout_every=100".into(),
+        "schedule.parallel=false".into(),
+        "schedule.kernels=portable".into(),
+    ]
+}
+
+/// The 2D datasets recorded before the defaults took the authors' silent
+/// choices (datasets/README.md) are reproduced by their commands with
+/// `--config docs/stochastic2d-plain.toml`: the config that command resolves
+/// to is the whole config each recording holds.
+#[test]
+fn the_plain_config_resolves_to_the_older_2d_datasets_configs() {
+    let plain = std::fs::read_to_string(path("docs/stochastic2d-plain.toml")).unwrap();
+    for (rel, extra) in [
+        (
+            AVERSE,
+            &["sac.log_std_bound=clamp", "sac.heading_density=line"][..],
+        ),
+        (
+            SEEKING,
+            &["sac.log_std_bound=clamp", "sac.heading_density=line"][..],
+        ),
+        (
+            AVERSE_RESAMPLED,
+            &[
+                "diagnostics.known_reward=true",
+                "model.next_state.draw=resampled",
+                "model.next_state.candidates=16",
+                "model.log_ratio=all",
+                "model.next_state.proposal=mixture",
+            ][..],
+        ),
+    ] {
+        let recorded = config(&Recording::open(&path(rel)).unwrap());
+        let mut sets = dataset_command_sets(&recorded);
+        sets.extend(extra.iter().map(|s| s.to_string()));
+        let now = rsvac::config::Config::from_user(Some(&plain), &sets).unwrap();
+        assert_eq!(now, recorded, "{rel}");
+        let defaults = rsvac::config::Config::from_user(None, &sets).unwrap();
+        assert_ne!(defaults, recorded, "{rel}: the defaults have moved on");
+    }
+}
+
+/// The two recordings of Fig. 5 at the authors' β = ±1 are the defaults':
+/// the command in datasets/README.md, with nothing but β, the seed and the
+/// recording's options set, resolves to the config each holds.
+#[test]
+fn the_beta_plus_minus_1_datasets_ran_the_defaults() {
+    for rel in [DEFAULTS_MINUS_1, DEFAULTS_PLUS_1] {
+        let recorded = config(&Recording::open(&path(rel)).unwrap());
+        let sets = dataset_command_sets(&recorded);
+        assert_eq!(
+            rsvac::config::Config::from_user(None, &sets).unwrap(),
+            recorded,
+            "{rel}"
+        );
+        assert_eq!(recorded.beta.abs(), 1.0, "{rel}");
+    }
+}
+
+/// The last ten evaluations' exit fractions of a recording made at `beta`,
+/// with the time-outs: [low, medium, high, wall, top, timeout], and the index
+/// of the most frequent.
+fn exits_at(rel: &str, beta: f64) -> ([f64; 6], usize) {
+    let rec = Recording::open(&path(rel)).unwrap();
+    assert_eq!(rec.header.beta, beta, "{rel}");
+    let [low, medium, high, wall, top] = last_fractions(&rec, 10);
+    let f = [
+        low,
+        medium,
+        high,
+        wall,
+        top,
+        1.0 - (low + medium + high + wall + top),
+    ];
+    let first = (0..6).max_by(|&i, &j| f[i].total_cmp(&f[j])).unwrap();
+    (f, first)
+}
+
+/// Fig. 5 at β = +1 with the defaults: over the last ten evaluations the
+/// high-risk region is the most frequent exit and the low-risk region takes
+/// at most 10% of episodes (recorded: high 62%, medium 27%, wall 11%, low 0).
+#[test]
+fn defaults_at_beta_plus_1_exit_mostly_high_and_seldom_low() {
+    let (f, first) = exits_at(DEFAULTS_PLUS_1, 1.0);
+    let [low, _, high, ..] = f;
+    assert!(
+        first == 2 && f.iter().filter(|&&x| x == high).count() == 1,
+        "{f:?}"
+    );
+    assert!(low <= 0.10, "{f:?}");
+}
+
+/// Fig. 5 at β = −1 with the defaults: over the last ten evaluations the
+/// low-risk region is the most frequent exit and the side walls and the
+/// high-risk region take none (recorded: low 50%, top 30%, timeout 20%).
+/// The top exits and time-outs are the gap to the goal that
+/// docs/results-2d.md measures (q_d 6–7 nats from p_d at β = −1).
+#[test]
+fn defaults_at_beta_minus_1_exit_mostly_low_and_never_at_the_walls() {
+    let (f, first) = exits_at(DEFAULTS_MINUS_1, -1.0);
+    let [low, _, high, wall, ..] = f;
+    assert!(
+        first == 0 && f.iter().filter(|&&x| x == low).count() == 1,
+        "{f:?}"
+    );
+    assert!(wall + high <= 0.05, "{f:?}");
 }

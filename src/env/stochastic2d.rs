@@ -278,6 +278,7 @@ mod tests {
     fn env(noise: f64) -> Stochastic2d {
         let cfg = Stochastic2dConfig {
             noise_std: noise,
+            start_noise_std: 0.0,
             ..Default::default()
         };
         Stochastic2d::new(cfg, 1000, Stream::new(1, StreamName::Env))
