@@ -55,14 +55,32 @@ pub enum AgentKind {
     #[serde(rename = "sac")]
     #[value(name = "sac")]
     Sac,
+    /// MVPI on TD3 (Zhang et al. 2021), mean-variance: the `mvpi` and `td3`
+    /// sections.
+    #[serde(rename = "mvpi-td3")]
+    #[value(name = "mvpi-td3")]
+    MvpiTd3,
+    /// Exponential TD on TD3 (Noorani et al. 2023), entropic: the `exptd`
+    /// and `td3` sections.
+    #[serde(rename = "exptd-td3")]
+    #[value(name = "exptd-td3")]
+    ExptdTd3,
+    /// Mean–Gini deviation on PPO (Luo et al. 2023), on-policy: the `mg`
+    /// section.
+    #[serde(rename = "mg")]
+    #[value(name = "mg")]
+    Mg,
 }
 
 impl AgentKind {
-    pub const ALL: [AgentKind; 4] = [
+    pub const ALL: [AgentKind; 7] = [
         AgentKind::RsvacSac,
         AgentKind::RsvacTd3,
         AgentKind::Td3,
         AgentKind::Sac,
+        AgentKind::MvpiTd3,
+        AgentKind::ExptdTd3,
+        AgentKind::Mg,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -71,6 +89,9 @@ impl AgentKind {
             AgentKind::RsvacTd3 => "rsvac-td3",
             AgentKind::Td3 => "td3",
             AgentKind::Sac => "sac",
+            AgentKind::MvpiTd3 => "mvpi-td3",
+            AgentKind::ExptdTd3 => "exptd-td3",
+            AgentKind::Mg => "mg",
         }
     }
 
@@ -83,6 +104,25 @@ impl AgentKind {
     /// and V_ψ fields.
     pub fn learns_model(self) -> bool {
         self.risk_sensitive()
+    }
+
+    /// Whether it is one of §6.3's risk-sensitive baselines, with a risk
+    /// parameter of its own (`Config::risk`) in place of rsVAC's β.
+    pub fn baseline(self) -> bool {
+        matches!(
+            self,
+            AgentKind::MvpiTd3 | AgentKind::ExptdTd3 | AgentKind::Mg
+        )
+    }
+
+    /// The symbol of the risk parameter it reads: β (rsVAC's Eq. 1, and
+    /// expTD's in exp(βG)), λ (MVPI's variance weight); none for TD3 and SAC.
+    pub fn risk_symbol(self) -> Option<&'static str> {
+        match self {
+            AgentKind::RsvacSac | AgentKind::RsvacTd3 | AgentKind::ExptdTd3 => Some("β"),
+            AgentKind::MvpiTd3 | AgentKind::Mg => Some("λ"),
+            AgentKind::Td3 | AgentKind::Sac => None,
+        }
     }
 
     /// Whether its policy is stochastic, with an entropy temperature α (SAC).
@@ -121,6 +161,9 @@ pub struct Config {
     pub diagnostics: DiagnosticsConfig,
     pub sac: SacConfig,
     pub td3: Td3Config,
+    pub mvpi: MvpiConfig,
+    pub exptd: ExptdConfig,
+    pub mg: MgConfig,
     pub dual_beta: DualBetaConfig,
     pub eval: EvalConfig,
     pub recording: RecordingConfig,
@@ -139,6 +182,9 @@ impl Default for Config {
             diagnostics: DiagnosticsConfig::default(),
             sac: SacConfig::default(),
             td3: Td3Config::default(),
+            mvpi: MvpiConfig::default(),
+            exptd: ExptdConfig::default(),
+            mg: MgConfig::default(),
             dual_beta: DualBetaConfig::default(),
             eval: EvalConfig::default(),
             recording: RecordingConfig::default(),
@@ -803,6 +849,135 @@ impl Default for Td3Config {
     }
 }
 
+/// MVPI (Zhang, Liu and Whiteson 2021, `crate::agent::mvpi`): TD3 on the
+/// augmented reward r − λr² + 2λyr, y the mean of the last `window` rewards.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MvpiConfig {
+    /// λ, the weight of the per-step reward's variance in E[R] − λ·Var(R);
+    /// 0 is TD3. The reference's grid is {0.5, 1, 2}; the rsVAC authors' TD3
+    /// code names λ = 0.2 in its save path (docs/baselines.md).
+    pub lambda: f64,
+    /// How many of the latest training rewards y averages (reference: 10⁴).
+    pub window: usize,
+}
+
+impl Default for MvpiConfig {
+    fn default() -> Self {
+        MvpiConfig {
+            lambda: 0.2,
+            window: 10_000,
+        }
+    }
+}
+
+/// The convention expTD's risk parameter is written in (`exptd.risk`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RiskConvention {
+    /// exp(G/risk): β = 1/risk.
+    Inverse,
+    /// exp(risk·G): β = risk (Eq. 1's β).
+    Direct,
+}
+
+/// How expTD's deterministic actor weighs its batch's states.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActorWeight {
+    /// Each state by Z(s) = exp(β·U(s, π(s))) over the batch's mean: the
+    /// gradient of sign(β)·E[Z], the exponential objective (Noorani et al.).
+    Exponential,
+    /// Every state alike: the ascent of the entropic value U.
+    Uniform,
+}
+
+/// Exponential TD on TD3 (Noorani, Mavridis and Baras 2023,
+/// `crate::agent::exptd`): twin critics of the entropic value U = (1/β)
+/// log E[exp(βG)], the log of the multiplicative Bellman equation's Z.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExptdConfig {
+    /// The risk parameter, in `convention`; never 0, < 0 risk-averse. §6.3
+    /// selects −10 from {−1, −10, −20, −100}, which is exp(G/β)'s
+    /// (docs/baselines.md says why).
+    pub risk: f64,
+    pub convention: RiskConvention,
+    /// |β·(y − U)| past which the critic's loss continues linearly (its
+    /// gradient stays e^c − 1): exp(βδ) of a TD error δ overflows f32 past
+    /// 88, and a few outliers of the reward noise would steer the critic.
+    pub max_exponent: f64,
+    pub actor_weight: ActorWeight,
+}
+
+impl Default for ExptdConfig {
+    fn default() -> Self {
+        ExptdConfig {
+            risk: -10.0,
+            convention: RiskConvention::Inverse,
+            max_exponent: 20.0,
+            actor_weight: ActorWeight::Exponential,
+        }
+    }
+}
+
+impl ExptdConfig {
+    /// β of exp(βG), whichever convention `risk` is written in.
+    pub fn beta(&self) -> f64 {
+        match self.convention {
+            RiskConvention::Inverse => 1.0 / self.risk,
+            RiskConvention::Direct => self.risk,
+        }
+    }
+}
+
+/// MG (Luo, Liu, Poupart and Pan 2023, `crate::agent::mg`): PPO on the
+/// mean–Gini objective E[G] − λ·D[G] of the episode return G, on-policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MgConfig {
+    /// λ, the Gini deviation's weight; 0 is PPO. Up to 1 the objective is
+    /// monotone in first-order stochastic dominance (docs/baselines.md).
+    pub lambda: f64,
+    /// Whole episodes per update (§6.3: 10); at least 2 for a deviation.
+    pub episodes_per_update: usize,
+    /// Passes over each batch of episodes.
+    pub epochs: usize,
+    /// Transitions per PPO minibatch.
+    pub minibatch: usize,
+    /// PPO's ratio clip ε.
+    pub clip: f64,
+    /// Adam learning rate of the policy and the value network. Table 2: 3e-4.
+    pub lr: f64,
+    /// Discount γ of the advantages (the Gini term reads undiscounted returns).
+    pub gamma: f64,
+    /// GAE's λ.
+    pub gae_lambda: f64,
+    /// Hidden layer widths of the policy and the value network. Table 2: [256, 256].
+    pub hidden: Vec<usize>,
+    /// Bounds of the policy's log σ.
+    pub log_std_min: f64,
+    pub log_std_max: f64,
+}
+
+impl Default for MgConfig {
+    fn default() -> Self {
+        MgConfig {
+            lambda: 1.0,
+            episodes_per_update: 10,
+            epochs: 10,
+            minibatch: 64,
+            clip: 0.2,
+            lr: 3e-4,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            hidden: vec![256, 256],
+            log_std_min: -5.0,
+            log_std_max: 2.0,
+        }
+    }
+}
+
 /// The largest `sac.log_std_max` a config may set (σ = e^5 ≈ 148).
 pub const SAC_LOG_STD_CAP: f64 = 5.0;
 
@@ -956,6 +1131,10 @@ impl Config {
         let mut c = Config::default();
         c.env.name = name.to_string();
         c.agent = agent;
+        // PPO acts with its own policy from the first step: no warm-up.
+        if agent == AgentKind::Mg {
+            c.schedule.start_steps = 0;
+        }
         if MUJOCO_ENVS.contains(&name) {
             c.model.next_state = NextState::Real {};
             c.beta = match (name, agent) {
@@ -1116,6 +1295,35 @@ impl Config {
     }
 
     /// β as a validated newtype.
+    /// The risk parameter the agent acts with (`AgentKind::risk_symbol`):
+    /// β for rsVAC, λ for MVPI, expTD's β of exp(βG); none for TD3 and SAC.
+    pub fn risk(&self) -> Option<f64> {
+        match self.agent {
+            AgentKind::RsvacSac | AgentKind::RsvacTd3 => Some(self.beta),
+            AgentKind::MvpiTd3 => Some(self.mvpi.lambda),
+            AgentKind::ExptdTd3 => Some(self.exptd.beta()),
+            AgentKind::Mg => Some(self.mg.lambda),
+            AgentKind::Td3 | AgentKind::Sac => None,
+        }
+    }
+
+    /// The risk parameter as `rsvac info` and file names show it: `β -3`,
+    /// `λ 0.2`, `β -0.1 (exptd.risk -10, exp(G/risk))`; none for TD3 and SAC.
+    pub fn risk_label(&self) -> Option<String> {
+        let (sym, v) = (self.agent.risk_symbol()?, self.risk()?);
+        Some(match self.agent {
+            AgentKind::ExptdTd3 => format!(
+                "{sym} {v} (exptd.risk {}, {})",
+                self.exptd.risk,
+                match self.exptd.convention {
+                    RiskConvention::Inverse => "exp(G/risk)",
+                    RiskConvention::Direct => "exp(risk·G)",
+                }
+            ),
+            _ => format!("{sym} {v}"),
+        })
+    }
+
     pub fn beta(&self) -> Result<Beta, ConfigError> {
         Beta::new(self.beta).map_err(|e| ConfigError::Invalid(e.to_string()))
     }
@@ -1259,6 +1467,55 @@ impl Config {
             return bad(
                 "td3.exploration_noise, td3.target_noise and td3.noise_clip must be ≥ 0".into(),
             );
+        }
+        if self.mvpi.lambda < 0.0 {
+            return bad(format!(
+                "mvpi.lambda must be ≥ 0 (0 is TD3), not {}",
+                self.mvpi.lambda
+            ));
+        }
+        if self.mvpi.window == 0 {
+            return bad("mvpi.window must be at least 1".into());
+        }
+        if self.exptd.risk == 0.0 {
+            return bad(
+                "exptd.risk must not be 0 (< 0 risk-averse, > 0 risk-seeking; TD3 is the risk-neutral agent)"
+                    .into(),
+            );
+        }
+        if self.exptd.max_exponent <= 0.0 || self.exptd.max_exponent > 80.0 {
+            return bad("exptd.max_exponent must lie in (0, 80] (e^88 overflows f32)".into());
+        }
+        let mg = &self.mg;
+        if mg.lambda < 0.0 {
+            return bad(format!(
+                "mg.lambda must be ≥ 0 (0 is PPO), not {}",
+                mg.lambda
+            ));
+        }
+        if mg.episodes_per_update < 2 || mg.epochs == 0 || mg.minibatch == 0 || mg.hidden.is_empty()
+        {
+            return bad(
+                "mg.episodes_per_update must be at least 2 (a deviation needs two returns), mg.epochs and mg.minibatch at least 1, mg.hidden non-empty"
+                    .into(),
+            );
+        }
+        if mg.clip <= 0.0
+            || mg.lr <= 0.0
+            || !(0.0..=1.0).contains(&mg.gamma)
+            || !(0.0..=1.0).contains(&mg.gae_lambda)
+            || mg.log_std_min > mg.log_std_max
+        {
+            return bad(
+                "mg.clip and mg.lr must be > 0, mg.gamma and mg.gae_lambda in [0, 1], mg.log_std_min ≤ mg.log_std_max"
+                    .into(),
+            );
+        }
+        if self.agent == AgentKind::Mg && self.schedule.start_steps > 0 {
+            return bad(format!(
+                "agent mg learns on-policy from its first step: schedule.start_steps must be 0, not {}",
+                self.schedule.start_steps
+            ));
         }
         let sac = &self.sac;
         if sac.batch_size == 0 || sac.hidden.is_empty() {

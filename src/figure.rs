@@ -23,12 +23,13 @@ use crate::recording::Recording;
 use crate::tabular::figures::{DynErr, err};
 
 /// What a figure groups its recordings by: the task, the agent and, for the
-/// risk-sensitive agents, β (its initial value under dual β).
+/// risk-sensitive agents, their risk parameter (`Config::risk`: rsVAC's β,
+/// its initial value under dual β; MVPI's λ; expTD's β of exp(βG)).
 #[derive(Debug, Clone, PartialEq, PartialOrd)]
 pub struct Cell {
     pub env: String,
     pub agent: String,
-    /// None for the risk-neutral agents, whose β is unused.
+    /// The risk parameter; none for the risk-neutral agents, TD3 and SAC.
     pub beta: Option<f64>,
     /// β is optimised (App. C) from `beta`.
     pub dual: bool,
@@ -37,10 +38,13 @@ pub struct Cell {
 impl Cell {
     /// The curve's name in the legend and the CSV.
     pub fn label(&self) -> String {
+        let sym = AgentKind::from_name(&self.agent)
+            .and_then(|a| a.risk_symbol())
+            .unwrap_or("β");
         match (self.beta, self.dual) {
             (None, _) => self.agent.clone(),
-            (Some(b), false) => format!("{} β={b}", self.agent),
-            (Some(b), true) => format!("{} β₀={b} (dual)", self.agent),
+            (Some(b), false) => format!("{} {sym}={b}", self.agent),
+            (Some(b), true) => format!("{} {sym}₀={b} (dual)", self.agent),
         }
     }
 }
@@ -102,13 +106,16 @@ pub fn load(path: &Path) -> anyhow::Result<Run> {
                 h.agent
             )
         })?;
-    let dual = Config::from_recorded_toml(&h.config_toml)
-        .map(|c| c.dual_beta.enabled)
-        .unwrap_or(false);
+    let cfg = Config::from_recorded_toml(&h.config_toml).ok();
+    let dual = cfg.as_ref().is_some_and(|c| c.dual_beta.enabled);
+    let risk = match agent.baseline() {
+        true => cfg.as_ref().and_then(|c| c.risk()),
+        false => agent.risk_sensitive().then_some(h.beta),
+    };
     let cell = Cell {
         env: h.env.clone(),
         agent: h.agent.clone(),
-        beta: agent.risk_sensitive().then_some(h.beta),
+        beta: risk,
         dual: dual && agent.risk_sensitive(),
     };
     let points = rec
@@ -265,7 +272,7 @@ pub fn curves(runs: &[Run]) -> anyhow::Result<Vec<Curve>> {
 /// The plotted numbers, one line per cell and evaluation.
 pub fn csv(curves: &[Curve]) -> String {
     let mut s = String::from(
-        "env,agent,beta,dual_beta,label,steps,seeds,return_mean,return_std,risky_pct_mean,risky_pct_std\n",
+        "env,agent,risk,dual_beta,label,steps,seeds,return_mean,return_std,risky_pct_mean,risky_pct_std\n",
     );
     for c in curves {
         let beta = c.cell.beta.map(|b| b.to_string()).unwrap_or_default();

@@ -174,6 +174,9 @@ impl Trainer {
                     exit_region: r.info.exit_region as i32,
                     truncated: r.truncated,
                 }))?;
+                if step >= cfg.schedule.start_steps {
+                    self.agent.end_episode(step, r.truncated, &mut out)?;
+                }
                 episode += 1;
                 t = 0;
                 ep_return = 0.0;

@@ -321,7 +321,7 @@ fn bad_input_gets_one_clear_line_and_a_nonzero_exit() {
         &["record", "--agent", "dqn"],
         r,
         2,
-        "[possible values: rsvac-sac, rsvac-td3, td3, sac]",
+        "[possible values: rsvac-sac, rsvac-td3, td3, sac, mvpi-td3, exptd-td3]",
     );
     one_line_error(
         &["record", "--set", "agent=dqn"],
@@ -1000,14 +1000,17 @@ fn dual_beta_moves_beta_logs_it_every_update_and_replays() {
     assert!(o.status.success(), "{:?}", text(&o));
 }
 
-/// TD3 and SAC run in the same loop as rsVAC: each records every transition,
-/// its own metrics (TD3 no α or entropy) and no model channels, replays bit
-/// for bit, and retrains offline from its recording with another seed.
+/// TD3, SAC and the risk-sensitive baselines on TD3 (MVPI, expTD) run in
+/// the same loop as rsVAC: each records every transition, its own metrics
+/// (the TD3s no α or entropy; the baselines their risk parameter) and no
+/// model channels, replays bit for bit, and retrains offline from its
+/// recording with another seed.
 #[test]
 fn the_model_free_agents_record_replay_and_retrain_offline() {
     use rsvac::event::{self as ev, Event};
     let d = Dir::new();
-    for agent in ["td3", "sac"] {
+    for agent in ["td3", "sac", "mvpi-td3", "exptd-td3"] {
+        let on_td3 = agent.contains("td3");
         let name = format!("{agent}.mcap");
         let small = ["--set", "td3.hidden=[32, 32]", "--set", "td3.batch_size=64"];
         let mut extra = vec!["--agent", agent];
@@ -1041,13 +1044,20 @@ fn the_model_free_agents_record_replay_and_retrain_offline() {
             );
             assert_eq!(m.prior_dynamics_nll, 0.0, "{agent}: no model");
             assert_eq!(m.value_loss, 0.0, "{agent}: no V_ψ");
+            match on_td3 {
+                true => assert_eq!((m.alpha, m.entropy), (0.0, 0.0)),
+                false => assert!(m.alpha == 0.2 && m.entropy != 0.0, "{m:?}"),
+            }
+            // The risk parameter each acts with: MVPI's λ and its y, the
+            // mean of the latest training rewards; expTD's β = 1/exptd.risk.
             match agent {
-                "td3" => assert_eq!((m.alpha, m.entropy), (0.0, 0.0)),
-                _ => assert!(m.alpha == 0.2 && m.entropy != 0.0, "{m:?}"),
+                "mvpi-td3" => assert!(m.risk == 0.2 && m.mvpi_y < 0.0, "{m:?}"),
+                "exptd-td3" => assert!(m.risk == -0.1 && m.mvpi_y == 0.0, "{m:?}"),
+                _ => assert_eq!((m.risk, m.mvpi_y, m.exptd_clipped), (0.0, 0.0, 0.0)),
             }
         }
         // TD3's actor steps on every second update only: its loss holds between.
-        if agent == "td3" {
+        if on_td3 {
             assert_eq!(metrics[0].actor_loss, 0.0, "no actor step at update 1");
             for w in metrics.windows(2) {
                 let (a, b) = (&w[0], &w[1]);
@@ -1064,6 +1074,14 @@ fn the_model_free_agents_record_replay_and_retrain_offline() {
         let (code, out, err) = replay(&d, &path, &[]);
         assert_eq!(code, Some(0), "{agent}: {out}{err}");
         assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
+        let o = rsvac(&["info", &name], d.root());
+        let (out, _) = text(&o);
+        let risk = match agent {
+            "mvpi-td3" => "λ 0.2, seed",
+            "exptd-td3" => "β -0.1 (exptd.risk -10, exp(G/risk)), seed",
+            _ => "beta -3, seed",
+        };
+        assert!(out.contains(&format!("agent {agent}, {risk}")), "{out}");
         let off = format!("{agent}-seed9.mcap");
         let o = rsvac(
             &["replay", &name, "--seed", "9", "--out", &off, "-q"],
@@ -1079,6 +1097,208 @@ fn the_model_free_agents_record_replay_and_retrain_offline() {
         );
         let (code, out, err) = replay(&d, &d.path(&off), &[]);
         assert_eq!(code, Some(0), "{agent} offline: {out}{err}");
+    }
+}
+
+/// MVPI with λ = 0 is TD3 (r̂ = r − 0·r² + 0·yr = r bit for bit): every
+/// transition, evaluation, checkpoint hash and TD3 metric of its recording
+/// is the same as `--agent td3`'s with the same seed; what differs is the
+/// header's agent and MVPI's own y. With λ = 1 the critics' targets move.
+#[test]
+fn mvpi_with_lambda_zero_is_td3_bit_for_bit() {
+    use rsvac::recording::Recording;
+    let d = Dir::new();
+    fn with<'a>(agent: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+        let mut a = vec![
+            "--agent",
+            agent,
+            "--set",
+            "td3.hidden=[32, 32]",
+            "--set",
+            "td3.batch_size=64",
+        ];
+        a.extend_from_slice(extra);
+        a
+    }
+    d.record("td3.mcap", &with("td3", &[]));
+    d.record("mvpi0.mcap", &with("mvpi-td3", &["--set", "mvpi.lambda=0"]));
+    d.record("mvpi1.mcap", &with("mvpi-td3", &["--set", "mvpi.lambda=1"]));
+    let (a, b, c) = (
+        Recording::open(&d.path("td3.mcap")).unwrap(),
+        Recording::open(&d.path("mvpi0.mcap")).unwrap(),
+        Recording::open(&d.path("mvpi1.mcap")).unwrap(),
+    );
+    let body = |r: &Recording| -> Vec<rsvac::recording::reader::RecordedMessage> {
+        r.messages
+            .iter()
+            .filter(|m| m.channel.deterministic && m.channel != rsvac::event::HEADER)
+            .cloned()
+            .collect()
+    };
+    let (ma, mb) = (body(&a), body(&b));
+    assert_eq!(ma.len(), mb.len());
+    let mut metrics = 0;
+    for (x, y) in ma.iter().zip(&mb) {
+        assert_eq!(x.channel, y.channel);
+        if x.channel == rsvac::event::METRICS {
+            use prost::Message as _;
+            let p = rsvac::pb::Metrics::decode(x.data.as_slice()).unwrap();
+            let mut q = rsvac::pb::Metrics::decode(y.data.as_slice()).unwrap();
+            assert_eq!(q.risk, 0.0);
+            assert!(q.mvpi_y != 0.0, "y is the reward mean");
+            q.mvpi_y = 0.0;
+            assert_eq!(p, q, "update {}", p.update);
+            metrics += 1;
+        } else {
+            assert_eq!(x.data, y.data, "{} at {}", x.channel.topic, x.log_time);
+        }
+    }
+    assert_eq!(metrics, 200);
+    // `rsvac diff` names the header and then MVPI's y as what differs.
+    let o = rsvac(&["diff", "td3.mcap", "mvpi0.mcap"], d.root());
+    let (out, _) = text(&o);
+    assert_eq!(o.status.code(), Some(3), "{out}");
+    assert!(out.contains("agent") && out.contains("mvpi_y"), "{out}");
+    // λ = 1 trains on another reward: the same transitions until the first
+    // update, other weights after it.
+    let cp = |r: &Recording| r.events(rsvac::event::CHECKPOINT).unwrap();
+    assert_eq!(
+        a.transitions().unwrap()[..101],
+        c.transitions().unwrap()[..101]
+    );
+    assert_ne!(cp(&a), cp(&c));
+}
+
+/// MG learns on-policy from whole episodes: one metrics message per update,
+/// after every `mg.episodes_per_update` episodes, whose Gini deviation and
+/// mean are those of the returns the recording's episodes report; it
+/// replays bit for bit, and a warm-up is refused in one line.
+#[test]
+fn mg_updates_after_each_batch_of_episodes_on_their_returns() {
+    use rsvac::event::{self as ev, Event};
+    let d = Dir::new();
+    let args = [
+        "--agent",
+        "mg",
+        "--set",
+        "schedule.start_steps=0",
+        "--set",
+        "mg.hidden=[32, 32]",
+        "--set",
+        "mg.episodes_per_update=2",
+        "--set",
+        "mg.minibatch=16",
+        "--set",
+        "mg.epochs=2",
+        "--set",
+        "env.max_episode_steps=40",
+    ];
+    let path = d.record("mg.mcap", &args);
+    let rec = rsvac::recording::Recording::open(&path).unwrap();
+    let returns: Vec<f64> = rec
+        .events(ev::EPISODE)
+        .unwrap()
+        .into_iter()
+        .filter_map(|e| match e {
+            Event::Episode(e) => Some(e.episode_return),
+            _ => None,
+        })
+        .collect();
+    let metrics: Vec<rsvac::pb::Metrics> = rec
+        .events(ev::METRICS)
+        .unwrap()
+        .into_iter()
+        .filter_map(|e| match e {
+            Event::Metrics(m) => Some(m),
+            _ => None,
+        })
+        .collect();
+    assert!(returns.len() >= 4, "{} episodes", returns.len());
+    assert_eq!(
+        metrics.len(),
+        returns.len() / 2,
+        "one update per two episodes"
+    );
+    let mut last_update = 0;
+    for (k, m) in metrics.iter().enumerate() {
+        let batch = &returns[2 * k..2 * k + 2];
+        let d_hat = (batch[0] - batch[1]).abs() / 4.0;
+        let mean = (batch[0] + batch[1]) / 2.0;
+        assert!(
+            (m.mg_gini_deviation as f64 - d_hat).abs() < 1e-3 * d_hat.max(1.0),
+            "update {k}: {} vs {d_hat}",
+            m.mg_gini_deviation
+        );
+        assert!((m.mg_mean_return as f64 - mean).abs() < 1e-3 * mean.abs().max(1.0));
+        assert_eq!(m.risk, 1.0, "λ's default");
+        assert!(m.update > last_update && m.critic_loss.is_finite() && m.entropy.is_finite());
+        last_update = m.update;
+    }
+    let (code, out, err) = replay(&d, &path, &[]);
+    assert_eq!(code, Some(0), "{out}{err}");
+    let o = rsvac(&["info", "mg.mcap"], d.root());
+    assert!(text(&o).0.contains("agent mg, λ 1, seed"), "{:?}", text(&o));
+    let o = rsvac(
+        &[
+            "record",
+            "--config",
+            "tiny.toml",
+            "--agent",
+            "mg",
+            "--out",
+            "w.mcap",
+            "-q",
+        ],
+        d.root(),
+    );
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{out}{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("schedule.start_steps must be 0"), "{err}");
+}
+
+/// Bad risk parameters of the baselines are one line and exit 1, before
+/// anything runs: λ < 0, expTD's risk 0, a clamp past f32's range.
+#[test]
+fn the_baselines_refuse_bad_risk_parameters_in_one_line() {
+    let d = Dir::new();
+    for (agent, set, says) in [
+        ("mvpi-td3", "mvpi.lambda=-0.5", "mvpi.lambda must be ≥ 0"),
+        (
+            "mvpi-td3",
+            "mvpi.window=0",
+            "mvpi.window must be at least 1",
+        ),
+        ("exptd-td3", "exptd.risk=0", "exptd.risk must not be 0"),
+        ("exptd-td3", "exptd.max_exponent=100", "exptd.max_exponent"),
+        ("exptd-td3", "exptd.convention=\"log\"", "exptd.convention"),
+        ("mg", "mg.lambda=-1", "mg.lambda must be ≥ 0"),
+        (
+            "mg",
+            "mg.episodes_per_update=1",
+            "mg.episodes_per_update must be at least 2",
+        ),
+    ] {
+        let o = rsvac(
+            &[
+                "record",
+                "--config",
+                "tiny.toml",
+                "--agent",
+                agent,
+                "--set",
+                set,
+                "--out",
+                "x.mcap",
+                "-q",
+            ],
+            d.root(),
+        );
+        let (out, err) = text(&o);
+        assert_eq!(o.status.code(), Some(1), "{set}: {out}{err}");
+        assert_eq!(err.trim().lines().count(), 1, "{set}: {err}");
+        assert!(err.contains(says), "{set}: {err}");
+        assert!(!d.path("x.mcap").exists(), "{set}");
     }
 }
 

@@ -287,23 +287,32 @@ checkpoint_every = 100
 fn record_and_replay(env: &str, agent: &str, dir: &Path) {
     std::fs::write(dir.join("tiny.toml"), TINY).unwrap();
     let (file, rrd) = (format!("{env}-{agent}.mcap"), format!("{env}-{agent}.rrd"));
-    ok(&rsvac(
-        &[
-            "record",
-            "--env",
-            env,
-            "--agent",
-            agent,
-            "--config",
-            "tiny.toml",
-            "--out",
-            &file,
-            "-q",
-            "--rrd",
-            &rrd,
-        ],
-        dir,
-    ));
+    let mut args = vec![
+        "record",
+        "--env",
+        env,
+        "--agent",
+        agent,
+        "--config",
+        "tiny.toml",
+        "--out",
+        &file,
+        "-q",
+        "--rrd",
+        &rrd,
+    ];
+    // MG is on-policy: no warm-up, and small batches of episodes.
+    if agent == "mg" {
+        args.extend([
+            "--set",
+            "schedule.start_steps=0",
+            "--set",
+            "mg.hidden=[32, 32]",
+            "--set",
+            "mg.episodes_per_update=3",
+        ]);
+    }
+    ok(&rsvac(&args, dir));
     let (out, _) = ok(&rsvac(&["replay", &file], dir));
     assert!(
         out.contains("reproduced: 200 steps"),
@@ -401,8 +410,12 @@ fn record_and_replay(env: &str, agent: &str, dir: &Path) {
         "{env} {agent}"
     );
     // The metrics the agent has, and only those.
+    // One per training step after the warm-up; MG's one per batch of three
+    // episodes.
     let updates = rec.count(event::METRICS);
-    assert_eq!(updates, 100, "{env} {agent}");
+    let episodes = rec.count(event::EPISODE);
+    let want = if agent == "mg" { episodes / 3 } else { 100 };
+    assert_eq!(updates, want, "{env} {agent}");
     assert_eq!(s.rows("/train/loss/critic"), updates, "{env} {agent}");
     let entropy = agent.ends_with("sac");
     assert_eq!(
@@ -484,10 +497,10 @@ fn a_short_run_of_every_agent_on_each_environment_records_and_replays() {
                 let rsvac::event::Event::Eval(e) = e else {
                     unreachable!()
                 };
-                let beta = match agent.risk_sensitive() {
-                    true => rec.header.beta.to_string(),
-                    false => String::new(),
-                };
+                // The agent's risk parameter: β, λ, expTD's β; none for TD3, SAC.
+                let cfg =
+                    rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap();
+                let beta = cfg.risk().map(|r| r.to_string()).unwrap_or_default();
                 let row = format!("{env},{},{beta},false,", agent.as_str());
                 let tail = format!(
                     ",{},1,{},0,{},0\n",

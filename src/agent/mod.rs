@@ -1,6 +1,8 @@
 //! The agents one run loop drives (docs/architecture.md, "Agents"): rsVAC with
-//! SAC or TD3 as its actor-critic (§4, §6.3), and the model-free baselines of
-//! §6.3, TD3 and SAC. `agent` in the config (`--agent`) chooses one.
+//! SAC or TD3 as its actor-critic (§4, §6.3), the model-free baselines of
+//! §6.3, TD3 and SAC, and its risk-sensitive baselines: MVPI and expTD on TD3,
+//! MG on PPO.
+//! `agent` in the config (`--agent`) chooses one.
 //!
 //! An agent sees the run through [`Agent`]: it proposes actions (uniformly
 //! random in the warm-up, exploring after it, deterministic in evaluation),
@@ -13,6 +15,9 @@
 //! a fixed order, so that its runs replay bit for bit.
 
 pub mod actor;
+pub mod exptd;
+pub mod mg;
+pub mod mvpi;
 pub mod rsvac;
 pub mod sac;
 pub mod td3;
@@ -39,6 +44,18 @@ pub trait Agent {
     fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool);
     /// One training step after environment step `step`.
     fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()>;
+    /// The episode whose last transition was just observed has ended, at
+    /// environment step `step`: terminated, or `truncated` (its last s' is
+    /// then bootstrapped). The on-policy agent (MG) updates here, after a
+    /// batch of whole episodes; the others need nothing.
+    fn end_episode(
+        &mut self,
+        _step: u64,
+        _truncated: bool,
+        _out: &mut Outbox<'_>,
+    ) -> anyhow::Result<()> {
+        Ok(())
+    }
     /// Finishes any work the last training step left running and lets go of
     /// what it held in `out`: before a checkpoint and at the end of a run.
     fn settle(&mut self, _out: &mut Outbox<'_>) -> anyhow::Result<()> {
@@ -87,6 +104,11 @@ pub fn make(cfg: &Config, probe: Box<dyn Env>) -> anyhow::Result<Box<dyn Agent>>
     Ok(match cfg.agent {
         AgentKind::RsvacSac | AgentKind::RsvacTd3 => Box::new(rsvac::Rsvac::new(cfg, probe)?),
         AgentKind::Td3 => Box::new(td3::Td3::new(cfg, probe.obs_dim(), probe.action_dim())?),
+        AgentKind::MvpiTd3 => Box::new(mvpi::Mvpi::new(cfg, probe.obs_dim(), probe.action_dim())?),
+        AgentKind::ExptdTd3 => {
+            Box::new(exptd::Exptd::new(cfg, probe.obs_dim(), probe.action_dim())?)
+        }
+        AgentKind::Mg => Box::new(mg::Mg::new(cfg, probe.obs_dim(), probe.action_dim())?),
         AgentKind::Sac => Box::new(sac::SacAgent::new(
             cfg,
             probe.obs_dim(),

@@ -32,6 +32,7 @@ use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
 
 /// A minibatch from D_model.
+#[derive(Clone)]
 pub struct ModelBatch {
     pub obs: Tensor,
     pub action: Tensor,

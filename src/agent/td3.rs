@@ -24,7 +24,7 @@
 use candle_core::{Device, Tensor};
 
 use super::actor::Squash;
-use super::rsvac::MStep;
+use super::rsvac::{AcStats, MStep};
 use crate::buffer::Buffer;
 use crate::config::{Config, Td3Config};
 use crate::event::Event;
@@ -68,7 +68,12 @@ impl Policy {
     /// The normalised action y = π(s): tanh of the head for boxes, the raw
     /// head (an angle in units of π) for headings. `frozen` passes gradients
     /// to `obs` only.
-    fn normalised(&self, net: &Mlp, obs: &Tensor, frozen: bool) -> candle_core::Result<Tensor> {
+    pub(crate) fn normalised(
+        &self,
+        net: &Mlp,
+        obs: &Tensor,
+        frozen: bool,
+    ) -> candle_core::Result<Tensor> {
         let h = match frozen {
             true => net.forward_frozen(obs)?,
             false => net.forward(obs)?,
@@ -89,7 +94,7 @@ impl Policy {
     }
 
     /// The environment action of a normalised action.
-    fn action(&self, y: &Tensor) -> candle_core::Result<Tensor> {
+    pub(crate) fn action(&self, y: &Tensor) -> candle_core::Result<Tensor> {
         match self.heading {
             true => {
                 let th = (y * std::f64::consts::PI)?;
@@ -99,7 +104,7 @@ impl Policy {
         }
     }
 
-    fn width(&self) -> usize {
+    pub(crate) fn width(&self) -> usize {
         match self.heading {
             true => 1,
             false => self.action_dim,
@@ -130,12 +135,12 @@ pub struct Td3Nets {
     pub q2: Mlp,
     pub q1_target: Mlp,
     pub q2_target: Mlp,
-    opt_actor: Adam,
-    opt_critic: Adam,
-    cfg: Td3Config,
+    pub(crate) opt_actor: Adam,
+    pub(crate) opt_critic: Adam,
+    pub(crate) cfg: Td3Config,
     /// Critic updates so far.
-    updates: u64,
-    last_actor_loss: f32,
+    pub(crate) updates: u64,
+    pub(crate) last_actor_loss: f32,
 }
 
 impl Td3Nets {
@@ -206,6 +211,25 @@ impl Td3Nets {
         Ok((&b.reward + ((q_next * not_done)? * self.cfg.gamma)?)?.detach())
     }
 
+    /// The target smoothing noise ε [n, width] ~ N(0, 1) for a batch of `n`.
+    pub fn smoothing_noise(
+        &self,
+        n: usize,
+        rng: &mut Stream,
+        dev: &Device,
+    ) -> candle_core::Result<Tensor> {
+        let w = self.policy.width();
+        Tensor::from_vec(rng.normals(n * w), (n, w), dev)
+    }
+
+    /// The delayed step's Polyak move of π', Q₁', Q₂' towards π, Q₁, Q₂.
+    pub fn polyak_targets(&mut self) -> candle_core::Result<()> {
+        let tau = self.cfg.tau;
+        self.actor_target.polyak_from(&self.policy.net, tau)?;
+        self.q1_target.polyak_from(&self.q1, tau)?;
+        self.q2_target.polyak_from(&self.q2, tau)
+    }
+
     /// One TD3 update; `eps` [n, width] ~ N(0, 1) is the target smoothing noise.
     pub fn update(&mut self, b: &Batch, eps: &Tensor) -> candle_core::Result<Td3Stats> {
         self.updates += 1;
@@ -228,10 +252,7 @@ impl Td3Nets {
                 .neg()?;
             self.opt_actor.backward_step(&actor_loss)?;
             self.last_actor_loss = actor_loss.to_scalar()?;
-            let tau = self.cfg.tau;
-            self.actor_target.polyak_from(&self.policy.net, tau)?;
-            self.q1_target.polyak_from(&self.q1, tau)?;
-            self.q2_target.polyak_from(&self.q2, tau)?;
+            self.polyak_targets()?;
         }
         Ok(Td3Stats {
             critic_loss: critic_loss.to_scalar()?,
@@ -289,8 +310,7 @@ impl MStep for Td3Nets {
         b: &Batch,
         rng: &mut Stream,
     ) -> candle_core::Result<super::rsvac::AcStats> {
-        let (n, w) = (b.obs.dim(0)?, self.policy.width());
-        let eps = Tensor::from_vec(rng.normals(n * w), (n, w), b.obs.device())?;
+        let eps = self.smoothing_noise(b.obs.dim(0)?, rng, b.obs.device())?;
         let s = Td3Nets::update(self, b, &eps)?;
         Ok(super::rsvac::AcStats {
             critic_loss: s.critic_loss,
@@ -358,6 +378,53 @@ impl Td3 {
     }
 }
 
+impl Td3 {
+    /// The networks and optimisers.
+    pub fn nets_mut(&mut self) -> &mut Td3Nets {
+        &mut self.nets
+    }
+
+    /// `schedule.updates_per_step` updates by `update`, each on a fresh
+    /// minibatch of `td3.batch_size` rows of D_env (drawn from the buffer
+    /// stream) with the actor stream for its noise; the last one's stats.
+    /// TD3's is [`MStep::update`]; the baselines on TD3 change the reward
+    /// (MVPI) or the critic and actor losses (expTD) and keep the rest.
+    pub fn train_with(
+        &mut self,
+        mut update: impl FnMut(&mut Td3Nets, &Batch, &mut Stream) -> anyhow::Result<AcStats>,
+    ) -> anyhow::Result<AcStats> {
+        let mut stats = AcStats::default();
+        for _ in 0..self.updates_per_step {
+            let rows = self
+                .d_env
+                .sample(&mut self.rng_buffer, self.nets.cfg.batch_size);
+            let [obs, action, reward, next_obs, done] =
+                rows.tensors(self.ds, self.da, &self.dev)?;
+            let batch = Batch {
+                obs,
+                action,
+                reward,
+                next_obs,
+                done,
+            };
+            stats = update(&mut self.nets, &batch, &mut self.rng_actor)?;
+        }
+        Ok(stats)
+    }
+
+    /// The metrics of the training step that ended with `stats`.
+    pub fn metrics(&self, step: u64, stats: &AcStats) -> pb::Metrics {
+        pb::Metrics {
+            step,
+            update: self.nets.updates,
+            critic_loss: stats.critic_loss,
+            actor_loss: stats.actor_loss,
+            q_mean: stats.q_mean,
+            ..Default::default()
+        }
+    }
+}
+
 impl super::Agent for Td3 {
     fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>> {
         Ok(MStep::explore(&self.nets, obs, rng)?)
@@ -376,30 +443,8 @@ impl super::Agent for Td3 {
     }
 
     fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
-        let mut stats = super::rsvac::AcStats::default();
-        for _ in 0..self.updates_per_step {
-            let rows = self
-                .d_env
-                .sample(&mut self.rng_buffer, self.nets.cfg.batch_size);
-            let [obs, action, reward, next_obs, done] =
-                rows.tensors(self.ds, self.da, &self.dev)?;
-            let batch = Batch {
-                obs,
-                action,
-                reward,
-                next_obs,
-                done,
-            };
-            stats = MStep::update(&mut self.nets, &batch, &mut self.rng_actor)?;
-        }
-        out.emit(Event::Metrics(pb::Metrics {
-            step,
-            update: self.nets.updates,
-            critic_loss: stats.critic_loss,
-            actor_loss: stats.actor_loss,
-            q_mean: stats.q_mean,
-            ..Default::default()
-        }))
+        let stats = self.train_with(|nets, b, rng| Ok(MStep::update(nets, b, rng)?))?;
+        out.emit(Event::Metrics(self.metrics(step, &stats)))
     }
 
     /// Actor, its target, the twin critics, their targets.

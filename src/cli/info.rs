@@ -303,10 +303,16 @@ pub fn render(rec: &Recording) -> anyhow::Result<String> {
             rec.last_step()
         )?,
     }
+    // The baselines' risk parameter is their own (λ, expTD's β), not `beta`.
+    let risk = crate::config::Config::from_recorded_toml(&h.config_toml)
+        .ok()
+        .filter(|c| c.agent.baseline())
+        .and_then(|c| c.risk_label())
+        .unwrap_or_else(|| format!("beta {}", h.beta));
     writeln!(
         s,
-        "run:        env {}, agent {}, beta {}, seed {}, {} steps",
-        h.env, h.agent, h.beta, h.seed, h.total_steps
+        "run:        env {}, agent {}, {risk}, seed {}, {} steps",
+        h.env, h.agent, h.seed, h.total_steps
     )?;
     writeln!(
         s,

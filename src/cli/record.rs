@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 
 use super::{Overrides, build_config};
-use crate::config::Config;
+use crate::config::{AgentKind, Config};
 use crate::rng::{Stream, StreamName};
 use crate::source::Live;
 use crate::trainer::Trainer;
@@ -105,13 +105,14 @@ pub fn record(
 }
 
 fn default_path(cfg: &Config) -> anyhow::Result<PathBuf> {
-    // β names the file only where the agent reads it.
-    let base = match cfg.agent.risk_sensitive() {
-        true => format!(
-            "{}_{}_beta{}_seed{}",
-            cfg.env.name, cfg.agent, cfg.beta, cfg.seed
-        ),
-        false => format!("{}_{}_seed{}", cfg.env.name, cfg.agent, cfg.seed),
+    // The risk parameter names the file only where the agent reads it.
+    let risk = match cfg.agent {
+        AgentKind::MvpiTd3 => format!("_lambda{}", cfg.mvpi.lambda),
+        AgentKind::Mg => format!("_lambda{}", cfg.mg.lambda),
+        AgentKind::ExptdTd3 => format!("_beta{}", cfg.exptd.beta()),
+        a if a.risk_sensitive() => format!("_beta{}", cfg.beta),
+        _ => String::new(),
     };
+    let base = format!("{}_{}{risk}_seed{}", cfg.env.name, cfg.agent, cfg.seed);
     Ok(super::fresh_recording_path(&base))
 }

@@ -326,6 +326,11 @@ impl RerunSink {
         // What the agent has: every agent a critic, an actor and Q; rsVAC its
         // models, β, KLs, rollouts and V_ψ; the SACs α and entropy.
         let (model, entropy) = (self.agent.learns_model(), self.agent.has_entropy());
+        let (mvpi, exptd, mg) = (
+            self.agent == crate::config::AgentKind::MvpiTd3,
+            self.agent == crate::config::AgentKind::ExptdTd3,
+            self.agent == crate::config::AgentKind::Mg,
+        );
         for (has, path, v) in [
             (model, "train/loss/prior_dynamics_nll", m.prior_dynamics_nll),
             (model, "train/loss/prior_reward_nll", m.prior_reward_nll),
@@ -343,6 +348,14 @@ impl RerunSink {
             (true, "train/loss/actor", m.actor_loss),
             (model, "train/loss/value", m.value_loss),
             (model, "train/beta", m.beta),
+            (mvpi, "train/mvpi/lambda", m.risk),
+            (mvpi, "train/mvpi/y", m.mvpi_y),
+            (exptd, "train/exptd/beta", m.risk),
+            (exptd, "train/exptd/clipped_fraction", m.exptd_clipped),
+            (mg, "train/mg/lambda", m.risk),
+            (mg, "train/mg/gini_deviation", m.mg_gini_deviation),
+            (mg, "train/mg/mean_return", m.mg_mean_return),
+            (mg, "train/entropy", m.entropy),
             (model, "train/kl/dynamics", m.kl_dynamics),
             (model, "train/kl/reward", m.kl_reward),
             (entropy, "train/alpha", m.alpha),
