@@ -1236,6 +1236,13 @@ fn mg_updates_after_each_batch_of_episodes_on_their_returns() {
     }
     let (code, out, err) = replay(&d, &path, &[]);
     assert_eq!(code, Some(0), "{out}{err}");
+    // Offline retraining would feed PPO another policy's actions: refused.
+    let (code, out, err) = replay(&d, &path, &["--seed", "9"]);
+    assert_eq!(code, Some(1), "{out}{err}");
+    assert!(
+        err.contains("on-policy") && err.trim().lines().count() == 1,
+        "{err}"
+    );
     let o = rsvac(&["info", "mg.mcap"], d.root());
     assert!(text(&o).0.contains("agent mg, λ 1, seed"), "{:?}", text(&o));
     let o = rsvac(

@@ -417,6 +417,15 @@ fn record_and_replay(env: &str, agent: &str, dir: &Path) {
     let want = if agent == "mg" { episodes / 3 } else { 100 };
     assert_eq!(updates, want, "{env} {agent}");
     assert_eq!(s.rows("/train/loss/critic"), updates, "{env} {agent}");
+    // The baselines' risk parameter beside their metrics, and nobody else's.
+    for (who, path) in [
+        ("mvpi-td3", "/train/mvpi/lambda"),
+        ("exptd-td3", "/train/exptd/beta"),
+        ("mg", "/train/mg/lambda"),
+    ] {
+        let want = if agent == who { updates } else { 0 };
+        assert_eq!(s.rows(path), want, "{env} {agent}: {path}");
+    }
     let entropy = agent.ends_with("sac");
     assert_eq!(
         s.rows("/train/alpha"),

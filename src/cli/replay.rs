@@ -285,6 +285,14 @@ fn retrain(
 ) -> anyhow::Result<u8> {
     let lines = a.overrides.lines().map_err(anyhow::Error::msg)?;
     let cfg = build_config(None, Some(base), &lines)?;
+    // PPO's ratio is that of its own policy's draws: a recording's actions are
+    // another policy's once anything is changed.
+    if cfg.agent == crate::config::AgentKind::Mg {
+        anyhow::bail!(
+            "agent mg learns on-policy and cannot retrain offline from recorded actions; replay {} without overrides to verify it",
+            a.file.display()
+        );
+    }
     if cfg.steps as usize > transitions.len() {
         anyhow::bail!(
             "--steps {} exceeds the {} recorded transitions of {}",
