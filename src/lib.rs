@@ -44,6 +44,7 @@ pub mod recording;
 pub mod rng;
 pub mod sink;
 pub mod source;
+pub mod sweep;
 pub mod tabular;
 pub mod trainer;
 pub mod view;

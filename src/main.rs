@@ -23,6 +23,7 @@ fn main() -> ExitCode {
         Command::BenchEnv(a) => rsvac::cli::bench_env::run(a),
         Command::View(a) => rsvac::cli::view::run(a),
         Command::Figure(a) => rsvac::cli::figure::run(a),
+        Command::Sweep(a) => rsvac::cli::sweep::run(a),
         Command::Tabular(a) => rsvac::cli::tabular::run(a),
         Command::Exact2d(a) => rsvac::cli::exact2d::run(a),
     };

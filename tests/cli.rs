@@ -1401,3 +1401,135 @@ fn rsvac_td3_relabels_real_transitions_or_rolls_out_the_learned_dynamics() {
         assert_eq!(out.trim(), "reproduced: 300 steps, 3 checkpoints identical");
     }
 }
+
+/// `rsvac sweep` runs a 2 × 2 grid (two β, two seeds) as local processes into
+/// recordings named after their cells, each complete and replaying bit for
+/// bit; run again it runs nothing; a truncated cell (a killed job) is run
+/// again and no other; `status` reads the states back; a bad spec is one
+/// line and exit 1 before anything runs.
+#[test]
+fn a_local_sweep_runs_each_cell_once_and_reruns_only_a_truncated_one() {
+    let d = Dir::new();
+    let spec = r#"
+name = "grid"
+steps = 200
+out = "sw"
+[grid]
+beta = [-3.0, 8.0]
+seed = [0, 1]
+[set]
+"schedule.start_steps" = 100
+"model.hidden" = [32, 32]
+"sac.hidden" = [32, 32]
+"eval.every" = 100
+"eval.episodes" = 2
+"#;
+    std::fs::write(d.path("grid.toml"), spec).unwrap();
+    let (out, _) = common::ok(&rsvac(
+        &["sweep", "grid.toml", "-q", "--jobs", "2"],
+        d.root(),
+    ));
+    assert!(
+        out.contains("4 cells, 4 run now, 0 complete already, 0 not complete"),
+        "{out}"
+    );
+    let cells = [
+        "sw/grid/stochastic2d/rsvac-sac/beta=-3/seed=0.mcap",
+        "sw/grid/stochastic2d/rsvac-sac/beta=-3/seed=1.mcap",
+        "sw/grid/stochastic2d/rsvac-sac/beta=8/seed=0.mcap",
+        "sw/grid/stochastic2d/rsvac-sac/beta=8/seed=1.mcap",
+    ];
+    for (i, c) in cells.iter().enumerate() {
+        let rec = rsvac::recording::Recording::open(&d.path(c)).unwrap();
+        assert!(rec.truncated.is_none(), "{c}");
+        assert_eq!(rec.header.beta, [-3.0, -3.0, 8.0, 8.0][i], "{c}");
+        assert_eq!(rec.header.seed, (i % 2) as u64, "{c}");
+        assert_eq!(rec.header.total_steps, 200, "{c}");
+    }
+    let (code, out, err) = replay(&d, &d.path(cells[3]), &[]);
+    assert_eq!(code, Some(0), "{out}{err}");
+    let manifest = std::fs::read_to_string(d.path("sw/grid/manifest.toml")).unwrap();
+    assert_eq!(
+        manifest.matches("state = \"complete\"").count(),
+        4,
+        "{manifest}"
+    );
+
+    // Again: nothing to run, no file touched.
+    let before = std::fs::metadata(d.path(cells[0]))
+        .unwrap()
+        .modified()
+        .unwrap();
+    let (out, _) = common::ok(&rsvac(&["sweep", "grid.toml", "-q"], d.root()));
+    assert!(out.contains("0 run now, 4 complete already"), "{out}");
+    let after = std::fs::metadata(d.path(cells[0]))
+        .unwrap()
+        .modified()
+        .unwrap();
+    assert_eq!(before, after);
+
+    // A killed job's file: cut short, it is truncated and run again, alone.
+    let bytes = std::fs::read(d.path(cells[1])).unwrap();
+    std::fs::write(d.path(cells[1]), &bytes[..bytes.len() / 2]).unwrap();
+    let (out, _) = common::ok(&rsvac(
+        &["sweep", "status", "grid", "--out", "sw"],
+        d.root(),
+    ));
+    assert!(
+        out.contains("3 complete") && out.contains("1 truncated"),
+        "{out}"
+    );
+    assert!(
+        out.contains("truncated sw/grid/stochastic2d/rsvac-sac/beta=-3/seed=1.mcap"),
+        "{out}"
+    );
+    let (out, _) = common::ok(&rsvac(&["sweep", "grid.toml", "-q"], d.root()));
+    assert!(
+        out.contains("1 run now, 3 complete already, 0 not complete"),
+        "{out}"
+    );
+    let rec = rsvac::recording::Recording::open(&d.path(cells[1])).unwrap();
+    assert!(rec.truncated.is_none());
+    let (out, _) = common::ok(&rsvac(
+        &["sweep", "status", "grid", "--out", "sw"],
+        d.root(),
+    ));
+    assert!(out.contains("4 cells: 4 complete"), "{out}");
+
+    // --dry-run lists every command and runs nothing.
+    let (out, _) = common::ok(&rsvac(&["sweep", "grid.toml", "--dry-run"], d.root()));
+    assert_eq!(out.lines().count(), 4, "{out}");
+    assert!(
+        out.lines()
+            .all(|l| l.starts_with("complete   rsvac record --set steps=200")),
+        "{out}"
+    );
+
+    // Bad specs: one line, exit 1, no directory made.
+    for (spec, says) in [
+        (
+            "name = \"b\"\nsteps = 10\nout = \"bad\"\n[grid]\nbeta = [0.0]\n",
+            "beta",
+        ),
+        (
+            "name = \"b\"\nsteps = 10\nout = \"bad\"\n[grid]\n",
+            "the grid is empty",
+        ),
+        (
+            "name = \"b\"\nsteps = 10\nout = \"bad\"\nnope = 1\n[grid]\nseed = [1]\n",
+            "nope",
+        ),
+        (
+            "name = \"b\"\nsteps = 10\nout = \"bad\"\n[grid]\n\"sac.nope\" = [1]\n",
+            "sac.nope",
+        ),
+    ] {
+        std::fs::write(d.path("bad.toml"), spec).unwrap();
+        let o = rsvac(&["sweep", "bad.toml"], d.root());
+        let (out, err) = text(&o);
+        assert_eq!(o.status.code(), Some(1), "{spec}: {out}{err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(err.contains(says), "{spec}: {err}");
+        assert!(!d.path("bad").exists(), "{spec}");
+    }
+}

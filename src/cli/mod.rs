@@ -10,6 +10,7 @@ pub mod figure;
 pub mod info;
 pub mod record;
 pub mod replay;
+pub mod sweep;
 pub mod tabular;
 pub mod view;
 
@@ -54,6 +55,8 @@ pub enum Command {
     View(view::ViewArgs),
     /// The paper's figures from recordings: mean ± std over seeds (SVG and CSV).
     Figure(figure::FigureArgs),
+    /// Run a grid of recordings from a spec, skipping complete cells; `status NAME` reads one back.
+    Sweep(sweep::SweepArgs),
 }
 
 /// Overrides shared by `record` and `replay`.

@@ -1,0 +1,417 @@
+//! Sweeps (`rsvac sweep`): a grid of runs named by a spec file, each cell one
+//! `rsvac record` whose recording is named after its cell, run locally as
+//! processes or (later) as a Slurm job array, idempotently: a cell whose
+//! recording is complete is skipped, a truncated one is run again.
+//!
+//! A spec (TOML):
+//!
+//! ```toml
+//! name = "fig5"                 # recordings/sweeps/fig5/…
+//! steps = 30000
+//! [grid]                        # config keys, each with its values
+//! env = ["stochastic2d"]        # `env` is env.name
+//! agent = ["rsvac-sac"]
+//! beta = [-3.0, 8.0, 100.0]
+//! seed = [0, 1, 2]
+//! [set]                         # overrides shared by every cell
+//! "recording.rollout_every" = 100
+//! ```
+//!
+//! A cell's recording is `<out>/<name>/<env>/<agent>/<key=value>/…/seed=<s>.mcap`
+//! (`out` defaults to `recordings/sweeps`), the grid's other keys in the
+//! spec's order; its log beside it (`.log`); the sweep's manifest, listing
+//! every cell's command and state, at `<out>/<name>/manifest.toml`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+
+/// A sweep spec as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Spec {
+    pub name: String,
+    /// Environment steps of every cell.
+    pub steps: u64,
+    /// Where the sweep's directory goes.
+    #[serde(default = "default_out")]
+    pub out: PathBuf,
+    /// Config keys and their values; the cells are their product.
+    pub grid: toml::Table,
+    /// Overrides every cell shares.
+    #[serde(default)]
+    pub set: toml::Table,
+}
+
+fn default_out() -> PathBuf {
+    PathBuf::from("recordings/sweeps")
+}
+
+/// One run of the grid.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Cell {
+    /// The recording, relative to the current directory.
+    pub path: PathBuf,
+    /// `key=value` config overrides, as `--set` takes them.
+    pub overrides: Vec<String>,
+    /// Threads a run uses (2 with `schedule.parallel`).
+    #[serde(skip, default = "one")]
+    pub threads: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+impl Cell {
+    /// The `rsvac record` arguments that run this cell.
+    pub fn record_args(&self) -> Vec<String> {
+        let mut a = vec!["record".to_string()];
+        for o in &self.overrides {
+            a.push("--set".into());
+            a.push(o.clone());
+        }
+        a.extend(["--out".into(), self.path.display().to_string(), "-q".into()]);
+        a
+    }
+
+    /// The command as a shell line (each argument single-quoted).
+    pub fn command(&self) -> String {
+        std::iter::once("rsvac".to_string())
+            .chain(self.record_args().iter().map(|a| shell_quote(a)))
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+
+    pub fn log_path(&self) -> PathBuf {
+        self.path.with_extension("log")
+    }
+}
+
+fn shell_quote(a: &str) -> String {
+    if a.chars()
+        .all(|c| c.is_ascii_alphanumeric() || "-_./=:".contains(c))
+    {
+        a.to_string()
+    } else {
+        format!("'{}'", a.replace('\'', r"'\''"))
+    }
+}
+
+/// A value as a path component: strings bare, numbers as Rust prints them.
+fn component(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => s.clone(),
+        toml::Value::Float(x) => format!("{x}"),
+        other => other.to_string(),
+    }
+}
+
+/// The config key a grid or set key names (`env` is `env.name`).
+fn config_key(k: &str) -> &str {
+    match k {
+        "env" => "env.name",
+        other => other,
+    }
+}
+
+/// What a cell's recording state is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum State {
+    /// No recording yet.
+    Pending,
+    /// Intact, with every step of the spec.
+    Complete,
+    /// A recording that stops short or lacks its summary (killed, pre-empted).
+    Truncated,
+    /// Its last run exited non-zero.
+    Failed,
+}
+
+impl Spec {
+    pub fn read(path: &Path) -> anyhow::Result<Spec> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("cannot read sweep spec {}: {e}", path.display()))?;
+        toml::from_str(&text).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: not a sweep spec: {}",
+                path.display(),
+                e.message().trim()
+            )
+        })
+    }
+
+    /// The sweep's directory.
+    pub fn dir(&self) -> PathBuf {
+        self.out.join(&self.name)
+    }
+
+    /// Every cell, in the grid's order (the last key fastest), each checked
+    /// as a config before anything runs.
+    pub fn cells(&self) -> anyhow::Result<Vec<Cell>> {
+        if self.name.is_empty()
+            || !self
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+        {
+            anyhow::bail!(
+                "sweep name {:?} must be letters, digits, '-', '_' or '.'",
+                self.name
+            );
+        }
+        if self.steps == 0 {
+            anyhow::bail!("sweep {}: steps must be at least 1", self.name);
+        }
+        let mut axes: Vec<(&str, &Vec<toml::Value>)> = Vec::new();
+        for (k, v) in &self.grid {
+            match v {
+                toml::Value::Array(a) if !a.is_empty() => axes.push((k.as_str(), a)),
+                _ => anyhow::bail!(
+                    "sweep {}: grid.{k} must be a non-empty list of values",
+                    self.name
+                ),
+            }
+        }
+        if axes.is_empty() {
+            anyhow::bail!("sweep {}: the grid is empty", self.name);
+        }
+        for k in self.set.keys() {
+            if self.grid.contains_key(k) {
+                anyhow::bail!("sweep {}: {k} is both in grid and in set", self.name);
+            }
+        }
+        let n: usize = axes.iter().map(|(_, v)| v.len()).product();
+        let mut cells = Vec::with_capacity(n);
+        for i in 0..n {
+            // The i-th point of the product, the last axis fastest.
+            let mut rest = i;
+            let mut point = vec![None; axes.len()];
+            for (a, (_, vals)) in axes.iter().enumerate().rev() {
+                point[a] = Some(&vals[rest % vals.len()]);
+                rest /= vals.len();
+            }
+            let point: Vec<(&str, &toml::Value)> = axes
+                .iter()
+                .zip(point)
+                .map(|((k, _), v)| (*k, v.expect("every axis has a value")))
+                .collect();
+            cells.push(self.cell(&point)?);
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for c in &cells {
+            if !seen.insert(c.path.clone()) {
+                anyhow::bail!(
+                    "sweep {}: two cells would write {} (a grid key repeats a value)",
+                    self.name,
+                    c.path.display()
+                );
+            }
+        }
+        Ok(cells)
+    }
+
+    fn cell(&self, point: &[(&str, &toml::Value)]) -> anyhow::Result<Cell> {
+        let mut overrides: Vec<String> = vec![format!("steps={}", self.steps)];
+        for (k, v) in self.set.iter() {
+            overrides.push(format!("{}={v}", config_key(k)));
+        }
+        for (k, v) in point {
+            overrides.push(format!("{}={v}", config_key(k)));
+        }
+        let cfg = Config::from_user(None, &overrides)
+            .and_then(|c| c.validate().map(|_| c))
+            .map_err(|e| {
+                let at: Vec<String> = point
+                    .iter()
+                    .map(|(k, v)| format!("{k}={}", component(v)))
+                    .collect();
+                anyhow::anyhow!("sweep {}, cell {}: {e}", self.name, at.join(" "))
+            })?;
+        // env/agent/the other keys/seed: the directories, then the file.
+        let value_of = |k: &str| point.iter().find(|(p, _)| *p == k).map(|(_, v)| *v);
+        let mut path = self.dir().join(&cfg.env.name).join(cfg.agent.as_str());
+        for (k, v) in point {
+            if !matches!(*k, "env" | "env.name" | "agent" | "seed") {
+                path = path.join(format!("{k}={}", component(v)));
+            }
+        }
+        let file = match value_of("seed") {
+            Some(_) => format!("seed={}.mcap", cfg.seed),
+            None => "run.mcap".to_string(),
+        };
+        Ok(Cell {
+            path: path.join(file),
+            overrides,
+            threads: if cfg.schedule.parallel { 2 } else { 1 },
+        })
+    }
+}
+
+/// A cell's state from its recording on disk, checked against `steps`.
+pub fn state_on_disk(cell: &Cell, steps: u64) -> State {
+    if !cell.path.exists() {
+        return State::Pending;
+    }
+    match crate::recording::Recording::open(&cell.path) {
+        Ok(r) if r.truncated.is_none() && r.header.total_steps == steps => State::Complete,
+        _ => State::Truncated,
+    }
+}
+
+/// The manifest: the spec's cells, their commands and states.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Manifest {
+    pub name: String,
+    pub steps: u64,
+    pub backend: String,
+    pub cell: Vec<ManifestCell>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ManifestCell {
+    pub path: PathBuf,
+    pub command: String,
+    pub state: State,
+    /// The last line of the cell's log when it failed.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub error: String,
+}
+
+impl Manifest {
+    pub fn path(dir: &Path) -> PathBuf {
+        dir.join("manifest.toml")
+    }
+
+    pub fn write(&self, dir: &Path) -> anyhow::Result<()> {
+        let text = toml::to_string(self).expect("a manifest serialises");
+        let tmp = dir.join("manifest.toml.tmp");
+        std::fs::write(&tmp, text)
+            .and_then(|_| std::fs::rename(&tmp, Manifest::path(dir)))
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", Manifest::path(dir).display()))
+    }
+
+    pub fn read(dir: &Path) -> anyhow::Result<Manifest> {
+        let p = Manifest::path(dir);
+        let text = std::fs::read_to_string(&p)
+            .map_err(|e| anyhow::anyhow!("no sweep at {}: {e}", p.display()))?;
+        toml::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("{}: not a sweep manifest: {}", p.display(), e.message()))
+    }
+
+    /// Counts of each state, in a fixed order.
+    pub fn counts(&self) -> BTreeMap<&'static str, usize> {
+        let mut m = BTreeMap::new();
+        for c in &self.cell {
+            let k = match c.state {
+                State::Pending => "pending",
+                State::Complete => "complete",
+                State::Truncated => "truncated",
+                State::Failed => "failed",
+            };
+            *m.entry(k).or_insert(0) += 1;
+        }
+        m
+    }
+}
+
+/// The last non-empty line of a file (a failed cell's error).
+pub fn last_line(path: &Path) -> String {
+    std::fs::read_to_string(path)
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .rev()
+                .find(|l| !l.trim().is_empty())
+                .map(str::to_string)
+        })
+        .unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(text: &str) -> Spec {
+        toml::from_str(text).unwrap()
+    }
+
+    /// The product of the grid, the last key fastest, each cell named after
+    /// its point and carrying its overrides after the shared ones.
+    #[test]
+    fn cells_are_the_grids_product_named_after_their_point() {
+        let s = spec(
+            r#"
+name = "t"
+steps = 200
+out = "o"
+[grid]
+beta = [-3.0, 8.0]
+seed = [0, 1]
+[set]
+"recording.rollout_every" = 100
+"#,
+        );
+        let cells = s.cells().unwrap();
+        let paths: Vec<String> = cells.iter().map(|c| c.path.display().to_string()).collect();
+        assert_eq!(
+            paths,
+            [
+                "o/t/stochastic2d/rsvac-sac/beta=-3/seed=0.mcap",
+                "o/t/stochastic2d/rsvac-sac/beta=-3/seed=1.mcap",
+                "o/t/stochastic2d/rsvac-sac/beta=8/seed=0.mcap",
+                "o/t/stochastic2d/rsvac-sac/beta=8/seed=1.mcap",
+            ]
+        );
+        assert_eq!(
+            cells[2].overrides,
+            [
+                "steps=200",
+                "recording.rollout_every=100",
+                "beta=8.0",
+                "seed=0"
+            ]
+        );
+        assert!(
+            cells[2]
+                .command()
+                .starts_with("rsvac record --set steps=200 --set")
+        );
+    }
+
+    /// Bad specs fail before anything runs, in one line naming the cell.
+    #[test]
+    fn bad_specs_are_refused_with_the_cell_named() {
+        for (text, says) in [
+            ("name = \"t\"\nsteps = 10\n[grid]\n", "the grid is empty"),
+            (
+                "name = \"t\"\nsteps = 10\n[grid]\nseed = []\n",
+                "grid.seed must be a non-empty list",
+            ),
+            (
+                "name = \"t\"\nsteps = 10\n[grid]\nbeta = [0.0]\n",
+                "cell beta=0",
+            ),
+            (
+                "name = \"t\"\nsteps = 10\n[grid]\n\"sac.nope\" = [1]\n",
+                "sac.nope",
+            ),
+            (
+                "name = \"a/b\"\nsteps = 10\n[grid]\nseed = [1]\n",
+                "must be letters",
+            ),
+            (
+                "name = \"t\"\nsteps = 10\n[grid]\nseed = [1, 1]\n",
+                "two cells would write",
+            ),
+        ] {
+            let e = spec(text).cells().unwrap_err().to_string();
+            assert!(e.contains(says), "{text}: {e}");
+            assert_eq!(e.lines().count(), 1, "{e}");
+        }
+    }
+}
