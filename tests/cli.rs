@@ -321,7 +321,7 @@ fn bad_input_gets_one_clear_line_and_a_nonzero_exit() {
         &["record", "--agent", "dqn"],
         r,
         2,
-        "[possible values: rsvac-sac, rsvac-td3, td3, sac, mvpi-td3, exptd-td3]",
+        "[possible values: rsvac-sac, rsvac-td3, td3, sac, mvpi-td3, exptd-td3, mg]",
     );
     one_line_error(
         &["record", "--set", "agent=dqn"],
