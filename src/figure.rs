@@ -58,7 +58,13 @@ pub struct Point {
     pub mean_return: f64,
     /// Fraction of its steps in the risky region, 0–1.
     pub risky: f64,
+    /// Fractions of its episodes by exit region, 0–1, in [`EXITS`]' order
+    /// (the 2D world's; zeros elsewhere).
+    pub exits: [f64; 6],
 }
+
+/// The 2D world's exit regions, in the order of `Point::exits` (Fig. 5).
+pub const EXITS: [&str; 6] = ["low", "medium", "high", "wall", "top", "timeout"];
 
 /// One recording: its cell, seed and evaluations.
 #[derive(Debug, Clone)]
@@ -79,6 +85,9 @@ pub struct Row {
     /// Percent, 0–100.
     pub risky_mean: f64,
     pub risky_std: f64,
+    /// Percent of episodes by exit region ([`EXITS`]), mean and std over seeds.
+    pub exits_mean: [f64; 6],
+    pub exits_std: [f64; 6],
 }
 
 /// A cell, the seeds found for it and its rows, in order of steps.
@@ -126,6 +135,7 @@ pub fn load(path: &Path) -> anyhow::Result<Run> {
                 steps: e.step + 1,
                 mean_return: e.mean_return,
                 risky: e.risky_fraction,
+                exits: [e.low, e.medium, e.high, e.wall, e.top, e.timeout],
             }),
             _ => None,
         })
@@ -233,6 +243,11 @@ pub fn curves(runs: &[Run]) -> anyhow::Result<Vec<Curve>> {
                 let risky: Vec<f64> = ps.iter().map(|p| 100.0 * p.risky).collect();
                 let ((return_mean, return_std), (risky_mean, risky_std)) =
                     (mean_std(&ret), mean_std(&risky));
+                let (mut exits_mean, mut exits_std) = ([0.0; 6], [0.0; 6]);
+                for k in 0..EXITS.len() {
+                    let v: Vec<f64> = ps.iter().map(|p| 100.0 * p.exits[k]).collect();
+                    (exits_mean[k], exits_std[k]) = mean_std(&v);
+                }
                 Row {
                     steps,
                     seeds: ps.len(),
@@ -240,6 +255,8 @@ pub fn curves(runs: &[Run]) -> anyhow::Result<Vec<Curve>> {
                     return_std,
                     risky_mean,
                     risky_std,
+                    exits_mean,
+                    exits_std,
                 }
             })
             .collect::<Vec<_>>();
@@ -271,27 +288,44 @@ pub fn curves(runs: &[Run]) -> anyhow::Result<Vec<Curve>> {
 
 /// The plotted numbers, one line per cell and evaluation.
 pub fn csv(curves: &[Curve]) -> String {
-    let mut s = String::from(
-        "env,agent,risk,dual_beta,label,steps,seeds,return_mean,return_std,risky_pct_mean,risky_pct_std\n",
-    );
+    let cols = [
+        "return_mean",
+        "return_std",
+        "risky_pct_mean",
+        "risky_pct_std",
+    ]
+    .map(String::from);
+    csv_with(curves, &cols, |r| {
+        vec![r.return_mean, r.return_std, r.risky_mean, r.risky_std]
+    })
+}
+
+/// A CSV of the curves: the cell and evaluation columns, then `cols` with
+/// the values `values` gives each row.
+fn csv_with(curves: &[Curve], cols: &[String], values: impl Fn(&Row) -> Vec<f64>) -> String {
+    let mut s = String::from("env,agent,risk,dual_beta,label,steps,seeds");
+    for c in cols {
+        let _ = write!(s, ",{c}");
+    }
+    s.push('\n');
     for c in curves {
-        let beta = c.cell.beta.map(|b| b.to_string()).unwrap_or_default();
+        let risk = c.cell.beta.map(|b| b.to_string()).unwrap_or_default();
         for r in &c.rows {
-            let _ = writeln!(
+            let _ = write!(
                 s,
-                "{},{},{},{},\"{}\",{},{},{},{},{},{}",
+                "{},{},{},{},\"{}\",{},{}",
                 c.cell.env,
                 c.cell.agent,
-                beta,
+                risk,
                 c.cell.dual,
                 c.cell.label(),
                 r.steps,
-                r.seeds,
-                r.return_mean,
-                r.return_std,
-                r.risky_mean,
-                r.risky_std
+                r.seeds
             );
+            for v in values(r) {
+                let _ = write!(s, ",{v}");
+            }
+            s.push('\n');
         }
     }
     s
@@ -315,6 +349,47 @@ pub fn table(curves: &[Curve]) -> String {
                 "  {:>8} {:>5} {:>10.1} ± {:<8.1} {:>6.1} ± {:<6.1}",
                 r.steps, r.seeds, r.return_mean, r.return_std, r.risky_mean, r.risky_std
             );
+        }
+    }
+    s
+}
+
+/// Fig. 5's numbers, one line per cell and evaluation: the percentage of
+/// episodes by exit region, mean and std over seeds.
+pub fn csv_exits(curves: &[Curve]) -> String {
+    let cols: Vec<String> = EXITS
+        .iter()
+        .flat_map(|r| [format!("{r}_pct_mean"), format!("{r}_pct_std")])
+        .collect();
+    csv_with(curves, &cols, |r| {
+        (0..EXITS.len())
+            .flat_map(|k| [r.exits_mean[k], r.exits_std[k]])
+            .collect()
+    })
+}
+
+/// Fig. 5's curves as a text table, per cell.
+pub fn table_exits(curves: &[Curve]) -> String {
+    let mut s = String::new();
+    for c in curves {
+        let seeds: Vec<String> = c.seeds.iter().map(|x| x.to_string()).collect();
+        let _ = write!(
+            s,
+            "{} {} (seeds {}), % of episodes (± std):\n     steps seeds",
+            c.cell.env,
+            c.cell.label(),
+            seeds.join(", ")
+        );
+        for r in EXITS {
+            let _ = write!(s, " {r:>13}");
+        }
+        s.push('\n');
+        for r in &c.rows {
+            let _ = write!(s, "  {:>8} {:>5}", r.steps, r.seeds);
+            for k in 0..EXITS.len() {
+                let _ = write!(s, " {:>5.1} ± {:<5.1}", r.exits_mean[k], r.exits_std[k]);
+            }
+            s.push('\n');
         }
     }
     s
@@ -413,37 +488,112 @@ pub fn draw_mujoco(path: &Path, curves: &[Curve]) -> Result<(), DynErr> {
                         false => (r.steps as f64, r.risky_mean, r.risky_std),
                     })
                     .collect();
-                let mean: Vec<(f64, f64)> = pts.iter().map(|&(x, m, _)| (x, m)).collect();
-                let band: Vec<(f64, f64)> = pts
-                    .iter()
-                    .map(|&(x, m, s)| (x, m + s))
-                    .chain(pts.iter().rev().map(|&(x, m, s)| (x, m - s)))
-                    .collect();
-                chart
-                    .draw_series(std::iter::once(Polygon::new(band, col.mix(0.18).filled())))
-                    .map_err(err)?;
                 let seeds = c.seeds.len();
-                chart
-                    .draw_series(LineSeries::new(mean, col.stroke_width(2)))
-                    .map_err(err)?
-                    .label(format!(
-                        "{} ({seeds} seed{})",
-                        c.cell.label(),
-                        if seeds == 1 { "" } else { "s" }
-                    ))
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2))
-                    });
+                let label = format!(
+                    "{} ({seeds} seed{})",
+                    c.cell.label(),
+                    if seeds == 1 { "" } else { "s" }
+                );
+                mean_and_band(&mut chart, &pts, col, 0.18, label)?;
             }
             if is_return {
-                chart
-                    .configure_series_labels()
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK.mix(0.3))
-                    .position(SeriesLabelPosition::UpperLeft)
-                    .draw()
-                    .map_err(err)?;
+                legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
             }
+        }
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    SVGBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// A curve: `pts` (x, mean, std) as its mean line over a band of ± one std
+/// (`alpha` its opacity), in `col`, named `label` in the legend.
+fn mean_and_band(
+    chart: &mut Chart<'_, '_>,
+    pts: &[(f64, f64, f64)],
+    col: RGBColor,
+    alpha: f64,
+    label: String,
+) -> Result<(), DynErr> {
+    let band: Vec<(f64, f64)> = pts
+        .iter()
+        .map(|&(x, m, s)| (x, m + s))
+        .chain(pts.iter().rev().map(|&(x, m, s)| (x, m - s)))
+        .collect();
+    chart
+        .draw_series(std::iter::once(Polygon::new(band, col.mix(alpha).filled())))
+        .map_err(err)?;
+    let mean: Vec<(f64, f64)> = pts.iter().map(|&(x, m, _)| (x, m)).collect();
+    chart
+        .draw_series(LineSeries::new(mean, col.stroke_width(2)))
+        .map_err(err)?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2)));
+    Ok(())
+}
+
+/// The chart's legend at `pos`.
+fn legend<'b>(chart: &mut Chart<'b, 'b>, pos: SeriesLabelPosition) -> Result<(), DynErr> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.3))
+        .position(pos)
+        .draw()
+        .map_err(err)
+}
+
+/// Fig. 5's shape as an SVG: one panel per cell (β), three to a row, the
+/// percentage of evaluation episodes by exit region against steps, each
+/// region's mean over seeds with a band of ± one standard deviation.
+pub fn draw_exits(path: &Path, curves: &[Curve]) -> Result<(), DynErr> {
+    let cols = curves.len().clamp(1, 3);
+    let rows = curves.len().div_ceil(cols).max(1);
+    let root = SVGBackend::new(path, (460 * cols as u32, 340 * rows as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let panels = root.split_evenly((rows, cols));
+    for (i, (panel, c)) in panels.iter().zip(curves).enumerate() {
+        let x_max = c.rows.iter().map(|r| r.steps).max().unwrap_or(1) as f64;
+        let seeds = c.seeds.len();
+        let mut chart = ChartBuilder::on(panel)
+            .caption(
+                format!(
+                    "{} ({seeds} seed{})",
+                    c.cell.label(),
+                    if seeds == 1 { "" } else { "s" }
+                ),
+                ("sans-serif", 17),
+            )
+            .margin(10)
+            .x_label_area_size(36)
+            .y_label_area_size(48)
+            .build_cartesian_2d(0.0..x_max, -2.0..102.0)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("environment steps")
+            .y_desc("% of episodes")
+            .x_label_formatter(&|x| format!("{}k", (x / 1000.0).round()))
+            .y_label_formatter(&|y| format!("{y:.0}"))
+            .light_line_style(RGBColor(240, 240, 240))
+            .draw()
+            .map_err(err)?;
+        for (k, region) in EXITS.iter().enumerate() {
+            let col = COLORS[k % COLORS.len()];
+            let pts: Vec<(f64, f64, f64)> = c
+                .rows
+                .iter()
+                .map(|r| (r.steps as f64, r.exits_mean[k], r.exits_std[k]))
+                .collect();
+            mean_and_band(&mut chart, &pts, col, 0.15, region.to_string())?;
+        }
+        if i == 0 {
+            legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         }
     }
     root.present().map_err(err)?;
@@ -453,6 +603,60 @@ pub fn draw_mujoco(path: &Path, curves: &[Curve]) -> Result<(), DynErr> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Fig. 5's rows: two seeds whose exits are set give each region's
+    /// mean and population std over them, in percent, in the CSV too.
+    #[test]
+    fn exit_rows_are_the_mean_and_std_over_seeds() {
+        let mk = |seed: u64, exits: [f64; 6]| Run {
+            path: PathBuf::from(format!("s{seed}.mcap")),
+            cell: Cell {
+                env: "stochastic2d".into(),
+                agent: "rsvac-sac".into(),
+                beta: Some(-3.0),
+                dual: false,
+            },
+            seed,
+            points: vec![Point {
+                steps: 1000,
+                mean_return: 0.0,
+                risky: 0.0,
+                exits,
+            }],
+        };
+        let runs = [
+            mk(0, [0.9, 0.1, 0.0, 0.0, 0.0, 0.0]),
+            mk(1, [0.5, 0.3, 0.0, 0.2, 0.0, 0.0]),
+        ];
+        let c = curves(&runs).unwrap();
+        assert_eq!(c.len(), 1);
+        let r = &c[0].rows[0];
+        let want_mean = [70.0, 20.0, 0.0, 10.0, 0.0, 0.0];
+        let want_std = [20.0, 10.0, 0.0, 10.0, 0.0, 0.0];
+        for k in 0..6 {
+            assert!(
+                (r.exits_mean[k] - want_mean[k]).abs() < 1e-9,
+                "{k}: {:?}",
+                r.exits_mean
+            );
+            assert!(
+                (r.exits_std[k] - want_std[k]).abs() < 1e-9,
+                "{k}: {:?}",
+                r.exits_std
+            );
+        }
+        let csv = csv_exits(&c);
+        let line = csv.lines().nth(1).unwrap();
+        assert!(
+            line.starts_with("stochastic2d,rsvac-sac,-3,false,\"rsvac-sac β=-3\",1000,2,70"),
+            "{line}"
+        );
+        assert_eq!(csv.lines().next().unwrap().split(',').count(), 7 + 12);
+        let dir = tempfile::tempdir().unwrap();
+        draw_exits(&dir.path().join("e.svg"), &c).unwrap();
+        let svg = std::fs::read_to_string(dir.path().join("e.svg")).unwrap();
+        assert!(svg.contains("rsvac-sac β=-3 (2 seeds)") && svg.contains("timeout"));
+    }
 
     fn run(agent: &str, beta: Option<f64>, seed: u64, points: &[(u64, f64, f64)]) -> Run {
         Run {
@@ -470,6 +674,7 @@ mod tests {
                     steps,
                     mean_return,
                     risky,
+                    exits: [0.0; 6],
                 })
                 .collect(),
         }

@@ -1496,6 +1496,45 @@ seed = [0, 1]
     ));
     assert!(out.contains("4 cells: 4 complete"), "{out}");
 
+    // Fig. 5 from the sweep: one curve per β over its two seeds, each row
+    // the mean of the two recordings' evaluations.
+    let (out, _) = common::ok(&rsvac(
+        &["figure", "exits", "sw/grid", "--out", "fig/exits", "-q"],
+        d.root(),
+    ));
+    assert!(out.contains("drew 2 curves from 4 recordings"), "{out}");
+    let csv = std::fs::read_to_string(d.path("fig/exits.csv")).unwrap();
+    let evals = |c: &str| -> Vec<rsvac::pb::Evaluation> {
+        let rec = rsvac::recording::Recording::open(&d.path(c)).unwrap();
+        rec.events(rsvac::event::EVAL)
+            .unwrap()
+            .into_iter()
+            .filter_map(|e| match e {
+                rsvac::event::Event::Eval(e) => Some(e),
+                _ => None,
+            })
+            .collect()
+    };
+    let (a, b) = (evals(cells[2]), evals(cells[3]));
+    assert_eq!(a.len(), 2);
+    for (x, y) in a.iter().zip(&b) {
+        let low = 100.0 * (x.low + y.low) / 2.0;
+        let row = format!(
+            "stochastic2d,rsvac-sac,8,false,\"rsvac-sac β=8\",{},2,{low},",
+            x.step + 1
+        );
+        assert!(
+            csv.lines().any(|l| l.starts_with(&row)),
+            "{row} not in\n{csv}"
+        );
+    }
+    assert_eq!(csv.lines().count(), 1 + 4, "{csv}");
+    assert!(
+        std::fs::read_to_string(d.path("fig/exits.svg"))
+            .unwrap()
+            .contains("rsvac-sac β=-3 (2 seeds)")
+    );
+
     // --dry-run lists every command and runs nothing.
     let (out, _) = common::ok(&rsvac(&["sweep", "grid.toml", "--dry-run"], d.root()));
     assert_eq!(out.lines().count(), 4, "{out}");

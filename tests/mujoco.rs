@@ -494,6 +494,14 @@ fn a_short_run_of_every_agent_on_each_environment_records_and_replays() {
         out.contains(&format!("drew {n} curves from {n} recordings")),
         "{out}"
     );
+    // Fig. 5's exits exist in the 2D world only: refused in one line.
+    let o = rsvac(&["figure", "exits", ".", "--out", "fig/exits"], dir.path());
+    let (_, err) = common::text(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("has no exit regions") && err.trim().lines().count() == 1,
+        "{err}"
+    );
     let csv = std::fs::read_to_string(dir.path().join("fig/all.csv")).unwrap();
     let svg = std::fs::read_to_string(dir.path().join("fig/all.svg")).unwrap();
     assert!(svg.contains("half-cheetah: return") && svg.contains("rsvac-td3 β="));

@@ -13,6 +13,10 @@ pub enum Kind {
     /// region (bottom) against steps, one column per MuJoCo task, one curve
     /// per agent and β, mean ± one standard deviation over seeds.
     Mujoco,
+    /// Fig. 5: the 2D world's exit regions (% of evaluation episodes)
+    /// against steps, one panel per β, mean ± one standard deviation over
+    /// seeds.
+    Exits,
 }
 
 #[derive(Debug, Args)]
@@ -46,7 +50,14 @@ pub fn run(a: FigureArgs) -> anyhow::Result<u8> {
                     crate::config::MUJOCO_ENVS.join(", ")
                 );
             }
-            Kind::Mujoco => {}
+            Kind::Exits if run.cell.env != "stochastic2d" => {
+                anyhow::bail!(
+                    "{}: environment {:?} has no exit regions (figure exits draws stochastic2d)",
+                    f.display(),
+                    run.cell.env
+                );
+            }
+            Kind::Mujoco | Kind::Exits => {}
         }
         if run.points.is_empty() {
             eprintln!(
@@ -74,12 +85,23 @@ pub fn run(a: FigureArgs) -> anyhow::Result<u8> {
             .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
     }
     let (svg, csv) = (a.out.with_extension("svg"), a.out.with_extension("csv"));
-    figure::draw_mujoco(&svg, &curves)
-        .map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", svg.display()))?;
-    std::fs::write(&csv, figure::csv(&curves))
+    let (drawn, text, table) = match a.kind {
+        Kind::Mujoco => (
+            figure::draw_mujoco(&svg, &curves),
+            figure::csv(&curves),
+            figure::table(&curves),
+        ),
+        Kind::Exits => (
+            figure::draw_exits(&svg, &curves),
+            figure::csv_exits(&curves),
+            figure::table_exits(&curves),
+        ),
+    };
+    drawn.map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", svg.display()))?;
+    std::fs::write(&csv, text)
         .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", csv.display()))?;
     if !a.quiet {
-        print!("{}", figure::table(&curves));
+        print!("{table}");
     }
     println!(
         "drew {} curves from {} recordings: {} and {}",
