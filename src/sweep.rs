@@ -51,19 +51,14 @@ fn default_out() -> PathBuf {
 }
 
 /// One run of the grid.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Cell {
     /// The recording, relative to the current directory.
     pub path: PathBuf,
     /// `key=value` config overrides, as `--set` takes them.
     pub overrides: Vec<String>,
     /// Threads a run uses (2 with `schedule.parallel`).
-    #[serde(skip, default = "one")]
     pub threads: usize,
-}
-
-fn one() -> usize {
-    1
 }
 
 impl Cell {
@@ -130,6 +125,18 @@ pub enum State {
     Truncated,
     /// Its last run exited non-zero.
     Failed,
+}
+
+impl State {
+    /// As the manifest writes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            State::Pending => "pending",
+            State::Complete => "complete",
+            State::Truncated => "truncated",
+            State::Failed => "failed",
+        }
+    }
 }
 
 impl Spec {
@@ -252,12 +259,12 @@ impl Spec {
     }
 }
 
-/// A cell's state from its recording on disk, checked against `steps`.
-pub fn state_on_disk(cell: &Cell, steps: u64) -> State {
-    if !cell.path.exists() {
+/// The state of the recording at `path`, checked against `steps`.
+pub fn state_on_disk(path: &Path, steps: u64) -> State {
+    if !path.exists() {
         return State::Pending;
     }
-    match crate::recording::Recording::open(&cell.path) {
+    match crate::recording::Recording::open(path) {
         Ok(r) if r.truncated.is_none() && r.header.total_steps == steps => State::Complete,
         _ => State::Truncated,
     }
@@ -307,13 +314,7 @@ impl Manifest {
     pub fn counts(&self) -> BTreeMap<&'static str, usize> {
         let mut m = BTreeMap::new();
         for c in &self.cell {
-            let k = match c.state {
-                State::Pending => "pending",
-                State::Complete => "complete",
-                State::Truncated => "truncated",
-                State::Failed => "failed",
-            };
-            *m.entry(k).or_insert(0) += 1;
+            *m.entry(c.state.name()).or_insert(0) += 1;
         }
         m
     }

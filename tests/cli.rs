@@ -154,6 +154,30 @@ fn replay(d: &Dir, file: &Path, extra: &[&str]) -> (Option<i32>, String, String)
     (o.status.code(), out, err)
 }
 
+/// The training metrics a recording holds, in order.
+fn metrics_of(rec: &rsvac::recording::Recording) -> Vec<rsvac::pb::Metrics> {
+    rec.events(rsvac::event::METRICS)
+        .unwrap()
+        .into_iter()
+        .filter_map(|e| match e {
+            rsvac::event::Event::Metrics(m) => Some(m),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The evaluations a recording holds, in order.
+fn evals_of(rec: &rsvac::recording::Recording) -> Vec<rsvac::pb::Evaluation> {
+    rec.events(rsvac::event::EVAL)
+        .unwrap()
+        .into_iter()
+        .filter_map(|e| match e {
+            rsvac::event::Event::Eval(e) => Some(e),
+            _ => None,
+        })
+        .collect()
+}
+
 /// The rollout batches a recording holds, in order.
 fn rollout_batches(rec: &rsvac::recording::Recording) -> Vec<rsvac::pb::RolloutBatch> {
     rec.events(rsvac::event::ROLLOUT)
@@ -1007,7 +1031,7 @@ fn dual_beta_moves_beta_logs_it_every_update_and_replays() {
 /// recording with another seed.
 #[test]
 fn the_model_free_agents_record_replay_and_retrain_offline() {
-    use rsvac::event::{self as ev, Event};
+    use rsvac::event as ev;
     let d = Dir::new();
     for agent in ["td3", "sac", "mvpi-td3", "exptd-td3"] {
         let on_td3 = agent.contains("td3");
@@ -1022,15 +1046,7 @@ fn the_model_free_agents_record_replay_and_retrain_offline() {
         assert_eq!(rec.count(ev::ROLLOUT), 0, "{agent}");
         assert_eq!(rec.count(ev::FIELD), 0, "{agent}");
         assert_eq!(rec.count(ev::EVAL), 3, "{agent}");
-        let metrics: Vec<rsvac::pb::Metrics> = rec
-            .events(ev::METRICS)
-            .unwrap()
-            .into_iter()
-            .filter_map(|e| match e {
-                Event::Metrics(m) => Some(m),
-                _ => None,
-            })
-            .collect();
+        let metrics = metrics_of(&rec);
         assert_eq!(
             metrics.len(),
             200,
@@ -1204,15 +1220,7 @@ fn mg_updates_after_each_batch_of_episodes_on_their_returns() {
             _ => None,
         })
         .collect();
-    let metrics: Vec<rsvac::pb::Metrics> = rec
-        .events(ev::METRICS)
-        .unwrap()
-        .into_iter()
-        .filter_map(|e| match e {
-            Event::Metrics(m) => Some(m),
-            _ => None,
-        })
-        .collect();
+    let metrics = metrics_of(&rec);
     assert!(returns.len() >= 4, "{} episodes", returns.len());
     assert_eq!(
         metrics.len(),
@@ -1504,17 +1512,7 @@ seed = [0, 1]
     ));
     assert!(out.contains("drew 2 curves from 4 recordings"), "{out}");
     let csv = std::fs::read_to_string(d.path("fig/exits.csv")).unwrap();
-    let evals = |c: &str| -> Vec<rsvac::pb::Evaluation> {
-        let rec = rsvac::recording::Recording::open(&d.path(c)).unwrap();
-        rec.events(rsvac::event::EVAL)
-            .unwrap()
-            .into_iter()
-            .filter_map(|e| match e {
-                rsvac::event::Event::Eval(e) => Some(e),
-                _ => None,
-            })
-            .collect()
-    };
+    let evals = |c: &str| evals_of(&rsvac::recording::Recording::open(&d.path(c)).unwrap());
     let (a, b) = (evals(cells[2]), evals(cells[3]));
     assert_eq!(a.len(), 2);
     for (x, y) in a.iter().zip(&b) {

@@ -37,14 +37,12 @@
 
 use candle_core::Tensor;
 
-use super::Agent;
 use super::rsvac::AcStats;
-use super::td3::{Batch, Td3, Td3Nets};
+use super::td3::{Batch, Td3Nets, Td3Variant};
 use crate::config::{ActorWeight, Config};
-use crate::event::Event;
-use crate::nn::{Mlp, cat};
+use crate::nn::cat;
+use crate::pb;
 use crate::rng::Stream;
-use crate::sink::Outbox;
 
 /// The critics' loss L_β and its gradient's weight, row by row.
 pub struct ExpLoss {
@@ -136,60 +134,40 @@ fn update(
     Ok((stats, 0.5 * (l1.clipped + l2.clipped)))
 }
 
-/// expTD on TD3 as an agent of the run loop.
+/// expTD's part of TD3 (`Td3::with_variant`): its critic loss and actor
+/// weighting.
 pub struct Exptd {
-    td3: Td3,
     beta: f64,
     cfg: crate::config::ExptdConfig,
+    /// The last update's fraction of clamped exponents.
+    clipped: f32,
 }
 
 impl Exptd {
-    pub fn new(cfg: &Config, ds: usize, da: usize) -> anyhow::Result<Exptd> {
-        Ok(Exptd {
-            td3: Td3::new(cfg, ds, da)?,
+    pub fn new(cfg: &Config) -> Exptd {
+        Exptd {
             beta: cfg.exptd.beta(),
             cfg: cfg.exptd.clone(),
-        })
+            clipped: 0.0,
+        }
     }
 }
 
-impl Agent for Exptd {
-    fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>> {
-        self.td3.explore(obs, rng)
+impl Td3Variant for Exptd {
+    fn update(
+        &mut self,
+        nets: &mut Td3Nets,
+        b: &Batch,
+        rng: &mut Stream,
+    ) -> anyhow::Result<AcStats> {
+        let (stats, clipped) = update(nets, b, rng, self.beta, &self.cfg)?;
+        self.clipped = clipped;
+        Ok(stats)
     }
 
-    fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
-        self.td3.random_action(rng)
-    }
-
-    fn act(&self, obs: &[f32]) -> anyhow::Result<Vec<f32>> {
-        self.td3.act(obs)
-    }
-
-    fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool) {
-        self.td3.observe(obs, action, reward, next, terminal);
-    }
-
-    fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
-        let (beta, cfg) = (self.beta, &self.cfg);
-        let mut clipped = 0.0;
-        let stats = self.td3.train_with(|nets, b, rng| {
-            let (s, c) = update(nets, b, rng, beta, cfg)?;
-            clipped = c;
-            Ok(s)
-        })?;
-        let mut m = self.td3.metrics(step, &stats);
-        m.risk = beta as f32;
-        m.exptd_clipped = clipped;
-        out.emit(Event::Metrics(m))
-    }
-
-    fn nets(&self) -> Vec<&Mlp> {
-        self.td3.nets()
-    }
-
-    fn updates(&self) -> u64 {
-        self.td3.updates()
+    fn fill_metrics(&self, m: &mut pb::Metrics) {
+        m.risk = self.beta as f32;
+        m.exptd_clipped = self.clipped;
     }
 }
 

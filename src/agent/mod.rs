@@ -104,10 +104,14 @@ pub fn make(cfg: &Config, probe: Box<dyn Env>) -> anyhow::Result<Box<dyn Agent>>
     Ok(match cfg.agent {
         AgentKind::RsvacSac | AgentKind::RsvacTd3 => Box::new(rsvac::Rsvac::new(cfg, probe)?),
         AgentKind::Td3 => Box::new(td3::Td3::new(cfg, probe.obs_dim(), probe.action_dim())?),
-        AgentKind::MvpiTd3 => Box::new(mvpi::Mvpi::new(cfg, probe.obs_dim(), probe.action_dim())?),
-        AgentKind::ExptdTd3 => {
-            Box::new(exptd::Exptd::new(cfg, probe.obs_dim(), probe.action_dim())?)
-        }
+        AgentKind::MvpiTd3 => Box::new(
+            td3::Td3::new(cfg, probe.obs_dim(), probe.action_dim())?
+                .with_variant(Box::new(mvpi::Mvpi::new(cfg))),
+        ),
+        AgentKind::ExptdTd3 => Box::new(
+            td3::Td3::new(cfg, probe.obs_dim(), probe.action_dim())?
+                .with_variant(Box::new(exptd::Exptd::new(cfg))),
+        ),
         AgentKind::Mg => Box::new(mg::Mg::new(cfg, probe.obs_dim(), probe.action_dim())?),
         AgentKind::Sac => Box::new(sac::SacAgent::new(
             cfg,

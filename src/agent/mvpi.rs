@@ -29,14 +29,11 @@ use std::collections::VecDeque;
 
 use candle_core::Tensor;
 
-use super::Agent;
-use super::rsvac::MStep;
-use super::td3::{Batch, Td3};
+use super::rsvac::{AcStats, MStep};
+use super::td3::{Batch, Td3Nets, Td3Variant};
 use crate::config::Config;
-use crate::event::Event;
-use crate::nn::Mlp;
+use crate::pb;
 use crate::rng::Stream;
-use crate::sink::Outbox;
 
 /// The latest `window` training rewards, whose mean is MVPI's y.
 #[derive(Debug, Clone)]
@@ -76,66 +73,50 @@ pub fn augmented_reward(r: &Tensor, lambda: f64, y: f64) -> candle_core::Result<
     (r - (r.sqr()? * lambda)?)? + (r * (2.0 * lambda * y))?
 }
 
-/// MVPI on TD3 as an agent of the run loop: TD3's acting, buffer and
-/// updates, its critic target on r̂.
+/// MVPI's part of TD3 (`Td3::with_variant`): the window of rewards, and
+/// TD3's update on r̂.
 pub struct Mvpi {
-    td3: Td3,
     lambda: f64,
     rewards: RewardWindow,
+    /// y at the last update.
+    y: f64,
 }
 
 impl Mvpi {
-    pub fn new(cfg: &Config, ds: usize, da: usize) -> anyhow::Result<Mvpi> {
-        Ok(Mvpi {
-            td3: Td3::new(cfg, ds, da)?,
+    pub fn new(cfg: &Config) -> Mvpi {
+        Mvpi {
             lambda: cfg.mvpi.lambda,
             rewards: RewardWindow::new(cfg.mvpi.window),
-        })
+            y: 0.0,
+        }
     }
 }
 
-impl Agent for Mvpi {
-    fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>> {
-        self.td3.explore(obs, rng)
-    }
-
-    fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
-        self.td3.random_action(rng)
-    }
-
-    fn act(&self, obs: &[f32]) -> anyhow::Result<Vec<f32>> {
-        self.td3.act(obs)
-    }
-
-    /// Also the reward, into the window of y.
-    fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool) {
+impl Td3Variant for Mvpi {
+    /// Into the window of y.
+    fn observe_reward(&mut self, reward: f32) {
         self.rewards.push(reward);
-        self.td3.observe(obs, action, reward, next, terminal);
     }
 
-    fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
+    fn update(
+        &mut self,
+        nets: &mut Td3Nets,
+        b: &Batch,
+        rng: &mut Stream,
+    ) -> anyhow::Result<AcStats> {
         // Step 1: y ← E[R], the mean of the latest training rewards.
-        let (lambda, y) = (self.lambda, self.rewards.mean());
+        self.y = self.rewards.mean();
         // Step 2: a TD3 update on r̂ = r − λr² + 2λyr.
-        let stats = self.td3.train_with(|nets, b, rng| {
-            let b = Batch {
-                reward: augmented_reward(&b.reward, lambda, y)?,
-                ..b.clone()
-            };
-            Ok(MStep::update(nets, &b, rng)?)
-        })?;
-        let mut m = self.td3.metrics(step, &stats);
-        m.risk = lambda as f32;
-        m.mvpi_y = y as f32;
-        out.emit(Event::Metrics(m))
+        let b = Batch {
+            reward: augmented_reward(&b.reward, self.lambda, self.y)?,
+            ..b.clone()
+        };
+        Ok(MStep::update(nets, &b, rng)?)
     }
 
-    fn nets(&self) -> Vec<&Mlp> {
-        self.td3.nets()
-    }
-
-    fn updates(&self) -> u64 {
-        self.td3.updates()
+    fn fill_metrics(&self, m: &mut pb::Metrics) {
+        m.risk = self.lambda as f32;
+        m.mvpi_y = self.y as f32;
     }
 }
 

@@ -358,9 +358,34 @@ pub struct Td3 {
     ds: usize,
     da: usize,
     updates_per_step: u32,
+    /// What a baseline on TD3 replaces (none for TD3 itself).
+    variant: Option<Box<dyn Td3Variant>>,
+}
+
+/// A risk-sensitive baseline on TD3 (MVPI, expTD): TD3's acting, buffer,
+/// minibatches and streams, with the update and the metrics its own.
+pub trait Td3Variant {
+    /// Sees each real reward as D_env stores it.
+    fn observe_reward(&mut self, _reward: f32) {}
+    /// One update of TD3's networks on a minibatch of D_env, its noise from
+    /// the actor stream.
+    fn update(
+        &mut self,
+        nets: &mut Td3Nets,
+        b: &Batch,
+        rng: &mut Stream,
+    ) -> anyhow::Result<AcStats>;
+    /// Its own fields of the step's metrics (its risk parameter first).
+    fn fill_metrics(&self, m: &mut pb::Metrics);
 }
 
 impl Td3 {
+    /// TD3 with `variant`'s update in place of its own.
+    pub fn with_variant(mut self, variant: Box<dyn Td3Variant>) -> Td3 {
+        self.variant = Some(variant);
+        self
+    }
+
     pub fn new(cfg: &Config, ds: usize, da: usize) -> anyhow::Result<Td3> {
         let dev = Device::Cpu;
         let squash = super::squash(cfg);
@@ -374,22 +399,17 @@ impl Td3 {
             ds,
             da,
             updates_per_step: cfg.schedule.updates_per_step,
+            variant: None,
         })
     }
 }
 
 impl Td3 {
-    /// The networks and optimisers.
-    pub fn nets_mut(&mut self) -> &mut Td3Nets {
-        &mut self.nets
-    }
-
     /// `schedule.updates_per_step` updates by `update`, each on a fresh
     /// minibatch of `td3.batch_size` rows of D_env (drawn from the buffer
     /// stream) with the actor stream for its noise; the last one's stats.
-    /// TD3's is [`MStep::update`]; the baselines on TD3 change the reward
-    /// (MVPI) or the critic and actor losses (expTD) and keep the rest.
-    pub fn train_with(
+    /// TD3's is [`MStep::update`], a [`Td3Variant`]'s its own.
+    fn train_with(
         &mut self,
         mut update: impl FnMut(&mut Td3Nets, &Batch, &mut Stream) -> anyhow::Result<AcStats>,
     ) -> anyhow::Result<AcStats> {
@@ -413,7 +433,7 @@ impl Td3 {
     }
 
     /// The metrics of the training step that ended with `stats`.
-    pub fn metrics(&self, step: u64, stats: &AcStats) -> pb::Metrics {
+    fn metrics(&self, step: u64, stats: &AcStats) -> pb::Metrics {
         pb::Metrics {
             step,
             update: self.nets.updates,
@@ -439,12 +459,24 @@ impl super::Agent for Td3 {
     }
 
     fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool) {
+        if let Some(v) = &mut self.variant {
+            v.observe_reward(reward);
+        }
         self.d_env.push(obs, action, reward, next, terminal);
     }
 
     fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
-        let stats = self.train_with(|nets, b, rng| Ok(MStep::update(nets, b, rng)?))?;
-        out.emit(Event::Metrics(self.metrics(step, &stats)))
+        let mut variant = self.variant.take();
+        let stats = self.train_with(|nets, b, rng| match variant.as_mut() {
+            None => Ok(MStep::update(nets, b, rng)?),
+            Some(v) => v.update(nets, b, rng),
+        });
+        self.variant = variant;
+        let mut m = self.metrics(step, &stats?);
+        if let Some(v) = &self.variant {
+            v.fill_metrics(&mut m);
+        }
+        out.emit(Event::Metrics(m))
     }
 
     /// Actor, its target, the twin critics, their targets.

@@ -58,10 +58,13 @@ fn run_spec(
     let spec = Spec::read(spec_path)?;
     let cells = spec.cells()?;
     let dir = spec.dir();
-    let states: Vec<State> = cells.iter().map(|c| state_on_disk(c, spec.steps)).collect();
+    let states: Vec<State> = cells
+        .iter()
+        .map(|c| state_on_disk(&c.path, spec.steps))
+        .collect();
     if dry_run {
         for (c, s) in cells.iter().zip(&states) {
-            println!("{:<10} {}", format!("{s:?}").to_lowercase(), c.command());
+            println!("{:<10} {}", s.name(), c.command());
         }
         return Ok(0);
     }
@@ -134,7 +137,7 @@ fn run_spec(
             let (i, _) = running.swap_remove(k);
             let m = &mut manifest.cell[i];
             m.state = match status.success() {
-                true => state_on_disk(&cells[i], spec.steps),
+                true => state_on_disk(&cells[i].path, spec.steps),
                 false => State::Failed,
             };
             m.error = match m.state {
@@ -162,9 +165,9 @@ fn run_spec(
     );
     for c in &failed {
         eprintln!(
-            "rsvac: cell {} {:?}: {} (command: {})",
+            "rsvac: cell {} {}: {} (command: {})",
             c.path.display(),
-            c.state,
+            c.state.name(),
             c.error,
             c.command
         );
@@ -198,12 +201,7 @@ fn start(exe: &Path, cell: &Cell) -> anyhow::Result<Child> {
 fn status(dir: &Path) -> anyhow::Result<u8> {
     let mut m = Manifest::read(dir)?;
     for c in &mut m.cell {
-        let cell = Cell {
-            path: c.path.clone(),
-            overrides: Vec::new(),
-            threads: 1,
-        };
-        let now = state_on_disk(&cell, m.steps);
+        let now = state_on_disk(&c.path, m.steps);
         // A failed cell stays failed until a recording completes it.
         if now == State::Complete || c.state != State::Failed {
             c.state = now;
@@ -224,11 +222,7 @@ fn status(dir: &Path) -> anyhow::Result<u8> {
             true => String::new(),
             false => format!(": {}", c.error),
         };
-        println!(
-            "  {:<9} {}{why}",
-            format!("{:?}", c.state).to_lowercase(),
-            c.path.display()
-        );
+        println!("  {:<9} {}{why}", c.state.name(), c.path.display());
     }
     Ok(0)
 }
