@@ -13,6 +13,11 @@ fn main() -> ExitCode {
         // SAFETY: set before any other thread exists.
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
     }
+    // A closed pipe on stdout (`rsvac sweep --dry-run | head`) ends the
+    // process quietly, as it does every Unix tool, instead of a panic in
+    // println!.
+    // SAFETY: restores the default disposition before any thread exists.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Record(a) => rsvac::cli::record::run(a),

@@ -1570,3 +1570,144 @@ seed = [0, 1]
         assert!(!d.path("bad").exists(), "{spec}");
     }
 }
+
+/// Whether a Slurm cluster is reachable (`SLURM_CONF` set, `sinfo` answers).
+/// With `RSVAC_TEST_SLURM=require` (as `.ci/run` sets it, after
+/// `scripts/slurm-local up`) a missing one fails the test; else the test
+/// says it is skipped.
+fn slurm_here() -> bool {
+    let required = std::env::var("RSVAC_TEST_SLURM").is_ok_and(|v| v == "require");
+    let answers = std::env::var_os("SLURM_CONF").is_some()
+        && Command::new("sinfo")
+            .arg("--noheader")
+            .output()
+            .is_ok_and(|o| o.status.success());
+    if !answers {
+        assert!(
+            !required,
+            "RSVAC_TEST_SLURM=require, but no Slurm answers: `eval \"$(scripts/slurm-local up)\"` starts one"
+        );
+        eprintln!(
+            "skipped: no Slurm cluster (`eval \"$(scripts/slurm-local up)\"` starts a one-node one)"
+        );
+    }
+    answers
+}
+
+/// The 2 × 2 sweep through a real slurmctld and slurmd (`sbatch` job array):
+/// every recording complete and replaying; submitted again, nothing is; a
+/// truncated cell is resubmitted alone; the figures draw from it; and the
+/// local backend's recordings of the same sweep are the same on every
+/// deterministic channel.
+#[test]
+fn a_slurm_sweep_runs_the_cells_the_local_one_does_to_the_same_recordings() {
+    if !slurm_here() {
+        return;
+    }
+    let d = Dir::new();
+    let spec = |out: &str| {
+        format!(
+            r#"
+name = "grid"
+steps = 200
+out = "{out}"
+[grid]
+beta = [-3.0, 8.0]
+seed = [0, 1]
+[set]
+"schedule.start_steps" = 100
+"schedule.parallel" = false
+"model.hidden" = [32, 32]
+"sac.hidden" = [32, 32]
+"eval.every" = 100
+"eval.episodes" = 2
+[slurm]
+time = "00:10:00"
+mem = "1G"
+"#
+        )
+    };
+    std::fs::write(d.path("slurm.toml"), spec("sl")).unwrap();
+    std::fs::write(d.path("local.toml"), spec("lo")).unwrap();
+    let cells = [
+        "grid/stochastic2d/rsvac-sac/beta=-3/seed=0.mcap",
+        "grid/stochastic2d/rsvac-sac/beta=-3/seed=1.mcap",
+        "grid/stochastic2d/rsvac-sac/beta=8/seed=0.mcap",
+        "grid/stochastic2d/rsvac-sac/beta=8/seed=1.mcap",
+    ];
+    let status = |args: &[&str]| common::ok(&rsvac(args, d.root())).0;
+    let wait = || status(&["sweep", "status", "grid", "--out", "sl", "--wait"]);
+
+    // --dry-run prints the job array and submits nothing.
+    let (script, _) = common::ok(&rsvac(
+        &["sweep", "slurm.toml", "--backend", "slurm", "--dry-run"],
+        d.root(),
+    ));
+    assert!(script.starts_with("#!/bin/bash\n"), "{script}");
+    assert!(script.contains("#SBATCH --array=0-3\n"), "{script}");
+    assert!(script.contains("#SBATCH --cpus-per-task=1\n"), "{script}");
+    assert!(!d.path("sl").exists());
+
+    let (out, _) = common::ok(&rsvac(
+        &["sweep", "slurm.toml", "--backend", "slurm"],
+        d.root(),
+    ));
+    assert!(out.contains("4 cells, 4 submitted as Slurm job"), "{out}");
+    let out = wait();
+    assert!(out.contains("4 cells: 4 complete"), "{out}");
+    for c in cells {
+        let path = d.path(&format!("sl/{c}"));
+        let rec = rsvac::recording::Recording::open(&path).unwrap();
+        assert!(rec.truncated.is_none(), "{c}");
+        let (code, out, err) = replay(&d, &path, &[]);
+        assert_eq!(code, Some(0), "{c}: {out}{err}");
+    }
+
+    // Again: nothing is submitted.
+    let (out, _) = common::ok(&rsvac(
+        &["sweep", "slurm.toml", "--backend", "slurm"],
+        d.root(),
+    ));
+    assert!(
+        out.contains("4 cells, nothing submitted: 4 complete, 0 queued or running"),
+        "{out}"
+    );
+    assert!(!d.path("sl/grid/slurm/array-2.sbatch").exists());
+
+    // A pre-empted task's file: cut short, only its cell is resubmitted.
+    let victim = d.path(&format!("sl/{}", cells[2]));
+    let bytes = std::fs::read(&victim).unwrap();
+    std::fs::write(&victim, &bytes[..bytes.len() / 3]).unwrap();
+    let (out, _) = common::ok(&rsvac(
+        &["sweep", "slurm.toml", "--backend", "slurm"],
+        d.root(),
+    ));
+    assert!(
+        out.contains("1 submitted as Slurm job") && out.contains("3 complete already"),
+        "{out}"
+    );
+    let script = std::fs::read_to_string(d.path("sl/grid/slurm/array-2.sbatch")).unwrap();
+    assert!(script.contains("#SBATCH --array=0-0\n"), "{script}");
+    assert!(
+        script.contains(&format!("out=sl/{};", cells[2])),
+        "{script}"
+    );
+    assert!(wait().contains("4 cells: 4 complete"));
+
+    // The local backend: the same recordings on the deterministic channels.
+    common::ok(&rsvac(&["sweep", "local.toml", "-q"], d.root()));
+    for c in cells {
+        let (out, _) = common::ok(&rsvac(
+            &["diff", &format!("sl/{c}"), &format!("lo/{c}")],
+            d.root(),
+        ));
+        assert!(out.starts_with("no difference:"), "{c}: {out}");
+    }
+
+    // The figures from the Slurm sweep's recordings.
+    let (out, _) = common::ok(&rsvac(
+        &["figure", "exits", "sl/grid", "--out", "fig/exits", "-q"],
+        d.root(),
+    ));
+    assert!(out.contains("drew 2 curves from 4 recordings"), "{out}");
+}

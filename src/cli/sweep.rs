@@ -1,14 +1,18 @@
 //! `rsvac sweep SPEC.toml`: runs a sweep's cells (`crate::sweep`) as local
-//! processes, at most `--jobs` at once, skipping every cell whose recording
-//! is complete; `rsvac sweep status NAME` reads a sweep's state back.
+//! processes, at most `--jobs` at once, or submits them to Slurm as one job
+//! array (`--backend slurm`), skipping every cell whose recording is complete
+//! or whose task is still queued or running; `rsvac sweep status NAME` reads
+//! a sweep's state back.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-use clap::{Args, Subcommand};
+use clap::{Args, Subcommand, ValueEnum};
 
-use crate::sweep::{Cell, Manifest, ManifestCell, Spec, State, last_line, state_on_disk};
+use crate::sweep::slurm;
+use crate::sweep::{Cell, Manifest, ManifestCell, Spec, State, last_line};
 
 #[derive(Debug, Args)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
@@ -18,10 +22,15 @@ pub struct SweepArgs {
     /// The sweep spec (TOML; see docs/sweeps.md).
     #[arg(required = true)]
     pub spec: Option<PathBuf>,
-    /// Cells run at once (default: the cores over each run's threads).
+    /// Where the cells run.
+    #[arg(long, value_enum, default_value_t = Backend::Local)]
+    pub backend: Backend,
+    /// Cells run at once (local default: the cores over each run's threads;
+    /// Slurm: the array's throttle, `--array=0-N%J`, none by default).
     #[arg(long)]
     pub jobs: Option<usize>,
-    /// Print every cell's command and state, and run nothing.
+    /// Print every cell's state and command (Slurm: the job script), and
+    /// run or submit nothing.
     #[arg(long)]
     pub dry_run: bool,
     /// No progress bar.
@@ -29,28 +38,55 @@ pub struct SweepArgs {
     pub quiet: bool,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Backend {
+    /// Processes on this machine.
+    Local,
+    /// One sbatch job array, one task per cell.
+    Slurm,
+}
+
 #[derive(Debug, Subcommand)]
 pub enum SweepCommand {
-    /// A sweep's cells and their states, from its manifest and recordings.
+    /// A sweep's cells and their states, from its manifest, its recordings
+    /// and Slurm's queue.
     Status {
         /// The sweep's name (its spec's `name`).
         name: String,
         /// The directory its spec's `out` names.
         #[arg(long, default_value = "recordings/sweeps")]
         out: PathBuf,
+        /// Wait until no cell is queued or running; exit 0 if every cell
+        /// is then complete, 1 if not.
+        #[arg(long)]
+        wait: bool,
     },
 }
 
 pub fn run(a: SweepArgs) -> anyhow::Result<u8> {
     match (a.command, a.spec) {
-        (Some(SweepCommand::Status { name, out }), _) => status(&out.join(name)),
-        (None, Some(spec)) => run_spec(&spec, a.jobs, a.dry_run, a.quiet),
+        (Some(SweepCommand::Status { name, out, wait }), _) => status(&out.join(name), wait),
+        (None, Some(spec)) => run_spec(&spec, a.backend, a.jobs, a.dry_run, a.quiet),
         (None, None) => anyhow::bail!("rsvac sweep needs a spec file or `status NAME`"),
     }
 }
 
+/// What Slurm's queue holds of a manifest's tasks; empty when it names
+/// none. `None` when it names some and `squeue` is not on PATH.
+fn queue_of(m: &Manifest) -> anyhow::Result<Option<BTreeMap<String, State>>> {
+    let jobs = m.slurm_jobs();
+    if jobs.is_empty() {
+        return Ok(Some(BTreeMap::new()));
+    }
+    if !slurm::on_path("squeue") {
+        return Ok(None);
+    }
+    slurm::in_queue(&jobs).map(Some)
+}
+
 fn run_spec(
     spec_path: &Path,
+    backend: Backend,
     jobs: Option<usize>,
     dry_run: bool,
     quiet: bool,
@@ -58,18 +94,82 @@ fn run_spec(
     let spec = Spec::read(spec_path)?;
     let cells = spec.cells()?;
     let dir = spec.dir();
-    let states: Vec<State> = cells
-        .iter()
-        .map(|c| state_on_disk(&c.path, spec.steps))
-        .collect();
-    if dry_run {
-        for (c, s) in cells.iter().zip(&states) {
-            println!("{:<10} {}", s.name(), c.command());
-        }
-        return Ok(0);
-    }
     if jobs == Some(0) {
         anyhow::bail!("--jobs must be at least 1");
+    }
+    if backend == Backend::Slurm {
+        for p in ["sbatch", "squeue"] {
+            if !slurm::on_path(p) {
+                anyhow::bail!(
+                    "the Slurm backend needs `{p}` on PATH (scripts/slurm-local starts a one-node cluster)"
+                );
+            }
+        }
+    }
+    // The cells as the spec has them now, each with what an earlier run of
+    // this sweep left: its Slurm task, its state.
+    let earlier = Manifest::read(&dir).ok();
+    let mut manifest = Manifest {
+        name: spec.name.clone(),
+        steps: spec.steps,
+        backend: match backend {
+            Backend::Local => "local".into(),
+            Backend::Slurm => "slurm".into(),
+        },
+        cell: cells
+            .iter()
+            .map(|c| {
+                let before = earlier
+                    .as_ref()
+                    .and_then(|m| m.cell.iter().find(|e| e.path == c.path));
+                ManifestCell {
+                    path: c.path.clone(),
+                    command: c.command(),
+                    state: before.map_or(State::Pending, |e| e.state),
+                    error: before.map_or(String::new(), |e| e.error.clone()),
+                    slurm: before.map_or(String::new(), |e| e.slurm.clone()),
+                }
+            })
+            .collect(),
+    };
+    let Some(queue) = queue_of(&manifest)? else {
+        anyhow::bail!(
+            "cells of sweep {} were submitted to Slurm (jobs {}) and squeue is not on PATH to say whether they still run",
+            spec.name,
+            manifest.slurm_jobs().join(", ")
+        );
+    };
+    manifest.observe(&queue);
+    let in_flight = manifest.cell.iter().filter(|c| c.state.in_flight()).count();
+    // Cells neither complete nor queued or running.
+    let todo: Vec<usize> = (0..cells.len())
+        .filter(|&i| {
+            !matches!(manifest.cell[i].state, State::Complete)
+                && !manifest.cell[i].state.in_flight()
+        })
+        .collect();
+    let exe = std::env::current_exe()
+        .map_err(|e| anyhow::anyhow!("cannot find the rsvac binary: {e}"))?;
+    if dry_run {
+        match backend {
+            Backend::Local => {
+                for c in &manifest.cell {
+                    println!("{:<10} {}", c.state.name(), c.command);
+                }
+            }
+            Backend::Slurm if todo.is_empty() => {
+                eprintln!("sweep {}: nothing to submit", spec.name)
+            }
+            Backend::Slurm => {
+                let cwd = std::env::current_dir()?;
+                let refs: Vec<&Cell> = todo.iter().map(|&i| &cells[i]).collect();
+                print!(
+                    "{}",
+                    slurm::script(&spec.name, &refs, &exe, &cwd, &dir, &spec.slurm, jobs)
+                );
+            }
+        }
+        return Ok(0);
     }
     std::fs::create_dir_all(&dir)
         .map_err(|e| anyhow::anyhow!("cannot create sweep directory {}: {e}", dir.display()))?;
@@ -85,25 +185,31 @@ fn run_spec(
             lock_path.display()
         );
     }
-    let mut manifest = Manifest {
-        name: spec.name.clone(),
-        steps: spec.steps,
-        backend: "local".into(),
-        cell: cells
-            .iter()
-            .zip(&states)
-            .map(|(c, s)| ManifestCell {
-                path: c.path.clone(),
-                command: c.command(),
-                state: *s,
-                error: String::new(),
-            })
-            .collect(),
-    };
-    manifest.write(&dir)?;
-    let todo: Vec<usize> = (0..cells.len())
-        .filter(|&i| states[i] != State::Complete)
-        .collect();
+    match backend {
+        Backend::Local if in_flight > 0 => anyhow::bail!(
+            "{in_flight} cells of sweep {} are queued or running under Slurm (jobs {}): wait for them (`rsvac sweep status {} --wait`) or scancel them",
+            spec.name,
+            manifest.slurm_jobs().join(", "),
+            spec.name
+        ),
+        Backend::Local => run_local(&spec, &cells, manifest, &todo, &dir, &exe, jobs, quiet),
+        Backend::Slurm => submit_slurm(&spec, &cells, manifest, &todo, &dir, &exe, jobs),
+    }
+}
+
+/// Runs the cells `todo` as local processes, at most `jobs` at once.
+#[allow(clippy::too_many_arguments)]
+fn run_local(
+    spec: &Spec,
+    cells: &[Cell],
+    mut manifest: Manifest,
+    todo: &[usize],
+    dir: &Path,
+    exe: &Path,
+    jobs: Option<usize>,
+    quiet: bool,
+) -> anyhow::Result<u8> {
+    manifest.write(dir)?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let jobs = jobs.unwrap_or_else(|| (cores / cells[0].threads.max(1)).max(1));
     let bar = match quiet {
@@ -114,14 +220,13 @@ fn run_spec(
         indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} cells {msg}")
             .expect("a valid template"),
     );
-    let exe = std::env::current_exe()
-        .map_err(|e| anyhow::anyhow!("cannot find the rsvac binary: {e}"))?;
     let mut queue = todo.iter().copied();
     let mut running: Vec<(usize, Child)> = Vec::new();
     loop {
         while running.len() < jobs {
             let Some(i) = queue.next() else { break };
-            running.push((i, start(&exe, &cells[i])?));
+            manifest.cell[i].slurm.clear();
+            running.push((i, start(exe, &cells[i])?));
         }
         if running.is_empty() {
             break;
@@ -137,14 +242,14 @@ fn run_spec(
             let (i, _) = running.swap_remove(k);
             let m = &mut manifest.cell[i];
             m.state = match status.success() {
-                true => state_on_disk(&cells[i].path, spec.steps),
+                true => crate::sweep::state_on_disk(&cells[i].path, spec.steps),
                 false => State::Failed,
             };
             m.error = match m.state {
                 State::Complete => String::new(),
                 _ => last_line(&cells[i].log_path()),
             };
-            manifest.write(&dir)?;
+            manifest.write(dir)?;
             bar.inc(1);
         }
     }
@@ -161,7 +266,7 @@ fn run_spec(
         todo.len(),
         cells.len() - todo.len(),
         failed.len(),
-        Manifest::path(&dir).display()
+        Manifest::path(dir).display()
     );
     for c in &failed {
         eprintln!(
@@ -173,6 +278,65 @@ fn run_spec(
         );
     }
     Ok(if failed.is_empty() { 0 } else { 1 })
+}
+
+/// Submits the cells `todo` as one job array; `jobs` is its throttle.
+fn submit_slurm(
+    spec: &Spec,
+    cells: &[Cell],
+    mut manifest: Manifest,
+    todo: &[usize],
+    dir: &Path,
+    exe: &Path,
+    jobs: Option<usize>,
+) -> anyhow::Result<u8> {
+    let complete = manifest
+        .cell
+        .iter()
+        .filter(|c| c.state == State::Complete)
+        .count();
+    let in_flight = manifest.cell.iter().filter(|c| c.state.in_flight()).count();
+    if todo.is_empty() {
+        manifest.write(dir)?;
+        println!(
+            "sweep {}: {} cells, nothing submitted: {complete} complete, {in_flight} queued or running; manifest {}",
+            spec.name,
+            cells.len(),
+            Manifest::path(dir).display()
+        );
+        return Ok(0);
+    }
+    let sdir = slurm::slurm_dir(dir);
+    std::fs::create_dir_all(&sdir)
+        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", sdir.display()))?;
+    let cwd = std::env::current_dir()?;
+    let refs: Vec<&Cell> = todo.iter().map(|&i| &cells[i]).collect();
+    let text = slurm::script(&spec.name, &refs, exe, &cwd, dir, &spec.slurm, jobs);
+    // One script per submission, numbered, kept beside Slurm's output.
+    let n = (1..)
+        .find(|k| !sdir.join(format!("array-{k}.sbatch")).exists())
+        .expect("a free name");
+    let script_path = sdir.join(format!("array-{n}.sbatch"));
+    std::fs::write(&script_path, &text)
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", script_path.display()))?;
+    let job = slurm::submit(&script_path)?;
+    for (task, &i) in todo.iter().enumerate() {
+        let c = &mut manifest.cell[i];
+        c.slurm = format!("{job}_{task}");
+        c.state = State::Queued;
+        c.error.clear();
+        let _ = std::fs::remove_file(c.path.with_extension("exit"));
+    }
+    manifest.write(dir)?;
+    println!(
+        "sweep {}: {} cells, {} submitted as Slurm job {job} ({}), {complete} complete already, {in_flight} queued or running already; `rsvac sweep status {}` follows them",
+        spec.name,
+        cells.len(),
+        todo.len(),
+        script_path.display(),
+        spec.name
+    );
+    Ok(0)
 }
 
 /// Starts one cell: a truncated recording is removed first (no resumption
@@ -198,14 +362,21 @@ fn start(exe: &Path, cell: &Cell) -> anyhow::Result<Child> {
         .map_err(|e| anyhow::anyhow!("cannot start {}: {e}", exe.display()))
 }
 
-fn status(dir: &Path) -> anyhow::Result<u8> {
+fn status(dir: &Path, wait: bool) -> anyhow::Result<u8> {
     let mut m = Manifest::read(dir)?;
-    for c in &mut m.cell {
-        let now = state_on_disk(&c.path, m.steps);
-        // A failed cell stays failed until a recording completes it.
-        if now == State::Complete || c.state != State::Failed {
-            c.state = now;
+    loop {
+        let queue = queue_of(&m)?;
+        if queue.is_none() {
+            eprintln!(
+                "rsvac: squeue is not on PATH: the states of Slurm jobs {} are read from their files only",
+                m.slurm_jobs().join(", ")
+            );
         }
+        m.observe(&queue.unwrap_or_default());
+        if !wait || !m.cell.iter().any(|c| c.state.in_flight()) {
+            break;
+        }
+        std::thread::sleep(Duration::from_secs(2));
     }
     let counts = m.counts();
     let summary: Vec<String> = counts.iter().map(|(k, n)| format!("{n} {k}")).collect();
@@ -218,11 +389,16 @@ fn status(dir: &Path) -> anyhow::Result<u8> {
         summary.join(", ")
     );
     for c in m.cell.iter().filter(|c| c.state != State::Complete) {
+        let task = match c.slurm.is_empty() {
+            true => String::new(),
+            false => format!(" (Slurm task {})", c.slurm),
+        };
         let why = match c.error.is_empty() {
             true => String::new(),
-            false => format!(": {}", c.error),
+            false => format!(": {} (command: {})", c.error, c.command),
         };
-        println!("  {:<9} {}{why}", c.state.name(), c.path.display());
+        println!("  {:<9} {}{task}{why}", c.state.name(), c.path.display());
     }
-    Ok(0)
+    let complete = m.cell.iter().all(|c| c.state == State::Complete);
+    Ok(if wait && !complete { 1 } else { 0 })
 }

@@ -1,6 +1,6 @@
 //! Sweeps (`rsvac sweep`): a grid of runs named by a spec file, each cell one
 //! `rsvac record` whose recording is named after its cell, run locally as
-//! processes or (later) as a Slurm job array, idempotently: a cell whose
+//! processes or as a Slurm job array ([`slurm`]), idempotently: a cell whose
 //! recording is complete is skipped, a truncated one is run again.
 //!
 //! A spec (TOML):
@@ -29,6 +29,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 
+pub mod slurm;
+
 /// A sweep spec as written.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -44,6 +46,9 @@ pub struct Spec {
     /// Overrides every cell shares.
     #[serde(default)]
     pub set: toml::Table,
+    /// The Slurm backend's limits of each task.
+    #[serde(default)]
+    pub slurm: slurm::SlurmOptions,
 }
 
 fn default_out() -> PathBuf {
@@ -86,9 +91,9 @@ impl Cell {
     }
 }
 
-fn shell_quote(a: &str) -> String {
+pub(crate) fn shell_quote(a: &str) -> String {
     if a.chars()
-        .all(|c| c.is_ascii_alphanumeric() || "-_./=:".contains(c))
+        .all(|c| c.is_ascii_alphanumeric() || "-_./=:%".contains(c))
     {
         a.to_string()
     } else {
@@ -125,6 +130,10 @@ pub enum State {
     Truncated,
     /// Its last run exited non-zero.
     Failed,
+    /// Submitted to Slurm, waiting for a node.
+    Queued,
+    /// Running under Slurm.
+    Running,
 }
 
 impl State {
@@ -135,7 +144,14 @@ impl State {
             State::Complete => "complete",
             State::Truncated => "truncated",
             State::Failed => "failed",
+            State::Queued => "queued",
+            State::Running => "running",
         }
+    }
+
+    /// Queued or running under Slurm: its files are being written.
+    pub fn in_flight(self) -> bool {
+        matches!(self, State::Queued | State::Running)
     }
 }
 
@@ -174,6 +190,9 @@ impl Spec {
         if self.steps == 0 {
             anyhow::bail!("sweep {}: steps must be at least 1", self.name);
         }
+        self.slurm
+            .validate()
+            .map_err(|e| anyhow::anyhow!("sweep {}: {e}", self.name))?;
         let mut axes: Vec<(&str, &Vec<toml::Value>)> = Vec::new();
         for (k, v) in &self.grid {
             match v {
@@ -287,6 +306,9 @@ pub struct ManifestCell {
     /// The last line of the cell's log when it failed.
     #[serde(default, skip_serializing_if = "String::is_empty")]
     pub error: String,
+    /// Its Slurm array task (`JOB_TASK`) when the Slurm backend ran it last.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub slurm: String,
 }
 
 impl Manifest {
@@ -308,6 +330,49 @@ impl Manifest {
             .map_err(|e| anyhow::anyhow!("no sweep at {}: {e}", p.display()))?;
         toml::from_str(&text)
             .map_err(|e| anyhow::anyhow!("{}: not a sweep manifest: {}", p.display(), e.message()))
+    }
+
+    /// The Slurm jobs its cells were last submitted in.
+    pub fn slurm_jobs(&self) -> Vec<String> {
+        let mut jobs: Vec<String> = self
+            .cell
+            .iter()
+            .filter_map(|c| c.slurm.split_once('_').map(|(j, _)| j.to_string()))
+            .collect();
+        jobs.sort();
+        jobs.dedup();
+        jobs
+    }
+
+    /// Every cell's state now: its recording when complete, else what
+    /// Slurm's queue says of its task (`queue`, from [`slurm::in_queue`]),
+    /// else its exit file, else its recording. A local run's failure stays
+    /// until a recording completes the cell.
+    pub fn observe(&mut self, queue: &BTreeMap<String, State>) {
+        for c in &mut self.cell {
+            let disk = state_on_disk(&c.path, self.steps);
+            let queued = queue.get(&c.slurm).copied();
+            let exit = slurm::exit_code(&c.path);
+            c.state = match (disk, queued, exit) {
+                (State::Complete, _, _) => State::Complete,
+                (_, Some(q), _) => q,
+                // A task killed by a signal (time limit, pre-emption) is
+                // truncated, not failed: run again, it may complete.
+                (_, None, Some(code)) if !c.slurm.is_empty() && code != 0 && code < 128 => {
+                    State::Failed
+                }
+                (_, None, _) if c.slurm.is_empty() && c.state == State::Failed => State::Failed,
+                (d, None, _) => d,
+            };
+            match c.state {
+                State::Failed => {
+                    if c.error.is_empty() || !c.slurm.is_empty() {
+                        c.error = last_line(&c.path.with_extension("log"));
+                    }
+                }
+                _ => c.error.clear(),
+            }
+        }
     }
 
     /// Counts of each state, in a fixed order.

@@ -1,0 +1,372 @@
+//! The Slurm backend of `rsvac sweep`: the cells still to run become one
+//! `sbatch` job array, one array task per cell, each task one `rsvac record`
+//! that writes its cell's recording, log and exit file. What the queue holds
+//! is read back with `squeue`; what has finished is read from the files the
+//! tasks leave (Slurm's accounting database is not assumed: a one-node
+//! cluster or a site without `sacct` access has none).
+//!
+//! A spec's `[slurm]` table sets the array's limits:
+//!
+//! ```toml
+//! [slurm]
+//! time = "02:00:00"        # --time of each task (default 24:00:00)
+//! mem = "4G"               # --mem of each task (default 4G)
+//! partition = "cpu"        # --partition (default: the cluster's default)
+//! sbatch = ["--account=rl", "--qos=short"]   # any further sbatch options
+//! ```
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde::Deserialize;
+
+use super::{Cell, State, shell_quote};
+
+/// The `[slurm]` table of a spec.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SlurmOptions {
+    /// Wall-clock limit of each task, in a form `sbatch --time` takes.
+    #[serde(default = "default_time")]
+    pub time: String,
+    /// Memory of each task, as `sbatch --mem` takes it (a number and K/M/G/T).
+    #[serde(default = "default_mem")]
+    pub mem: String,
+    /// The partition; the cluster's default when absent.
+    #[serde(default)]
+    pub partition: Option<String>,
+    /// Further `sbatch` options, each `--name=value` or `--flag`.
+    #[serde(default)]
+    pub sbatch: Vec<String>,
+}
+
+fn default_time() -> String {
+    "24:00:00".into()
+}
+
+fn default_mem() -> String {
+    "4G".into()
+}
+
+impl Default for SlurmOptions {
+    fn default() -> Self {
+        SlurmOptions {
+            time: default_time(),
+            mem: default_mem(),
+            partition: None,
+            sbatch: Vec::new(),
+        }
+    }
+}
+
+impl SlurmOptions {
+    /// Checks each option's form, so that a typo is one line here rather
+    /// than a rejected submission.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        if !is_slurm_time(&self.time) {
+            anyhow::bail!(
+                "slurm.time {:?} is not a Slurm time (MM, MM:SS, HH:MM:SS, D-HH, D-HH:MM or D-HH:MM:SS)",
+                self.time
+            );
+        }
+        let digits = self.mem.trim_end_matches(['K', 'M', 'G', 'T']);
+        if digits.is_empty()
+            || !digits.chars().all(|c| c.is_ascii_digit())
+            || self.mem.len() - digits.len() > 1
+        {
+            anyhow::bail!(
+                "slurm.mem {:?} is not a Slurm memory size (a number, then K, M, G or T)",
+                self.mem
+            );
+        }
+        if let Some(p) = &self.partition
+            && (p.is_empty()
+                || !p
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_.,".contains(c)))
+        {
+            anyhow::bail!("slurm.partition {p:?} is not a partition name");
+        }
+        for o in &self.sbatch {
+            if !o.starts_with("--") || o.len() < 3 || o.contains(['\n', '\r']) {
+                anyhow::bail!("slurm.sbatch option {o:?} must be one `--name=value` or `--flag`");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `sbatch --time`'s forms: minutes, MM:SS, HH:MM:SS, D-HH, D-HH:MM, D-HH:MM:SS.
+fn is_slurm_time(t: &str) -> bool {
+    let num = |s: &str| !s.is_empty() && s.len() <= 6 && s.chars().all(|c| c.is_ascii_digit());
+    let (days, rest) = match t.split_once('-') {
+        Some((d, r)) => (Some(d), r),
+        None => (None, t),
+    };
+    let parts: Vec<&str> = rest.split(':').collect();
+    if !parts.iter().all(|p| num(p)) || days.is_some_and(|d| !num(d)) {
+        return false;
+    }
+    match days {
+        None => parts.len() <= 3,
+        Some(_) => (1..=3).contains(&parts.len()),
+    }
+}
+
+/// Where the array's scripts and Slurm's own output files go.
+pub fn slurm_dir(sweep_dir: &Path) -> PathBuf {
+    sweep_dir.join("slurm")
+}
+
+/// The job array for `cells` (array task i runs `cells[i]`), run from `cwd`
+/// (where the cells' relative paths start) by the binary `exe`.
+pub fn script(
+    sweep: &str,
+    cells: &[&Cell],
+    exe: &Path,
+    cwd: &Path,
+    sweep_dir: &Path,
+    opts: &SlurmOptions,
+    throttle: Option<usize>,
+) -> String {
+    let threads = cells.iter().map(|c| c.threads).max().unwrap_or(1);
+    let array = match throttle {
+        Some(n) => format!("0-{}%{n}", cells.len() - 1),
+        None => format!("0-{}", cells.len() - 1),
+    };
+    let out = cwd.join(slurm_dir(sweep_dir));
+    let mut s = String::new();
+    s.push_str("#!/bin/bash\n");
+    s.push_str(&format!(
+        "# rsvac sweep {sweep}: {} cells as one Slurm job array, one `rsvac record` a task.\n",
+        cells.len()
+    ));
+    s.push_str("# Written by rsvac (docs/sweeps.md); `rsvac sweep status` reads the state back.\n");
+    s.push_str(&format!("#SBATCH --job-name=rsvac-{sweep}\n"));
+    s.push_str(&format!("#SBATCH --array={array}\n"));
+    s.push_str("#SBATCH --ntasks=1\n");
+    s.push_str(&format!("#SBATCH --cpus-per-task={threads}\n"));
+    s.push_str(&format!("#SBATCH --time={}\n", opts.time));
+    s.push_str(&format!("#SBATCH --mem={}\n", opts.mem));
+    if let Some(p) = &opts.partition {
+        s.push_str(&format!("#SBATCH --partition={p}\n"));
+    }
+    for o in &opts.sbatch {
+        s.push_str(&format!("#SBATCH {o}\n"));
+    }
+    s.push_str(&format!(
+        "#SBATCH --chdir={}\n",
+        shell_quote(&cwd.display().to_string())
+    ));
+    s.push_str(&format!(
+        "#SBATCH --output={}\n",
+        shell_quote(&out.join("%A_%a.out").display().to_string())
+    ));
+    s.push_str("set -u\n");
+    s.push_str("case \"${SLURM_ARRAY_TASK_ID:-}\" in\n");
+    for (i, c) in cells.iter().enumerate() {
+        let args: Vec<String> = c.record_args().iter().map(|a| shell_quote(a)).collect();
+        s.push_str(&format!(
+            "  {i}) out={}; set -- {} ;;\n",
+            shell_quote(&c.path.display().to_string()),
+            args.join(" ")
+        ));
+    }
+    s.push_str(
+        "  *) echo \"rsvac sweep: no cell for array task ${SLURM_ARRAY_TASK_ID:-(none)}\" >&2; exit 1 ;;\n",
+    );
+    s.push_str("esac\n");
+    s.push_str("# A truncated recording of an earlier try is run again from the start.\n");
+    s.push_str("mkdir -p \"$(dirname \"$out\")\"\n");
+    s.push_str("rm -f -- \"$out\" \"${out%.mcap}.exit\"\n");
+    s.push_str(&format!(
+        "{} \"$@\" > \"${{out%.mcap}}.log\" 2>&1\n",
+        shell_quote(&exe.display().to_string())
+    ));
+    s.push_str("rc=$?\n");
+    s.push_str("echo \"$rc\" > \"${out%.mcap}.exit\"\n");
+    s.push_str("exit \"$rc\"\n");
+    s
+}
+
+/// Whether `program` is an executable file on PATH.
+pub fn on_path(program: &str) -> bool {
+    use std::os::unix::fs::PermissionsExt as _;
+    std::env::var_os("PATH").is_some_and(|paths| {
+        std::env::split_paths(&paths).any(|d| {
+            std::fs::metadata(d.join(program))
+                .is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+        })
+    })
+}
+
+/// Submits `script_path` with `sbatch --parsable`; the job's id.
+pub fn submit(script_path: &Path) -> anyhow::Result<String> {
+    let o = Command::new("sbatch")
+        .arg("--parsable")
+        .arg(script_path)
+        .output()
+        .map_err(|e| anyhow::anyhow!("cannot run sbatch: {e}"))?;
+    if !o.status.success() {
+        anyhow::bail!(
+            "sbatch refused {}: {}",
+            script_path.display(),
+            last_nonempty(&String::from_utf8_lossy(&o.stderr))
+        );
+    }
+    let out = String::from_utf8_lossy(&o.stdout);
+    // `--parsable` prints `jobid` or `jobid;cluster`.
+    let id = out.trim().split(';').next().unwrap_or("").to_string();
+    if id.is_empty() || !id.chars().all(|c| c.is_ascii_digit()) {
+        anyhow::bail!("sbatch printed {:?}, not a job id", out.trim());
+    }
+    Ok(id)
+}
+
+fn last_nonempty(text: &str) -> String {
+    text.lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("(no message)")
+        .trim()
+        .to_string()
+}
+
+/// The queued and running array tasks (`JOB_TASK`) of `jobs`, from
+/// `squeue`; a job that has left the queue has none.
+pub fn in_queue(jobs: &[String]) -> anyhow::Result<BTreeMap<String, State>> {
+    let mut all = BTreeMap::new();
+    for job in jobs {
+        let o = Command::new("squeue")
+            .args(["--noheader", "--array", "--jobs", job, "--format=%i|%T"])
+            .output()
+            .map_err(|e| anyhow::anyhow!("cannot run squeue: {e}"))?;
+        let err = String::from_utf8_lossy(&o.stderr);
+        if !o.status.success() {
+            // A job that finished long enough ago is unknown to slurmctld.
+            if err.contains("Invalid job id") {
+                continue;
+            }
+            anyhow::bail!("squeue failed: {}", last_nonempty(&err));
+        }
+        all.extend(parse_squeue(&String::from_utf8_lossy(&o.stdout)));
+    }
+    Ok(all)
+}
+
+/// `squeue --array --format=%i|%T` lines as array task → state, keeping
+/// the tasks that are still to run or running.
+pub fn parse_squeue(text: &str) -> BTreeMap<String, State> {
+    let mut m = BTreeMap::new();
+    for line in text.lines() {
+        let Some((id, state)) = line.trim().split_once('|') else {
+            continue;
+        };
+        let s = match state.trim() {
+            "PENDING" | "CONFIGURING" | "REQUEUED" | "REQUEUE_HOLD" | "REQUEUE_FED"
+            | "RESV_DEL_HOLD" | "SUSPENDED" | "STOPPED" | "SIGNALING" => State::Queued,
+            "RUNNING" | "COMPLETING" | "RESIZING" | "STAGE_OUT" => State::Running,
+            _ => continue,
+        };
+        m.insert(id.trim().to_string(), s);
+    }
+    m
+}
+
+/// A finished task's exit code, from the exit file its script writes.
+pub fn exit_code(cell_path: &Path) -> Option<i32> {
+    std::fs::read_to_string(cell_path.with_extension("exit"))
+        .ok()
+        .and_then(|t| t.trim().parse().ok())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn slurm_times_and_sizes_are_checked() {
+        for t in ["30", "30:00", "02:00:00", "1-00", "1-12:00", "2-00:00:00"] {
+            assert!(is_slurm_time(t), "{t}");
+        }
+        for t in ["", "2h", "1:2:3:4", "-1", "1-", "a-01", "01::00"] {
+            assert!(!is_slurm_time(t), "{t}");
+        }
+        let ok = |mem: &str| {
+            SlurmOptions {
+                mem: mem.into(),
+                ..SlurmOptions::default()
+            }
+            .validate()
+            .is_ok()
+        };
+        assert!(ok("4G") && ok("512") && ok("800M"));
+        assert!(!ok("4GB") && !ok("G") && !ok("-1G") && !ok(""));
+        let bad = SlurmOptions {
+            sbatch: vec!["account=rl".into()],
+            ..SlurmOptions::default()
+        };
+        assert!(bad.validate().unwrap_err().to_string().contains("--name"));
+    }
+
+    /// Array tasks still queued or running are kept; finished ones, and
+    /// lines that are not a task, are not.
+    #[test]
+    fn squeue_lines_give_the_tasks_in_flight() {
+        let m =
+            parse_squeue("12_0|RUNNING\n12_1|PENDING\n12_2|COMPLETED\n\nnoise\n12_3|COMPLETING\n");
+        assert_eq!(m.len(), 3);
+        assert_eq!(m["12_0"], State::Running);
+        assert_eq!(m["12_1"], State::Queued);
+        assert_eq!(m["12_3"], State::Running);
+    }
+
+    /// One case per cell, its arguments quoted, the options as #SBATCH lines.
+    #[test]
+    fn the_script_runs_array_task_i_as_cell_i() {
+        let cells = [
+            Cell {
+                path: "o/s/a b/seed=0.mcap".into(),
+                overrides: vec!["steps=10".into(), "agent=\"td3\"".into()],
+                threads: 1,
+            },
+            Cell {
+                path: "o/s/x/seed=1.mcap".into(),
+                overrides: vec!["steps=10".into()],
+                threads: 2,
+            },
+        ];
+        let opts = SlurmOptions {
+            partition: Some("cpu".into()),
+            sbatch: vec!["--account=rl".into()],
+            ..SlurmOptions::default()
+        };
+        let refs: Vec<&Cell> = cells.iter().collect();
+        let s = script(
+            "s",
+            &refs,
+            Path::new("/opt/rsvac"),
+            Path::new("/home/me/work"),
+            Path::new("o/s"),
+            &opts,
+            Some(3),
+        );
+        for line in [
+            "#SBATCH --job-name=rsvac-s",
+            "#SBATCH --array=0-1%3",
+            "#SBATCH --cpus-per-task=2",
+            "#SBATCH --time=24:00:00",
+            "#SBATCH --mem=4G",
+            "#SBATCH --partition=cpu",
+            "#SBATCH --account=rl",
+            "#SBATCH --chdir=/home/me/work",
+            "#SBATCH --output=/home/me/work/o/s/slurm/%A_%a.out",
+            "  0) out='o/s/a b/seed=0.mcap'; set -- record --set steps=10 --set 'agent=\"td3\"' --out 'o/s/a b/seed=0.mcap' -q ;;",
+            "  1) out=o/s/x/seed=1.mcap; set -- record --set steps=10 --out o/s/x/seed=1.mcap -q ;;",
+            "/opt/rsvac \"$@\" > \"${out%.mcap}.log\" 2>&1",
+        ] {
+            assert!(s.lines().any(|l| l == line), "{line:?} not in\n{s}");
+        }
+    }
+}
