@@ -1491,6 +1491,15 @@ seed = [0, 1]
         out.contains("truncated sw/grid/stochastic2d/rsvac-sac/beta=-3/seed=1.mcap"),
         "{out}"
     );
+    // A figure of the partial sweep draws what exists and says what lacks.
+    let (_, err) = common::ok(&rsvac(
+        &["figure", "exits", "sw/grid", "--out", "fig/partial", "-q"],
+        d.root(),
+    ));
+    assert!(
+        err.contains("sweep grid is partial: 3 of 4 cells complete, 0 not recorded yet (not drawn), 1 truncated"),
+        "{err}"
+    );
     let (out, _) = common::ok(&rsvac(&["sweep", "grid.toml", "-q"], d.root()));
     assert!(
         out.contains("1 run now, 3 complete already, 0 not complete"),
@@ -1532,6 +1541,72 @@ seed = [0, 1]
             .unwrap()
             .contains("rsvac-sac β=-3 (2 seeds)")
     );
+    // The same numbers in the .rrd: three series (mean, mean ± std) per
+    // region and cell, one row per evaluation.
+    let rrd = rsvac::view::rrd::summarise(&d.path("fig/exits.rrd")).unwrap();
+    for region in rsvac::figure::EXITS {
+        for s in ["mean", "upper", "lower"] {
+            for beta in ["-3", "8"] {
+                let e = format!("/figure/stochastic2d/rsvac-sac/risk_{beta}/exits/{region}/{s}");
+                assert_eq!(rrd.rows(&e), 2, "{e} in {:?}", rrd.entities.keys());
+            }
+        }
+    }
+
+    // Fig. 4 from the sweep: each β's panel draws the last evaluation's
+    // episodes, the first of each seed before the second, each state as
+    // recorded.
+    let (out, _) = common::ok(&rsvac(
+        &[
+            "figure",
+            "paths",
+            "sw/grid",
+            "--out",
+            "fig/paths",
+            "--paths-per-panel",
+            "3",
+        ],
+        d.root(),
+    ));
+    assert!(out.contains("drew 2 panels from 4 recordings"), "{out}");
+    let csv = std::fs::read_to_string(d.path("fig/paths.csv")).unwrap();
+    let last = |c: &str| {
+        evals_of(&rsvac::recording::Recording::open(&d.path(c)).unwrap())
+            .pop()
+            .unwrap()
+    };
+    let (s0, s1) = (last(cells[2]), last(cells[3]));
+    for (seed, k, e) in [(0, 0, &s0), (1, 0, &s1), (0, 1, &s0)] {
+        let p = &e.paths[k];
+        for (t, o) in p.obs.chunks_exact(2).enumerate() {
+            let row = format!(
+                ",{seed},{},{k},{},{t},{},{}\n",
+                e.step + 1,
+                match p.truncated {
+                    true => "timeout",
+                    false =>
+                        ["timeout", "low", "medium", "high", "wall", "top"][p.exit_region as usize],
+                },
+                o[0] as f64,
+                o[1] as f64
+            );
+            assert!(
+                csv.contains(&format!("\"rsvac-sac β=8\"{row}")),
+                "{row} not in the CSV"
+            );
+        }
+    }
+    let drawn_of_8 = csv.lines().filter(|l| l.contains("β=8")).count();
+    let want: usize = [&s0.paths[0], &s1.paths[0], &s0.paths[1]]
+        .iter()
+        .map(|p| p.obs.len() / 2)
+        .sum();
+    assert_eq!(drawn_of_8, want);
+    let rrd = rsvac::view::rrd::summarise(&d.path("fig/paths.rrd")).unwrap();
+    assert_eq!(
+        rrd.entities["/figure/stochastic2d/rsvac-sac/risk_8/paths"].static_rows,
+        1
+    );
 
     // --dry-run lists every command and runs nothing.
     let (out, _) = common::ok(&rsvac(&["sweep", "grid.toml", "--dry-run"], d.root()));
@@ -1540,6 +1615,36 @@ seed = [0, 1]
         out.lines()
             .all(|l| l.starts_with("complete   rsvac record --set steps=200")),
         "{out}"
+    );
+
+    // The spec changed since: the recordings made with the old settings are
+    // stale, kept and not run over, each named with what differs.
+    std::fs::write(
+        d.path("grid.toml"),
+        spec.replace("\"eval.episodes\" = 2", "\"eval.episodes\" = 3"),
+    )
+    .unwrap();
+    let o = rsvac(&["sweep", "grid.toml", "-q"], d.root());
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{out}{err}");
+    assert!(
+        out.contains("0 run now, 0 complete already, 4 not complete"),
+        "{out}"
+    );
+    assert_eq!(
+        err.matches(
+            "stale: recorded with other settings (eval.episodes = 2 recorded, 3 in the spec)"
+        )
+        .count(),
+        4,
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::metadata(d.path(cells[0]))
+            .unwrap()
+            .modified()
+            .unwrap(),
+        after
     );
 
     // Bad specs: one line, exit 1, no directory made.
@@ -1710,4 +1815,9 @@ mem = "1G"
         d.root(),
     ));
     assert!(out.contains("drew 2 curves from 4 recordings"), "{out}");
+    let (out, _) = common::ok(&rsvac(
+        &["figure", "paths", "sl/grid", "--out", "fig/paths", "-q"],
+        d.root(),
+    ));
+    assert!(out.contains("drew 2 panels from 4 recordings"), "{out}");
 }

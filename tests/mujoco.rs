@@ -499,7 +499,7 @@ fn a_short_run_of_every_agent_on_each_environment_records_and_replays() {
     let (_, err) = common::text(&o);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(
-        err.contains("has no exit regions") && err.trim().lines().count() == 1,
+        err.contains("is not the 2D world") && err.trim().lines().count() == 1,
         "{err}"
     );
     let csv = std::fs::read_to_string(dir.path().join("fig/all.csv")).unwrap();

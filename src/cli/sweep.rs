@@ -140,12 +140,26 @@ fn run_spec(
         );
     };
     manifest.observe(&queue);
+    // A complete recording made with other settings (the spec changed) is
+    // neither kept as this cell's result nor overwritten.
+    for (m, c) in manifest.cell.iter_mut().zip(&cells) {
+        if m.state == State::Complete {
+            let d = crate::sweep::settings_differ(&c.path, c);
+            if !d.is_empty() {
+                m.state = State::Stale;
+                m.error = format!(
+                    "recorded with other settings ({}); remove it to run the cell again",
+                    d.join("; ")
+                );
+            }
+        }
+    }
     let in_flight = manifest.cell.iter().filter(|c| c.state.in_flight()).count();
     // Cells neither complete nor queued or running.
     let todo: Vec<usize> = (0..cells.len())
         .filter(|&i| {
-            !matches!(manifest.cell[i].state, State::Complete)
-                && !manifest.cell[i].state.in_flight()
+            let s = manifest.cell[i].state;
+            !matches!(s, State::Complete | State::Stale) && !s.in_flight()
         })
         .collect();
     let exe = std::env::current_exe()
@@ -210,6 +224,11 @@ fn run_local(
     quiet: bool,
 ) -> anyhow::Result<u8> {
     manifest.write(dir)?;
+    let complete_before = manifest
+        .cell
+        .iter()
+        .filter(|c| c.state == State::Complete)
+        .count();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let jobs = jobs.unwrap_or_else(|| (cores / cells[0].threads.max(1)).max(1));
     let bar = match quiet {
@@ -264,7 +283,7 @@ fn run_local(
         spec.name,
         cells.len(),
         todo.len(),
-        cells.len() - todo.len(),
+        complete_before,
         failed.len(),
         Manifest::path(dir).display()
     );
@@ -296,6 +315,15 @@ fn submit_slurm(
         .filter(|c| c.state == State::Complete)
         .count();
     let in_flight = manifest.cell.iter().filter(|c| c.state.in_flight()).count();
+    let stale: Vec<&ManifestCell> = manifest
+        .cell
+        .iter()
+        .filter(|c| c.state == State::Stale)
+        .collect();
+    for c in &stale {
+        eprintln!("rsvac: cell {} stale: {}", c.path.display(), c.error);
+    }
+    let code = if stale.is_empty() { 0 } else { 1 };
     if todo.is_empty() {
         manifest.write(dir)?;
         println!(
@@ -304,7 +332,7 @@ fn submit_slurm(
             cells.len(),
             Manifest::path(dir).display()
         );
-        return Ok(0);
+        return Ok(code);
     }
     let sdir = slurm::slurm_dir(dir);
     std::fs::create_dir_all(&sdir)
@@ -336,7 +364,7 @@ fn submit_slurm(
         script_path.display(),
         spec.name
     );
-    Ok(0)
+    Ok(code)
 }
 
 /// Starts one cell: a truncated recording is removed first (no resumption

@@ -64,6 +64,8 @@ pub struct Cell {
     pub overrides: Vec<String>,
     /// Threads a run uses (2 with `schedule.parallel`).
     pub threads: usize,
+    /// The config the overrides give, as `rsvac record` resolves it.
+    pub config: Config,
 }
 
 impl Cell {
@@ -134,6 +136,9 @@ pub enum State {
     Queued,
     /// Running under Slurm.
     Running,
+    /// Complete, but recorded with settings other than the spec's (the spec
+    /// changed since): kept, not run, until it is removed.
+    Stale,
 }
 
 impl State {
@@ -146,6 +151,7 @@ impl State {
             State::Failed => "failed",
             State::Queued => "queued",
             State::Running => "running",
+            State::Stale => "stale",
         }
     }
 
@@ -274,6 +280,7 @@ impl Spec {
             path: path.join(file),
             overrides,
             threads: if cfg.schedule.parallel { 2 } else { 1 },
+            config: cfg,
         })
     }
 }
@@ -286,6 +293,54 @@ pub fn state_on_disk(path: &Path, steps: u64) -> State {
     match crate::recording::Recording::open(path) {
         Ok(r) if r.truncated.is_none() && r.header.total_steps == steps => State::Complete,
         _ => State::Truncated,
+    }
+}
+
+/// How the config recorded at `path` differs from `cell`'s: the dotted keys
+/// whose values differ, with both values; empty when they agree (or the
+/// file cannot be read, which [`state_on_disk`] reports).
+pub fn settings_differ(path: &Path, cell: &Cell) -> Vec<String> {
+    let Ok(rec) = crate::recording::Recording::open(path) else {
+        return Vec::new();
+    };
+    let recorded = match Config::from_recorded_toml(&rec.header.config_toml) {
+        Ok(c) if c == cell.config => return Vec::new(),
+        Ok(c) => c,
+        Err(e) => return vec![format!("its config does not parse: {e}")],
+    };
+    let flat = |c: &Config| {
+        let mut out = BTreeMap::new();
+        let tree: toml::Table = toml::from_str(&c.to_toml()).expect("a config serialises");
+        flatten("", &toml::Value::Table(tree), &mut out);
+        out
+    };
+    let (a, b) = (flat(&recorded), flat(&cell.config));
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .filter(|k| a.get(*k) != b.get(*k))
+        .map(|k| {
+            let v = |m: &BTreeMap<String, String>| m.get(k).cloned().unwrap_or("(none)".into());
+            format!("{k} = {} recorded, {} in the spec", v(&a), v(&b))
+        })
+        .collect()
+}
+
+fn flatten(prefix: &str, v: &toml::Value, out: &mut BTreeMap<String, String>) {
+    match v {
+        toml::Value::Table(t) => {
+            for (k, v) in t {
+                let key = match prefix.is_empty() {
+                    true => k.clone(),
+                    false => format!("{prefix}.{k}"),
+                };
+                flatten(&key, v, out);
+            }
+        }
+        other => {
+            out.insert(prefix.to_string(), other.to_string());
+        }
     }
 }
 

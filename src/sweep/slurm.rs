@@ -330,11 +330,13 @@ mod tests {
                 path: "o/s/a b/seed=0.mcap".into(),
                 overrides: vec!["steps=10".into(), "agent=\"td3\"".into()],
                 threads: 1,
+                config: crate::config::Config::default(),
             },
             Cell {
                 path: "o/s/x/seed=1.mcap".into(),
                 overrides: vec!["steps=10".into()],
                 threads: 2,
+                config: crate::config::Config::default(),
             },
         ];
         let opts = SlurmOptions {

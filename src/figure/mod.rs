@@ -16,6 +16,10 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
+pub mod paths;
+pub mod png;
+pub mod rrd;
+
 use crate::config::{AgentKind, Config, MUJOCO_ENVS};
 use crate::evaluation::mean_std;
 use crate::event::{self, Event};
