@@ -38,6 +38,7 @@ pub mod evaluation;
 pub mod event;
 pub mod exact2d;
 pub mod figure;
+pub mod fuzz;
 pub mod model;
 pub mod nn;
 pub mod recording;

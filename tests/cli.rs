@@ -1821,3 +1821,117 @@ mem = "1G"
     ));
     assert!(out.contains("drew 2 panels from 4 recordings"), "{out}");
 }
+
+/// The fuzzing seeds and the inputs that once crashed a reader.
+fn fuzz_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz")
+}
+
+/// Every input that once made a reader panic or abort (tests/fuzz/regressions.toml),
+/// made again from its seeds and index, through `info`, `diff`, `view` and
+/// `replay` with the fuzzer's 1 GiB ceiling on one allocation: an exit
+/// code of 0, 1 or 3, and a failure in one line.
+#[test]
+fn inputs_that_once_crashed_a_reader_get_one_line() {
+    let d = Dir::new();
+    let list = std::fs::read_to_string(fuzz_dir().join("regressions.toml")).unwrap();
+    let table: toml::Table = toml::from_str(&list).unwrap();
+    let inputs = table["input"].as_array().unwrap();
+    assert!(inputs.len() >= 3);
+    for (n, inp) in inputs.iter().enumerate() {
+        let seeds: Vec<String> = inp["seeds"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| fuzz_dir().join(s.as_str().unwrap()).display().to_string())
+            .collect();
+        let (seed, index) = (
+            inp["seed"].as_integer().unwrap(),
+            inp["index"].as_integer().unwrap(),
+        );
+        let out = format!("reg{n}");
+        let mut args: Vec<String> = vec!["fuzz".into()];
+        args.extend(seeds.iter().cloned());
+        args.extend([
+            "--seed".into(),
+            seed.to_string(),
+            "--emit".into(),
+            index.to_string(),
+            "--out".into(),
+            out.clone(),
+        ]);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        common::ok(&rsvac(&args, d.root()));
+        let file = format!("{out}/input-seed{seed}-input{index}.mcap");
+        let bytes = std::fs::read(d.path(&file)).unwrap();
+        use sha2::Digest as _;
+        assert_eq!(
+            hex::encode(sha2::Sha256::digest(&bytes)),
+            inp["sha256"].as_str().unwrap(),
+            "input {index}: the mutator makes other bytes now; re-emit the inputs and update tests/fuzz/regressions.toml"
+        );
+        let seed_file = &seeds[0];
+        let rrd = format!("{out}/view.rrd");
+        for cmd in [
+            vec![
+                "info",
+                &file,
+                "--evals",
+                "--fields",
+                "--metrics",
+                "100",
+                "--rewards",
+            ],
+            vec!["diff", &file, seed_file],
+            vec!["view", &file, "--rrd", &rrd],
+            vec!["replay", &file],
+        ] {
+            let o = Command::new(env!("CARGO_BIN_EXE_rsvac"))
+                .args(&cmd)
+                .current_dir(d.root())
+                .env("RSVAC_ALLOC_LIMIT", (1u64 << 30).to_string())
+                .output()
+                .unwrap();
+            let (stdout, err) = text(&o);
+            let code = o.status.code();
+            assert!(
+                matches!(code, Some(0 | 1 | 3)),
+                "{cmd:?} on input {index}: {:?}\n{stdout}{err}",
+                o.status
+            );
+            if code == Some(1) {
+                assert_eq!(err.trim().lines().count(), 1, "{cmd:?}: {err}");
+                assert!(err.starts_with("rsvac: "), "{cmd:?}: {err}");
+            }
+        }
+    }
+}
+
+/// A bounded fuzzing run (30 s, both cores) over the seeds finds no input
+/// that panics, aborts, allocates over 1 GiB or hangs.
+#[test]
+fn a_bounded_fuzzing_run_finds_no_crash() {
+    let d = Dir::new();
+    let seeds = fuzz_dir().display().to_string();
+    let (out, _) = common::ok(&rsvac(
+        &[
+            "fuzz",
+            &seeds,
+            "--seconds",
+            "30",
+            "--inputs",
+            "100000000",
+            "--jobs",
+            "2",
+            "--seed",
+            "1",
+            "--out",
+            "found",
+        ],
+        d.root(),
+    ));
+    assert!(
+        out.contains(": 0 panics, 0 crashes") && out.contains(", 0 hangs"),
+        "{out}"
+    );
+}

@@ -7,6 +7,7 @@ pub mod bench_env;
 pub mod diff;
 pub mod exact2d;
 pub mod figure;
+pub mod fuzz;
 pub mod info;
 pub mod record;
 pub mod replay;
@@ -57,6 +58,10 @@ pub enum Command {
     Figure(figure::FigureArgs),
     /// Run a grid of recordings from a spec, skipping complete cells; `status NAME` reads one back.
     Sweep(sweep::SweepArgs),
+    /// Damaged copies of recordings and configs through every reader,
+    /// counting panics, crashes and hangs (docs/fuzzing.md).
+    #[command(hide = true)]
+    Fuzz(fuzz::FuzzArgs),
 }
 
 /// Overrides shared by `record` and `replay`.
