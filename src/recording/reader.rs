@@ -225,6 +225,13 @@ pub fn check_chunks(bytes: &[u8]) -> Result<(), (usize, String)> {
         };
         let body_start = at + 9;
         let remaining = (bytes.len() - body_start) as u64;
+        if len == u64::MAX && bytes[at] == CHUNK {
+            // The writer sets a chunk's length once the chunk is complete.
+            return Err((
+                at,
+                "the file ends inside the chunk its run was writing".to_string(),
+            ));
+        }
         if len > remaining {
             return Err((
                 at,
