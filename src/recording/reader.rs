@@ -123,6 +123,7 @@ fn check_record(op: u8, body: &[u8]) -> Result<(), String> {
     let name = |op: u8| match op {
         0x01 => "header",
         0x03 => "schema",
+        0x06 => "chunk",
         0x04 => "channel",
         0x07 => "message index",
         0x08 => "chunk index",
@@ -194,6 +195,14 @@ fn check_record(op: u8, body: &[u8]) -> Result<(), String> {
             c.int(16, "offsets")?;
             c.string("name")
         }
+        // A chunk inside a chunk (the specification has none; the MCAP
+        // parser reads its header all the same).
+        0x06 => {
+            c.int(28, "times, size and crc")?;
+            c.string("compression")?;
+            let n = c.int(8, "compressed size")?;
+            c.skip(n, "records")
+        }
         _ => Ok(()),
     })();
     r.map_err(|why| format!("{} record with its {why}", name(op)))
@@ -243,8 +252,12 @@ pub fn check_chunks(bytes: &[u8]) -> Result<(), (usize, String)> {
         }
         let body = &bytes[body_start..body_start + len as usize];
         if bytes[at] == FOOTER {
-            // The end magic follows; nothing after it is read.
-            return Ok(());
+            // The end magic follows, and nothing else.
+            let after = bytes.len() - (body_start + len as usize);
+            if after <= MAGIC.len() {
+                return Ok(());
+            }
+            return Err((at, format!("a footer record with {after} bytes after it")));
         }
         check_record(bytes[at], body).map_err(|why| (at, why))?;
         if bytes[at] == CHUNK {
