@@ -128,8 +128,8 @@ pub fn run(a: FuzzArgs) -> anyhow::Result<u8> {
     let mut workers: Vec<Worker> = (0..a.jobs)
         .map(|j| Worker::start(&exe, &a, j, j, tx.clone()))
         .collect::<anyhow::Result<_>>()?;
-    let (mut tried, mut panics, mut crashes, mut hangs) = (0u64, 0u64, 0u64, 0u64);
-    let mut slowest = Duration::ZERO;
+    let mut tally = Tally::default();
+    let (mut crashes, mut hangs) = (0u64, 0u64);
     let mut findings: Vec<String> = Vec::new();
     loop {
         let all_done = workers.iter().all(|w| w.done);
@@ -137,28 +137,14 @@ pub fn run(a: FuzzArgs) -> anyhow::Result<u8> {
             break;
         }
         match rx.recv_timeout(Duration::from_millis(200)) {
-            Ok((j, line)) => {
-                let w = &mut workers[j as usize];
-                w.last = Instant::now();
-                match line {
-                    Line::Start(i) => {
-                        w.current = Some(i);
-                        w.started = Instant::now();
-                    }
-                    Line::Ok => {
-                        tried += 1;
-                        slowest = slowest.max(w.started.elapsed());
-                        w.current = None;
-                    }
-                    Line::Panic(i, msg) => {
-                        tried += 1;
-                        panics += 1;
-                        w.current = None;
-                        findings.push(save(&a, &seeds, i, "panic", &msg)?);
-                    }
-                    Line::End => w.done = true,
-                }
-            }
+            Ok((j, line)) => take(
+                &mut workers[j as usize],
+                line,
+                &mut tally,
+                &mut findings,
+                &a,
+                &seeds,
+            )?,
             Err(mpsc::RecvTimeoutError::Timeout) => {}
             Err(mpsc::RecvTimeoutError::Disconnected) => break,
         }
@@ -176,21 +162,14 @@ pub fn run(a: FuzzArgs) -> anyhow::Result<u8> {
             if exited && !hung {
                 std::thread::sleep(Duration::from_millis(100));
                 while let Ok((k, line)) = rx.try_recv() {
-                    let v = &mut workers[k as usize];
-                    match line {
-                        Line::Start(i) => v.current = Some(i),
-                        Line::Ok => {
-                            tried += 1;
-                            v.current = None;
-                        }
-                        Line::Panic(i, msg) => {
-                            tried += 1;
-                            panics += 1;
-                            v.current = None;
-                            findings.push(save(&a, &seeds, i, "panic", &msg)?);
-                        }
-                        Line::End => v.done = true,
-                    }
+                    take(
+                        &mut workers[k as usize],
+                        line,
+                        &mut tally,
+                        &mut findings,
+                        &a,
+                        &seeds,
+                    )?;
                 }
             }
             let w = &mut workers[j];
@@ -200,7 +179,7 @@ pub fn run(a: FuzzArgs) -> anyhow::Result<u8> {
             let Some(i) = w.current else {
                 anyhow::bail!("fuzz worker {j} exited between inputs");
             };
-            tried += 1;
+            tally.tried += 1;
             if hung {
                 hangs += 1;
                 let _ = w.child.kill();
@@ -218,6 +197,11 @@ pub fn run(a: FuzzArgs) -> anyhow::Result<u8> {
         let _ = w.child.kill();
         let _ = w.child.wait();
     }
+    let Tally {
+        tried,
+        panics,
+        slowest,
+    } = tally;
     let secs = t0.elapsed().as_secs_f64();
     println!(
         "fuzzed {tried} inputs from {} seeds in {secs:.0} s ({:.0}/s, run seed {}): {panics} panics, {crashes} crashes (aborts or allocations over {} MiB), {hangs} hangs (> {} s); slowest input {:.2} s",
@@ -232,6 +216,46 @@ pub fn run(a: FuzzArgs) -> anyhow::Result<u8> {
         println!("  {f}");
     }
     Ok(if findings.is_empty() { 0 } else { 1 })
+}
+
+/// Inputs answered so far, the panics among them, and the slowest.
+#[derive(Default)]
+struct Tally {
+    tried: u64,
+    panics: u64,
+    slowest: Duration,
+}
+
+/// One line from worker `w`: its input started, answered or panicked, or
+/// its inputs ended.
+fn take(
+    w: &mut Worker,
+    line: Line,
+    tally: &mut Tally,
+    findings: &mut Vec<String>,
+    a: &FuzzArgs,
+    seeds: &[Seed],
+) -> anyhow::Result<()> {
+    w.last = Instant::now();
+    match line {
+        Line::Start(i) => {
+            w.current = Some(i);
+            w.started = Instant::now();
+        }
+        Line::Ok => {
+            tally.tried += 1;
+            tally.slowest = tally.slowest.max(w.started.elapsed());
+            w.current = None;
+        }
+        Line::Panic(i, msg) => {
+            tally.tried += 1;
+            tally.panics += 1;
+            w.current = None;
+            findings.push(save(a, seeds, i, "panic", &msg)?);
+        }
+        Line::End => w.done = true,
+    }
+    Ok(())
 }
 
 /// Saves input `i` and says how to run it again.
