@@ -66,6 +66,14 @@ pub fn evaluate(
                 path.extend_from_slice(&o);
             }
             let a = agent.act(&o)?;
+            // A diverged policy never steps an environment (src/nn/health.rs).
+            if let Some(x) = crate::nn::health::first_non_finite(&a) {
+                let what = format!(
+                    "evaluation action {}",
+                    crate::nn::health::describe(x as f64)
+                );
+                return Err(crate::nn::health::Fault::new(what).into());
+            }
             let r = env.step(&a);
             if keep_visited {
                 visited.obs.extend_from_slice(&o);

@@ -21,7 +21,9 @@ pub enum Event {
     Eval(pb::Evaluation),
     /// Parameter hashes, and the weights as safetensors bytes when attached.
     Checkpoint(pb::Checkpoint, Option<Arc<Vec<u8>>>),
-    End(pb::RunEnd),
+    /// The run's end; a diverged run's last good weights (safetensors) ride
+    /// with it, attached as `weights_attachment`.
+    End(pb::RunEnd, Option<Arc<Vec<u8>>>),
     /// Tabular experiments (src/tabular).
     SoftQ(pb::SoftQ),
     Switch(pb::SwitchPoint),
@@ -115,6 +117,15 @@ pub const VISITS: Channel = Channel {
     deterministic: true,
 };
 
+impl Channel {
+    /// Whether replay and resume check this channel's messages against a
+    /// recording's: every deterministic channel but the header (which names
+    /// the binary that wrote it; its config and seed are what is re-run).
+    pub fn checked(self) -> bool {
+        self.deterministic && self != HEADER
+    }
+}
+
 /// Every channel rsvac knows. A recording registers a channel when its
 /// first message is written, so it holds only the channels it uses.
 pub const CHANNELS: [Channel; 15] = [
@@ -152,7 +163,7 @@ impl Event {
             Event::Metrics(_) => METRICS,
             Event::Eval(_) => EVAL,
             Event::Checkpoint(..) => CHECKPOINT,
-            Event::End(_) => END,
+            Event::End(..) => END,
             Event::SoftQ(_) => SOFT_Q,
             Event::Switch(_) => SWITCH,
             Event::Iteration(_) => ITERATION,
@@ -172,7 +183,7 @@ impl Event {
             Event::Metrics(m) => m.step,
             Event::Eval(m) => m.step,
             Event::Checkpoint(m, _) => m.step,
-            Event::End(m) => m.steps,
+            Event::End(m, _) => m.steps,
             Event::SoftQ(m) => m.step,
             Event::Switch(m) => m.step,
             Event::Iteration(m) => m.step,
@@ -192,7 +203,7 @@ impl Event {
             Event::Metrics(m) => m.encode_to_vec(),
             Event::Eval(m) => m.encode_to_vec(),
             Event::Checkpoint(m, _) => m.encode_to_vec(),
-            Event::End(m) => m.encode_to_vec(),
+            Event::End(m, _) => m.encode_to_vec(),
             Event::SoftQ(m) => m.encode_to_vec(),
             Event::Switch(m) => m.encode_to_vec(),
             Event::Iteration(m) => m.encode_to_vec(),
@@ -217,7 +228,7 @@ impl Event {
             t if t == SWITCH.topic => Event::Switch(pb::SwitchPoint::decode(data)?),
             t if t == ITERATION.topic => Event::Iteration(pb::TabularIteration::decode(data)?),
             t if t == VISITS.topic => Event::Visits(pb::StateVisits::decode(data)?),
-            _ => Event::End(pb::RunEnd::decode(data)?),
+            _ => Event::End(pb::RunEnd::decode(data)?, None),
         })
     }
 }

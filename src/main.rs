@@ -1,5 +1,6 @@
 //! `rsvac`: the binary. Errors become one `rsvac:` line and an exit code
-//! (0 success, 1 error, 2 usage, 3 replay divergence / recordings differ).
+//! (0 success, 1 error, 2 usage, 3 replay divergence / recordings differ,
+//! 4 training diverged, 130 / 143 interrupted by SIGINT / SIGTERM).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::process::ExitCode;
@@ -71,6 +72,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Record(a) => rsvac::cli::record::run(a),
         Command::Replay(a) => rsvac::cli::replay::run(a),
+        Command::Resume(a) => rsvac::cli::resume::run(a),
         Command::Info(a) => rsvac::cli::info::run(a),
         Command::Diff(a) => rsvac::cli::diff::run(a),
         Command::Bench(a) => rsvac::cli::bench::run(a),

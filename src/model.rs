@@ -219,8 +219,8 @@ impl Models {
         let mut qv = q_d.net.vars();
         qv.extend(q_r.net.vars());
         Ok(Models {
-            opt_p: Mutex::new(Adam::new(pv, cfg.lr)),
-            opt_q: Mutex::new(Adam::new(qv, cfg.lr)),
+            opt_p: Mutex::new(Adam::new(pv, cfg.lr).named("prior model")),
+            opt_q: Mutex::new(Adam::new(qv, cfg.lr).named("variational model")),
             p_d,
             p_r,
             q_d,

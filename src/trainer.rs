@@ -21,6 +21,7 @@
 //! perturbs training, and replay re-runs it like any other part.
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::Context as _;
 use candle_core::Tensor;
@@ -29,11 +30,28 @@ use crate::agent::{self, Agent, StepTimes};
 use crate::config::Config;
 use crate::env;
 use crate::event::Event;
+use crate::nn::health::{self, Fault, Health};
 use crate::pb;
 use crate::recording::FORMAT_VERSION;
 use crate::rng::{Stream, StreamName};
 use crate::sink::{Outbox, Sink};
 use crate::source::Source;
+
+/// How a run ended (docs/architecture.md, "How a run ends").
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum Stop {
+    /// It ran every step it was asked to.
+    #[default]
+    Completed,
+    /// A signal (its number) ended it after its last complete step.
+    Interrupted { signal: i32 },
+    /// A loss, gradient, parameter or action became non-finite; `reason`
+    /// says where and what, as the recording's end message does.
+    Diverged { reason: String },
+}
+
+/// The attachment of a run that diverged before its first checkpoint.
+pub const INITIAL_WEIGHTS: &str = "weights-initial.safetensors";
 
 /// What a finished run did.
 #[derive(Debug, Clone, Default)]
@@ -43,6 +61,30 @@ pub struct RunSummary {
     pub updates: u64,
     pub checkpoints: u64,
     pub last_eval: Option<pb::Evaluation>,
+    pub stop: Stop,
+}
+
+/// The signal's name in an end message.
+pub fn signal_name(signal: i32) -> String {
+    match signal {
+        libc::SIGINT => "SIGINT".into(),
+        libc::SIGTERM => "SIGTERM".into(),
+        n => format!("signal {n}"),
+    }
+}
+
+/// Where a run is between two steps.
+struct Cursor {
+    obs: Vec<f64>,
+    episode: u64,
+    t: u32,
+    ep_return: f64,
+    /// Transitions emitted so far.
+    recorded: u64,
+    /// The agent's update count before the step now running.
+    updates_before: u64,
+    /// Whether the fault, if the step fails, is in an update.
+    in_update: bool,
 }
 
 pub struct Trainer {
@@ -55,6 +97,16 @@ pub struct Trainer {
     da: usize,
     /// Stop after this many steps (a prefix replay, `rsvac replay --until`).
     stop_after: Option<u64>,
+    /// Where the agent's optimisers report a non-finite value.
+    health: Arc<Health>,
+    /// Set to a signal's number by a handler: the run ends after this step.
+    interrupt: Option<Arc<AtomicUsize>>,
+    /// Replay of an interrupted recording: end as it did, after this many
+    /// steps, by this signal.
+    interrupt_after: Option<(u64, i32)>,
+    /// The last checkpoint's weights (or the initial ones before the
+    /// first): what a diverged run attaches.
+    last_good: Option<(String, Arc<Vec<u8>>)>,
 }
 
 impl Trainer {
@@ -69,7 +121,8 @@ impl Trainer {
         // irrelevant.
         let probe = env::make(cfg, Stream::new(seed, StreamName::EvalEnv))?;
         let (ds, da) = (probe.obs_dim(), probe.action_dim());
-        let agent = agent::make(cfg, probe)?;
+        let health = Arc::new(Health::default());
+        let agent = health::within(&health, || agent::make(cfg, probe))?;
         let eval_env = match evaluate {
             true => Some(env::make(cfg, Stream::new(seed, StreamName::EvalEnv))?),
             false => None,
@@ -82,6 +135,10 @@ impl Trainer {
             ds,
             da,
             stop_after: None,
+            health,
+            interrupt: None,
+            interrupt_after: None,
+            last_good: None,
         })
     }
 
@@ -111,12 +168,39 @@ impl Trainer {
         self.stop_after = Some(steps);
     }
 
+    /// Ends the run after the step during which `flag` becomes non-zero
+    /// (a signal handler stores the signal's number), with an end message
+    /// saying so.
+    pub fn interrupt_on(&mut self, flag: Arc<AtomicUsize>) {
+        self.interrupt = Some(flag);
+    }
+
+    /// Ends the run after `steps` steps as if `signal` had arrived during
+    /// the last: the replay of an interrupted recording.
+    pub fn interrupt_after(&mut self, steps: u64, signal: i32) {
+        self.interrupt_after = Some((steps, signal));
+    }
+
     /// Where the training steps' time went so far, for agents that keep it.
     pub fn times(&self) -> Option<&StepTimes> {
         self.agent.times()
     }
 
-    /// Runs `cfg.steps` environment steps, emitting events (the header first).
+    /// The signal that ends the run after `done` steps, if one does.
+    fn interrupted(&self, done: u64) -> Option<i32> {
+        if let Some((n, signal)) = self.interrupt_after
+            && n == done
+        {
+            return Some(signal);
+        }
+        let flag = self.interrupt.as_ref()?.load(Ordering::SeqCst);
+        (flag != 0).then_some(flag as i32)
+    }
+
+    /// Runs `cfg.steps` environment steps, emitting events (the header
+    /// first, the end last). A non-finite value stops the run at the update
+    /// that produced it, a signal after the step it arrived in
+    /// ([`RunSummary::stop`]); either way the end message says so.
     pub fn run(
         &mut self,
         source: &mut dyn Source,
@@ -126,111 +210,233 @@ impl Trainer {
         let mut out = Outbox::new(sink);
         out.emit(Event::Header(header))?;
         let mut summary = RunSummary::default();
-        let mut obs = source.reset()?;
-        let (mut episode, mut t, mut ep_return) = (0u64, 0u32, 0.0f64);
-        let cfg = self.cfg.clone();
-        let end = self.stop_after.map_or(cfg.steps, |n| n.min(cfg.steps));
+        let mut cur = Cursor {
+            obs: source.reset()?,
+            episode: 0,
+            t: 0,
+            ep_return: 0.0,
+            recorded: 0,
+            updates_before: 0,
+            in_update: false,
+        };
+        let (_, initial) = self.checkpoint(0, true)?;
+        self.last_good = initial.map(|w| (INITIAL_WEIGHTS.to_string(), w));
+        let end = self
+            .stop_after
+            .map_or(self.cfg.steps, |n| n.min(self.cfg.steps));
         for step in 0..end {
-            let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
-            let proposed = if step < cfg.schedule.start_steps {
-                self.agent.random_action(&mut self.rng_policy)
-            } else {
-                self.agent.explore(&obs32, &mut self.rng_policy)?
-            };
-            let (r, action) = source.step(step, &proposed)?;
-            let next32: Vec<f32> = r.next_obs.iter().map(|&x| x as f32).collect();
-            ep_return += r.reward;
-            out.emit(Event::Transition(pb::Transition {
-                step,
-                episode,
-                t,
-                obs: obs.clone(),
-                action: action.clone(),
-                reward: r.reward,
-                next_obs: r.next_obs.clone(),
-                terminated: r.terminated,
-                truncated: r.truncated,
-                info: Some(pb::Info {
-                    x_position: r.info.x_position,
-                    in_risky_region: r.info.in_risky_region,
-                    exit_region: r.info.exit_region as i32,
-                }),
-            }))?;
-            // Truncation is not termination: a timed-out s' is bootstrapped.
-            self.agent
-                .observe(&obs32, &action, r.reward as f32, &next32, r.terminated);
-            t += 1;
-
-            if step >= cfg.schedule.start_steps {
-                self.agent.train_step(step, &mut out)?;
-            }
-
-            if r.terminated || r.truncated {
-                out.emit(Event::Episode(pb::Episode {
-                    step,
-                    episode,
-                    length: t,
-                    episode_return: ep_return,
-                    exit_region: r.info.exit_region as i32,
-                    truncated: r.truncated,
-                }))?;
-                if step >= cfg.schedule.start_steps {
-                    self.agent.end_episode(step, r.truncated, &mut out)?;
+            cur.updates_before = self.agent.updates();
+            if let Err(e) = self.step(step, &mut cur, &mut summary, source, &mut out) {
+                let own = e.downcast_ref::<Fault>().cloned();
+                if own.is_none() && self.health.fault().is_none() {
+                    return Err(e);
                 }
-                episode += 1;
-                t = 0;
-                ep_return = 0.0;
-                if step + 1 < cfg.steps {
-                    obs = source.reset()?;
+                // What the second core was running must finish (and may
+                // fail too) before the faults are read.
+                if self.agent.settle(&mut out).is_err() {
+                    out.release(|_| {})?;
                 }
-            } else {
-                obs = r.next_obs;
+                let faults = match (own, self.health.fault()) {
+                    (Some(a), Some(b)) => format!("{a}; {b}"),
+                    (a, b) => a.or(b).map(|f| f.what).unwrap_or_default(),
+                };
+                let at = match cur.in_update {
+                    true => format!("update {}", cur.updates_before + 1),
+                    false => format!("after update {}", self.agent.updates()),
+                };
+                let reason = format!("diverged at step {step}, {at}: {faults}");
+                summary.stop = Stop::Diverged {
+                    reason: reason.clone(),
+                };
+                return self.end(&mut out, summary, &cur, pb::Stop::Diverged, reason);
             }
-
             let done = step + 1;
-            let every = |n: u64| n > 0 && done.is_multiple_of(n);
-            if let Some(env) = self.eval_env.as_mut()
-                && every(cfg.eval.every)
+            if done < self.cfg.steps
+                && let Some(signal) = self.interrupted(done)
             {
-                let bins = cfg.recording.reward_field_bins;
-                let keep = bins > 0 && cfg.agent.learns_model();
-                let (e, visited) =
-                    crate::evaluation::evaluate(&mut **env, &*self.agent, &cfg, step, keep)?;
-                out.emit(Event::Eval(e.clone()))?;
-                summary.last_eval = Some(e);
-                if keep && let Some(f) = self.agent.reward_field(step, &visited, bins)? {
-                    out.emit(Event::RewardField(f))?;
-                }
-            }
-            if every(cfg.recording.field_every)
-                && let Some(f) = self.agent.field(step)?
-            {
-                out.emit(Event::Field(f))?;
-            }
-            let last = done == cfg.steps;
-            if every(cfg.recording.checkpoint_every) || last {
-                let weights = last || cfg.recording.weights_every_checkpoint;
-                // The checkpoint hashes every network: what the agent left
-                // running (rsVAC's V_ψ step) must be done.
-                self.agent.settle(&mut out)?;
-                let (c, w) = self.checkpoint(step, weights)?;
-                out.emit(Event::Checkpoint(c, w))?;
-                summary.checkpoints += 1;
+                summary.stop = Stop::Interrupted { signal };
+                let reason = format!(
+                    "interrupted by {} after {done} of {} steps",
+                    signal_name(signal),
+                    self.cfg.steps
+                );
+                return self.end(&mut out, summary, &cur, pb::Stop::Interrupted, reason);
             }
         }
-        summary.steps = end;
-        summary.episodes = episode;
-        summary.updates = self.agent.updates();
-        self.agent.settle(&mut out)?;
-        if end < cfg.steps {
+        if end < self.cfg.steps {
+            summary.steps = end;
+            summary.episodes = cur.episode;
+            summary.updates = self.agent.updates();
+            self.agent.settle(&mut out)?;
             return Ok(summary);
         }
-        out.emit(Event::End(pb::RunEnd {
-            steps: summary.steps,
-            episodes: summary.episodes,
-            updates: summary.updates,
-        }))?;
+        self.end(&mut out, summary, &cur, pb::Stop::Completed, String::new())
+    }
+
+    /// Lets what the agent left running finish and emits the end message.
+    fn end(
+        &mut self,
+        out: &mut Outbox<'_>,
+        mut summary: RunSummary,
+        cur: &Cursor,
+        stop: pb::Stop,
+        reason: String,
+    ) -> anyhow::Result<RunSummary> {
+        let diverged = stop == pb::Stop::Diverged;
+        let settled = self.agent.settle(out);
+        match (settled, diverged) {
+            (Ok(()), _) => {}
+            // A diverged step may leave its worker's half failed too: what
+            // it held back goes out as it is.
+            (Err(_), true) => out.release(|_| {})?,
+            (Err(e), false) => return Err(e),
+        }
+        summary.steps = cur.recorded;
+        summary.episodes = cur.episode;
+        summary.updates = self.agent.updates();
+        let weights = match diverged {
+            true => self.last_good.clone(),
+            false => None,
+        };
+        // A checkpoint that attached its weights already needs no copy.
+        let attached = self.cfg.recording.weights_every_checkpoint
+            && weights.as_ref().is_some_and(|w| w.0 != INITIAL_WEIGHTS);
+        out.emit(Event::End(
+            pb::RunEnd {
+                steps: summary.steps,
+                episodes: summary.episodes,
+                updates: summary.updates,
+                stop: stop as i32,
+                reason,
+                weights_attachment: weights.as_ref().map(|w| w.0.clone()).unwrap_or_default(),
+                signal: match &summary.stop {
+                    Stop::Interrupted { signal } => *signal,
+                    _ => 0,
+                },
+            },
+            weights.filter(|_| !attached).map(|w| w.1),
+        ))?;
         Ok(summary)
+    }
+
+    /// One environment step and everything after it: training, evaluation,
+    /// fields, checkpoints.
+    fn step(
+        &mut self,
+        step: u64,
+        cur: &mut Cursor,
+        summary: &mut RunSummary,
+        source: &mut dyn Source,
+        out: &mut Outbox<'_>,
+    ) -> anyhow::Result<()> {
+        let cfg = &self.cfg;
+        cur.in_update = false;
+        let obs32: Vec<f32> = cur.obs.iter().map(|&x| x as f32).collect();
+        let proposed = if step < cfg.schedule.start_steps {
+            self.agent.random_action(&mut self.rng_policy)
+        } else {
+            self.agent.explore(&obs32, &mut self.rng_policy)?
+        };
+        // A diverged policy never steps the environment.
+        if let Some(x) = health::first_non_finite(&proposed) {
+            return Err(Fault::new(format!("policy action {}", health::describe(x as f64))).into());
+        }
+        let (r, action) = source.step(step, &proposed)?;
+        let next32: Vec<f32> = r.next_obs.iter().map(|&x| x as f32).collect();
+        cur.ep_return += r.reward;
+        out.emit(Event::Transition(pb::Transition {
+            step,
+            episode: cur.episode,
+            t: cur.t,
+            obs: cur.obs.clone(),
+            action: action.clone(),
+            reward: r.reward,
+            next_obs: r.next_obs.clone(),
+            terminated: r.terminated,
+            truncated: r.truncated,
+            info: Some(pb::Info {
+                x_position: r.info.x_position,
+                in_risky_region: r.info.in_risky_region,
+                exit_region: r.info.exit_region as i32,
+            }),
+        }))?;
+        cur.recorded += 1;
+        // Truncation is not termination: a timed-out s' is bootstrapped.
+        self.agent
+            .observe(&obs32, &action, r.reward as f32, &next32, r.terminated);
+        cur.t += 1;
+
+        if step >= cfg.schedule.start_steps {
+            cur.in_update = true;
+            self.agent.train_step(step, out)?;
+            cur.in_update = false;
+        }
+
+        if r.terminated || r.truncated {
+            out.emit(Event::Episode(pb::Episode {
+                step,
+                episode: cur.episode,
+                length: cur.t,
+                episode_return: cur.ep_return,
+                exit_region: r.info.exit_region as i32,
+                truncated: r.truncated,
+            }))?;
+            if step >= cfg.schedule.start_steps {
+                cur.in_update = true;
+                self.agent.end_episode(step, r.truncated, out)?;
+                cur.in_update = false;
+            }
+            cur.episode += 1;
+            cur.t = 0;
+            cur.ep_return = 0.0;
+            if step + 1 < cfg.steps {
+                cur.obs = source.reset()?;
+            }
+        } else {
+            cur.obs = r.next_obs;
+        }
+
+        let done = step + 1;
+        let every = |n: u64| n > 0 && done.is_multiple_of(n);
+        if let Some(env) = self.eval_env.as_mut()
+            && every(cfg.eval.every)
+        {
+            let bins = cfg.recording.reward_field_bins;
+            let keep = bins > 0 && cfg.agent.learns_model();
+            let (e, visited) =
+                crate::evaluation::evaluate(&mut **env, &*self.agent, cfg, step, keep)?;
+            out.emit(Event::Eval(e.clone()))?;
+            summary.last_eval = Some(e);
+            if keep && let Some(f) = self.agent.reward_field(step, &visited, bins)? {
+                out.emit(Event::RewardField(f))?;
+            }
+        }
+        if every(cfg.recording.field_every)
+            && let Some(f) = self.agent.field(step)?
+        {
+            out.emit(Event::Field(f))?;
+        }
+        let last = done == cfg.steps;
+        if every(cfg.recording.checkpoint_every) || last {
+            let attach = last || cfg.recording.weights_every_checkpoint;
+            // The checkpoint hashes every network: what the agent left
+            // running (rsVAC's V_ψ step) must be done.
+            self.agent.settle(out)?;
+            let (c, w) = self.checkpoint(step, true)?;
+            if let Some(w) = &w {
+                self.last_good = Some((format!("weights-{step:09}.safetensors"), w.clone()));
+            }
+            let c = match attach {
+                true => c,
+                false => pb::Checkpoint {
+                    attachment: String::new(),
+                    ..c
+                },
+            };
+            out.emit(Event::Checkpoint(c, w.filter(|_| attach)))?;
+            summary.checkpoints += 1;
+        }
+        Ok(())
     }
 
     /// Parameter hashes of every network; with `weights`, also the safetensors bytes.

@@ -8,6 +8,7 @@ use prost::Message as _;
 
 mod common;
 use common::{rsvac, text};
+mod reliability;
 
 const TINY: &str = r#"
 steps = 300

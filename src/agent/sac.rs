@@ -26,6 +26,7 @@ use super::rsvac::MStep;
 use crate::buffer::Buffer;
 use crate::config::{Config, SacConfig};
 use crate::event::Event;
+use crate::nn::health::describe;
 use crate::nn::{Adam, Mlp, cat};
 use crate::pb;
 use crate::rng::{Stream, StreamName};
@@ -130,8 +131,8 @@ impl Sac {
         let mut critic_vars = q1.vars();
         critic_vars.extend(q2.vars());
         let sac = Sac {
-            opt_actor: Adam::new(actor.net.vars(), cfg.lr),
-            opt_critic: Adam::new(critic_vars, cfg.lr),
+            opt_actor: Adam::new(actor.net.vars(), cfg.lr).named("actor"),
+            opt_critic: Adam::new(critic_vars, cfg.lr).named("critic"),
             actor,
             q1,
             q2,
@@ -241,6 +242,11 @@ impl Sac {
             let mh = self.alpha_m / (1.0 - 0.9f64.powi(self.alpha_t));
             let vh = self.alpha_v / (1.0 - 0.999f64.powi(self.alpha_t));
             self.log_alpha -= self.cfg.lr * mh / (vh.sqrt() + 1e-8);
+            let alpha = self.log_alpha.exp();
+            if !alpha.is_finite() {
+                let what = format!("entropy temperature α {}", describe(alpha));
+                return Err(self.opt_actor.health().report(what));
+            }
         }
 
         self.q1_target.polyak_from(&self.q1, self.cfg.tau)?;
@@ -434,7 +440,7 @@ impl ValueCritic {
             .collect();
         let net = Mlp::new("value", &dims, init, dev)?;
         Ok(ValueCritic {
-            opt: Adam::new(net.vars(), lr),
+            opt: Adam::new(net.vars(), lr).named("value"),
             slow: match tau < 1.0 {
                 true => Some((net.copied("value_slow")?, tau)),
                 false => None,

@@ -303,6 +303,22 @@ pub fn render(rec: &Recording) -> anyhow::Result<String> {
             rec.last_step()
         )?,
     }
+    if let Some(end) = rec.end()? {
+        match end.stop() {
+            crate::pb::Stop::Completed => {}
+            crate::pb::Stop::Interrupted => writeln!(
+                s,
+                "stopped:    {}; `rsvac resume {}` finishes it",
+                end.reason,
+                rec.path.display()
+            )?,
+            crate::pb::Stop::Diverged => writeln!(
+                s,
+                "stopped:    {}; the last good weights are attached as {}",
+                end.reason, end.weights_attachment
+            )?,
+        }
+    }
     // The baselines' risk parameter is their own (λ, expTD's β), not `beta`.
     let risk = crate::config::Config::from_recorded_toml(&h.config_toml)
         .ok()

@@ -1,6 +1,8 @@
 //! The command line (docs/architecture.md, "Command line and errors"). Parsing is clap's; each subcommand lives
 //! in its own file with a `run` returning the exit status. Exit codes: 0
-//! success, 1 error, 2 usage, 3 divergence (replay) or difference (diff).
+//! success, 1 error, 2 usage, 3 divergence (replay) or difference (diff),
+//! 4 training diverged (a non-finite value), 130 / 143 a run interrupted by
+//! SIGINT / SIGTERM.
 
 pub mod bench;
 pub mod bench_env;
@@ -11,11 +13,14 @@ pub mod fuzz;
 pub mod info;
 pub mod record;
 pub mod replay;
+pub mod resume;
 pub mod sweep;
 pub mod tabular;
 pub mod view;
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicUsize};
+use std::sync::{Arc, OnceLock};
 
 use clap::{Args, Parser, Subcommand};
 
@@ -39,6 +44,9 @@ pub enum Command {
     /// Retrain from a recording's transitions: verify it (no overrides) or
     /// retrain offline with overrides into a new recording.
     Replay(replay::ReplayArgs),
+    /// Finish a killed or interrupted run: re-run its recorded prefix,
+    /// checking every message, then go on live into a file of the whole run.
+    Resume(resume::ResumeArgs),
     /// What a recording holds: run, channels and counts, final evaluation, integrity.
     Info(info::InfoArgs),
     /// The first differing message of two recordings' deterministic channels.
@@ -222,27 +230,115 @@ impl RerunArgs {
     }
 }
 
-/// Runs `trainer` on `source` into a new MCAP file at `out`, with a progress
+/// The flag a run's trainer watches ([`crate::trainer::Trainer::interrupt_on`]):
+/// the first SIGINT or SIGTERM stores its number there, and the run ends
+/// after its current step with a closed, resumable recording; a second one
+/// ends the process at once (exit 128 + its number), as `kill -9` would,
+/// losing at most the open chunk. Installed once per process.
+pub fn interrupts() -> anyhow::Result<Arc<AtomicUsize>> {
+    static FLAG: OnceLock<Arc<AtomicUsize>> = OnceLock::new();
+    if let Some(f) = FLAG.get() {
+        return Ok(f.clone());
+    }
+    let flag = Arc::new(AtomicUsize::new(0));
+    let seen = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        // Handlers run in the order registered: the shutdown sees `seen` as
+        // it was before this signal.
+        let installed =
+            signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, seen.clone())
+                .and_then(|_| signal_hook::flag::register(sig, seen.clone()))
+                .and_then(|_| signal_hook::flag::register_usize(sig, flag.clone(), sig as usize));
+        installed
+            .map_err(|e| anyhow::anyhow!("cannot install the handler of signal {sig}: {e}"))?;
+    }
+    Ok(FLAG.get_or_init(|| flag).clone())
+}
+
+/// The exit status of a run that stopped as `stop` (0, 4, 128 + signal),
+/// after a line on stderr saying why it stopped early and how to go on.
+pub fn stop_status(stop: &crate::trainer::Stop, out: &std::path::Path) -> u8 {
+    use crate::trainer::Stop;
+    match stop {
+        Stop::Completed => 0,
+        Stop::Interrupted { signal } => {
+            eprintln!(
+                "rsvac: {} ended the run; {} is complete up to there: `rsvac resume {}` finishes it",
+                crate::trainer::signal_name(*signal),
+                out.display(),
+                out.display()
+            );
+            (128 + signal).clamp(0, 255) as u8
+        }
+        Stop::Diverged { reason } => {
+            eprintln!(
+                "rsvac: {reason}; {} ends there, with the last good weights attached",
+                out.display()
+            );
+            4
+        }
+    }
+}
+
+/// Where [`train_to_file`] writes, and what else watches the run.
+pub struct ToFile<'a> {
+    pub out: &'a std::path::Path,
+    /// No progress bar.
+    pub quiet: bool,
+    pub viz: &'a crate::view::Targets,
+    /// Write to this file first and rename it to `out` once it holds this
+    /// many messages on the checked channels (`rsvac resume`: the file it
+    /// continues stays until the new one has all it had).
+    pub staged: Option<(PathBuf, usize)>,
+    /// A sink that sees every event before the file does (resume's check of
+    /// the recorded prefix).
+    pub check: Option<&'a mut dyn crate::sink::Sink>,
+}
+
+impl<'a> ToFile<'a> {
+    pub fn new(out: &'a std::path::Path, quiet: bool, viz: &'a crate::view::Targets) -> Self {
+        ToFile {
+            out,
+            quiet,
+            viz,
+            staged: None,
+            check: None,
+        }
+    }
+}
+
+/// Runs `trainer` on `source` into a new MCAP file at `to.out`, with a progress
 /// bar and the host channel (start facts, then wall time and speed), and to
-/// Rerun when `viz` names a target.
+/// Rerun when `to.viz` names a target. SIGINT and SIGTERM end the run after
+/// its current step ([`interrupts`]).
 pub fn train_to_file(
     trainer: &mut crate::trainer::Trainer,
     source: &mut dyn crate::source::Source,
     header: crate::pb::RunHeader,
     cfg: &Config,
-    out: &std::path::Path,
-    quiet: bool,
-    viz: &crate::view::Targets,
+    to: ToFile<'_>,
 ) -> anyhow::Result<crate::trainer::RunSummary> {
     use crate::event::Event;
     use crate::sink::{Background, Fanout, Progress, Sink as _};
     use anyhow::Context as _;
+    let ToFile {
+        out,
+        quiet,
+        viz,
+        staged,
+        check,
+    } = to;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
+    let path = staged.as_ref().map_or(out, |s| s.0.as_path());
     let file =
-        std::fs::File::create(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mcap = crate::recording::McapSink::new(std::io::BufWriter::new(file), &cfg.recording)?;
+        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut mcap =
+        crate::recording::McapSink::new(std::io::BufWriter::new(file), &cfg.recording)?.at(out);
+    if let Some((tmp, after)) = &staged {
+        mcap = mcap.promote_after(*after, tmp, out);
+    }
     // A few steps' worth of events may wait for the recorder thread; a crash
     // loses them along with the open chunk.
     let mut mcap = Background::new(mcap, 256);
@@ -254,15 +350,26 @@ pub fn train_to_file(
             256,
         )),
     };
+    trainer.interrupt_on(interrupts()?);
     let mut host = host_info(cfg.schedule.kernels);
     mcap.event(&Event::Host(host.clone()))?;
     let summary = {
-        let mut sinks: Vec<&mut dyn crate::sink::Sink> = vec![&mut mcap, &mut progress];
+        let mut sinks: Vec<&mut dyn crate::sink::Sink> = Vec::new();
+        let mut check = check;
+        if let Some(c) = check.as_mut() {
+            sinks.push(&mut **c);
+        }
+        sinks.push(&mut mcap);
+        sinks.push(&mut progress);
         if let Some(r) = rerun.as_mut() {
             sinks.push(r);
         }
         let mut fan = Fanout(sinks);
-        trainer.run(source, &mut fan, header)?
+        let summary = trainer.run(source, &mut fan, header)?;
+        if let Some(c) = check.as_mut() {
+            c.finish()?;
+        }
+        summary
     };
     progress.finish()?;
     if let Some(r) = rerun.as_mut() {

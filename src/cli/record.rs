@@ -64,6 +64,10 @@ pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
         summary.updates,
         out.display()
     );
+    let status = super::stop_status(&summary.stop, &out);
+    if status != 0 {
+        return Ok(status);
+    }
     if let Some(e) = summary.last_eval {
         println!(
             "final evaluation ({} episodes): return {:.1} ± {:.1}; {}",
@@ -101,7 +105,8 @@ pub fn record(
     let mut live = Live {
         env: crate::env::make(cfg, Stream::new(cfg.seed, StreamName::Env))?,
     };
-    super::train_to_file(&mut trainer, &mut live, header, cfg, out, quiet, viz)
+    let to = super::ToFile::new(out, quiet, viz);
+    super::train_to_file(&mut trainer, &mut live, header, cfg, to)
 }
 
 fn default_path(cfg: &Config) -> anyhow::Result<PathBuf> {

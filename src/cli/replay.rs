@@ -25,7 +25,7 @@ use crate::pb;
 use crate::recording::{McapSink, Recording};
 use crate::sink::{Fanout, Progress, Sink};
 use crate::source::{Divergence, Recorded};
-use crate::trainer::Trainer;
+use crate::trainer::{Stop, Trainer};
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
@@ -52,11 +52,9 @@ pub struct ReplayArgs {
     pub viz: super::RerunArgs,
 }
 
-/// Channels replay verification compares: every deterministic one but the
-/// header (it names the binary that wrote it; its config and seed are what
-/// replay runs).
+/// Channels replay verification compares ([`Channel::checked`]).
 fn verified(c: Channel) -> bool {
-    c.deterministic && c != event::HEADER
+    c.checked()
 }
 
 /// A channel's recorded messages not yet matched: (step, encoded message).
@@ -185,7 +183,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<u8> {
     }
 }
 
-fn warn_host(rec: &Recording, cfg: &Config) -> anyhow::Result<()> {
+pub(super) fn warn_host(rec: &Recording, cfg: &Config) -> anyhow::Result<()> {
     let here = env!("RSVAC_GIT_COMMIT");
     if rec.header.git_commit != here {
         eprintln!(
@@ -217,18 +215,34 @@ fn verify(
     transitions: Vec<pb::Transition>,
 ) -> anyhow::Result<u8> {
     warn_host(rec, &cfg)?;
-    let until = match a.until {
-        Some(0) => anyhow::bail!("--until 0: verify at least one step"),
-        Some(n) if n < cfg.steps => Some(n),
+    let end = rec.end()?;
+    let stop = end.as_ref().map_or(pb::Stop::Completed, |e| e.stop());
+    // An interrupted run is re-run to where it was interrupted, and ends as
+    // it did there.
+    let interrupted = end.as_ref().filter(|_| stop == pb::Stop::Interrupted);
+    let until = match (a.until, interrupted) {
+        (Some(0), _) => anyhow::bail!("--until 0: verify at least one step"),
+        (Some(n), Some(e)) if n >= e.steps => None,
+        (Some(n), _) if n < cfg.steps => Some(n),
         _ => None,
     };
-    // The schedule is not part of the result (tests/cli.rs checks that both
-    // give the same bits), so replay takes the faster one.
     let mut cfg = cfg;
-    cfg.schedule.parallel = !a.sequential;
+    // The schedule is not part of the result (tests/cli.rs checks that both
+    // give the same bits), so replay takes the faster one; but where a run
+    // diverged can depend on it (V_ψ's step, the one update that runs across
+    // two steps in the parallel schedule, fails one step later there), so a
+    // diverged run is replayed on its own schedule.
+    if stop != pb::Stop::Diverged || a.sequential {
+        cfg.schedule.parallel = !a.sequential;
+    }
     let mut trainer = Trainer::new(&cfg, true)?;
     if let Some(n) = until {
         trainer.stop_after(n);
+    }
+    if let Some(e) = interrupted
+        && until.is_none()
+    {
+        trainer.interrupt_after(e.steps, e.signal);
     }
     let header = trainer.header(rec.header.source.clone());
     // An offline recording's actions are its source's, not its policy's: only
@@ -264,14 +278,26 @@ fn verify(
         fan.finish()?;
         s
     };
-    match until {
-        Some(n) => println!(
-            "reproduced: first {n} of {} steps, {} checkpoints identical",
-            cfg.steps, verifier.checkpoints
+    let k = verifier.checkpoints;
+    match (until, &summary.stop) {
+        (Some(n), _) => println!(
+            "reproduced: first {n} of {} steps, {k} checkpoints identical",
+            cfg.steps
         ),
-        None => println!(
-            "reproduced: {} steps, {} checkpoints identical",
-            summary.steps, verifier.checkpoints
+        (None, Stop::Completed) => println!(
+            "reproduced: {} steps, {k} checkpoints identical",
+            summary.steps
+        ),
+        (None, Stop::Interrupted { signal }) => println!(
+            "reproduced: {} of {} steps, to where {} interrupted the run, {k} checkpoints identical; `rsvac resume {}` finishes it",
+            summary.steps,
+            cfg.steps,
+            crate::trainer::signal_name(*signal),
+            a.file.display()
+        ),
+        (None, Stop::Diverged { reason }) => println!(
+            "reproduced: the run {reason}, as recorded; {} steps, {k} checkpoints identical",
+            summary.steps
         ),
     }
     Ok(0)
@@ -320,8 +346,13 @@ fn retrain(
     }));
     let mut source = Recorded::new(transitions, false);
     let viz = a.viz.targets()?;
-    let summary =
-        super::train_to_file(&mut trainer, &mut source, header, &cfg, &out, a.quiet, &viz)?;
+    let summary = super::train_to_file(
+        &mut trainer,
+        &mut source,
+        header,
+        &cfg,
+        super::ToFile::new(&out, a.quiet, &viz),
+    )?;
     println!(
         "retrained offline: {} steps from {} (sha256 {}), written to {}",
         summary.steps,
@@ -329,6 +360,10 @@ fn retrain(
         &rec.sha256[..16],
         out.display()
     );
+    let status = super::stop_status(&summary.stop, &out);
+    if status != 0 {
+        return Ok(status);
+    }
     if let Some(e) = summary.last_eval {
         println!(
             "final evaluation: return {:.1}; {}",

@@ -159,7 +159,7 @@ fn run_spec(
     let todo: Vec<usize> = (0..cells.len())
         .filter(|&i| {
             let s = manifest.cell[i].state;
-            !matches!(s, State::Complete | State::Stale) && !s.in_flight()
+            !matches!(s, State::Complete | State::Stale | State::Diverged) && !s.in_flight()
         })
         .collect();
     let exe = std::env::current_exe()
@@ -260,9 +260,11 @@ fn run_local(
             };
             let (i, _) = running.swap_remove(k);
             let m = &mut manifest.cell[i];
-            m.state = match status.success() {
-                true => crate::sweep::state_on_disk(&cells[i].path, spec.steps),
-                false => State::Failed,
+            // A run that diverged (4) or was interrupted (130, 143) closed
+            // its recording: the file says what it is.
+            m.state = match status.code() {
+                Some(0 | 4 | 130 | 143) => crate::sweep::state_on_disk(&cells[i].path, spec.steps),
+                _ => State::Failed,
             };
             m.error = match m.state {
                 State::Complete => String::new(),

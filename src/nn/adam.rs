@@ -5,13 +5,18 @@
 //! It is plain Adam (Kingma & Ba 2015) with bias correction and no weight
 //! decay, as SAC and the paper's Table 1 use ("Network optimizer: Adam").
 
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use candle_core::backprop::GradStore;
-use candle_core::{CpuStorage, InplaceOp2, Layout, Result, Tensor, Var, bail};
+use candle_core::{CpuStorage, DType, InplaceOp2, Layout, Result, Tensor, Var, bail};
+
+use super::health::{Health, describe, first_non_finite};
 
 /// Adam over a fixed list of parameters.
 pub struct Adam {
+    /// What the parameters are ("critic"), in a divergence's report.
+    name: String,
+    health: Arc<Health>,
     vars: Vec<Var>,
     state: Vec<Mutex<Moments>>,
     lr: f64,
@@ -39,6 +44,8 @@ impl Adam {
             })
             .collect();
         Adam {
+            name: "network".into(),
+            health: super::health::current(),
             vars,
             state,
             lr,
@@ -49,8 +56,21 @@ impl Adam {
         }
     }
 
+    /// Names the parameters in a divergence's report ("critic loss NaN").
+    pub fn named(mut self, name: &str) -> Adam {
+        self.name = name.into();
+        self
+    }
+
+    /// The run's health this optimiser reports to (src/nn/health.rs).
+    pub fn health(&self) -> &Health {
+        &self.health
+    }
+
     /// One step with the gradients in `grads` (a parameter without a gradient
-    /// is left as it is, its moments untouched).
+    /// is left as it is, its moments untouched). A non-finite gradient, or a
+    /// parameter the step leaves non-finite, is reported to the run's health
+    /// and fails the step.
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
         self.t += 1;
         let bc1 = 1.0 - self.beta1.powi(self.t);
@@ -66,6 +86,8 @@ impl Adam {
                 eps: self.eps,
                 bc1,
                 bc2,
+                name: &self.name,
+                health: &self.health,
             };
             if var.device().is_cpu() {
                 var.as_tensor().inplace_op2(&g, &op)?;
@@ -76,8 +98,15 @@ impl Adam {
         Ok(())
     }
 
-    /// Computes the gradient of `loss` and steps.
+    /// Computes the gradient of `loss` and steps; a non-finite loss is
+    /// reported (and fails the step) before anything is computed from it.
     pub fn backward_step(&mut self, loss: &Tensor) -> Result<()> {
+        let values = loss.flatten_all()?.to_dtype(DType::F64)?.to_vec1::<f64>()?;
+        if let Some(x) = values.iter().find(|x| !x.is_finite()) {
+            return Err(self
+                .health
+                .report(format!("{} loss {}", self.name, describe(*x))));
+        }
         let grads = loss.backward()?;
         self.step(&grads)
     }
@@ -91,6 +120,8 @@ struct AdamOp<'a> {
     eps: f64,
     bc1: f64,
     bc2: f64,
+    name: &'a str,
+    health: &'a Health,
 }
 
 fn slice_mut<'a>(s: &'a mut CpuStorage, l: &Layout) -> Result<&'a mut [f32]> {
@@ -144,7 +175,15 @@ impl InplaceOp2 for AdamOp<'_> {
             inv_bc2: (1.0 / self.bc2) as f32,
             eps: self.eps as f32,
         };
-        k.run(p, g, m, v);
+        if !k.run(p, g, m, v) {
+            let (what, x) = match first_non_finite(g) {
+                Some(x) => ("gradient", x),
+                None => ("parameter", first_non_finite(p).unwrap_or(f32::NAN)),
+            };
+            return Err(self
+                .health
+                .report(format!("{} {what} {}", self.name, describe(x as f64))));
+        }
         Ok(())
     }
 }
@@ -171,27 +210,35 @@ impl AdamStep {
     /// slower, which made this loop 16% of a training step. The flush cannot
     /// move a parameter: the update it drops is below |m|·lr/ε < 5·10⁻³⁴, and
     /// under ε a dropped v cannot change √v + ε.
+    ///
+    /// Returns whether every gradient and updated parameter is finite: the
+    /// test is folded into the loop (an OR of comparisons, which vectorises
+    /// with it), so the check reads no memory a second time.
     #[inline(always)]
-    fn apply(self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+    fn apply(self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) -> bool {
         let flush = |x: f32| if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x };
+        let mut ok = true;
         // Zipped iterators carry no bounds checks, so the loop vectorises.
         for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
             *m = flush(self.b1 * *m + (1.0 - self.b1) * g);
             *v = flush(self.b2 * *v + (1.0 - self.b2) * g * g);
             *p -= self.step * *m / ((*v * self.inv_bc2).sqrt() + self.eps);
+            // Non-short-circuit `&`: branch-free, so the loop stays vector code.
+            ok &= g.is_finite() & p.is_finite();
         }
+        ok
     }
 
     /// The same loop compiled for AVX-512 (16 lanes).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    fn apply_avx512(self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+    fn apply_avx512(self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) -> bool {
         self.apply(p, g, m, v)
     }
 
     /// Runs the widest version this CPU has. Every operation is IEEE-rounded
     /// (no fused multiply-add), so both give the same bits.
-    fn run(self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+    fn run(self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) -> bool {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU has AVX-512F, checked just above.

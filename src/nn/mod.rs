@@ -12,6 +12,7 @@
 pub mod adam;
 pub mod gaussian;
 pub mod gemm;
+pub mod health;
 pub mod linear;
 
 pub use adam::Adam;

@@ -506,6 +506,16 @@ impl Recording {
         Ok(hosts.into_iter().last())
     }
 
+    /// The end message, if the run got to write one (an intact file of a
+    /// run that completed, was interrupted or diverged).
+    pub fn end(&self) -> Result<Option<pb::RunEnd>, RecordingError> {
+        let ends = self.payloads(event::END, |e| match e {
+            Event::End(m, _) => Some(m),
+            _ => None,
+        })?;
+        Ok(ends.into_iter().last())
+    }
+
     /// Every recorded transition, in order.
     pub fn transitions(&self) -> Result<Vec<pb::Transition>, RecordingError> {
         self.payloads(event::TRANSITION, |e| match e {

@@ -16,7 +16,9 @@ pub fn final_weights(rec: &Recording) -> anyhow::Result<Option<(String, HashMap<
         .attachments()
         .into_iter()
         .filter(|(n, _)| n.starts_with("weights-") && n.ends_with(".safetensors"))
-        .max()
+        // The initial weights (a run that diverged before its first
+        // checkpoint) come before every checkpoint's.
+        .max_by_key(|(n, _)| (n != crate::trainer::INITIAL_WEIGHTS, n.clone()))
     else {
         return Ok(None);
     };

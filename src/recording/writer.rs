@@ -2,6 +2,7 @@
 
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
+use std::path::Path;
 
 use anyhow::Context as _;
 
@@ -10,9 +11,10 @@ use crate::config::RecordingConfig;
 use crate::event::{CHANNELS, Event};
 use crate::sink::Sink;
 
-/// Writes events to MCAP. Chunks are closed at the first episode end after
-/// `flush_min_steps` steps and at the latest every `flush_max_steps` steps, so
-/// a run killed with `kill -9` loses at most that many steps.
+/// Writes events to MCAP. The run header's chunk is closed at once; then
+/// chunks are closed at the first episode end after `flush_min_steps` steps
+/// and at the latest every `flush_max_steps` steps, so a run killed with
+/// `kill -9` loses at most that many steps.
 pub struct McapSink<W: Write + Seek> {
     writer: Option<mcap::Writer<W>>,
     /// Per entry of [`CHANNELS`], its id once its first message registered it.
@@ -21,6 +23,20 @@ pub struct McapSink<W: Write + Seek> {
     last_flush_step: u64,
     flush_min_steps: u64,
     flush_max_steps: u64,
+    /// Messages written so far on the channels a resumed prefix is checked on.
+    checked: usize,
+    promote: Option<Promote>,
+    /// The file, named in every error (a full disk: which file lost what).
+    file: Option<std::path::PathBuf>,
+}
+
+/// A resumed run's file replaces the truncated one it continues once it
+/// holds all of that one's messages on disk (`rsvac resume`,
+/// src/cli/resume.rs): so the path names, at every moment, the longer of the two.
+struct Promote {
+    after: usize,
+    from: std::path::PathBuf,
+    to: std::path::PathBuf,
 }
 
 impl<W: Write + Seek> McapSink<W> {
@@ -39,7 +55,44 @@ impl<W: Write + Seek> McapSink<W> {
             last_flush_step: 0,
             flush_min_steps: cfg.flush_min_steps,
             flush_max_steps: cfg.flush_max_steps,
+            checked: 0,
+            promote: None,
+            file: None,
         })
+    }
+
+    /// Names `file` in this sink's errors.
+    pub fn at(mut self, file: &Path) -> Self {
+        self.file = Some(file.to_path_buf());
+        self
+    }
+
+    fn named(&self, e: anyhow::Error) -> anyhow::Error {
+        match &self.file {
+            Some(f) => e.context(f.display().to_string()),
+            None => e,
+        }
+    }
+
+    /// Renames the file `from` (this sink's) to `to` at the first flush
+    /// after `after` messages on the checked channels
+    /// ([`crate::event::Channel::checked`]) are written.
+    pub fn promote_after(mut self, after: usize, from: &Path, to: &Path) -> Self {
+        self.promote = Some(Promote {
+            after,
+            from: from.to_path_buf(),
+            to: to.to_path_buf(),
+        });
+        self
+    }
+
+    fn promote_if_due(&mut self) -> anyhow::Result<()> {
+        if let Some(p) = self.promote.take_if(|p| self.checked >= p.after) {
+            std::fs::rename(&p.from, &p.to).with_context(|| {
+                format!("cannot rename {} to {}", p.from.display(), p.to.display())
+            })?;
+        }
+        Ok(())
     }
 
     fn writer(&mut self) -> anyhow::Result<&mut mcap::Writer<W>> {
@@ -53,12 +106,38 @@ impl<W: Write + Seek> McapSink<W> {
             .flush()
             .context("cannot flush the MCAP file")?;
         self.last_flush_step = step;
-        Ok(())
+        self.promote_if_due()
     }
+}
+
+fn attach<W: Write + Seek>(
+    w: &mut mcap::Writer<W>,
+    time: u64,
+    name: &str,
+    weights: &[u8],
+) -> anyhow::Result<()> {
+    w.attach(&mcap::Attachment {
+        log_time: time,
+        create_time: time,
+        name: name.into(),
+        media_type: "application/x-safetensors".into(),
+        data: std::borrow::Cow::Borrowed(weights),
+    })
+    .context("cannot write an attachment to the MCAP file")
 }
 
 impl<W: Write + Seek> Sink for McapSink<W> {
     fn event(&mut self, event: &Event) -> anyhow::Result<()> {
+        self.write(event).map_err(|e| self.named(e))
+    }
+
+    fn finish(&mut self) -> anyhow::Result<()> {
+        self.close().map_err(|e| self.named(e))
+    }
+}
+
+impl<W: Write + Seek> McapSink<W> {
+    fn write(&mut self, event: &Event) -> anyhow::Result<()> {
         let index = CHANNELS
             .iter()
             .position(|c| *c == event.channel())
@@ -83,6 +162,9 @@ impl<W: Write + Seek> Sink for McapSink<W> {
             publish_time: time,
         };
         self.sequences[index] += 1;
+        if event.channel().checked() {
+            self.checked += 1;
+        }
         let data = event.encode();
         let w = self.writer()?;
         w.write_to_known_channel(&header, &data)
@@ -101,15 +183,15 @@ impl<W: Write + Seek> Sink for McapSink<W> {
                     name: CONFIG_METADATA.into(),
                     metadata,
                 })?;
+                // The header goes to disk at once: a run killed before its
+                // first chunk still names its config, and resumes.
+                self.flush(0)?;
             }
             Event::Checkpoint(c, Some(weights)) => {
-                w.attach(&mcap::Attachment {
-                    log_time: time,
-                    create_time: time,
-                    name: c.attachment.clone(),
-                    media_type: "application/x-safetensors".into(),
-                    data: std::borrow::Cow::Borrowed(weights.as_slice()),
-                })?;
+                attach(w, time, &c.attachment, weights)?;
+            }
+            Event::End(e, Some(weights)) => {
+                attach(w, time, &e.weights_attachment, weights)?;
             }
             Event::Episode(_) if step >= self.last_flush_step + self.flush_min_steps => {
                 self.flush(step)?;
@@ -122,13 +204,13 @@ impl<W: Write + Seek> Sink for McapSink<W> {
         Ok(())
     }
 
-    fn finish(&mut self) -> anyhow::Result<()> {
+    fn close(&mut self) -> anyhow::Result<()> {
         if let Some(mut w) = self.writer.take() {
             w.finish().context("cannot finish the MCAP file")?;
             w.into_inner()
                 .flush()
                 .context("cannot write the MCAP file")?;
         }
-        Ok(())
+        self.promote_if_due()
     }
 }

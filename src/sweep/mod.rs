@@ -139,6 +139,9 @@ pub enum State {
     /// Complete, but recorded with settings other than the spec's (the spec
     /// changed since): kept, not run, until it is removed.
     Stale,
+    /// Its training diverged (a non-finite value; the recording says where):
+    /// a result, kept and not run again, since a re-run diverges the same.
+    Diverged,
 }
 
 impl State {
@@ -152,6 +155,7 @@ impl State {
             State::Queued => "queued",
             State::Running => "running",
             State::Stale => "stale",
+            State::Diverged => "diverged",
         }
     }
 
@@ -291,7 +295,14 @@ pub fn state_on_disk(path: &Path, steps: u64) -> State {
         return State::Pending;
     }
     match crate::recording::Recording::open(path) {
-        Ok(r) if r.truncated.is_none() && r.header.total_steps == steps => State::Complete,
+        // An interrupted run's file is intact but stops short.
+        Ok(r) if r.truncated.is_none() && r.header.total_steps == steps => {
+            match r.end().ok().flatten().map(|e| e.stop()) {
+                Some(crate::pb::Stop::Interrupted) => State::Truncated,
+                Some(crate::pb::Stop::Diverged) => State::Diverged,
+                _ => State::Complete,
+            }
+        }
         _ => State::Truncated,
     }
 }
@@ -410,16 +421,26 @@ impl Manifest {
             let exit = slurm::exit_code(&c.path);
             c.state = match (disk, queued, exit) {
                 (State::Complete, _, _) => State::Complete,
+                (State::Diverged, None, _) => State::Diverged,
                 (_, Some(q), _) => q,
                 // A task killed by a signal (time limit, pre-emption) is
                 // truncated, not failed: run again, it may complete.
-                (_, None, Some(code)) if !c.slurm.is_empty() && code != 0 && code < 128 => {
+                (_, None, Some(code))
+                    if !c.slurm.is_empty() && !matches!(code, 0 | 4) && code < 128 =>
+                {
                     State::Failed
                 }
                 (_, None, _) if c.slurm.is_empty() && c.state == State::Failed => State::Failed,
                 (d, None, _) => d,
             };
             match c.state {
+                State::Diverged => {
+                    c.error = crate::recording::Recording::open(&c.path)
+                        .ok()
+                        .and_then(|r| r.end().ok().flatten())
+                        .map(|e| e.reason)
+                        .unwrap_or_default();
+                }
                 State::Failed => {
                     if c.error.is_empty() || !c.slurm.is_empty() {
                         c.error = last_line(&c.path.with_extension("log"));

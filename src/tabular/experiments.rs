@@ -269,11 +269,15 @@ pub fn run_three_arms(
             switches.push(s);
         }
     }
-    sink.event(&Event::End(pb::RunEnd {
-        steps: step,
-        episodes: 0,
-        updates: 0,
-    }))?;
+    sink.event(&Event::End(
+        pb::RunEnd {
+            steps: step,
+            episodes: 0,
+            updates: 0,
+            ..Default::default()
+        },
+        None,
+    ))?;
     sink.finish()?;
     Ok(switches)
 }
@@ -570,11 +574,15 @@ pub fn run_cliff(cfg: &TabularConfig, sink: &mut dyn Sink) -> anyhow::Result<Cli
         }
         dual_ends.push((b0, last.0, last.1));
     }
-    sink.event(&Event::End(pb::RunEnd {
-        steps: step,
-        episodes: (policies.len() * cfg.visit_episodes) as u64,
-        updates: 0,
-    }))?;
+    sink.event(&Event::End(
+        pb::RunEnd {
+            steps: step,
+            episodes: (policies.len() * cfg.visit_episodes) as u64,
+            updates: 0,
+            ..Default::default()
+        },
+        None,
+    ))?;
     sink.finish()?;
     Ok(CliffSummary {
         visits,

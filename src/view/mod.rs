@@ -452,12 +452,17 @@ impl Sink for RerunSink {
             ),
             Event::Iteration(m) => tabular::iteration(&self.rec, m),
             Event::Visits(m) => tabular::visits(&self.rec, m),
-            Event::End(end) => {
+            Event::End(end, _) => {
                 self.at_step(end.steps);
+                let (level, how) = match end.stop() {
+                    pb::Stop::Completed => ("INFO", "run finished".to_string()),
+                    pb::Stop::Interrupted => ("WARN", end.reason.clone()),
+                    pb::Stop::Diverged => ("ERROR", end.reason.clone()),
+                };
                 self.text(
-                    "INFO",
+                    level,
                     format!(
-                        "run finished: {} steps, {} episodes, {} updates",
+                        "{how}: {} steps, {} episodes, {} updates",
                         end.steps, end.episodes, end.updates
                     ),
                 )

@@ -1,0 +1,222 @@
+//! `rsvac resume`: finish a run that was killed (a truncated recording) or
+//! interrupted (SIGINT, SIGTERM), into one file that holds the whole run
+//! (docs/architecture.md, "Resuming a run").
+//!
+//! A run's state (networks, optimiser moments, buffers, random streams, the
+//! environment's simulator) is not in its recording, but everything that
+//! made it is: the config, the seed, and every step's messages. So resume
+//! re-runs the recorded config from step 0 on a live environment, as
+//! `record` did, and checks each message the re-run emits against the
+//! recording's, in order, on every deterministic channel (the transitions
+//! hold the actions and what the environment did with them, so the live
+//! environment is re-stepped through the recorded actions and checked
+//! against them). Past the end of the recording it goes on live. The new
+//! file is written beside the old one and takes its name once it holds
+//! every message the old one had: at any moment the path names the longer
+//! of the two, and a resume that is itself killed can be resumed.
+//!
+//! The prefix costs what it cost the first time (it is recomputed, not
+//! loaded); what resume adds over re-recording is the proof that the file
+//! it finishes is the run it says it is.
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+use clap::Args;
+
+use crate::compare::first_difference;
+use crate::config::Config;
+use crate::event::{self, Event};
+use crate::pb;
+use crate::recording::reader::RecordedMessage;
+use crate::recording::{Recording, step_of};
+use crate::rng::{Stream, StreamName};
+use crate::sink::Sink;
+use crate::source::{Divergence, Live, Recorded, Source};
+use crate::trainer::Trainer;
+
+#[derive(Debug, Args)]
+pub struct ResumeArgs {
+    /// The recording of the killed or interrupted run.
+    pub file: PathBuf,
+    /// Write the whole run here and leave FILE as it is (default: the new
+    /// file replaces FILE once it holds everything FILE held).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+    #[command(flatten)]
+    pub viz: super::RerunArgs,
+}
+
+/// Checks each event on a checked channel against the next message of the
+/// recorded prefix; past the prefix, lets everything through.
+struct PrefixCheck {
+    expected: VecDeque<RecordedMessage>,
+    matched: usize,
+}
+
+impl Sink for PrefixCheck {
+    fn event(&mut self, e: &Event) -> anyhow::Result<()> {
+        let c = e.channel();
+        if !c.checked() {
+            return Ok(());
+        }
+        let Some(m) = self.expected.pop_front() else {
+            return Ok(());
+        };
+        let data = e.encode();
+        let d = if m.channel != c || step_of(m.log_time) != e.step() {
+            Some(Divergence {
+                step: e.step(),
+                field: format!("message {} of the recorded prefix", self.matched),
+                expected: format!("{} at step {}", m.channel.topic, step_of(m.log_time)),
+                actual: format!("{} at step {}", c.topic, e.step()),
+            })
+        } else if m.data != data {
+            let d = first_difference(c.schema, &m.data, &data);
+            Some(Divergence {
+                step: e.step(),
+                field: format!("{} {}", c.topic, d.field),
+                expected: d.expected,
+                actual: d.actual,
+            })
+        } else {
+            None
+        };
+        if let Some(d) = d {
+            return Err(anyhow::Error::from(d).context("its recorded prefix does not verify"));
+        }
+        self.matched += 1;
+        Ok(())
+    }
+
+    fn finish(&mut self) -> anyhow::Result<()> {
+        match self.expected.front() {
+            None => Ok(()),
+            Some(m) => Err(anyhow::Error::from(Divergence {
+                step: step_of(m.log_time),
+                field: format!("{} (message count)", m.channel.topic),
+                expected: format!("{} more recorded messages", self.expected.len()),
+                actual: "the re-run ended".into(),
+            })
+            .context("its recorded prefix does not verify")),
+        }
+    }
+}
+
+pub fn run(a: ResumeArgs) -> anyhow::Result<u8> {
+    let rec = Recording::open(&a.file)?;
+    let file = a.file.display();
+    if crate::tabular::experiments::is_tabular(&rec.header.env) {
+        anyhow::bail!(
+            "{file}: a tabular experiment is not resumed; re-run it with `rsvac tabular` (seconds)"
+        );
+    }
+    let end = rec.end()?;
+    if let Some(e) = &end {
+        match e.stop() {
+            pb::Stop::Completed => {
+                println!(
+                    "{file} is complete ({} of {} steps): nothing to resume",
+                    e.steps, rec.header.total_steps
+                );
+                return Ok(0);
+            }
+            pb::Stop::Diverged => anyhow::bail!(
+                "{file}: the run {}; resumed, it would diverge at the same update: record it again with other settings",
+                e.reason
+            ),
+            pb::Stop::Interrupted => {}
+        }
+    }
+    let cfg = Config::from_recorded_toml(&rec.header.config_toml)
+        .with_context(|| format!("{file}: the recorded config does not parse in this version"))?;
+    if cfg.to_toml() != rec.header.config_toml {
+        anyhow::bail!(
+            "{file}: recorded by rsvac {} (commit {}) in an older config format; resume continues recordings of this version's format only (record the run again)",
+            rec.header.crate_version,
+            rec.header.git_commit
+        );
+    }
+    super::replay::warn_host(&rec, &cfg)?;
+    // Everything the re-run must reproduce: every checked message but the
+    // interruption's end message.
+    let expected: VecDeque<RecordedMessage> = rec
+        .messages
+        .iter()
+        .filter(|m| m.channel.checked() && m.channel != event::END)
+        .cloned()
+        .collect();
+    let prefix_steps = rec.count(event::TRANSITION);
+    let mut source: Box<dyn Source> = match &rec.header.source {
+        None => Box::new(Live {
+            env: crate::env::make(&cfg, Stream::new(cfg.seed, StreamName::Env))?,
+        }),
+        Some(p) => Box::new(Recorded::new(offline_source(&a.file, p)?, false)),
+    };
+    let mut trainer = Trainer::new(&cfg, true)?;
+    let header = trainer.header(rec.header.source.clone());
+    let out = a.out.clone().unwrap_or_else(|| a.file.clone());
+    let staged = (out == a.file).then(|| {
+        let mut name = a.file.as_os_str().to_owned();
+        name.push(".resuming");
+        (PathBuf::from(name), expected.len())
+    });
+    let tmp = staged.as_ref().map(|s| s.0.clone());
+    let mut check = PrefixCheck {
+        expected,
+        matched: 0,
+    };
+    let viz = a.viz.targets()?;
+    let to = super::ToFile {
+        out: &out,
+        quiet: a.quiet,
+        viz: &viz,
+        staged,
+        check: Some(&mut check),
+    };
+    let summary = match super::train_to_file(&mut trainer, &mut *source, header, &cfg, to) {
+        Ok(s) => s,
+        Err(e) => {
+            // Before its promotion the new file is only a partial copy; after
+            // it, this name is gone.
+            if let Some(t) = &tmp {
+                let _ = std::fs::remove_file(t);
+            }
+            return Err(e.context(format!("cannot resume {file}")));
+        }
+    };
+    println!(
+        "resumed {file} after its {prefix_steps} recorded steps (every one of its {} messages re-run and identical): {} steps, {} episodes, {} updates in {}",
+        check.matched,
+        summary.steps,
+        summary.episodes,
+        summary.updates,
+        out.display()
+    );
+    Ok(super::stop_status(&summary.stop, &out))
+}
+
+/// The transitions an offline retraining learnt from: its source recording,
+/// which must be the file it was made from.
+fn offline_source(file: &Path, p: &pb::Provenance) -> anyhow::Result<Vec<pb::Transition>> {
+    let src = Recording::open(Path::new(&p.path)).with_context(|| {
+        format!(
+            "{}: an offline retraining resumes from its source recording",
+            file.display()
+        )
+    })?;
+    if src.sha256 != p.sha256 {
+        anyhow::bail!(
+            "{}: its source {} has changed since (sha256 {}, recorded {})",
+            file.display(),
+            p.path,
+            &src.sha256[..16],
+            p.sha256.get(..16).unwrap_or(&p.sha256)
+        );
+    }
+    Ok(src.transitions()?)
+}

@@ -1,0 +1,461 @@
+//! How a run ends other than by completing (docs/architecture.md, "How a
+//! run ends", "Resuming a run"): a non-finite value stops it with exit 4 and
+//! a replay reproduces the stop; `kill -9`, SIGINT and SIGTERM leave a file
+//! that `rsvac resume` finishes into the uninterrupted run's bits; a full
+//! disk is one line and a readable file. Part of tests/cli.rs's binary.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use super::common::{ok, rsvac, text};
+use rsvac::recording::Recording;
+
+/// A 2D run long enough to be killed in its warm-up, its training, and
+/// around its evaluations and checkpoints (about 2 s of one core alone).
+const RUN: &str = r#"
+steps = 1500
+[schedule]
+start_steps = 100
+[model]
+hidden = [32, 32]
+[sac]
+hidden = [32, 32]
+[eval]
+every = 250
+episodes = 3
+[recording]
+field_every = 250
+checkpoint_every = 500
+flush_min_steps = 20
+flush_max_steps = 50
+"#;
+
+fn dir(config: &str) -> tempfile::TempDir {
+    let d = tempfile::tempdir().expect("temp dir");
+    std::fs::write(d.path().join("run.toml"), config).unwrap();
+    d
+}
+
+fn record_args<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec!["record", "--config", "run.toml", "--out", out, "-q"];
+    args.extend_from_slice(extra);
+    args
+}
+
+fn spawn(args: &[&str], dir: &Path) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_rsvac"))
+        .args(args)
+        .current_dir(dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("rsvac starts")
+}
+
+/// Sends `signal` to `child` once `file` holds at least `bytes` bytes.
+fn signal_at(child: &mut Child, file: &Path, bytes: u64, signal: i32) {
+    let start = Instant::now();
+    while std::fs::metadata(file).map(|m| m.len()).unwrap_or(0) < bytes {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before {} reached {bytes} bytes",
+            file.display()
+        );
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "the run stalled"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    // SAFETY: `kill` on our own child's pid; it cannot touch our memory.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
+}
+
+/// (exit code, stderr) of a child that has ended.
+fn wait(child: Child) -> (Option<i32>, String) {
+    let o = child.wait_with_output().unwrap();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+fn end_of(path: &Path) -> rsvac::pb::RunEnd {
+    Recording::open(path)
+        .unwrap()
+        .end()
+        .unwrap()
+        .expect("an end message")
+}
+
+fn assert_same_run(d: &Path, a: &str, b: &str) {
+    let (out, _) = ok(&rsvac(&["diff", a, b], d));
+    assert!(out.starts_with("no difference:"), "{out}");
+}
+
+/// A run killed with SIGKILL at three points (in its warm-up, in its
+/// training, and late, after evaluations and a checkpoint), each resumed,
+/// is the run never killed: `rsvac diff` finds no difference. The third is
+/// killed again while it is being resumed, after the resumed file has
+/// taken the killed one's name, and resumed a second time.
+#[test]
+fn a_run_killed_at_any_point_resumes_to_the_bits_of_the_run_never_killed() {
+    let d = dir(RUN);
+    let r = d.path();
+    // The first run has a long warm-up (1,400 random steps, written 50 to a
+    // chunk), to be killed in it.
+    let warm = ["--set", "schedule.start_steps=1400"];
+    ok(&rsvac(&record_args("warm.mcap", &warm), r));
+    ok(&rsvac(&record_args("full.mcap", &[]), r));
+    let full = std::fs::metadata(r.join("full.mcap")).unwrap().len();
+    let kills: [(&[&str], &str, u64); 3] = [
+        (&warm, "warm.mcap", 20_000),
+        (&[], "full.mcap", full * 2 / 5),
+        (&[], "full.mcap", full * 7 / 10),
+    ];
+    for (i, (extra, reference, bytes)) in kills.into_iter().enumerate() {
+        let name = format!("killed{i}.mcap");
+        let path = r.join(&name);
+        let mut child = spawn(&record_args(&name, extra), r);
+        signal_at(&mut child, &path, bytes, libc::SIGKILL);
+        assert_eq!(wait(child).0, None, "killed by a signal");
+        let rec = Recording::open(&path).unwrap();
+        assert!(rec.truncated.is_some(), "{name} is truncated");
+        let steps = rec.last_step();
+        assert!(steps < 1499, "{name}: killed after step {steps}");
+        if i == 0 {
+            assert!(
+                steps < 1400,
+                "the first kill lands in the warm-up ({steps})"
+            );
+        }
+        if i == 2 {
+            // Killed again during its resume, once the new file holds all
+            // the old one had and has taken its name.
+            let mut child = spawn(&["resume", &name, "-q"], r);
+            let staged = r.join(format!("{name}.resuming"));
+            let (start, mut seen) = (Instant::now(), false);
+            while !seen || staged.exists() {
+                seen |= staged.exists();
+                assert!(
+                    child.try_wait().unwrap().is_none(),
+                    "the resume ended first"
+                );
+                assert!(start.elapsed() < Duration::from_secs(120));
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            std::thread::sleep(Duration::from_millis(100));
+            child.kill().unwrap();
+            assert_eq!(wait(child).0, None);
+            let again = Recording::open(&path).unwrap();
+            assert!(again.truncated.is_some());
+            assert!(
+                again.last_step() >= steps,
+                "{} < {steps}",
+                again.last_step()
+            );
+        }
+        let (out, _) = ok(&rsvac(&["resume", &name, "-q"], r));
+        assert!(
+            out.starts_with(&format!("resumed {name} after its ")),
+            "{out}"
+        );
+        assert!(!r.join(format!("{name}.resuming")).exists());
+        assert_same_run(r, reference, &name);
+    }
+}
+
+/// SIGTERM and SIGINT end the run after the step they arrive in: exit 143
+/// or 130, an intact file whose end says so, a replay that reproduces it to
+/// there, and a resume that finishes it into the uninterrupted run.
+#[test]
+fn sigint_and_sigterm_close_the_recording_and_the_run_resumes() {
+    let d = dir(RUN);
+    let r = d.path();
+    ok(&rsvac(&record_args("full.mcap", &[]), r));
+    let full = std::fs::metadata(r.join("full.mcap")).unwrap().len();
+    for (signal, code, name) in [
+        (libc::SIGTERM, 143, "SIGTERM"),
+        (libc::SIGINT, 130, "SIGINT"),
+    ] {
+        let file = format!("{name}.mcap");
+        let path = r.join(&file);
+        let mut child = spawn(&record_args(&file, &[]), r);
+        signal_at(&mut child, &path, full / 2, signal);
+        let (status, err) = wait(child);
+        assert_eq!(status, Some(code), "{err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains(&format!("{name} ended the run")), "{err}");
+        let rec = Recording::open(&path).unwrap();
+        assert!(
+            rec.truncated.is_none(),
+            "an interrupted run's file is intact"
+        );
+        let end = end_of(&path);
+        assert_eq!(end.stop(), rsvac::pb::Stop::Interrupted);
+        assert_eq!(end.signal, signal);
+        assert_eq!(end.steps, rec.transitions().unwrap().len() as u64);
+        assert_eq!(
+            end.reason,
+            format!("interrupted by {name} after {} of 1500 steps", end.steps)
+        );
+        let (info, _) = ok(&rsvac(&["info", &file], r));
+        assert!(
+            info.contains(&format!("stopped:    {}", end.reason)),
+            "{info}"
+        );
+        let (out, _) = ok(&rsvac(&["replay", &file, "-q"], r));
+        assert!(
+            out.starts_with(&format!(
+                "reproduced: {} of 1500 steps, to where {name} interrupted the run",
+                end.steps
+            )),
+            "{out}"
+        );
+        ok(&rsvac(&["resume", &file, "-q"], r));
+        assert_same_run(r, "full.mcap", &file);
+        let (out, _) = ok(&rsvac(&["resume", &file], r));
+        assert_eq!(
+            out.trim(),
+            format!("{file} is complete (1500 of 1500 steps): nothing to resume")
+        );
+    }
+}
+
+/// A learning rate of 10⁶ makes the networks' values overflow within two
+/// updates: the run stops at the update that produced the first non-finite
+/// value, says where and what in one line and in its end message, attaches
+/// the last good weights, exits 4; its replay reproduces the stop, exit 0;
+/// it cannot be resumed.
+#[test]
+fn a_diverging_run_stops_at_its_update_with_exit_4_and_replays_to_the_same_stop() {
+    let d = dir(RUN);
+    let r = d.path();
+    let every = "recording.checkpoint_every=100";
+    let o = rsvac(
+        &record_args("div.mcap", &["--set", "sac.lr=1e6", "--set", every]),
+        r,
+    );
+    let (_, err) = text(&o);
+    assert_eq!(o.status.code(), Some(4), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    let end = end_of(&r.join("div.mcap"));
+    assert_eq!(end.stop(), rsvac::pb::Stop::Diverged);
+    assert!(
+        end.reason.starts_with("diverged at step 10") && end.reason.contains(", update "),
+        "{}",
+        end.reason
+    );
+    assert!(
+        [" loss ", " gradient ", " parameter ", " action "]
+            .iter()
+            .any(|w| end.reason.contains(w)),
+        "{}",
+        end.reason
+    );
+    assert!(err.contains(&end.reason), "{err}");
+    // Its checkpoint at step 99 (the warm-up's last step) is the last good one.
+    assert_eq!(end.weights_attachment, "weights-000000099.safetensors");
+    let rec = Recording::open(&r.join("div.mcap")).unwrap();
+    let bytes = rec
+        .attachment(&end.weights_attachment)
+        .expect("the weights are attached");
+    let tensors = candle_core::safetensors::load_buffer(&bytes, &candle_core::Device::Cpu).unwrap();
+    let mut count = 0;
+    for t in tensors.values() {
+        let v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert!(v.iter().all(|x| x.is_finite()));
+        count += v.len() as u64;
+    }
+    let checkpoints = rec.events(rsvac::event::CHECKPOINT).unwrap();
+    let Some(rsvac::event::Event::Checkpoint(c, _)) = checkpoints.last() else {
+        panic!("a checkpoint at step 99");
+    };
+    assert_eq!(c.step, 99);
+    assert_eq!(count, c.networks.iter().map(|n| n.parameters).sum::<u64>());
+    let (out, _) = ok(&rsvac(&["replay", "div.mcap", "-q"], r));
+    assert!(
+        out.starts_with(&format!("reproduced: the run {}, as recorded", end.reason)),
+        "{out}"
+    );
+    let o = rsvac(&["resume", "div.mcap"], r);
+    let (_, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("it would diverge at the same update"), "{err}");
+}
+
+/// What resume cannot continue is one line: a prefix that does not verify
+/// (exit 3, and the file left as it was), a tabular experiment (exit 1).
+#[test]
+fn resume_refuses_a_prefix_that_does_not_verify() {
+    let d = dir(RUN);
+    let r = d.path();
+    ok(&rsvac(&record_args("full.mcap", &["--steps", "400"]), r));
+    // The run as a killed file, one metric altered at step 300.
+    let bytes = std::fs::read(r.join("full.mcap")).unwrap();
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(r.join("cut.mcap")).unwrap(),
+    ))
+    .unwrap();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let step = m.log_time / 1_000_000;
+        if m.channel.topic == "/rsvac/run/end" || step > 350 {
+            continue;
+        }
+        let mut data = m.data.to_vec();
+        if m.channel.topic == "/rsvac/train/metrics" && step == 300 {
+            use prost::Message as _;
+            let mut x = rsvac::pb::Metrics::decode(&data[..]).unwrap();
+            x.critic_loss += 1.0;
+            data = x.encode_to_vec();
+        }
+        w.write(&mcap::Message {
+            channel: m.channel.clone(),
+            sequence: m.sequence,
+            log_time: m.log_time,
+            publish_time: m.publish_time,
+            data: data.into(),
+        })
+        .unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    let before = std::fs::read(r.join("cut.mcap")).unwrap();
+    let o = rsvac(&["resume", "cut.mcap", "-q"], r);
+    let (_, err) = text(&o);
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("its recorded prefix does not verify: diverged at step 300: /rsvac/train/metrics critic_loss"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(r.join("cut.mcap")).unwrap(), before);
+    assert!(!r.join("cut.mcap.resuming").exists());
+}
+
+/// A tmpfs to fill (root only: `RSVAC_TEST_TMPFS=require`, which `.ci/run`
+/// sets, fails the test where it cannot be mounted; elsewhere it is skipped
+/// with a note).
+struct Tmpfs(PathBuf);
+
+impl Tmpfs {
+    fn mount(at: PathBuf, size: &str) -> Option<Tmpfs> {
+        std::fs::create_dir_all(&at).unwrap();
+        let o = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(&at)
+            .output();
+        match o {
+            Ok(o) if o.status.success() => Some(Tmpfs(at)),
+            other => {
+                let why = match other {
+                    Ok(o) => String::from_utf8_lossy(&o.stderr).trim().to_string(),
+                    Err(e) => e.to_string(),
+                };
+                assert!(
+                    std::env::var("RSVAC_TEST_TMPFS").as_deref() != Ok("require"),
+                    "cannot mount a tmpfs: {why}"
+                );
+                eprintln!("note: the disk-full test is skipped: cannot mount a tmpfs ({why})");
+                None
+            }
+        }
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+/// A full disk ends the run with one line naming the file, exit 1; the
+/// file reads up to its last complete chunk, and a resume on the same full
+/// disk fails the same way and leaves the file as it was.
+#[test]
+fn a_full_disk_is_one_line_and_a_readable_file() {
+    let d = dir(RUN);
+    let r = d.path();
+    let Some(_tmpfs) = Tmpfs::mount(r.join("small"), "512k") else {
+        return;
+    };
+    let o = rsvac(&record_args("small/run.mcap", &[]), r);
+    let (_, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.starts_with("rsvac: small/run.mcap: ") && err.contains("No space left on device"),
+        "{err}"
+    );
+    let (info, _) = ok(&rsvac(&["info", "small/run.mcap"], r));
+    assert!(info.contains("TRUNCATED after step"), "{info}");
+    let rec = Recording::open(&r.join("small/run.mcap")).unwrap();
+    assert!(
+        rec.transitions().unwrap().len() > 100,
+        "the complete chunks are read"
+    );
+    let before = std::fs::read(r.join("small/run.mcap")).unwrap();
+    let o = rsvac(&["resume", "small/run.mcap", "-q"], r);
+    let (_, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("No space left on device"), "{err}");
+    assert_eq!(std::fs::read(r.join("small/run.mcap")).unwrap(), before);
+    assert!(!r.join("small/run.mcap.resuming").exists());
+}
+
+/// The same on a MuJoCo task, InvertedPendulum with rsVAC on TD3: a
+/// diverging run stops with exit 4 and replays to its stop, and a run killed
+/// at three points resumes to the uninterrupted run's bits.
+#[cfg(feature = "mujoco")]
+#[test]
+fn on_inverted_pendulum_a_run_diverges_cleanly_and_resumes_after_kill_9() {
+    let config = r#"
+env.name = "inverted-pendulum"
+agent = "rsvac-td3"
+steps = 1200
+[schedule]
+start_steps = 100
+[model]
+hidden = [32, 32]
+[td3]
+hidden = [32, 32]
+batch_size = 64
+[eval]
+every = 300
+episodes = 2
+[recording]
+checkpoint_every = 400
+flush_min_steps = 20
+flush_max_steps = 50
+"#;
+    let d = dir(config);
+    let r = d.path();
+    let o = rsvac(&record_args("div.mcap", &["--set", "td3.lr=1e6"]), r);
+    let (_, err) = text(&o);
+    assert_eq!(o.status.code(), Some(4), "{err}");
+    assert!(err.contains("diverged at step 10"), "{err}");
+    let end = end_of(&r.join("div.mcap"));
+    let (out, _) = ok(&rsvac(&["replay", "div.mcap", "-q"], r));
+    assert!(
+        out.starts_with(&format!("reproduced: the run {}, as recorded", end.reason)),
+        "{out}"
+    );
+    ok(&rsvac(&record_args("full.mcap", &[]), r));
+    let full = std::fs::metadata(r.join("full.mcap")).unwrap().len();
+    for (i, fraction) in [0.03, 0.35, 0.7].into_iter().enumerate() {
+        let name = format!("killed{i}.mcap");
+        let mut child = spawn(&record_args(&name, &[]), r);
+        signal_at(
+            &mut child,
+            &r.join(&name),
+            (full as f64 * fraction) as u64,
+            libc::SIGKILL,
+        );
+        assert_eq!(wait(child).0, None);
+        assert!(Recording::open(&r.join(&name)).unwrap().truncated.is_some());
+        ok(&rsvac(&["resume", &name, "-q"], r));
+        assert_same_run(r, "full.mcap", &name);
+    }
+}
