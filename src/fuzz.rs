@@ -387,11 +387,14 @@ pub fn exercise(bytes: &[u8], is_toml: bool, with_view: bool, cx: &Context) {
         cx.stream.flush_blocking().ok();
         drop(cx.storage.take());
     }
-    // replay's reading: the recorded config, the transitions, the weights.
+    // replay's and resume's reading: the recorded config (and whether it is
+    // in this version's format), the end message, the transitions, the weights.
     let _ = rec.require_intact();
     if let Ok(cfg) = crate::config::Config::from_recorded_toml(&rec.header.config_toml) {
         let _ = cfg.validate();
+        let _ = cfg.to_toml() == rec.header.config_toml;
     }
+    let _ = rec.end();
     let _ = rec.transitions();
     let _ = rec.host();
     let _ = crate::recording::weights::final_weights(&rec);

@@ -1477,7 +1477,7 @@ seed = [0, 1]
         .unwrap();
     assert_eq!(before, after);
 
-    // A killed job's file: cut short, it is truncated and run again, alone.
+    // A killed job's file: cut short, it is truncated and resumed, alone.
     let bytes = std::fs::read(d.path(cells[1])).unwrap();
     std::fs::write(d.path(cells[1]), &bytes[..bytes.len() / 2]).unwrap();
     let (out, _) = common::ok(&rsvac(
@@ -1506,6 +1506,9 @@ seed = [0, 1]
         out.contains("1 run now, 3 complete already, 0 not complete"),
         "{out}"
     );
+    // Finished from where it was cut, not started again (`record --resume`).
+    let log = std::fs::read_to_string(d.path(cells[1]).with_extension("log")).unwrap();
+    assert!(log.contains("resumed sw/grid/"), "{log}");
     let rec = rsvac::recording::Recording::open(&d.path(cells[1])).unwrap();
     assert!(rec.truncated.is_none());
     let (out, _) = common::ok(&rsvac(

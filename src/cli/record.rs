@@ -30,6 +30,12 @@ pub struct RecordArgs {
     /// Print the resolved config as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
+    /// If --out holds a killed or interrupted recording of this same run,
+    /// finish it as `rsvac resume` does (nothing, if it is complete); record
+    /// anew if it holds another run or its prefix does not verify. What a
+    /// scheduler runs again after a pre-emption.
+    #[arg(long, requires = "out")]
+    pub resume: bool,
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
@@ -56,6 +62,12 @@ pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
         None => default_path(&cfg)?,
     };
     let viz = a.viz.targets()?;
+    if a.resume
+        && out.exists()
+        && let Some(status) = resume_existing(&cfg, &out, a.quiet, &viz)?
+    {
+        return Ok(status);
+    }
     let summary = record(&cfg, &out, a.quiet, &viz)?;
     println!(
         "recorded {} steps, {} episodes, {} updates to {}",
@@ -91,6 +103,45 @@ pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
         println!("  rerun:    rerun {}", rrd.display());
     }
     Ok(0)
+}
+
+/// `record --resume` on an existing `out`: the exit status if it was
+/// finished (or was complete), `None` to record anew, with a line saying why.
+fn resume_existing(
+    cfg: &Config,
+    out: &Path,
+    quiet: bool,
+    viz: &crate::view::Targets,
+) -> anyhow::Result<Option<u8>> {
+    let anew = |why: String| {
+        eprintln!("rsvac: {}: {why}: recording it anew", out.display());
+        Ok(None)
+    };
+    let rec = match crate::recording::Recording::open(out) {
+        Ok(r) => r,
+        Err(e) => return anew(format!("cannot resume it ({e})")),
+    };
+    if rec.header.config_toml != cfg.to_toml() || rec.header.source.is_some() {
+        return anew("it holds a run of other settings".into());
+    }
+    if let Ok(Some(e)) = rec.end()
+        && e.stop() == crate::pb::Stop::Diverged
+    {
+        eprintln!(
+            "rsvac: {}: the run {} (recorded before)",
+            out.display(),
+            e.reason
+        );
+        return Ok(Some(4));
+    }
+    match super::resume::resume(&rec, out, quiet, viz) {
+        Ok(outcome) => Ok(Some(super::resume::report(&rec, out, outcome))),
+        Err(e) if crate::source::is_divergence(&e) => {
+            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            anew(chain.join(": "))
+        }
+        Err(e) => Err(e),
+    }
 }
 
 /// Records one live run of `cfg` into `out`.

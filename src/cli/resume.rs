@@ -34,7 +34,7 @@ use crate::recording::{Recording, step_of};
 use crate::rng::{Stream, StreamName};
 use crate::sink::Sink;
 use crate::source::{Divergence, Live, Recorded, Source};
-use crate::trainer::Trainer;
+use crate::trainer::{RunSummary, Trainer};
 
 #[derive(Debug, Args)]
 pub struct ResumeArgs {
@@ -109,22 +109,72 @@ impl Sink for PrefixCheck {
 
 pub fn run(a: ResumeArgs) -> anyhow::Result<u8> {
     let rec = Recording::open(&a.file)?;
-    let file = a.file.display();
+    let out = a.out.clone().unwrap_or_else(|| a.file.clone());
+    let viz = a.viz.targets()?;
+    let outcome = resume(&rec, &out, a.quiet, &viz)?;
+    Ok(report(&rec, &out, outcome))
+}
+
+/// What [`resume`] did.
+pub enum Outcome {
+    /// The file holds a complete run already.
+    Complete,
+    /// The run was re-run through its prefix (`matched` messages, `steps`
+    /// transitions) and went on into `out`.
+    Resumed {
+        summary: Box<RunSummary>,
+        matched: usize,
+        steps: usize,
+    },
+}
+
+/// Prints what `outcome` means and returns the exit status.
+pub fn report(rec: &Recording, out: &Path, outcome: Outcome) -> u8 {
+    let file = rec.path.display();
+    match outcome {
+        Outcome::Complete => {
+            println!(
+                "{file} is complete ({} of {} steps): nothing to resume",
+                rec.header.total_steps, rec.header.total_steps
+            );
+            0
+        }
+        Outcome::Resumed {
+            summary,
+            matched,
+            steps,
+        } => {
+            println!(
+                "resumed {file} after its {steps} recorded steps (every one of its {matched} messages re-run and identical): {} steps, {} episodes, {} updates in {}",
+                summary.steps,
+                summary.episodes,
+                summary.updates,
+                out.display()
+            );
+            super::stop_status(&summary.stop, out)
+        }
+    }
+}
+
+/// Finishes the run `rec` holds into `out` (which may be `rec`'s own path:
+/// the new file then replaces it once it holds all it held). An error whose
+/// chain holds a [`Divergence`] is a prefix that does not verify; `rec`'s
+/// file is then as it was.
+pub fn resume(
+    rec: &Recording,
+    out: &Path,
+    quiet: bool,
+    viz: &crate::view::Targets,
+) -> anyhow::Result<Outcome> {
+    let file = rec.path.display();
     if crate::tabular::experiments::is_tabular(&rec.header.env) {
         anyhow::bail!(
             "{file}: a tabular experiment is not resumed; re-run it with `rsvac tabular` (seconds)"
         );
     }
-    let end = rec.end()?;
-    if let Some(e) = &end {
+    if let Some(e) = rec.end()? {
         match e.stop() {
-            pb::Stop::Completed => {
-                println!(
-                    "{file} is complete ({} of {} steps): nothing to resume",
-                    e.steps, rec.header.total_steps
-                );
-                return Ok(0);
-            }
+            pb::Stop::Completed => return Ok(Outcome::Complete),
             pb::Stop::Diverged => anyhow::bail!(
                 "{file}: the run {}; resumed, it would diverge at the same update: record it again with other settings",
                 e.reason
@@ -141,7 +191,7 @@ pub fn run(a: ResumeArgs) -> anyhow::Result<u8> {
             rec.header.git_commit
         );
     }
-    super::replay::warn_host(&rec, &cfg)?;
+    super::replay::warn_host(rec, &cfg)?;
     // Everything the re-run must reproduce: every checked message but the
     // interruption's end message.
     let expected: VecDeque<RecordedMessage> = rec
@@ -150,18 +200,17 @@ pub fn run(a: ResumeArgs) -> anyhow::Result<u8> {
         .filter(|m| m.channel.checked() && m.channel != event::END)
         .cloned()
         .collect();
-    let prefix_steps = rec.count(event::TRANSITION);
+    let steps = rec.count(event::TRANSITION);
     let mut source: Box<dyn Source> = match &rec.header.source {
         None => Box::new(Live {
             env: crate::env::make(&cfg, Stream::new(cfg.seed, StreamName::Env))?,
         }),
-        Some(p) => Box::new(Recorded::new(offline_source(&a.file, p)?, false)),
+        Some(p) => Box::new(Recorded::new(offline_source(&rec.path, p)?, false)),
     };
     let mut trainer = Trainer::new(&cfg, true)?;
     let header = trainer.header(rec.header.source.clone());
-    let out = a.out.clone().unwrap_or_else(|| a.file.clone());
-    let staged = (out == a.file).then(|| {
-        let mut name = a.file.as_os_str().to_owned();
+    let staged = (out == rec.path).then(|| {
+        let mut name = rec.path.as_os_str().to_owned();
         name.push(".resuming");
         (PathBuf::from(name), expected.len())
     });
@@ -170,34 +219,28 @@ pub fn run(a: ResumeArgs) -> anyhow::Result<u8> {
         expected,
         matched: 0,
     };
-    let viz = a.viz.targets()?;
     let to = super::ToFile {
-        out: &out,
-        quiet: a.quiet,
-        viz: &viz,
+        out,
+        quiet,
+        viz,
         staged,
         check: Some(&mut check),
     };
-    let summary = match super::train_to_file(&mut trainer, &mut *source, header, &cfg, to) {
-        Ok(s) => s,
+    match super::train_to_file(&mut trainer, &mut *source, header, &cfg, to) {
+        Ok(summary) => Ok(Outcome::Resumed {
+            summary: Box::new(summary),
+            matched: check.matched,
+            steps,
+        }),
         Err(e) => {
             // Before its promotion the new file is only a partial copy; after
             // it, this name is gone.
             if let Some(t) = &tmp {
                 let _ = std::fs::remove_file(t);
             }
-            return Err(e.context(format!("cannot resume {file}")));
+            Err(e.context(format!("cannot resume {file}")))
         }
-    };
-    println!(
-        "resumed {file} after its {prefix_steps} recorded steps (every one of its {} messages re-run and identical): {} steps, {} episodes, {} updates in {}",
-        check.matched,
-        summary.steps,
-        summary.episodes,
-        summary.updates,
-        out.display()
-    );
-    Ok(super::stop_status(&summary.stop, &out))
+    }
 }
 
 /// The transitions an offline retraining learnt from: its source recording,

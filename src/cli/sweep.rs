@@ -369,16 +369,12 @@ fn submit_slurm(
     Ok(code)
 }
 
-/// Starts one cell: a truncated recording is removed first (no resumption
-/// yet); stdout and stderr go to its log.
+/// Starts one cell (a truncated recording of it is resumed: `record
+/// --resume`); stdout and stderr go to its log.
 fn start(exe: &Path, cell: &Cell) -> anyhow::Result<Child> {
     if let Some(p) = cell.path.parent() {
         std::fs::create_dir_all(p)
             .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", p.display()))?;
-    }
-    if cell.path.exists() {
-        std::fs::remove_file(&cell.path)
-            .map_err(|e| anyhow::anyhow!("cannot remove {}: {e}", cell.path.display()))?;
     }
     let log = std::fs::File::create(cell.log_path())
         .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", cell.log_path().display()))?;

@@ -1,7 +1,7 @@
 //! Sweeps (`rsvac sweep`): a grid of runs named by a spec file, each cell one
 //! `rsvac record` whose recording is named after its cell, run locally as
 //! processes or as a Slurm job array ([`slurm`]), idempotently: a cell whose
-//! recording is complete is skipped, a truncated one is run again.
+//! recording is complete is skipped, a truncated one is resumed.
 //!
 //! A spec (TOML):
 //!
@@ -76,7 +76,14 @@ impl Cell {
             a.push("--set".into());
             a.push(o.clone());
         }
-        a.extend(["--out".into(), self.path.display().to_string(), "-q".into()]);
+        // A killed or interrupted recording of the cell is finished, not
+        // started again (`record --resume`).
+        a.extend([
+            "--out".into(),
+            self.path.display().to_string(),
+            "--resume".into(),
+            "-q".into(),
+        ]);
         a
     }
 

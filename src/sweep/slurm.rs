@@ -177,9 +177,9 @@ pub fn script(
         "  *) echo \"rsvac sweep: no cell for array task ${SLURM_ARRAY_TASK_ID:-(none)}\" >&2; exit 1 ;;\n",
     );
     s.push_str("esac\n");
-    s.push_str("# A truncated recording of an earlier try is run again from the start.\n");
+    s.push_str("# A truncated recording of an earlier try is resumed (record --resume).\n");
     s.push_str("mkdir -p \"$(dirname \"$out\")\"\n");
-    s.push_str("rm -f -- \"$out\" \"${out%.mcap}.exit\"\n");
+    s.push_str("rm -f -- \"${out%.mcap}.exit\"\n");
     s.push_str(&format!(
         "{} \"$@\" > \"${{out%.mcap}}.log\" 2>&1\n",
         shell_quote(&exe.display().to_string())

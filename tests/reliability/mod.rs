@@ -213,7 +213,11 @@ fn sigint_and_sigterm_close_the_recording_and_the_run_resumes() {
             )),
             "{out}"
         );
-        ok(&rsvac(&["resume", &file, "-q"], r));
+        // What a scheduler runs again: the same `record`, with --resume.
+        match signal {
+            libc::SIGTERM => ok(&rsvac(&["resume", &file, "-q"], r)),
+            _ => ok(&rsvac(&record_args(&file, &["--resume"]), r)),
+        };
         assert_same_run(r, "full.mcap", &file);
         let (out, _) = ok(&rsvac(&["resume", &file], r));
         assert_eq!(
@@ -221,6 +225,35 @@ fn sigint_and_sigterm_close_the_recording_and_the_run_resumes() {
             format!("{file} is complete (1500 of 1500 steps): nothing to resume")
         );
     }
+}
+
+/// `record --resume` on a file of other settings records anew, saying so.
+#[test]
+fn record_resume_records_anew_over_a_run_of_other_settings() {
+    let d = dir(RUN);
+    let r = d.path();
+    ok(&rsvac(&record_args("a.mcap", &["--steps", "200"]), r));
+    ok(&rsvac(
+        &record_args("b.mcap", &["--steps", "200", "--seed", "3"]),
+        r,
+    ));
+    let (_, err) = ok(&rsvac(
+        &record_args("a.mcap", &["--steps", "200", "--seed", "3", "--resume"]),
+        r,
+    ));
+    assert!(
+        err.contains("a.mcap: it holds a run of other settings: recording it anew"),
+        "{err}"
+    );
+    assert_same_run(r, "a.mcap", "b.mcap");
+    let (out, _) = ok(&rsvac(
+        &record_args("a.mcap", &["--steps", "200", "--seed", "3", "--resume"]),
+        r,
+    ));
+    assert!(
+        out.contains("a.mcap is complete (200 of 200 steps): nothing to resume"),
+        "{out}"
+    );
 }
 
 /// A learning rate of 10⁶ makes the networks' values overflow within two
