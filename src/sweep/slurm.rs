@@ -364,8 +364,9 @@ mod tests {
             "#SBATCH --account=rl",
             "#SBATCH --chdir=/home/me/work",
             "#SBATCH --output=/home/me/work/o/s/slurm/%A_%a.out",
-            "  0) out='o/s/a b/seed=0.mcap'; set -- record --set steps=10 --set 'agent=\"td3\"' --out 'o/s/a b/seed=0.mcap' -q ;;",
-            "  1) out=o/s/x/seed=1.mcap; set -- record --set steps=10 --out o/s/x/seed=1.mcap -q ;;",
+            "  0) out='o/s/a b/seed=0.mcap'; set -- record --set steps=10 --set 'agent=\"td3\"' --out 'o/s/a b/seed=0.mcap' --resume -q ;;",
+            "  1) out=o/s/x/seed=1.mcap; set -- record --set steps=10 --out o/s/x/seed=1.mcap --resume -q ;;",
+            "rm -f -- \"${out%.mcap}.exit\"",
             "/opt/rsvac \"$@\" > \"${out%.mcap}.log\" 2>&1",
         ] {
             assert!(s.lines().any(|l| l == line), "{line:?} not in\n{s}");

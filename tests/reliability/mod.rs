@@ -318,32 +318,20 @@ fn a_diverging_run_stops_at_its_update_with_exit_4_and_replays_to_the_same_stop(
     assert!(err.contains("it would diverge at the same update"), "{err}");
 }
 
-/// What resume cannot continue is one line: a prefix that does not verify
-/// (exit 3, and the file left as it was), a tabular experiment (exit 1).
-#[test]
-fn resume_refuses_a_prefix_that_does_not_verify() {
-    let d = dir(RUN);
-    let r = d.path();
-    ok(&rsvac(&record_args("full.mcap", &["--steps", "400"]), r));
-    // The run as a killed file, one metric altered at step 300.
-    let bytes = std::fs::read(r.join("full.mcap")).unwrap();
-    let mut w = mcap::Writer::new(std::io::BufWriter::new(
-        std::fs::File::create(r.join("cut.mcap")).unwrap(),
-    ))
-    .unwrap();
+/// Copies the recording `src` to `dst` as a killed run's would be (no end
+/// message, nothing after step `last`), with `edit` rewriting any message.
+fn cut(src: &Path, dst: &Path, last: u64, edit: impl Fn(&str, u64, &mut Vec<u8>)) {
+    let bytes = std::fs::read(src).unwrap();
+    let file = std::fs::File::create(dst).unwrap();
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(file)).unwrap();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
         let step = m.log_time / 1_000_000;
-        if m.channel.topic == "/rsvac/run/end" || step > 350 {
+        if m.channel.topic == "/rsvac/run/end" || step > last {
             continue;
         }
         let mut data = m.data.to_vec();
-        if m.channel.topic == "/rsvac/train/metrics" && step == 300 {
-            use prost::Message as _;
-            let mut x = rsvac::pb::Metrics::decode(&data[..]).unwrap();
-            x.critic_loss += 1.0;
-            data = x.encode_to_vec();
-        }
+        edit(&m.channel.topic, step, &mut data);
         w.write(&mcap::Message {
             channel: m.channel.clone(),
             sequence: m.sequence,
@@ -354,18 +342,66 @@ fn resume_refuses_a_prefix_that_does_not_verify() {
         .unwrap();
     }
     w.finish().unwrap();
-    drop(w);
-    let before = std::fs::read(r.join("cut.mcap")).unwrap();
-    let o = rsvac(&["resume", "cut.mcap", "-q"], r);
-    let (_, err) = text(&o);
-    assert_eq!(o.status.code(), Some(3), "{err}");
-    assert_eq!(err.lines().count(), 1, "{err}");
-    assert!(
-        err.contains("its recorded prefix does not verify: diverged at step 300: /rsvac/train/metrics critic_loss"),
-        "{err}"
+}
+
+/// What resume cannot continue is one line and leaves the file as it was: a
+/// prefix that does not verify (exit 3), a config in an older format
+/// (exit 1).
+#[test]
+fn resume_refuses_a_prefix_that_does_not_verify_or_an_older_config() {
+    use prost::Message as _;
+    let d = dir(RUN);
+    let r = d.path();
+    ok(&rsvac(&record_args("full.mcap", &["--steps", "400"]), r));
+    // One metric altered at step 300.
+    cut(
+        &r.join("full.mcap"),
+        &r.join("cut.mcap"),
+        350,
+        |topic, step, data| {
+            if topic == "/rsvac/train/metrics" && step == 300 {
+                let mut x = rsvac::pb::Metrics::decode(&data[..]).unwrap();
+                x.critic_loss += 1.0;
+                *data = x.encode_to_vec();
+            }
+        },
     );
-    assert_eq!(std::fs::read(r.join("cut.mcap")).unwrap(), before);
-    assert!(!r.join("cut.mcap.resuming").exists());
+    // A field this version drops from recorded configs (RECORDED_REMOVED).
+    cut(
+        &r.join("full.mcap"),
+        &r.join("old.mcap"),
+        350,
+        |topic, _, data| {
+            if topic == "/rsvac/run" {
+                let mut h = rsvac::pb::RunHeader::decode(&data[..]).unwrap();
+                h.config_toml = h
+                    .config_toml
+                    .replace("[schedule]\n", "[schedule]\nepoch_steps = 1000\n");
+                *data = h.encode_to_vec();
+            }
+        },
+    );
+    for (file, code, needle) in [
+        (
+            "cut.mcap",
+            3,
+            "its recorded prefix does not verify: diverged at step 300: /rsvac/train/metrics critic_loss",
+        ),
+        (
+            "old.mcap",
+            1,
+            "in an older config format; resume continues recordings of this version's format only",
+        ),
+    ] {
+        let before = std::fs::read(r.join(file)).unwrap();
+        let o = rsvac(&["resume", file, "-q"], r);
+        let (_, err) = text(&o);
+        assert_eq!(o.status.code(), Some(code), "{err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains(needle), "{err}");
+        assert_eq!(std::fs::read(r.join(file)).unwrap(), before);
+        assert!(!r.join(format!("{file}.resuming")).exists());
+    }
 }
 
 /// A tmpfs to fill (root only: `RSVAC_TEST_TMPFS=require`, which `.ci/run`
