@@ -256,6 +256,30 @@ fn record_resume_records_anew_over_a_run_of_other_settings() {
     );
 }
 
+/// A second signal does not wait for the step: the process ends at once
+/// with 128 + its number, as a killed run, its file truncated and readable.
+/// (Each step here evaluates 5,000 episodes, a tenth of a second or more, so
+/// both signals land in one step.)
+#[test]
+fn a_second_signal_ends_the_run_at_once() {
+    let d = dir(RUN);
+    let r = d.path();
+    let slow = ["--set", "eval.every=1", "--set", "eval.episodes=5000"];
+    let mut child = spawn(&record_args("twice.mcap", &slow), r);
+    signal_at(&mut child, &r.join("twice.mcap"), 1, libc::SIGINT);
+    std::thread::sleep(Duration::from_millis(5));
+    // SAFETY: as in `signal_at`.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    let (status, err) = wait(child);
+    assert_eq!(status, Some(130), "{err}");
+    let rec = Recording::open(&r.join("twice.mcap")).unwrap();
+    assert!(
+        rec.truncated.is_some(),
+        "no end message: the file is a killed run's"
+    );
+    assert!(rec.end().unwrap().is_none());
+}
+
 /// A learning rate of 10⁶ makes the networks' values overflow within two
 /// updates: the run stops at the update that produced the first non-finite
 /// value, says where and what in one line and in its end message, attaches
