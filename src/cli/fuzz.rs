@@ -45,8 +45,8 @@ pub struct FuzzArgs {
     /// a finding names, made again.
     #[arg(long, value_name = "I")]
     pub emit: Option<u64>,
-    /// Internal: run as a worker from input START in steps of STRIDE.
-    #[arg(long, hide = true, num_args = 2, value_names = ["START", "STRIDE"])]
+    /// Internal: run as one of JOBS workers, from input START (see `owner`).
+    #[arg(long, hide = true, num_args = 2, value_names = ["START", "JOBS"])]
     pub worker: Option<Vec<u64>>,
 }
 
@@ -126,7 +126,7 @@ pub fn run(a: FuzzArgs) -> anyhow::Result<u8> {
     let deadline = a.seconds.map(|s| t0 + Duration::from_secs(s));
     let (tx, rx) = mpsc::channel::<(u64, Line)>();
     let mut workers: Vec<Worker> = (0..a.jobs)
-        .map(|j| Worker::start(&exe, &a, j, j, tx.clone()))
+        .map(|j| Worker::start(&exe, &a, j, j * seeds.len() as u64, tx.clone()))
         .collect::<anyhow::Result<_>>()?;
     let mut tally = Tally::default();
     let (mut crashes, mut hangs) = (0u64, 0u64);
@@ -190,7 +190,7 @@ pub fn run(a: FuzzArgs) -> anyhow::Result<u8> {
                 let status = w.child.wait()?;
                 findings.push(save(&a, &seeds, i, "crash", &format!("worker {status}"))?);
             }
-            *w = Worker::start(&exe, &a, j as u64, i + a.jobs, tx.clone())?;
+            *w = Worker::start(&exe, &a, j as u64, i + 1, tx.clone())?;
         }
     }
     for w in &mut workers {
@@ -344,7 +344,16 @@ impl Worker {
     }
 }
 
-fn worker(a: &FuzzArgs, seeds: &[Seed], start: u64, stride: u64) -> anyhow::Result<u8> {
+/// Which of `jobs` workers takes input `i`: runs of one input per seed in
+/// turn, so that every worker damages every seed (input i is made from seed
+/// i mod n), the recordings' slow inputs and the configs' fast ones alike.
+fn owner(i: u64, seeds: usize, jobs: u64) -> u64 {
+    (i / seeds as u64) % jobs
+}
+
+/// Runs the inputs from `start` on that [`owner`] gives this worker (the
+/// owner of `start`).
+fn worker(a: &FuzzArgs, seeds: &[Seed], start: u64, jobs: u64) -> anyhow::Result<u8> {
     // The seed recordings, for `diff` against each damaged copy.
     let contexts: Vec<crate::fuzz::Context> = seeds
         .iter()
@@ -357,8 +366,13 @@ fn worker(a: &FuzzArgs, seeds: &[Seed], start: u64, stride: u64) -> anyhow::Resu
         .collect::<anyhow::Result<_>>()?;
     std::panic::set_hook(Box::new(|_| {}));
     let mut out = std::io::stdout().lock();
+    let me = owner(start, seeds.len(), jobs);
     let mut i = start;
     while i < a.inputs {
+        if owner(i, seeds.len(), jobs) != me {
+            i += 1;
+            continue;
+        }
         let (k, bytes) = input(seeds, a.seed, i);
         writeln!(out, "start {i}")?;
         out.flush()?;
@@ -381,7 +395,7 @@ fn worker(a: &FuzzArgs, seeds: &[Seed], start: u64, stride: u64) -> anyhow::Resu
                 writeln!(out, "panic {i} {}", msg.replace('\n', " "))?;
             }
         }
-        i += stride;
+        i += 1;
     }
     writeln!(out, "end 0")?;
     out.flush()?;
