@@ -56,12 +56,21 @@ pub struct ResumeArgs {
 struct PrefixCheck {
     expected: VecDeque<RecordedMessage>,
     matched: usize,
+    /// The re-run was interrupted (a signal to resume itself): what it did
+    /// not get to is not a difference.
+    interrupted: bool,
 }
 
 impl Sink for PrefixCheck {
     fn event(&mut self, e: &Event) -> anyhow::Result<()> {
         let c = e.channel();
         if !c.checked() {
+            return Ok(());
+        }
+        if let Event::End(end, _) = e
+            && end.stop() == pb::Stop::Interrupted
+        {
+            self.interrupted = true;
             return Ok(());
         }
         let Some(m) = self.expected.pop_front() else {
@@ -94,6 +103,9 @@ impl Sink for PrefixCheck {
     }
 
     fn finish(&mut self) -> anyhow::Result<()> {
+        if self.interrupted {
+            return Ok(());
+        }
         match self.expected.front() {
             None => Ok(()),
             Some(m) => Err(anyhow::Error::from(Divergence {
@@ -124,6 +136,9 @@ pub enum Outcome {
     Resumed {
         summary: Box<RunSummary>,
         matched: usize,
+        /// The messages of the recorded prefix (more than `matched` if the
+        /// resume was itself interrupted before it re-ran them all).
+        prefix: usize,
         steps: usize,
     },
 }
@@ -142,6 +157,18 @@ pub fn report(rec: &Recording, out: &Path, outcome: Outcome) -> u8 {
         Outcome::Resumed {
             summary,
             matched,
+            prefix,
+            steps: _,
+        } if matched < prefix => {
+            println!(
+                "interrupted while re-running {file}'s recorded prefix ({matched} of its {prefix} messages identical so far); {file} is as it was"
+            );
+            super::stop_status(&summary.stop, &rec.path)
+        }
+        Outcome::Resumed {
+            summary,
+            matched,
+            prefix: _,
             steps,
         } => {
             println!(
@@ -209,15 +236,21 @@ pub fn resume(
     };
     let mut trainer = Trainer::new(&cfg, true)?;
     let header = trainer.header(rec.header.source.clone());
-    let staged = (out == rec.path).then(|| {
+    // The same file, however its two paths are spelled.
+    let same = out == rec.path
+        || (out.exists()
+            && std::fs::canonicalize(out).ok() == std::fs::canonicalize(&rec.path).ok());
+    let staged = same.then(|| {
         let mut name = rec.path.as_os_str().to_owned();
         name.push(".resuming");
         (PathBuf::from(name), expected.len())
     });
     let tmp = staged.as_ref().map(|s| s.0.clone());
+    let prefix = expected.len();
     let mut check = PrefixCheck {
         expected,
         matched: 0,
+        interrupted: false,
     };
     let to = super::ToFile {
         out,
@@ -226,10 +259,17 @@ pub fn resume(
         staged,
         check: Some(&mut check),
     };
-    match super::train_to_file(&mut trainer, &mut *source, header, &cfg, to) {
+    let result = super::train_to_file(&mut trainer, &mut *source, header, &cfg, to);
+    // A new file still under its staging name has less than the old one (the
+    // resume was interrupted before it had all of it): the old one stays.
+    if let Some(t) = tmp.as_ref().filter(|t| result.is_ok() && t.exists()) {
+        let _ = std::fs::remove_file(t);
+    }
+    match result {
         Ok(summary) => Ok(Outcome::Resumed {
             summary: Box::new(summary),
             matched: check.matched,
+            prefix,
             steps,
         }),
         Err(e) => {

@@ -256,6 +256,33 @@ fn record_resume_records_anew_over_a_run_of_other_settings() {
     );
 }
 
+/// A resume interrupted before it has re-run all of its file's prefix
+/// leaves that file as it was, and nothing else; resumed again, it finishes.
+#[test]
+fn a_resume_interrupted_in_its_prefix_leaves_the_file_as_it_was() {
+    let d = dir(RUN);
+    let r = d.path();
+    ok(&rsvac(&record_args("full.mcap", &[]), r));
+    let full = std::fs::metadata(r.join("full.mcap")).unwrap().len();
+    let mut child = spawn(&record_args("run.mcap", &[]), r);
+    signal_at(&mut child, &r.join("run.mcap"), full * 3 / 4, libc::SIGTERM);
+    assert_eq!(wait(child).0, Some(143));
+    let before = std::fs::read(r.join("run.mcap")).unwrap();
+    let mut child = spawn(&["resume", "run.mcap", "-q"], r);
+    signal_at(
+        &mut child,
+        &r.join("run.mcap.resuming"),
+        full / 4,
+        libc::SIGTERM,
+    );
+    let (status, err) = wait(child);
+    assert_eq!(status, Some(143), "{err}");
+    assert_eq!(std::fs::read(r.join("run.mcap")).unwrap(), before);
+    assert!(!r.join("run.mcap.resuming").exists());
+    ok(&rsvac(&["resume", "run.mcap", "-q"], r));
+    assert_same_run(r, "full.mcap", "run.mcap");
+}
+
 /// A second signal does not wait for the step: the process ends at once
 /// with 128 + its number, as a killed run, its file truncated and readable.
 /// (Each step here evaluates 5,000 episodes, a tenth of a second or more, so
