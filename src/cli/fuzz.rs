@@ -72,6 +72,8 @@ fn seeds(paths: &[PathBuf]) -> anyhow::Result<Vec<Seed>> {
                     .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", p.display()))?
                     .filter_map(|e| e.ok().map(|e| e.path()))
                     .filter(|f| f.extension().is_some_and(|x| x == "mcap" || x == "toml"))
+                    // The list of inputs kept as regression tests is not a config.
+                    .filter(|f| f.file_name().is_none_or(|n| n != "regressions.toml"))
                     .collect();
                 here.sort();
                 v.extend(here);
@@ -380,7 +382,8 @@ fn worker(a: &FuzzArgs, seeds: &[Seed], start: u64, jobs: u64) -> anyhow::Result
             crate::fuzz::exercise(
                 &bytes,
                 seeds[k].toml,
-                i.is_multiple_of(VIEW_EVERY),
+                // Every 16th input of each seed (input i is from seed i mod n).
+                (i / seeds.len() as u64).is_multiple_of(VIEW_EVERY),
                 &contexts[k],
             )
         }));
