@@ -101,11 +101,19 @@ impl Adam {
     /// Computes the gradient of `loss` and steps; a non-finite loss is
     /// reported (and fails the step) before anything is computed from it.
     pub fn backward_step(&mut self, loss: &Tensor) -> Result<()> {
-        let values = loss.flatten_all()?.to_dtype(DType::F64)?.to_vec1::<f64>()?;
-        if let Some(x) = values.iter().find(|x| !x.is_finite()) {
+        // A scalar f32 loss (every one the agents minimise) is read in
+        // place; anything else is converted first.
+        let bad = match (loss.rank(), loss.dtype()) {
+            (0, DType::F32) => Some(loss.to_scalar::<f32>()? as f64).filter(|x| !x.is_finite()),
+            _ => {
+                let values = loss.flatten_all()?.to_dtype(DType::F64)?.to_vec1::<f64>()?;
+                values.into_iter().find(|x| !x.is_finite())
+            }
+        };
+        if let Some(x) = bad {
             return Err(self
                 .health
-                .report(format!("{} loss {}", self.name, describe(*x))));
+                .report(format!("{} loss {}", self.name, describe(x))));
         }
         let grads = loss.backward()?;
         self.step(&grads)
