@@ -214,13 +214,11 @@ impl Models {
             q_d.net.copy_from(&p_d.net)?;
             q_r.net.copy_from(&p_r.net)?;
         }
-        let mut pv = p_d.net.vars();
-        pv.extend(p_r.net.vars());
-        let mut qv = q_d.net.vars();
-        qv.extend(q_r.net.vars());
         Ok(Models {
-            opt_p: Mutex::new(Adam::new(pv, cfg.lr).named("prior model")),
-            opt_q: Mutex::new(Adam::new(qv, cfg.lr).named("variational model")),
+            opt_p: Mutex::new(Adam::for_nets(&[&p_d.net, &p_r.net], cfg.lr).named("prior model")),
+            opt_q: Mutex::new(
+                Adam::for_nets(&[&q_d.net, &q_r.net], cfg.lr).named("variational model"),
+            ),
             p_d,
             p_r,
             q_d,

@@ -390,13 +390,9 @@ mod tests {
             .sum_all()
             .unwrap();
         assert!(d.to_scalar::<f32>().unwrap() < 1e-6);
-        let grads = s.log_pi.sum_all().unwrap().backward().unwrap();
-        let reached = h
-            .net
-            .vars()
-            .iter()
-            .filter(|v| grads.get(v.as_tensor()).is_some())
-            .count();
+        s.log_pi.sum_all().unwrap().backward().unwrap();
+        let grads = h.net.gradients().unwrap();
+        let reached = grads.iter().filter(|(_, g)| g.is_some()).count();
         assert_eq!(reached, h.net.vars().len());
     }
 

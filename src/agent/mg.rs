@@ -145,8 +145,8 @@ impl Mg {
         let policy = Mlp::new("policy", &dims(2 * width), &mut init, &dev)?;
         let value = Mlp::new("value", &dims(1), &mut init, &dev)?;
         Ok(Mg {
-            opt_policy: Adam::new(policy.vars(), c.lr).named("policy"),
-            opt_value: Adam::new(value.vars(), c.lr).named("value"),
+            opt_policy: Adam::for_nets(&[&policy], c.lr).named("policy"),
+            opt_value: Adam::for_nets(&[&value], c.lr).named("value"),
             policy,
             value,
             cfg: c,

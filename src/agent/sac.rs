@@ -128,11 +128,9 @@ impl Sac {
         let q2_target = Mlp::new("q2_target", &q_dims, init, dev)?;
         q1_target.copy_from(&q1)?;
         q2_target.copy_from(&q2)?;
-        let mut critic_vars = q1.vars();
-        critic_vars.extend(q2.vars());
         let sac = Sac {
-            opt_actor: Adam::new(actor.net.vars(), cfg.lr).named("actor"),
-            opt_critic: Adam::new(critic_vars, cfg.lr).named("critic"),
+            opt_actor: Adam::for_nets(&[&actor.net], cfg.lr).named("actor"),
+            opt_critic: Adam::for_nets(&[&q1, &q2], cfg.lr).named("critic"),
             actor,
             q1,
             q2,
@@ -440,7 +438,7 @@ impl ValueCritic {
             .collect();
         let net = Mlp::new("value", &dims, init, dev)?;
         Ok(ValueCritic {
-            opt: Adam::new(net.vars(), lr).named("value"),
+            opt: Adam::for_nets(&[&net], lr).named("value"),
             slow: match tau < 1.0 {
                 true => Some((net.copied("value_slow")?, tau)),
                 false => None,

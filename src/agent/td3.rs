@@ -161,14 +161,12 @@ impl Td3Nets {
             .collect();
         let q1 = Mlp::new("q1", &q_dims, init, dev)?;
         let q2 = Mlp::new("q2", &q_dims, init, dev)?;
-        let mut critic_vars = q1.vars();
-        critic_vars.extend(q2.vars());
         Ok(Td3Nets {
             actor_target: policy.net.copied("actor_target")?,
             q1_target: q1.copied("q1_target")?,
             q2_target: q2.copied("q2_target")?,
-            opt_actor: Adam::new(policy.net.vars(), cfg.lr).named("actor"),
-            opt_critic: Adam::new(critic_vars, cfg.lr).named("critic"),
+            opt_actor: Adam::for_nets(&[&policy.net], cfg.lr).named("actor"),
+            opt_critic: Adam::for_nets(&[&q1, &q2], cfg.lr).named("critic"),
             policy,
             q1,
             q2,

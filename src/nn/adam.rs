@@ -8,8 +8,12 @@
 use std::sync::{Arc, Mutex};
 
 use candle_core::backprop::GradStore;
-use candle_core::{CpuStorage, DType, InplaceOp2, Layout, Result, Tensor, Var, bail};
+use candle_core::{
+    CpuStorage, DType, InplaceOp1, InplaceOp2, Layout, Result, Storage, Tensor, Var, bail,
+};
 
+use super::Mlp;
+use super::fused::{SharedGrads, lock};
 use super::health::{Health, describe, first_non_finite};
 
 /// Adam over a fixed list of parameters.
@@ -18,6 +22,11 @@ pub struct Adam {
     name: String,
     health: Arc<Health>,
     vars: Vec<Var>,
+    /// Where each parameter's gradient is: a network's buffer (the fused
+    /// backward pass writes it, src/nn/fused.rs), else candle's gradient store.
+    sources: Vec<Option<(SharedGrads, usize)>>,
+    /// Each network's buffers once, cleared before every backward pass.
+    nets: Vec<SharedGrads>,
     state: Vec<Mutex<Moments>>,
     lr: f64,
     beta1: f64,
@@ -32,7 +41,25 @@ struct Moments {
 }
 
 impl Adam {
-    /// Adam with β₁ = 0.9, β₂ = 0.999, ε = 1e-8 (PyTorch's defaults).
+    /// Adam over the parameters of `nets`, each network's in sorted name
+    /// order, reading their gradients from the networks' own buffers.
+    pub fn for_nets(nets: &[&Mlp], lr: f64) -> Adam {
+        let mut vars = Vec::new();
+        let mut sources = Vec::new();
+        for net in nets {
+            for (_, var, i) in net.params() {
+                vars.push(var);
+                sources.push(Some((net.grads().clone(), i)));
+            }
+        }
+        let mut adam = Adam::new(vars, lr);
+        adam.sources = sources;
+        adam.nets = nets.iter().map(|n| n.grads().clone()).collect();
+        adam
+    }
+
+    /// Adam with β₁ = 0.9, β₂ = 0.999, ε = 1e-8 (PyTorch's defaults), over
+    /// variables whose gradients candle's gradient store holds.
     pub fn new(vars: Vec<Var>, lr: f64) -> Adam {
         let state = vars
             .iter()
@@ -46,6 +73,8 @@ impl Adam {
         Adam {
             name: "network".into(),
             health: super::health::current(),
+            sources: vec![None; vars.len()],
+            nets: Vec::new(),
             vars,
             state,
             lr,
@@ -67,33 +96,54 @@ impl Adam {
         &self.health
     }
 
-    /// One step with the gradients in `grads` (a parameter without a gradient
-    /// is left as it is, its moments untouched). A non-finite gradient, or a
-    /// parameter the step leaves non-finite, is reported to the run's health
-    /// and fails the step.
+    /// One step with each parameter's gradient from its network's buffer
+    /// or, where that holds none, from `grads` (a parameter without a
+    /// gradient is left as it is, its moments untouched). A non-finite
+    /// gradient, or a parameter the step leaves non-finite, is reported to
+    /// the run's health and fails the step.
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
         self.t += 1;
         let bc1 = 1.0 - self.beta1.powi(self.t);
         let bc2 = 1.0 - self.beta2.powi(self.t);
-        for (var, state) in self.vars.iter().zip(&self.state) {
-            let Some(g) = grads.get(var) else { continue };
-            let g = g.detach().contiguous()?;
-            let op = AdamOp {
-                state,
-                lr: self.lr,
-                beta1: self.beta1,
-                beta2: self.beta2,
-                eps: self.eps,
-                bc1,
-                bc2,
-                name: &self.name,
-                health: &self.health,
-            };
-            if var.device().is_cpu() {
-                var.as_tensor().inplace_op2(&g, &op)?;
-            } else {
+        for ((var, state), source) in self.vars.iter().zip(&self.state).zip(&self.sources) {
+            if !var.device().is_cpu() {
                 bail!("rsvac Adam: only the CPU device is implemented");
             }
+            fn op<'a>(
+                adam: &'a Adam,
+                state: &'a Mutex<Moments>,
+                g: &'a [f32],
+                bc: (f64, f64),
+            ) -> AdamOp<'a> {
+                AdamOp {
+                    state,
+                    grad: g,
+                    lr: adam.lr,
+                    beta1: adam.beta1,
+                    beta2: adam.beta2,
+                    eps: adam.eps,
+                    bc1: bc.0,
+                    bc2: bc.1,
+                    name: &adam.name,
+                    health: &adam.health,
+                }
+            }
+            if let Some((buffers, i)) = source {
+                let buffers = lock(buffers)?;
+                if let Some(g) = buffers.get(*i) {
+                    var.as_tensor()
+                        .inplace_op1(&op(self, state, g, (bc1, bc2)))?;
+                    continue;
+                }
+            }
+            let Some(g) = grads.get(var) else { continue };
+            let g = g.detach().contiguous()?;
+            let (gs, gl) = g.storage_and_layout();
+            let Storage::Cpu(gs) = &*gs else {
+                bail!("rsvac Adam: only the CPU device is implemented")
+            };
+            var.as_tensor()
+                .inplace_op1(&op(self, state, slice(gs, gl)?, (bc1, bc2)))?;
         }
         Ok(())
     }
@@ -115,6 +165,9 @@ impl Adam {
                 .health
                 .report(format!("{} loss {}", self.name, describe(x))));
         }
+        for net in &self.nets {
+            lock(net)?.clear();
+        }
         let grads = loss.backward()?;
         self.step(&grads)
     }
@@ -122,6 +175,8 @@ impl Adam {
 
 struct AdamOp<'a> {
     state: &'a Mutex<Moments>,
+    /// The parameter's gradient, contiguous.
+    grad: &'a [f32],
     lr: f64,
     beta1: f64,
     beta2: f64,
@@ -154,20 +209,14 @@ fn slice<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
     }
 }
 
-impl InplaceOp2 for AdamOp<'_> {
+impl InplaceOp1 for AdamOp<'_> {
     fn name(&self) -> &'static str {
         "rsvac-adam"
     }
 
-    fn cpu_fwd(
-        &self,
-        s1: &mut CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<()> {
+    fn cpu_fwd(&self, s1: &mut CpuStorage, l1: &Layout) -> Result<()> {
         let p = slice_mut(s1, l1)?;
-        let g = slice(s2, l2)?;
+        let g = self.grad;
         let mut st = self
             .state
             .lock()

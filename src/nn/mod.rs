@@ -10,12 +10,14 @@
 //! name order: Xavier-uniform weights, zero biases (the reference SAC's init).
 
 pub mod adam;
+pub mod fused;
 pub mod gaussian;
 pub mod gemm;
 pub mod health;
-pub mod linear;
 
 pub use adam::Adam;
+
+use std::sync::{Arc, Mutex};
 
 use candle_core::{DType, Device, Result, Tensor, Var};
 use sha2::{Digest as _, Sha256};
@@ -30,10 +32,17 @@ pub struct Dense {
 }
 
 /// A multilayer perceptron with ReLU between layers and a linear output.
+/// On the CPU a call is one fused op ([`fused`]) whose backward pass writes
+/// the parameters' gradients into the network's own buffers ([`Mlp::grads`]),
+/// which [`Adam::for_nets`] reads.
 #[derive(Debug, Clone)]
 pub struct Mlp {
     name: String,
     layers: Vec<Dense>,
+    /// Tells candle's graph whether a call's gradients reach the weights
+    /// ([`fused`]); not a parameter.
+    handle: Var,
+    grads: fused::SharedGrads,
 }
 
 impl Mlp {
@@ -48,8 +57,17 @@ impl Mlp {
             let weight = Var::from_tensor(&Tensor::from_vec(w, (*d_in, *d_out), device)?)?;
             layers.push(Dense { weight, bias });
         }
+        Mlp::assemble(name, layers, device)
+    }
+
+    fn assemble(name: &str, layers: Vec<Dense>, device: &Device) -> Result<Mlp> {
+        let sizes = layers
+            .iter()
+            .flat_map(|l| [l.weight.elem_count(), l.bias.elem_count()]);
         Ok(Mlp {
             name: name.to_string(),
+            grads: Arc::new(Mutex::new(fused::Grads::new(sizes))),
+            handle: Var::zeros(1, DType::F32, device)?,
             layers,
         })
     }
@@ -70,6 +88,15 @@ impl Mlp {
     }
 
     fn run(&self, x: &Tensor, frozen: bool) -> Result<Tensor> {
+        if x.device().is_cpu() {
+            let handle = match frozen {
+                true => self.handle.as_detached_tensor(),
+                false => self.handle.as_tensor().clone(),
+            };
+            return fused::forward(&self.layers, &self.grads, x, &handle, !frozen);
+        }
+        // Elsewhere candle's own ops, whose gradients land in its gradient
+        // store (which Adam reads where a network's buffers hold none).
         let last = self.layers.len() - 1;
         let mut h = x.clone();
         for (i, l) in self.layers.iter().enumerate() {
@@ -78,26 +105,60 @@ impl Mlp {
             } else {
                 (l.weight.as_tensor().clone(), l.bias.as_tensor().clone())
             };
-            h = linear::linear(&h, &w, &b, i != last)?;
+            h = h.matmul(&w)?.broadcast_add(&b)?;
+            if i != last {
+                h = h.relu()?;
+            }
         }
         Ok(h)
     }
 
-    /// Parameters with their checkpoint names, in sorted name order.
-    pub fn named_vars(&self) -> Vec<(String, Var)> {
-        let mut v: Vec<(String, Var)> = self
+    /// The gradient buffers the fused backward pass writes.
+    pub fn grads(&self) -> &fused::SharedGrads {
+        &self.grads
+    }
+
+    /// Parameters with their checkpoint names and the index of their
+    /// gradient buffer in [`Mlp::grads`], in sorted name order.
+    pub fn params(&self) -> Vec<(String, Var, usize)> {
+        let mut v: Vec<(String, Var, usize)> = self
             .layers
             .iter()
             .enumerate()
             .flat_map(|(i, l)| {
                 [
-                    (format!("{}.l{i}.bias", self.name), l.bias.clone()),
-                    (format!("{}.l{i}.weight", self.name), l.weight.clone()),
+                    (
+                        format!("{}.l{i}.bias", self.name),
+                        l.bias.clone(),
+                        2 * i + 1,
+                    ),
+                    (
+                        format!("{}.l{i}.weight", self.name),
+                        l.weight.clone(),
+                        2 * i,
+                    ),
                 ]
             })
             .collect();
         v.sort_by(|a, b| a.0.cmp(&b.0));
         v
+    }
+
+    /// Each parameter's gradient from the backward passes since the last
+    /// [`fused::Grads::clear`] (`None` where none reached it), in sorted
+    /// name order.
+    pub fn gradients(&self) -> Result<Vec<(String, Option<Vec<f32>>)>> {
+        let g = fused::lock(&self.grads)?;
+        Ok(self
+            .params()
+            .into_iter()
+            .map(|(n, _, i)| (n, g.get(i).map(<[f32]>::to_vec)))
+            .collect())
+    }
+
+    /// Parameters with their checkpoint names, in sorted name order.
+    pub fn named_vars(&self) -> Vec<(String, Var)> {
+        self.params().into_iter().map(|(n, v, _)| (n, v)).collect()
     }
 
     pub fn vars(&self) -> Vec<Var> {
@@ -121,10 +182,7 @@ impl Mlp {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
-        Ok(Mlp {
-            name: name.to_string(),
-            layers,
-        })
+        Mlp::assemble(name, layers, self.handle.device())
     }
 
     /// Copies all parameters of `other` (same shapes) into this network.

@@ -1,0 +1,491 @@
+//! One fused op per MLP for candle's CPU backend: the whole forward pass as one
+//! graph node, keeping its hidden activations, and a backward pass of our own
+//! that computes exactly the gradients that are needed and writes the
+//! parameters' straight into the network's gradient buffers ([`Grads`]), which
+//! the optimiser reads (src/nn/adam.rs).
+//!
+//! Why (docs/performance.md, "Training speed"): with a node per layer, candle's
+//! autograd added for every network call a dozen graph nodes, a zero-filled
+//! gradient tensor per parameter and per activation that the backward pass
+//! then added into, and an allocation for each; all of it on top of the
+//! products. Here a call is one node; the backward pass walks the layers in
+//! reverse, masks ReLU in place, and writes dW and db where Adam reads them.
+//!
+//! The arithmetic is that of candle's autograd over per-layer ops, in the
+//! same order: each layer's output is its bias plus one gemm (x·W, `[in, out]`
+//! weights, no transposes), ReLU between layers; the backward pass's products
+//! are g·Wᵀ (only where the input's gradient is needed), xᵀ·g and the column
+//! sums of g (only for a trainable network), and a parameter reached twice in
+//! one backward pass sums its gradients in the order candle's graph visits
+//! them (first + second). The gradient candle kept was 0 + g, where g is
+//! written here: they differ only in the sign of a zero, which no later
+//! operation can turn into a different number (Adam's moments start at +0 and
+//! are sums). Every product runs single-threaded on the kernels
+//! `schedule.kernels` selects ([`super::gemm`]).
+//!
+//! The network's parameters are not arguments of the op: a call takes the
+//! input and the network's *handle*, a one-element variable that tells
+//! candle's graph whether gradients flow to the weights (a trainable call
+//! passes the handle itself, a frozen call a detached copy). Its own gradient
+//! is never formed.
+
+use std::sync::{Arc, Mutex};
+
+use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Storage, Tensor, bail};
+
+use super::Dense;
+use super::gemm::{Kernels, gemm_into, selected};
+
+/// One network's parameter gradients from its last backward pass, a buffer
+/// per parameter in layer order (`l0.weight`, `l0.bias`, `l1.weight`, …).
+#[derive(Debug)]
+pub struct Grads {
+    slots: Vec<Slot>,
+}
+
+#[derive(Debug)]
+struct Slot {
+    data: Vec<f32>,
+    /// Written in the current backward pass ([`Grads::clear`] starts one).
+    fresh: bool,
+}
+
+impl Grads {
+    pub(super) fn new(sizes: impl IntoIterator<Item = usize>) -> Grads {
+        let slots = sizes
+            .into_iter()
+            .map(|n| Slot {
+                data: vec![0.0; n],
+                fresh: false,
+            })
+            .collect();
+        Grads { slots }
+    }
+
+    /// Marks every buffer stale: the next backward pass writes them anew.
+    pub fn clear(&mut self) {
+        for s in &mut self.slots {
+            s.fresh = false;
+        }
+    }
+
+    /// Parameter `i`'s gradient, if the backward pass since the last
+    /// [`Grads::clear`] reached it.
+    pub fn get(&self, i: usize) -> Option<&[f32]> {
+        let s = self.slots.get(i)?;
+        s.fresh.then_some(s.data.as_slice())
+    }
+
+    /// Writes a gradient into parameter `i`'s buffer through `write(dst,
+    /// accumulate)`; `write` overwrites `dst`. A buffer already written in
+    /// this pass gets the new gradient computed into `scratch` and added to
+    /// it: old + new, the sum candle's gradient store forms.
+    fn put(&mut self, i: usize, scratch: &mut Vec<f32>, write: impl FnOnce(&mut [f32])) {
+        let s = &mut self.slots[i];
+        if s.fresh {
+            scratch.clear();
+            scratch.resize(s.data.len(), 0.0);
+            write(scratch);
+            for (d, g) in s.data.iter_mut().zip(scratch.iter()) {
+                *d += g;
+            }
+        } else {
+            write(&mut s.data);
+            s.fresh = true;
+        }
+    }
+}
+
+/// A shared handle on a network's gradient buffers.
+pub type SharedGrads = Arc<Mutex<Grads>>;
+
+pub(super) fn lock(g: &SharedGrads) -> Result<std::sync::MutexGuard<'_, Grads>> {
+    g.lock()
+        .map_err(|_| candle_core::Error::Msg("network gradients poisoned".into()))
+}
+
+/// The MLP's output for `x` `[n, in]`: ReLU after every layer but the last.
+/// `handle` is the network's handle variable (trainable) or a detached copy
+/// of it (frozen); `keep` saves the hidden activations for a backward pass.
+pub(super) fn forward(
+    layers: &[Dense],
+    grads: &SharedGrads,
+    x: &Tensor,
+    handle: &Tensor,
+    trainable: bool,
+) -> Result<Tensor> {
+    let x = x.contiguous()?;
+    let op = MlpOp {
+        layers: layers.to_vec(),
+        trainable,
+        grads: grads.clone(),
+        kernels: selected(),
+        saved: Mutex::new(Vec::new()),
+        keep: trainable || x.track_op(),
+    };
+    if op.keep {
+        x.apply_op2_arc(handle, Arc::new(Box::new(op)))
+    } else {
+        x.apply_op2_no_bwd(handle, &op)
+    }
+}
+
+struct MlpOp {
+    layers: Vec<Dense>,
+    trainable: bool,
+    grads: SharedGrads,
+    kernels: Kernels,
+    /// The hidden layers' outputs (after ReLU), for the backward pass.
+    saved: Mutex<Vec<Vec<f32>>>,
+    keep: bool,
+}
+
+fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
+    let data = match s {
+        CpuStorage::F32(v) => v.as_slice(),
+        _ => bail!("{what}: only f32 is supported"),
+    };
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&data[a..b]),
+        None => bail!("{what}: input must be contiguous"),
+    }
+}
+
+/// Runs `f` on a tensor's f32 data, read in place.
+fn with_data<T>(t: &Tensor, what: &str, f: impl FnOnce(&[f32]) -> Result<T>) -> Result<T> {
+    let (s, l) = t.storage_and_layout();
+    match &*s {
+        Storage::Cpu(cs) => f(f32_slice(cs, l, what)?),
+        _ => bail!("{what}: the fused MLP runs on the CPU only"),
+    }
+}
+
+impl MlpOp {
+    /// (in, out) of layer `i`.
+    fn dims(&self, i: usize) -> Result<(usize, usize)> {
+        self.layers[i].weight.as_tensor().dims2()
+    }
+}
+
+impl CustomOp2 for MlpOp {
+    fn name(&self) -> &'static str {
+        "rsvac-mlp"
+    }
+
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        _: &CpuStorage,
+        _: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (n, d0) = lx.shape().dims2()?;
+        let mut h: Vec<f32> = f32_slice(sx, lx, "rsvac-mlp x")?.to_vec();
+        let mut d_prev = d0;
+        let last = self.layers.len() - 1;
+        let mut saved = Vec::with_capacity(last);
+        for (i, l) in self.layers.iter().enumerate() {
+            let (d_in, d_out) = self.dims(i)?;
+            if d_in != d_prev || l.bias.as_tensor().dims1()? != d_out {
+                bail!("rsvac-mlp: layer {i} is [{d_in}, {d_out}], its input has {d_prev} columns");
+            }
+            let mut y = Vec::with_capacity(n * d_out);
+            with_data(l.bias.as_tensor(), "rsvac-mlp bias", |b| {
+                for _ in 0..n {
+                    y.extend_from_slice(b);
+                }
+                Ok(())
+            })?;
+            with_data(l.weight.as_tensor(), "rsvac-mlp weight", |w| {
+                gemm_into(
+                    self.kernels,
+                    &mut y,
+                    n,
+                    d_out,
+                    d_in,
+                    true,
+                    &h,
+                    d_in,
+                    1,
+                    w,
+                    d_out,
+                    1,
+                );
+                Ok(())
+            })?;
+            if i != last {
+                for v in y.iter_mut() {
+                    *v = v.max(0.0);
+                }
+            }
+            let input = std::mem::replace(&mut h, y);
+            if self.keep && i > 0 {
+                saved.push(input);
+            }
+            d_prev = d_out;
+        }
+        if self.keep {
+            *self
+                .saved
+                .lock()
+                .map_err(|_| candle_core::Error::Msg("rsvac-mlp activations poisoned".into()))? =
+                saved;
+        }
+        Ok((CpuStorage::F32(h), Shape::from((n, d_prev))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        _handle: &Tensor,
+        _y: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let saved = self
+            .saved
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("rsvac-mlp activations poisoned".into()))?;
+        let mut grads = match self.trainable {
+            true => Some(lock(&self.grads)?),
+            false => None,
+        };
+        let x = x.contiguous()?;
+        let (n, _) = x.dims2()?;
+        let want_dx = x.track_op();
+        let mut g: Vec<f32> =
+            with_data(
+                &grad.contiguous()?,
+                "rsvac-mlp gradient",
+                |g| Ok(g.to_vec()),
+            )?;
+        let mut scratch = Vec::new();
+        let mut dx = None;
+        for i in (0..self.layers.len()).rev() {
+            let (d_in, d_out) = self.dims(i)?;
+            with_data(&x, "rsvac-mlp x", |x0| {
+                let input: &[f32] = if i == 0 { x0 } else { &saved[i - 1] };
+                if let Some(grads) = grads.as_mut() {
+                    // dW = xᵀ · g, [in, out].
+                    grads.put(2 * i, &mut scratch, |dw| {
+                        gemm_into(
+                            self.kernels,
+                            dw,
+                            d_in,
+                            d_out,
+                            n,
+                            false,
+                            input,
+                            1,
+                            d_in,
+                            &g,
+                            d_out,
+                            1,
+                        )
+                    });
+                    // db = Σ over rows of g.
+                    grads.put(2 * i + 1, &mut scratch, |db| {
+                        db.fill(0.0);
+                        for row in g.chunks_exact(d_out).take(n) {
+                            for (o, v) in db.iter_mut().zip(row) {
+                                *o += v;
+                            }
+                        }
+                    });
+                }
+                Ok(())
+            })?;
+            if i == 0 && !want_dx {
+                break;
+            }
+            // The input's gradient g · Wᵀ, [n, in].
+            let mut gi = vec![0.0f32; n * d_in];
+            with_data(self.layers[i].weight.as_tensor(), "rsvac-mlp weight", |w| {
+                gemm_into(
+                    self.kernels,
+                    &mut gi,
+                    n,
+                    d_in,
+                    d_out,
+                    false,
+                    &g,
+                    d_out,
+                    1,
+                    w,
+                    1,
+                    d_out,
+                );
+                Ok(())
+            })?;
+            if i == 0 {
+                dx = Some(Tensor::from_vec(gi, (n, d_in), x.device())?);
+                break;
+            }
+            // Through the ReLU of layer i − 1: g ⊙ 1[y > 0].
+            for (g, y) in gi.iter_mut().zip(&saved[i - 1]) {
+                *g = if *y > 0.0 { *g } else { 0.0 };
+            }
+            g = gi;
+        }
+        Ok((dx, None))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use candle_core::{Device, Tensor, Var};
+
+    use crate::nn::Mlp;
+    use crate::rng::{Stream, StreamName};
+
+    /// candle's own ops over the same parameters: the reference autograd.
+    fn reference(net: &Mlp, x: &Tensor, frozen: bool) -> Tensor {
+        let vars = net.named_vars();
+        let layers = vars.len() / 2;
+        let mut h = x.clone();
+        for i in 0..layers {
+            let get = |what: &str| {
+                let name = format!("{}.l{i}.{what}", net.name());
+                let v = &vars.iter().find(|(n, _)| *n == name).unwrap().1;
+                match frozen {
+                    true => v.as_detached_tensor(),
+                    false => v.as_tensor().clone(),
+                }
+            };
+            h = h.matmul(&get("weight")).unwrap();
+            h = h.broadcast_add(&get("bias")).unwrap();
+            if i + 1 < layers {
+                h = h.relu().unwrap();
+            }
+        }
+        h
+    }
+
+    fn host(t: &Tensor) -> Vec<f32> {
+        t.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+    }
+
+    /// max |a − b| / max |b|, and whether they agree to the bit.
+    fn compare(a: &[f32], b: &[f32]) -> (f64, bool) {
+        assert_eq!(a.len(), b.len());
+        let scale = b
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs() as f64))
+            .max(1e-30);
+        let err = a
+            .iter()
+            .zip(b)
+            .fold(0.0f64, |m, (x, y)| m.max((*x as f64 - *y as f64).abs()));
+        let same = a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+        (err / scale, same)
+    }
+
+    /// The fused op's output, input gradient and parameter gradients equal
+    /// candle's autograd over per-layer ops on the same inputs, for the
+    /// agents' shapes (2×256 ReLU hidden layers, a linear head), trainable
+    /// and frozen weights, a tracked and an untracked input, and batches of
+    /// 1, 7, 128 and 256 rows: to 1e-6 of the largest entry, and to the bit
+    /// where both sum in the same order (reported, not required).
+    #[test]
+    fn matches_candle_autograd_on_every_shape_the_agents_use() {
+        let dev = Device::Cpu;
+        let mut s = Stream::new(21, StreamName::Init);
+        let mut worst = 0.0f64;
+        let (mut exact, mut total) = (0, 0);
+        // 2D actor and critic, a model net, HalfCheetah's critic.
+        for dims in [
+            [3, 256, 256, 4],
+            [5, 256, 256, 1],
+            [9, 256, 256, 2],
+            [23, 256, 256, 1],
+        ] {
+            let net = Mlp::new("n", &dims, &mut s, &dev).unwrap();
+            for rows in [1, 7, 128, 256] {
+                for (frozen, tracked) in [(false, false), (false, true), (true, true)] {
+                    let xv = s.normals(rows * dims[0]);
+                    let x = Var::from_vec(xv, (rows, dims[0]), &dev).unwrap();
+                    let input = match tracked {
+                        true => x.as_tensor().clone(),
+                        false => x.as_detached_tensor(),
+                    };
+                    let up =
+                        Tensor::from_vec(s.normals(rows * dims[3]), (rows, dims[3]), &dev).unwrap();
+                    let y1 = match frozen {
+                        true => net.forward_frozen(&input).unwrap(),
+                        false => net.forward(&input).unwrap(),
+                    };
+                    let y2 = reference(&net, &input, frozen);
+                    let mut pairs = vec![("y".to_string(), host(&y1), host(&y2))];
+                    net.grads().lock().unwrap().clear();
+                    let g1 = (&y1 * &up).unwrap().sum_all().unwrap().backward().unwrap();
+                    let g2 = (&y2 * &up).unwrap().sum_all().unwrap().backward().unwrap();
+                    match tracked {
+                        true => pairs.push((
+                            "dx".into(),
+                            host(g1.get(&x).unwrap()),
+                            host(g2.get(&x).unwrap()),
+                        )),
+                        false => assert!(g1.get(&x).is_none() && g2.get(&x).is_none()),
+                    }
+                    let fused = net.gradients().unwrap();
+                    for ((name, var), (_, g)) in net.named_vars().iter().zip(&fused) {
+                        match frozen {
+                            true => assert!(g.is_none() && g2.get(var).is_none(), "{name}"),
+                            false => {
+                                let want = host(g2.get(var).unwrap());
+                                pairs.push((name.clone(), g.clone().unwrap(), want));
+                            }
+                        }
+                        // The weights never enter candle's gradient store.
+                        assert!(g1.get(var).is_none(), "{name}");
+                    }
+                    for (what, a, b) in pairs {
+                        let (err, same) = compare(&a, &b);
+                        assert!(
+                            err <= 1e-6,
+                            "{dims:?} rows {rows} frozen {frozen}: {what} differs by {err:e}"
+                        );
+                        worst = worst.max(err);
+                        exact += usize::from(same);
+                        total += 1;
+                    }
+                }
+            }
+        }
+        eprintln!("fused MLP against candle: worst {worst:e}; {exact} of {total} to the bit");
+    }
+
+    /// A network called twice in one loss sums its gradients, as candle does,
+    /// and a new backward pass after `clear` starts them afresh.
+    #[test]
+    fn two_calls_in_one_loss_sum_their_gradients() {
+        let dev = Device::Cpu;
+        let mut s = Stream::new(22, StreamName::Init);
+        let net = Mlp::new("n", &[4, 16, 16, 2], &mut s, &dev).unwrap();
+        let a = Tensor::from_vec(s.normals(12), (3, 4), &dev).unwrap();
+        let b = Tensor::from_vec(s.normals(20), (5, 4), &dev).unwrap();
+        let loss = |y1: Tensor, y2: Tensor| {
+            let l = (y1.sqr().unwrap().sum_all().unwrap() + y2.sum_all().unwrap()).unwrap();
+            l.backward().unwrap()
+        };
+        for _ in 0..2 {
+            net.grads().lock().unwrap().clear();
+            loss(net.forward(&a).unwrap(), net.forward(&b).unwrap());
+            let g2 = loss(reference(&net, &a, false), reference(&net, &b, false));
+            for ((name, var), (_, g)) in net.named_vars().iter().zip(net.gradients().unwrap()) {
+                let (err, _) = compare(&g.unwrap(), &host(g2.get(var).unwrap()));
+                assert!(err <= 1e-6, "{name}: {err:e}");
+            }
+        }
+    }
+
+    /// A frozen call with an untracked input builds no graph at all.
+    #[test]
+    fn a_frozen_call_on_data_tracks_nothing() {
+        let dev = Device::Cpu;
+        let mut s = Stream::new(23, StreamName::Init);
+        let net = Mlp::new("n", &[2, 8, 1], &mut s, &dev).unwrap();
+        let x = Tensor::from_vec(s.normals(6), (3, 2), &dev).unwrap();
+        assert!(!net.forward_frozen(&x).unwrap().track_op());
+        assert!(net.forward(&x).unwrap().track_op());
+    }
+}
