@@ -104,12 +104,44 @@ pub(super) fn lock(g: &SharedGrads) -> Result<std::sync::MutexGuard<'_, Grads>> 
         .map_err(|_| candle_core::Error::Msg("network gradients poisoned".into()))
 }
 
+/// Reused activation and gradient buffers of one network, so that a call
+/// allocates only its output (which candle owns).
+#[derive(Debug, Default)]
+pub struct Pool(Mutex<Vec<Vec<f32>>>);
+
+impl Pool {
+    /// A buffer of `len` floats, its contents unspecified (every user
+    /// overwrites all of it).
+    fn take(&self, len: usize) -> Vec<f32> {
+        let mut v = self
+            .0
+            .lock()
+            .ok()
+            .and_then(|mut p| {
+                let i = p.iter().position(|v| v.capacity() >= len)?;
+                Some(p.swap_remove(i))
+            })
+            .unwrap_or_default();
+        v.resize(len, 0.0);
+        v
+    }
+
+    fn give(&self, v: Vec<f32>) {
+        if let Ok(mut p) = self.0.lock()
+            && p.len() < 32
+        {
+            p.push(v);
+        }
+    }
+}
+
 /// The MLP's output for `x` `[n, in]`: ReLU after every layer but the last.
 /// `handle` is the network's handle variable (trainable) or a detached copy
-/// of it (frozen); `keep` saves the hidden activations for a backward pass.
+/// of it (frozen).
 pub(super) fn forward(
     layers: &[Dense],
     grads: &SharedGrads,
+    pool: &Arc<Pool>,
     x: &Tensor,
     handle: &Tensor,
     trainable: bool,
@@ -119,8 +151,10 @@ pub(super) fn forward(
         layers: layers.to_vec(),
         trainable,
         grads: grads.clone(),
+        pool: pool.clone(),
         kernels: selected(),
         saved: Mutex::new(Vec::new()),
+        // Activations are kept only where a backward pass can come.
         keep: trainable || x.track_op(),
     };
     if op.keep {
@@ -134,10 +168,21 @@ struct MlpOp {
     layers: Vec<Dense>,
     trainable: bool,
     grads: SharedGrads,
+    pool: Arc<Pool>,
     kernels: Kernels,
     /// The hidden layers' outputs (after ReLU), for the backward pass.
     saved: Mutex<Vec<Vec<f32>>>,
     keep: bool,
+}
+
+impl Drop for MlpOp {
+    fn drop(&mut self) {
+        if let Ok(saved) = self.saved.get_mut() {
+            for v in saved.drain(..) {
+                self.pool.give(v);
+            }
+        }
+    }
 }
 
 fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
@@ -151,20 +196,16 @@ fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]>
     }
 }
 
-/// Runs `f` on a tensor's f32 data, read in place.
-fn with_data<T>(t: &Tensor, what: &str, f: impl FnOnce(&[f32]) -> Result<T>) -> Result<T> {
-    let (s, l) = t.storage_and_layout();
-    match &*s {
-        Storage::Cpu(cs) => f(f32_slice(cs, l, what)?),
+/// A tensor's f32 data, read in place.
+fn cpu_data<'a>(s: &'a Storage, l: &Layout, what: &str) -> Result<&'a [f32]> {
+    match s {
+        Storage::Cpu(cs) => f32_slice(cs, l, what),
         _ => bail!("{what}: the fused MLP runs on the CPU only"),
     }
 }
 
-impl MlpOp {
-    /// (in, out) of layer `i`.
-    fn dims(&self, i: usize) -> Result<(usize, usize)> {
-        self.layers[i].weight.as_tensor().dims2()
-    }
+fn poisoned() -> candle_core::Error {
+    candle_core::Error::Msg("rsvac-mlp activations poisoned".into())
 }
 
 impl CustomOp2 for MlpOp {
@@ -179,59 +220,63 @@ impl CustomOp2 for MlpOp {
         _: &CpuStorage,
         _: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (n, d0) = lx.shape().dims2()?;
-        let mut h: Vec<f32> = f32_slice(sx, lx, "rsvac-mlp x")?.to_vec();
-        let mut d_prev = d0;
+        let (n, mut d_prev) = lx.shape().dims2()?;
+        let x = f32_slice(sx, lx, "rsvac-mlp x")?;
         let last = self.layers.len() - 1;
         let mut saved = Vec::with_capacity(last);
+        // The current layer's input, once it is a hidden layer's output.
+        let mut h: Option<Vec<f32>> = None;
         for (i, l) in self.layers.iter().enumerate() {
-            let (d_in, d_out) = self.dims(i)?;
-            if d_in != d_prev || l.bias.as_tensor().dims1()? != d_out {
+            let (ws, wl) = l.weight.as_tensor().storage_and_layout();
+            let (bs, bl) = l.bias.as_tensor().storage_and_layout();
+            let (w, b) = (
+                cpu_data(&ws, wl, "rsvac-mlp weight")?,
+                cpu_data(&bs, bl, "rsvac-mlp bias")?,
+            );
+            let (d_in, d_out) = wl.shape().dims2()?;
+            if d_in != d_prev || b.len() != d_out {
                 bail!("rsvac-mlp: layer {i} is [{d_in}, {d_out}], its input has {d_prev} columns");
             }
-            let mut y = Vec::with_capacity(n * d_out);
-            with_data(l.bias.as_tensor(), "rsvac-mlp bias", |b| {
-                for _ in 0..n {
-                    y.extend_from_slice(b);
-                }
-                Ok(())
-            })?;
-            with_data(l.weight.as_tensor(), "rsvac-mlp weight", |w| {
-                gemm_into(
-                    self.kernels,
-                    &mut y,
-                    n,
-                    d_out,
-                    d_in,
-                    true,
-                    &h,
-                    d_in,
-                    1,
-                    w,
-                    d_out,
-                    1,
-                );
-                Ok(())
-            })?;
+            // The output: the bias in every row, plus x·W, then ReLU.
+            let mut y = match i == last {
+                true => vec![0.0; n * d_out],
+                false => self.pool.take(n * d_out),
+            };
+            for row in y.chunks_exact_mut(d_out) {
+                row.copy_from_slice(b);
+            }
+            let input = h.as_deref().unwrap_or(x);
+            gemm_into(
+                self.kernels,
+                &mut y,
+                n,
+                d_out,
+                d_in,
+                true,
+                input,
+                d_in,
+                1,
+                w,
+                d_out,
+                1,
+            );
             if i != last {
                 for v in y.iter_mut() {
                     *v = v.max(0.0);
                 }
             }
-            let input = std::mem::replace(&mut h, y);
-            if self.keep && i > 0 {
-                saved.push(input);
+            match (h.replace(y), self.keep) {
+                (Some(input), true) => saved.push(input),
+                (Some(input), false) => self.pool.give(input),
+                (None, _) => {}
             }
             d_prev = d_out;
         }
         if self.keep {
-            *self
-                .saved
-                .lock()
-                .map_err(|_| candle_core::Error::Msg("rsvac-mlp activations poisoned".into()))? =
-                saved;
+            *self.saved.lock().map_err(|_| poisoned())? = saved;
         }
-        Ok((CpuStorage::F32(h), Shape::from((n, d_prev))))
+        let y = h.unwrap_or_default();
+        Ok((CpuStorage::F32(y), Shape::from((n, d_prev))))
     }
 
     fn bwd(
@@ -241,81 +286,79 @@ impl CustomOp2 for MlpOp {
         _y: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let saved = self
-            .saved
-            .lock()
-            .map_err(|_| candle_core::Error::Msg("rsvac-mlp activations poisoned".into()))?;
+        let saved = self.saved.lock().map_err(|_| poisoned())?;
         let mut grads = match self.trainable {
             true => Some(lock(&self.grads)?),
             false => None,
         };
-        let x = x.contiguous()?;
-        let (n, _) = x.dims2()?;
         let want_dx = x.track_op();
-        let mut g: Vec<f32> =
-            with_data(
-                &grad.contiguous()?,
-                "rsvac-mlp gradient",
-                |g| Ok(g.to_vec()),
-            )?;
+        let x = x.contiguous()?;
+        let grad = grad.contiguous()?;
+        let (xs, xl) = x.storage_and_layout();
+        let (gs, gl) = grad.storage_and_layout();
+        let x0 = cpu_data(&xs, xl, "rsvac-mlp x")?;
+        let g_out = cpu_data(&gs, gl, "rsvac-mlp gradient")?;
+        let n = xl.shape().dims2()?.0;
         let mut scratch = Vec::new();
+        // The gradient at the current layer's output, once it is a hidden one's.
+        let mut cur: Option<Vec<f32>> = None;
         let mut dx = None;
         for i in (0..self.layers.len()).rev() {
-            let (d_in, d_out) = self.dims(i)?;
-            with_data(&x, "rsvac-mlp x", |x0| {
-                let input: &[f32] = if i == 0 { x0 } else { &saved[i - 1] };
-                if let Some(grads) = grads.as_mut() {
-                    // dW = xᵀ · g, [in, out].
-                    grads.put(2 * i, &mut scratch, |dw| {
-                        gemm_into(
-                            self.kernels,
-                            dw,
-                            d_in,
-                            d_out,
-                            n,
-                            false,
-                            input,
-                            1,
-                            d_in,
-                            &g,
-                            d_out,
-                            1,
-                        )
-                    });
-                    // db = Σ over rows of g.
-                    grads.put(2 * i + 1, &mut scratch, |db| {
-                        db.fill(0.0);
-                        for row in g.chunks_exact(d_out).take(n) {
-                            for (o, v) in db.iter_mut().zip(row) {
-                                *o += v;
-                            }
+            let (ws, wl) = self.layers[i].weight.as_tensor().storage_and_layout();
+            let w = cpu_data(&ws, wl, "rsvac-mlp weight")?;
+            let (d_in, d_out) = wl.shape().dims2()?;
+            let g = cur.as_deref().unwrap_or(g_out);
+            let input: &[f32] = if i == 0 { x0 } else { &saved[i - 1] };
+            if let Some(grads) = grads.as_mut() {
+                // dW = xᵀ · g, [in, out].
+                grads.put(2 * i, &mut scratch, |dw| {
+                    gemm_into(
+                        self.kernels,
+                        dw,
+                        d_in,
+                        d_out,
+                        n,
+                        false,
+                        input,
+                        1,
+                        d_in,
+                        g,
+                        d_out,
+                        1,
+                    )
+                });
+                // db = Σ over rows of g.
+                grads.put(2 * i + 1, &mut scratch, |db| {
+                    db.fill(0.0);
+                    for row in g.chunks_exact(d_out) {
+                        for (o, v) in db.iter_mut().zip(row) {
+                            *o += v;
                         }
-                    });
-                }
-                Ok(())
-            })?;
+                    }
+                });
+            }
             if i == 0 && !want_dx {
                 break;
             }
             // The input's gradient g · Wᵀ, [n, in].
-            let mut gi = vec![0.0f32; n * d_in];
-            with_data(self.layers[i].weight.as_tensor(), "rsvac-mlp weight", |w| {
-                gemm_into(
-                    self.kernels,
-                    &mut gi,
-                    n,
-                    d_in,
-                    d_out,
-                    false,
-                    &g,
-                    d_out,
-                    1,
-                    w,
-                    1,
-                    d_out,
-                );
-                Ok(())
-            })?;
+            let mut gi = match i {
+                0 => vec![0.0f32; n * d_in],
+                _ => self.pool.take(n * d_in),
+            };
+            gemm_into(
+                self.kernels,
+                &mut gi,
+                n,
+                d_in,
+                d_out,
+                false,
+                g,
+                d_out,
+                1,
+                w,
+                1,
+                d_out,
+            );
             if i == 0 {
                 dx = Some(Tensor::from_vec(gi, (n, d_in), x.device())?);
                 break;
@@ -324,7 +367,12 @@ impl CustomOp2 for MlpOp {
             for (g, y) in gi.iter_mut().zip(&saved[i - 1]) {
                 *g = if *y > 0.0 { *g } else { 0.0 };
             }
-            g = gi;
+            if let Some(done) = cur.replace(gi) {
+                self.pool.give(done);
+            }
+        }
+        if let Some(done) = cur {
+            self.pool.give(done);
         }
         Ok((dx, None))
     }

@@ -43,6 +43,7 @@ pub struct Mlp {
     /// ([`fused`]); not a parameter.
     handle: Var,
     grads: fused::SharedGrads,
+    pool: Arc<fused::Pool>,
 }
 
 impl Mlp {
@@ -68,6 +69,7 @@ impl Mlp {
             name: name.to_string(),
             grads: Arc::new(Mutex::new(fused::Grads::new(sizes))),
             handle: Var::zeros(1, DType::F32, device)?,
+            pool: Arc::default(),
             layers,
         })
     }
@@ -93,7 +95,7 @@ impl Mlp {
                 true => self.handle.as_detached_tensor(),
                 false => self.handle.as_tensor().clone(),
             };
-            return fused::forward(&self.layers, &self.grads, x, &handle, !frozen);
+            return fused::forward(&self.layers, &self.grads, &self.pool, x, &handle, !frozen);
         }
         // Elsewhere candle's own ops, whose gradients land in its gradient
         // store (which Adam reads where a network's buffers hold none).
