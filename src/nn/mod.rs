@@ -2,7 +2,9 @@
 //!
 //! - [`Mlp`]: ReLU hidden layers and a linear head, weights stored `[in, out]`
 //!   and named `{net}.l{i}.weight` / `.bias` (stable checkpoint keys).
-//! - [`Adam`]: plain Adam (no weight decay), fused and in place.
+//! - [`fused`]: one op per MLP call, whose backward pass writes the
+//!   parameters' gradients into the network's buffers ([`Mlp::grads`]).
+//! - [`Adam`]: plain Adam (no weight decay), fused and in place, reading them.
 //! - [`polyak`]: in-place target update θ' ← τθ + (1 − τ)θ'.
 //!
 //! Determinism (docs/determinism.md): candle cannot seed its CPU RNG, so no candle
