@@ -293,13 +293,27 @@ impl AdamStep {
         self.apply(p, g, m, v)
     }
 
+    /// The same loop compiled for AVX (8 lanes; AVX2 CPUs without AVX-512).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    fn apply_avx(self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) -> bool {
+        self.apply(p, g, m, v)
+    }
+
     /// Runs the widest version this CPU has. Every operation is IEEE-rounded
-    /// (no fused multiply-add), so both give the same bits.
+    /// (no fused multiply-add: enabling a target feature does not let the
+    /// compiler contract a product and a sum), so all give the same bits.
     fn run(self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) -> bool {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F, checked just above.
-            return unsafe { self.apply_avx512(p, g, m, v) };
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F, checked just above.
+                return unsafe { self.apply_avx512(p, g, m, v) };
+            }
+            if std::arch::is_x86_feature_detected!("avx") {
+                // SAFETY: the CPU has AVX, checked just above.
+                return unsafe { self.apply_avx(p, g, m, v) };
+            }
         }
         self.apply(p, g, m, v)
     }
@@ -400,11 +414,11 @@ mod tests {
         assert!(p[0] < after_first);
     }
 
-    /// The AVX-512 loop gives the scalar loop's bits, subnormals included.
+    /// The AVX-512 and AVX loops give the scalar loop's bits, subnormals included.
     #[test]
-    fn the_avx512_loop_matches_the_portable_one() {
+    fn the_wide_loops_match_the_portable_one() {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
+        {
             let mut s = crate::rng::Stream::new(5, crate::rng::StreamName::Init);
             let n = 1003;
             let mut g = s.normals(n);
@@ -425,15 +439,28 @@ mod tests {
                 inv_bc2: 1.0 / 0.001,
                 eps: 1e-8,
             };
-            let (mut p1, mut m1, mut v1) = (p0.clone(), m0.clone(), v0.clone());
-            let (mut p2, mut m2, mut v2) = (p0, m0, v0);
-            k.apply(&mut p1, &g, &mut m1, &mut v1);
-            // SAFETY: the CPU has AVX-512F, checked above.
-            unsafe { k.apply_avx512(&mut p2, &g, &mut m2, &mut v2) };
             let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&p1), bits(&p2));
-            assert_eq!(bits(&m1), bits(&m2));
-            assert_eq!(bits(&v1), bits(&v2));
+            let (mut p1, mut m1, mut v1) = (p0.clone(), m0.clone(), v0.clone());
+            k.apply(&mut p1, &g, &mut m1, &mut v1);
+            type Loop = fn(AdamStep, &mut [f32], &[f32], &mut [f32], &mut [f32]) -> bool;
+            let mut wide: Vec<(&str, Loop)> = Vec::new();
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F, checked just above.
+                wide.push(("avx512", |k, p, g, m, v| unsafe {
+                    k.apply_avx512(p, g, m, v)
+                }));
+            }
+            if std::arch::is_x86_feature_detected!("avx") {
+                // SAFETY: the CPU has AVX, checked just above.
+                wide.push(("avx", |k, p, g, m, v| unsafe { k.apply_avx(p, g, m, v) }));
+            }
+            for (name, f) in wide {
+                let (mut p2, mut m2, mut v2) = (p0.clone(), m0.clone(), v0.clone());
+                f(k, &mut p2, &g, &mut m2, &mut v2);
+                assert_eq!(bits(&p1), bits(&p2), "{name}");
+                assert_eq!(bits(&m1), bits(&m2), "{name}");
+                assert_eq!(bits(&v1), bits(&v2), "{name}");
+            }
         }
     }
 

@@ -34,7 +34,7 @@ use std::sync::{Arc, Mutex};
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Storage, Tensor, bail};
 
 use super::Dense;
-use super::gemm::{Kernels, gemm_into, selected};
+use super::gemm::{Kernels, gemm_into, selected, writes_once};
 
 /// One network's parameter gradients from its last backward pass, a buffer
 /// per parameter in layer order (`l0.weight`, `l0.bias`, `l1.weight`, …).
@@ -237,32 +237,60 @@ impl CustomOp2 for MlpOp {
             if d_in != d_prev || b.len() != d_out {
                 bail!("rsvac-mlp: layer {i} is [{d_in}, {d_out}], its input has {d_prev} columns");
             }
-            // The output: the bias in every row, plus x·W, then ReLU.
+            // The output: x·W plus the bias in every row, then ReLU.
             let mut y = match i == last {
                 true => vec![0.0; n * d_out],
                 false => self.pool.take(n * d_out),
             };
-            for row in y.chunks_exact_mut(d_out) {
-                row.copy_from_slice(b);
-            }
             let input = h.as_deref().unwrap_or(x);
-            gemm_into(
-                self.kernels,
-                &mut y,
-                n,
-                d_out,
-                d_in,
-                true,
-                input,
-                d_in,
-                1,
-                w,
-                d_out,
-                1,
-            );
-            if i != last {
-                for v in y.iter_mut() {
-                    *v = v.max(0.0);
+            let relu = i != last;
+            if writes_once(n, d_out, d_in) {
+                // gemm writes x·W as accumulated, and bias + x·W is the one
+                // rounding its `dst + acc` makes with the bias pre-filled;
+                // the bias and the ReLU then take one pass.
+                gemm_into(
+                    self.kernels,
+                    &mut y,
+                    n,
+                    d_out,
+                    d_in,
+                    false,
+                    input,
+                    d_in,
+                    1,
+                    w,
+                    d_out,
+                    1,
+                );
+                for row in y.chunks_exact_mut(d_out) {
+                    for (v, b) in row.iter_mut().zip(b) {
+                        let s = *v + b;
+                        *v = if relu { s.max(0.0) } else { s };
+                    }
+                }
+            } else {
+                // Elsewhere gemm adds into the pre-filled bias its own way.
+                for row in y.chunks_exact_mut(d_out) {
+                    row.copy_from_slice(b);
+                }
+                gemm_into(
+                    self.kernels,
+                    &mut y,
+                    n,
+                    d_out,
+                    d_in,
+                    true,
+                    input,
+                    d_in,
+                    1,
+                    w,
+                    d_out,
+                    1,
+                );
+                if relu {
+                    for v in y.iter_mut() {
+                        *v = v.max(0.0);
+                    }
                 }
             }
             match (h.replace(y), self.keep) {

@@ -184,6 +184,19 @@ pub fn gemm_into(
 /// The deepest product handed to gemm in one call on the portable kernels.
 const MAX_DEPTH: usize = 512;
 
+/// Whether gemm computes the m×n×k product through its general
+/// micro-kernels in one depth block, accumulating each entry in a register
+/// and writing it once: `dst + acc` (one rounding, a fused multiply-add by 1)
+/// when it reads dst, `acc` when it does not. Then `b + x·W` with dst
+/// pre-filled by b and `x·W` written and b added after are the same bits.
+/// gemm-common 0.19 sends depths up to 2 to its outer-product code, one-row
+/// or one-column products to its matrix-vector code and products of at most
+/// 256 entries to its horizontal kernels, which round otherwise; depths up to
+/// 512 are one block on both kernel choices.
+pub fn writes_once(m: usize, n: usize, k: usize) -> bool {
+    (3..=MAX_DEPTH).contains(&k) && m >= 2 && n >= 2 && m * n > 256
+}
+
 type Operands = (*mut f32, *const f32, isize, isize, *const f32, isize, isize);
 
 /// `gemm::gemm` for a row-major dst with the AVX2+FMA kernels named: the
