@@ -391,7 +391,8 @@ pub struct ScheduleConfig {
     pub rollout_length: u32,
     /// Actor-critic updates per env step (K in Algorithm 1).
     pub updates_per_step: u32,
-    /// Run the E-step on a second thread while the critic and actor update.
+    /// Run the E-step on a second thread while the critic and actor update,
+    /// and TD3's second critic beside its first.
     /// An execution detail: results are bit-identical either way.
     pub parallel: bool,
     /// The gemm micro-kernels of the dense layers (`crate::nn::gemm`):

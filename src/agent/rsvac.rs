@@ -208,7 +208,8 @@ impl Rsvac {
             .with_closed_form_q_r(cfg.diagnostics.closed_form_q_r);
         let (ac, value): (Box<dyn MStep>, ValueCritic) = match cfg.agent {
             AgentKind::RsvacTd3 => {
-                let td3 = Td3Nets::new(ds, da, squash, &cfg.td3, &mut init, &dev)?;
+                let td3 = Td3Nets::new(ds, da, squash, &cfg.td3, &mut init, &dev)?
+                    .parallel_critics(cfg.schedule.parallel);
                 let t = &cfg.td3;
                 let value =
                     ValueCritic::new(ds, &t.hidden, t.lr, cfg.sac.value_tau, &mut init, &dev)?;

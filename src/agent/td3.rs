@@ -137,6 +137,10 @@ pub struct Td3Nets {
     pub q2_target: Mlp,
     pub(crate) opt_actor: Adam,
     pub(crate) opt_critic: Adam,
+    /// Runs Q₂'s forward and backward pass beside Q₁'s
+    /// ([`Td3Nets::parallel_critics`]).
+    worker: Option<crate::worker::Worker>,
+    parallel: bool,
     pub(crate) cfg: Td3Config,
     /// Critic updates so far.
     pub(crate) updates: u64,
@@ -167,6 +171,8 @@ impl Td3Nets {
             q2_target: q2.copied("q2_target")?,
             opt_actor: Adam::for_nets(&[&policy.net], cfg.lr).named("actor"),
             opt_critic: Adam::for_nets(&[&q1, &q2], cfg.lr).named("critic"),
+            worker: None,
+            parallel: false,
             policy,
             q1,
             q2,
@@ -228,15 +234,56 @@ impl Td3Nets {
         self.q2_target.polyak_from(&self.q2, tau)
     }
 
+    /// With `on` (`schedule.parallel`), Q₂'s forward and backward pass run
+    /// on a second thread beside Q₁'s. The two are independent: the
+    /// gradient of ‖Q₁ − y‖² + ‖Q₂ − y‖² reaches each critic as that of its
+    /// own term (the sum passes 1 to both), so the bits are those of one
+    /// thread (tested).
+    pub fn parallel_critics(mut self, on: bool) -> Td3Nets {
+        self.parallel = on;
+        self
+    }
+
+    /// Eq. 16's critic step: each critic's forward pass, its loss and its
+    /// backward pass (Q₂'s on the second thread with [`Td3Nets::parallel_critics`]),
+    /// then one Adam step over both from their gradient buffers. The summed
+    /// loss is checked before the step, as one backward pass of the sum
+    /// would check it before its gradients.
+    fn critic_step(&mut self, sa: &Tensor, y: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
+        self.opt_critic.clear()?;
+        let pass = |q: &Mlp| -> candle_core::Result<(Tensor, Tensor)> {
+            let out = q.forward(sa)?;
+            let loss = (&out - y)?.sqr()?.mean_all()?;
+            loss.backward()?;
+            Ok((out, loss))
+        };
+        if self.parallel && self.worker.is_none() {
+            let w = crate::worker::Worker::new("rsvac-critic").map_err(|e| {
+                candle_core::Error::Msg(format!("starting the critics' thread: {e}"))
+            })?;
+            self.worker = Some(w);
+        }
+        let (q1, q2) = (&self.q1, &self.q2);
+        let (r2, r1) = match self.worker.as_mut().filter(|_| self.parallel) {
+            Some(w) => w.join(|| pass(q2), || pass(q1)),
+            None => {
+                let r1 = pass(q1);
+                (pass(q2), r1)
+            }
+        };
+        let ((q1, l1), (_, l2)) = (r1?, r2?);
+        let critic_loss = (l1 + l2)?;
+        self.opt_critic.check_loss(&critic_loss)?;
+        self.opt_critic.step_buffers()?;
+        Ok((q1, critic_loss))
+    }
+
     /// One TD3 update; `eps` [n, width] ~ N(0, 1) is the target smoothing noise.
     pub fn update(&mut self, b: &Batch, eps: &Tensor) -> candle_core::Result<Td3Stats> {
         self.updates += 1;
         let y = self.target(b, eps)?;
         let sa = cat(&[&b.obs, &b.action])?;
-        let q1 = self.q1.forward(&sa)?;
-        let q2 = self.q2.forward(&sa)?;
-        let critic_loss = ((&q1 - &y)?.sqr()?.mean_all()? + (&q2 - &y)?.sqr()?.mean_all()?)?;
-        self.opt_critic.backward_step(&critic_loss)?;
+        let (q1, critic_loss) = self.critic_step(&sa, &y)?;
 
         let delayed_step = self.updates.is_multiple_of(self.cfg.policy_delay as u64);
         if delayed_step {
@@ -389,7 +436,8 @@ impl Td3 {
         let squash = super::squash(cfg);
         let mut init = Stream::new(cfg.seed, StreamName::Init);
         Ok(Td3 {
-            nets: Td3Nets::new(ds, da, squash, &cfg.td3, &mut init, &dev)?,
+            nets: Td3Nets::new(ds, da, squash, &cfg.td3, &mut init, &dev)?
+                .parallel_critics(cfg.schedule.parallel),
             d_env: Buffer::new(cfg.model.env_buffer, ds, da),
             rng_actor: Stream::new(cfg.seed, StreamName::Actor),
             rng_buffer: Stream::new(cfg.seed, StreamName::Buffer),
@@ -522,6 +570,69 @@ mod tests {
             reward: t(&mut s, 1),
             next_obs: t(&mut s, ds),
             done: Tensor::from_vec(done, (n, 1), &dev).unwrap(),
+        }
+    }
+
+    /// The twin critics' passes on two threads give the bits of one thread,
+    /// and those of one backward pass through the summed loss (the step as
+    /// it was written before the split), for every network and every loss.
+    #[test]
+    fn the_critics_on_two_threads_give_the_bits_of_one() {
+        let (ds, da) = (3, 2);
+        let mut one = small(Squash::Tanh, ds, da);
+        let mut two = small(Squash::Tanh, ds, da).parallel_critics(true);
+        let joint = small(Squash::Tanh, ds, da);
+        let mut opt_joint = Adam::for_nets(&[&joint.q1, &joint.q2], joint.cfg.lr);
+        let bits = |n: &Td3Nets| -> Vec<Vec<u32>> {
+            n.nets()
+                .iter()
+                .map(|m| params(m).iter().map(|x| x.to_bits()).collect())
+                .collect()
+        };
+        for update in 0..5u64 {
+            let b = batch(64, ds, da, 10 + update);
+            let eps = Tensor::from_vec(
+                Stream::new(20 + update, StreamName::Actor).normals(64 * da),
+                (64, da),
+                &Device::Cpu,
+            )
+            .unwrap();
+            let s1 = one.update(&b, &eps).unwrap();
+            let s2 = two.update(&b, &eps).unwrap();
+            assert_eq!(bits(&one), bits(&two), "update {update}");
+            assert_eq!(s1.critic_loss.to_bits(), s2.critic_loss.to_bits());
+            assert_eq!(s1.q_mean.to_bits(), s2.q_mean.to_bits());
+            // The joint critic loss on the same critics, from the same start.
+            let y = joint.target(&b, &eps).unwrap();
+            let sa = cat(&[&b.obs, &b.action]).unwrap();
+            let l = |q: &Mlp| {
+                (q.forward(&sa).unwrap() - &y)
+                    .unwrap()
+                    .sqr()
+                    .unwrap()
+                    .mean_all()
+                    .unwrap()
+            };
+            let loss = (l(&joint.q1) + l(&joint.q2)).unwrap();
+            opt_joint.backward_step(&loss).unwrap();
+            assert_eq!(
+                loss.to_scalar::<f32>().unwrap().to_bits(),
+                s1.critic_loss.to_bits()
+            );
+            for (a, b) in [(&joint.q1, &one.q1), (&joint.q2, &one.q2)] {
+                let pa: Vec<u32> = params(a).iter().map(|x| x.to_bits()).collect();
+                let pb: Vec<u32> = params(b).iter().map(|x| x.to_bits()).collect();
+                assert_eq!(pa, pb, "update {update}");
+            }
+            // Keep the joint copy's actor and targets where `one`'s are.
+            for (a, b) in [
+                (&joint.policy.net, &one.policy.net),
+                (&joint.actor_target, &one.actor_target),
+                (&joint.q1_target, &one.q1_target),
+                (&joint.q2_target, &one.q2_target),
+            ] {
+                a.copy_from(b).unwrap();
+            }
         }
     }
 

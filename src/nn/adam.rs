@@ -102,6 +102,25 @@ impl Adam {
     /// gradient, or a parameter the step leaves non-finite, is reported to
     /// the run's health and fails the step.
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
+        self.step_from(Some(grads))
+    }
+
+    /// One step with the gradients the networks' buffers hold, after
+    /// backward passes started by the caller ([`Adam::clear`] first).
+    pub fn step_buffers(&mut self) -> Result<()> {
+        self.step_from(None)
+    }
+
+    /// Marks the networks' gradient buffers stale: what the next backward
+    /// passes write is what the next step reads.
+    pub fn clear(&self) -> Result<()> {
+        for net in &self.nets {
+            lock(net)?.clear();
+        }
+        Ok(())
+    }
+
+    fn step_from(&mut self, grads: Option<&GradStore>) -> Result<()> {
         self.t += 1;
         let bc1 = 1.0 - self.beta1.powi(self.t);
         let bc2 = 1.0 - self.beta2.powi(self.t);
@@ -136,7 +155,9 @@ impl Adam {
                     continue;
                 }
             }
-            let Some(g) = grads.get(var) else { continue };
+            let Some(g) = grads.and_then(|g| g.get(var)) else {
+                continue;
+            };
             let g = g.detach().contiguous()?;
             let (gs, gl) = g.storage_and_layout();
             let Storage::Cpu(gs) = &*gs else {
@@ -151,6 +172,14 @@ impl Adam {
     /// Computes the gradient of `loss` and steps; a non-finite loss is
     /// reported (and fails the step) before anything is computed from it.
     pub fn backward_step(&mut self, loss: &Tensor) -> Result<()> {
+        self.check_loss(loss)?;
+        self.clear()?;
+        let grads = loss.backward()?;
+        self.step(&grads)
+    }
+
+    /// Reports a non-finite loss to the run's health (and fails).
+    pub fn check_loss(&self, loss: &Tensor) -> Result<()> {
         // A scalar f32 loss (every one the agents minimise) is read in
         // place; anything else is converted first.
         let bad = match (loss.rank(), loss.dtype()) {
@@ -160,16 +189,12 @@ impl Adam {
                 values.into_iter().find(|x| !x.is_finite())
             }
         };
-        if let Some(x) = bad {
-            return Err(self
+        match bad {
+            Some(x) => Err(self
                 .health
-                .report(format!("{} loss {}", self.name, describe(x))));
+                .report(format!("{} loss {}", self.name, describe(x)))),
+            None => Ok(()),
         }
-        for net in &self.nets {
-            lock(net)?.clear();
-        }
-        let grads = loss.backward()?;
-        self.step(&grads)
     }
 }
 
