@@ -2,7 +2,6 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::Arc;
 
 use prost::Message as _;
 
@@ -113,22 +112,9 @@ fn record_then_replay_verifies_every_step_and_checkpoint() {
 
 /// Copies a recording, letting `edit` rewrite any message's bytes.
 fn rewrite(src: &Path, dst: &Path, edit: impl Fn(&str, u32, &[u8]) -> Option<Vec<u8>>) {
-    let bytes = std::fs::read(src).unwrap();
-    let mut w =
-        mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(dst).unwrap())).unwrap();
-    for m in mcap::MessageStream::new(&bytes).unwrap() {
-        let m = m.unwrap();
-        let data = edit(&m.channel.topic, m.sequence, &m.data).unwrap_or_else(|| m.data.to_vec());
-        w.write(&mcap::Message {
-            channel: Arc::clone(&m.channel),
-            sequence: m.sequence,
-            log_time: m.log_time,
-            publish_time: m.publish_time,
-            data: data.into(),
-        })
-        .unwrap();
-    }
-    w.finish().unwrap();
+    common::copy_recording(src, dst, |m| {
+        Some(edit(&m.channel.topic, m.sequence, &m.data).unwrap_or_else(|| m.data.to_vec()))
+    });
 }
 
 #[test]

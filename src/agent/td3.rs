@@ -264,7 +264,7 @@ impl Td3Nets {
             self.worker = Some(w);
         }
         let (q1, q2) = (&self.q1, &self.q2);
-        let (r2, r1) = match self.worker.as_mut().filter(|_| self.parallel) {
+        let (r2, r1) = match self.worker.as_mut() {
             Some(w) => w.join(|| pass(q2), || pass(q1)),
             None => {
                 let r1 = pass(q1);

@@ -244,52 +244,35 @@ impl CustomOp2 for MlpOp {
             };
             let input = h.as_deref().unwrap_or(x);
             let relu = i != last;
-            if writes_once(n, d_out, d_in) {
-                // gemm writes x·W as accumulated, and bias + x·W is the one
-                // rounding its `dst + acc` makes with the bias pre-filled;
-                // the bias and the ReLU then take one pass.
-                gemm_into(
-                    self.kernels,
-                    &mut y,
-                    n,
-                    d_out,
-                    d_in,
-                    false,
-                    input,
-                    d_in,
-                    1,
-                    w,
-                    d_out,
-                    1,
-                );
-                for row in y.chunks_exact_mut(d_out) {
-                    for (v, b) in row.iter_mut().zip(b) {
-                        let s = *v + b;
-                        *v = if relu { s.max(0.0) } else { s };
-                    }
-                }
-            } else {
-                // Elsewhere gemm adds into the pre-filled bias its own way.
+            // Where gemm writes x·W as accumulated, bias + x·W is the one
+            // rounding its `dst + acc` makes with the bias pre-filled, so the
+            // bias can be added in the ReLU's pass; elsewhere gemm adds into
+            // the pre-filled bias its own way.
+            let once = writes_once(n, d_out, d_in);
+            if !once {
                 for row in y.chunks_exact_mut(d_out) {
                     row.copy_from_slice(b);
                 }
-                gemm_into(
-                    self.kernels,
-                    &mut y,
-                    n,
-                    d_out,
-                    d_in,
-                    true,
-                    input,
-                    d_in,
-                    1,
-                    w,
-                    d_out,
-                    1,
-                );
-                if relu {
-                    for v in y.iter_mut() {
-                        *v = v.max(0.0);
+            }
+            gemm_into(
+                self.kernels,
+                &mut y,
+                n,
+                d_out,
+                d_in,
+                !once,
+                input,
+                d_in,
+                1,
+                w,
+                d_out,
+                1,
+            );
+            if once || relu {
+                for row in y.chunks_exact_mut(d_out) {
+                    for (v, b) in row.iter_mut().zip(b) {
+                        let s = if once { *v + b } else { *v };
+                        *v = if relu { s.max(0.0) } else { s };
                     }
                 }
             }

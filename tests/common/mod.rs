@@ -28,3 +28,24 @@ pub fn ok(o: &Output) -> (String, String) {
     assert!(o.status.success(), "rsvac failed: {out}\n{err}");
     (out, err)
 }
+
+/// Copies the recording `src` to `dst` message by message: `f` gives the
+/// bytes to write for each message, or `None` to leave it out.
+pub fn copy_recording(src: &Path, dst: &Path, f: impl Fn(&mcap::Message) -> Option<Vec<u8>>) {
+    let bytes = std::fs::read(src).unwrap();
+    let file = std::fs::File::create(dst).unwrap();
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(file)).unwrap();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let Some(data) = f(&m) else { continue };
+        w.write(&mcap::Message {
+            channel: m.channel.clone(),
+            sequence: m.sequence,
+            log_time: m.log_time,
+            publish_time: m.publish_time,
+            data: data.into(),
+        })
+        .unwrap();
+    }
+    w.finish().unwrap();
+}

@@ -372,27 +372,15 @@ fn a_diverging_run_stops_at_its_update_with_exit_4_and_replays_to_the_same_stop(
 /// Copies the recording `src` to `dst` as a killed run's would be (no end
 /// message, nothing after step `last`), with `edit` rewriting any message.
 fn cut(src: &Path, dst: &Path, last: u64, edit: impl Fn(&str, u64, &mut Vec<u8>)) {
-    let bytes = std::fs::read(src).unwrap();
-    let file = std::fs::File::create(dst).unwrap();
-    let mut w = mcap::Writer::new(std::io::BufWriter::new(file)).unwrap();
-    for m in mcap::MessageStream::new(&bytes).unwrap() {
-        let m = m.unwrap();
+    super::common::copy_recording(src, dst, |m| {
         let step = m.log_time / 1_000_000;
         if m.channel.topic == "/rsvac/run/end" || step > last {
-            continue;
+            return None;
         }
         let mut data = m.data.to_vec();
         edit(&m.channel.topic, step, &mut data);
-        w.write(&mcap::Message {
-            channel: m.channel.clone(),
-            sequence: m.sequence,
-            log_time: m.log_time,
-            publish_time: m.publish_time,
-            data: data.into(),
-        })
-        .unwrap();
-    }
-    w.finish().unwrap();
+        Some(data)
+    });
 }
 
 /// What resume cannot continue is one line and leaves the file as it was: a
