@@ -7,6 +7,17 @@
 //! E-step started 0.17 ms late and the main thread saw its end 0.55 ms late, on
 //! a 5–6 ms step). Here both sides wait by spinning for a while (yielding, so
 //! the recorder's thread still gets the core) and sleep only after that.
+//!
+//! Jobs run in the order they were posted, which the parallel training step
+//! relies on (V_ψ's step before the next E-step that reads it). A job that
+//! depends on none before it can be posted through a [`Helper`] instead: its
+//! poster, once done with its own side, takes it back and runs it itself if
+//! the worker has not started it yet, and a long job on the worker can run
+//! such jobs at a point of its own choosing ([`Helper::run_pending`]).
+//! rsVAC-TD3 posts TD3's second critic that way to the E-step's worker,
+//! which runs what is pending between the E-step's two halves; what the
+//! worker has not started when the main thread is done with its side, the
+//! main thread runs. Wherever a job runs, it computes the same bits.
 
 use std::collections::VecDeque;
 use std::panic::{AssertUnwindSafe, catch_unwind, resume_unwind};
@@ -22,11 +33,22 @@ const SPIN: Duration = Duration::from_millis(3);
 /// A sleeper rechecks this often, so a missed wake-up costs at most this.
 const NAP: Duration = Duration::from_millis(1);
 
+/// A queued job, with its number and whether its poster may take it back.
+struct Entry {
+    n: u64,
+    job: Job,
+    /// Independent of every job before it ([`Helper::join`]): the poster
+    /// runs it itself if the worker has not started it by then.
+    stealable: bool,
+}
+
 struct Shared {
     /// Jobs in the order they were posted; the worker runs them one by one.
-    jobs: Mutex<VecDeque<Job>>,
+    jobs: Mutex<VecDeque<Entry>>,
+    /// Jobs numbered so far.
     posted: AtomicU64,
-    finished: AtomicU64,
+    /// Jobs in the queue (not yet started by anyone).
+    queued: AtomicU64,
     stop: AtomicBool,
     /// Guards nothing; pairs with `bell` for sleeping sides.
     lock: Mutex<()>,
@@ -54,6 +76,86 @@ impl Shared {
             }
         }
     }
+
+    /// Queues `job` and wakes the worker; returns the job's number.
+    fn post(&self, job: Job, stealable: bool) -> u64 {
+        // Numbered under the queue's lock, so numbers follow the queue's order.
+        let mut jobs = self.jobs.lock().unwrap_or_else(|e| e.into_inner());
+        let n = self.posted.fetch_add(1, Ordering::AcqRel) + 1;
+        jobs.push_back(Entry { n, job, stealable });
+        self.queued.fetch_add(1, Ordering::AcqRel);
+        drop(jobs);
+        self.ring();
+        n
+    }
+
+    /// Takes job `n` back out of the queue if the worker has not started it.
+    fn take_back(&self, n: u64) -> Option<Job> {
+        let mut jobs = self.jobs.lock().unwrap_or_else(|e| e.into_inner());
+        let i = jobs.iter().position(|e| e.n == n)?;
+        if !jobs[i].stealable {
+            return None;
+        }
+        let e = jobs.remove(i)?;
+        self.queued.fetch_sub(1, Ordering::AcqRel);
+        Some(e.job)
+    }
+
+    /// Runs every job posted through a [`Helper`] that is still queued, on
+    /// this thread, leaving the others in their places.
+    fn run_pending(&self) {
+        loop {
+            let mut jobs = self.jobs.lock().unwrap_or_else(|e| e.into_inner());
+            let Some(i) = jobs.iter().position(|e| e.stealable) else {
+                return;
+            };
+            let e = jobs.remove(i).expect("the position is in the queue");
+            self.queued.fetch_sub(1, Ordering::AcqRel);
+            drop(jobs);
+            (e.job)(); // never unwinds: every job runs under catch_unwind
+        }
+    }
+
+    /// Runs `a` (on the worker, or here if `stealable` and the worker has
+    /// not started it by the time `b` is done) beside `b` on this thread;
+    /// returns both results once both have finished. A panic on either side
+    /// is re-raised here, after both have finished.
+    fn join<A, RA, B, RB>(&self, a: A, b: B, stealable: bool) -> (RA, RB)
+    where
+        A: FnOnce() -> RA + Send,
+        RA: Send,
+        B: FnOnce() -> RB,
+    {
+        let slot: Mutex<Option<std::thread::Result<RA>>> = Mutex::new(None);
+        let done = AtomicBool::new(false);
+        let job: Box<dyn FnOnce() + Send + '_> = Box::new(|| {
+            let r = catch_unwind(AssertUnwindSafe(a));
+            *slot.lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
+            done.store(true, Ordering::Release);
+        });
+        // SAFETY: the job borrows `slot`, `done` and whatever `a` borrows,
+        // all of which outlive this call. The call does not return, nor
+        // unwind (`b` runs under catch_unwind), before the job has run to its
+        // end, here or on the worker: the wait below sees `done` only after
+        // the job has stored its result, and a job taken back is run here.
+        // The job itself cannot unwind.
+        let job: Job = unsafe { std::mem::transmute::<Box<dyn FnOnce() + Send + '_>, Job>(job) };
+        let n = self.post(job, stealable);
+        let rb = catch_unwind(AssertUnwindSafe(b));
+        // A job that must keep its place behind earlier ones is never taken back.
+        match stealable.then(|| self.take_back(n)).flatten() {
+            Some(job) => job(),
+            None => self.wait(|| done.load(Ordering::Acquire)),
+        }
+        let ra = slot
+            .into_inner()
+            .unwrap_or_else(|e| e.into_inner())
+            .expect("the job ran");
+        match (ra, rb) {
+            (Ok(ra), Ok(rb)) => (ra, rb),
+            (Err(p), _) | (_, Err(p)) => resume_unwind(p),
+        }
+    }
 }
 
 /// One worker thread; [`Worker::join`] runs two closures side by side.
@@ -67,7 +169,7 @@ impl Worker {
         let shared = Arc::new(Shared {
             jobs: Mutex::new(VecDeque::new()),
             posted: AtomicU64::new(0),
-            finished: AtomicU64::new(0),
+            queued: AtomicU64::new(0),
             stop: AtomicBool::new(false),
             lock: Mutex::new(()),
             bell: Condvar::new(),
@@ -76,20 +178,20 @@ impl Worker {
         let thread = std::thread::Builder::new()
             .name(name.into())
             .spawn(move || {
-                let mut done = 0u64;
                 loop {
                     s.wait(|| {
-                        s.posted.load(Ordering::Acquire) > done || s.stop.load(Ordering::Acquire)
+                        s.queued.load(Ordering::Acquire) > 0 || s.stop.load(Ordering::Acquire)
                     });
-                    if s.posted.load(Ordering::Acquire) == done {
-                        return; // stopped, nothing pending
-                    }
-                    let job = s.jobs.lock().unwrap_or_else(|e| e.into_inner()).pop_front();
-                    if let Some(job) = job {
-                        job(); // never unwinds: `join` and `spawn` wrap it in catch_unwind
-                    }
-                    done += 1;
-                    s.finished.store(done, Ordering::Release);
+                    let mut jobs = s.jobs.lock().unwrap_or_else(|e| e.into_inner());
+                    let Some(e) = jobs.pop_front() else {
+                        if s.stop.load(Ordering::Acquire) {
+                            return; // stopped, nothing pending
+                        }
+                        continue; // taken back by its poster
+                    };
+                    s.queued.fetch_sub(1, Ordering::AcqRel);
+                    drop(jobs);
+                    (e.job)(); // never unwinds: every job runs under catch_unwind
                     s.ring();
                 }
             })?;
@@ -99,8 +201,8 @@ impl Worker {
         })
     }
 
-    /// Runs `a` on the worker, after any job [`Worker::spawn`] queued, and `b`
-    /// on this thread; returns both results once both have finished. A panic
+    /// Runs `a` on the worker, after any job queued before it, and `b` on
+    /// this thread; returns both results once both have finished. A panic
     /// on either side is re-raised here, after both have finished.
     pub fn join<A, RA, B, RB>(&mut self, a: A, b: B) -> (RA, RB)
     where
@@ -108,45 +210,49 @@ impl Worker {
         RA: Send,
         B: FnOnce() -> RB,
     {
-        let slot: Mutex<Option<std::thread::Result<RA>>> = Mutex::new(None);
-        let job: Box<dyn FnOnce() + Send + '_> = Box::new(|| {
-            let r = catch_unwind(AssertUnwindSafe(a));
-            *slot.lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
-        });
-        // SAFETY: the job borrows `slot` and whatever `a` borrows, all of
-        // which outlive this call. The call does not return, nor unwind (`b`
-        // runs under catch_unwind), before the worker has run the job to its
-        // end: the wait below sees `finished` reach this job's number only
-        // after the job has returned. The job itself cannot unwind.
-        let job: Job = unsafe { std::mem::transmute::<Box<dyn FnOnce() + Send + '_>, Job>(job) };
-        let n = self.post(job);
-        let s = &self.shared;
-        let rb = catch_unwind(AssertUnwindSafe(b));
-        s.wait(|| s.finished.load(Ordering::Acquire) >= n);
-        let ra = slot
-            .into_inner()
-            .unwrap_or_else(|e| e.into_inner())
-            .expect("the worker ran the job");
-        match (ra, rb) {
-            (Ok(ra), Ok(rb)) => (ra, rb),
-            (Err(p), _) | (_, Err(p)) => resume_unwind(p),
+        self.shared.join(a, b, false)
+    }
+
+    /// A handle that posts independent jobs to this worker from anywhere,
+    /// also from inside a job of [`Worker::join`]'s caller side.
+    pub fn helper(&self) -> Helper {
+        Helper {
+            shared: self.shared.clone(),
         }
     }
 }
 
-impl Worker {
-    /// Queues `job` and wakes the worker; returns the job's number.
-    fn post(&self, job: Job) -> u64 {
-        let s = &self.shared;
-        // Numbered under the queue's lock, so numbers follow the queue's order.
-        let mut jobs = s.jobs.lock().unwrap_or_else(|e| e.into_inner());
-        jobs.push_back(job);
-        let n = s.posted.fetch_add(1, Ordering::AcqRel) + 1;
-        drop(jobs);
-        s.ring();
-        n
+/// Posts jobs that depend on no job before them to a [`Worker`]'s queue.
+#[derive(Clone)]
+pub struct Helper {
+    shared: Arc<Shared>,
+}
+
+impl Helper {
+    /// Runs `a` beside `b` (on this thread) and returns both results once
+    /// both have finished, as [`Worker::join`] does, but `a` depends on no
+    /// job queued before it: if the worker is still busy with earlier jobs
+    /// when `b` is done, this thread takes `a` back and runs it itself. The
+    /// results are the same wherever `a` runs; only the time differs.
+    pub fn join<A, RA, B, RB>(&self, a: A, b: B) -> (RA, RB)
+    where
+        A: FnOnce() -> RA + Send,
+        RA: Send,
+        B: FnOnce() -> RB,
+    {
+        self.shared.join(a, b, true)
     }
 
+    /// Runs, on this thread, the jobs posted through helpers that no thread
+    /// has started yet. Called inside a long job on the worker (the
+    /// E-step's, between its two halves), it lets a helper's job wait less
+    /// for the worker than the whole of that job.
+    pub fn run_pending(&self) {
+        self.shared.run_pending()
+    }
+}
+
+impl Worker {
     /// Queues `f` on the worker and returns at once: the caller goes on with
     /// its own work while the worker runs it. `f` owns what it uses. The next
     /// [`Worker::join`] runs its side after `f`; [`Worker::wait`] returns
@@ -157,18 +263,22 @@ impl Worker {
         R: Send + 'static,
     {
         let slot: Arc<Mutex<Option<std::thread::Result<R>>>> = Arc::new(Mutex::new(None));
-        let out = slot.clone();
-        let n = self.post(Box::new(move || {
-            let r = catch_unwind(AssertUnwindSafe(f));
-            *out.lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
-        }));
-        Spawned { slot, n }
+        let done = Arc::new(AtomicBool::new(false));
+        let (out, finished) = (slot.clone(), done.clone());
+        self.shared.post(
+            Box::new(move || {
+                let r = catch_unwind(AssertUnwindSafe(f));
+                *out.lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
+                finished.store(true, Ordering::Release);
+            }),
+            false,
+        );
+        Spawned { slot, done }
     }
 
     /// Waits for a job from [`Worker::spawn`] to finish and returns its result.
     pub fn wait<R>(&self, job: Spawned<R>) -> R {
-        let s = &self.shared;
-        s.wait(|| s.finished.load(Ordering::Acquire) >= job.n);
+        self.shared.wait(|| job.done.load(Ordering::Acquire));
         let r = job
             .slot
             .lock()
@@ -186,7 +296,7 @@ impl Worker {
 #[must_use = "wait for the job to get its result"]
 pub struct Spawned<R> {
     slot: Arc<Mutex<Option<std::thread::Result<R>>>>,
-    n: u64,
+    done: Arc<AtomicBool>,
 }
 
 impl Drop for Worker {
@@ -239,6 +349,48 @@ mod tests {
         let job = w.spawn(|| -> u8 { panic!("spawned") });
         assert!(catch_unwind(AssertUnwindSafe(|| w.wait(job))).is_err());
         assert_eq!(w.join(|| 1, || 2), (1, 2));
+    }
+
+    /// A helper's job posted while the worker is busy with an earlier job
+    /// runs on the poster once its own side is done; posted to an idle
+    /// worker it runs there. A worker's own join never gives its job back.
+    #[test]
+    fn a_helpers_job_runs_on_its_poster_while_the_worker_is_busy() {
+        let mut w = Worker::new("test-worker").unwrap();
+        let h = w.helper();
+        let here = std::thread::current().id();
+        let (busy, helped) = w.join(
+            || {
+                std::thread::sleep(Duration::from_millis(200));
+                std::thread::current().id()
+            },
+            || {
+                let (a, b) = h.join(|| std::thread::current().id(), || 1 + 1);
+                assert_eq!(b, 2);
+                a
+            },
+        );
+        assert_ne!(busy, here);
+        assert_eq!(helped, here, "taken back while the worker slept");
+        // Idle and spinning, the worker starts a job long before a 200 ms side ends.
+        let (a, _) = h.join(
+            || std::thread::current().id(),
+            || std::thread::sleep(Duration::from_millis(200)),
+        );
+        assert_eq!(a, busy);
+        let job = w.spawn(|| std::thread::sleep(Duration::from_millis(100)));
+        let (a, _) = w.join(|| std::thread::current().id(), || ());
+        assert_eq!(a, busy, "a join's job waits its turn on the worker");
+        w.wait(job);
+        // A panic in a job taken back still reaches the caller.
+        let r = catch_unwind(AssertUnwindSafe(|| {
+            w.join(
+                || std::thread::sleep(Duration::from_millis(100)),
+                || h.join(|| -> u8 { panic!("helper side") }, || 0),
+            )
+        }));
+        assert!(r.is_err());
+        assert_eq!(h.join(|| 1, || 2), (1, 2));
     }
 
     #[test]

@@ -48,7 +48,7 @@ use crate::nn::{Mlp, cat, gaussian};
 use crate::pb;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
-use crate::worker::{Spawned, Worker};
+use crate::worker::{Helper, Spawned, Worker};
 
 /// (prior NLLs of dynamics and reward, [variational losses d, r, KLs d, r]).
 type EStepLosses = ((f32, f32), [f32; 4]);
@@ -75,6 +75,9 @@ pub trait MStep {
     fn explore(&self, obs: &[f32], rng: &mut Stream) -> candle_core::Result<Vec<f32>>;
     fn random_action(&self, rng: &mut Stream) -> Vec<f32>;
     fn nets(&self) -> Vec<&Mlp>;
+    /// The parallel schedule's worker (the E-step's), for jobs of the
+    /// update that depend on no job before them; an M-step may ignore it.
+    fn share_worker(&mut self, _helper: Helper) {}
 }
 
 /// What one actor-critic update measured (α and entropy: SAC only).
@@ -371,6 +374,14 @@ impl Rsvac {
             // The rollouts read V_ψ: its last step must be done.
             self.settle_value(out)?;
         }
+        if sched.parallel && self.worker.is_none() {
+            let w = Worker::new("rsvac-e-step").context("starting the E-step's thread")?;
+            self.ac.share_worker(w.helper());
+            self.worker = Some(w);
+        }
+        // The M-step's independent jobs (TD3's second critic) that the
+        // worker runs between the E-step's two halves.
+        let pending = self.worker.as_ref().map(Worker::helper);
         let beta = self.current_beta().get();
         let gamma = self.ac.gamma();
         let clip = self.probe.model_clip();
@@ -412,6 +423,9 @@ impl Rsvac {
                 read_rx.recv().ok();
             }
             let prior = models.prior_step(&batch)?;
+            if let Some(h) = &pending {
+                h.run_pending();
+            }
             // The rollouts read q_φ, which this step changes.
             read_rx.recv().ok();
             let ends = |s: &[f32], s2: &[f32]| probe.ends(s, s2);
@@ -506,13 +520,8 @@ impl Rsvac {
             })
         };
         let t_fork = Instant::now();
-        let (e_out, main_out) = if sched.parallel {
+        let (e_out, main_out) = if let Some(worker) = worker.as_mut().filter(|_| sched.parallel) {
             // The E-step on the second core's worker; this thread does the rest.
-            let worker = match worker {
-                Some(w) => w,
-                None => worker
-                    .insert(Worker::new("rsvac-e-step").context("starting the E-step's thread")?),
-            };
             worker.join(e_step, main_side)
         } else {
             // The main side first: the E-step waits for the rollouts.

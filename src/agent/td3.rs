@@ -32,6 +32,7 @@ use crate::nn::{Adam, Mlp, cat};
 use crate::pb;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
+use crate::worker::{Helper, Worker};
 
 /// The deterministic policy π(s): an MLP to the normalised action.
 pub struct Policy {
@@ -137,9 +138,11 @@ pub struct Td3Nets {
     pub q2_target: Mlp,
     pub(crate) opt_actor: Adam,
     pub(crate) opt_critic: Adam,
-    /// Runs Q₂'s forward and backward pass beside Q₁'s
-    /// ([`Td3Nets::parallel_critics`]).
-    worker: Option<crate::worker::Worker>,
+    /// Runs Q₂'s side of the critic step beside Q₁'s
+    /// ([`Td3Nets::parallel_critics`]): the E-step's worker under rsVAC-TD3
+    /// ([`MStep::share_worker`]), else a thread of its own (`own`).
+    helper: Option<Helper>,
+    own: Option<Worker>,
     parallel: bool,
     pub(crate) cfg: Td3Config,
     /// Critic updates so far.
@@ -171,7 +174,8 @@ impl Td3Nets {
             q2_target: q2.copied("q2_target")?,
             opt_actor: Adam::for_nets(&[&policy.net], cfg.lr).named("actor"),
             opt_critic: Adam::for_nets(&[&q1, &q2], cfg.lr).named("critic"),
-            worker: None,
+            helper: None,
+            own: None,
             parallel: false,
             policy,
             q1,
@@ -205,12 +209,24 @@ impl Td3Nets {
 
     /// y = r + γ (1 − d) min(Q₁'(s', ã'), Q₂'(s', ã')): the clipped double-Q target.
     pub fn target(&self, b: &Batch, eps: &Tensor) -> candle_core::Result<Tensor> {
-        let a_next = self.target_action(&b.next_obs, eps)?;
-        let sa_next = cat(&[&b.next_obs, &a_next])?;
-        let q_next = self
-            .q1_target
-            .forward_frozen(&sa_next)?
-            .minimum(&self.q2_target.forward_frozen(&sa_next)?)?;
+        let sa_next = self.target_input(b, eps)?;
+        let q1_next = self.q1_target.forward_frozen(&sa_next)?;
+        self.bellman(b, &q1_next, &self.q2_target.forward_frozen(&sa_next)?)
+    }
+
+    /// (s', ã'), the target critics' input.
+    fn target_input(&self, b: &Batch, eps: &Tensor) -> candle_core::Result<Tensor> {
+        cat(&[&b.next_obs, &self.target_action(&b.next_obs, eps)?])
+    }
+
+    /// r + γ (1 − d) min(q₁', q₂') from the two target critics' values.
+    fn bellman(
+        &self,
+        b: &Batch,
+        q1_next: &Tensor,
+        q2_next: &Tensor,
+    ) -> candle_core::Result<Tensor> {
+        let q_next = q1_next.minimum(q2_next)?;
         let not_done = (b.done.neg()? + 1.0)?;
         Ok((&b.reward + ((q_next * not_done)? * self.cfg.gamma)?)?.detach())
     }
@@ -234,56 +250,78 @@ impl Td3Nets {
         self.q2_target.polyak_from(&self.q2, tau)
     }
 
-    /// With `on` (`schedule.parallel`), Q₂'s forward and backward pass run
-    /// on a second thread beside Q₁'s. The two are independent: the
-    /// gradient of ‖Q₁ − y‖² + ‖Q₂ − y‖² reaches each critic as that of its
-    /// own term (the sum passes 1 to both), so the bits are those of one
-    /// thread (tested).
+    /// With `on` (`schedule.parallel`), Q₂'s side of the critic step (its
+    /// target critic's value, its forward and its backward pass) runs on a
+    /// second thread beside Q₁'s. The two sides are independent but for the
+    /// target y, which joins them: the gradient of ‖Q₁ − y‖² + ‖Q₂ − y‖²
+    /// reaches each critic as that of its own term (the sum passes 1 to
+    /// both), so the bits are those of one thread (tested).
     pub fn parallel_critics(mut self, on: bool) -> Td3Nets {
         self.parallel = on;
         self
     }
 
-    /// Eq. 16's critic step: each critic's forward pass, its loss and its
-    /// backward pass (Q₂'s on the second thread with [`Td3Nets::parallel_critics`]),
-    /// then one Adam step over both from their gradient buffers. The summed
-    /// loss is checked before the step, as one backward pass of the sum
-    /// would check it before its gradients.
-    fn critic_step(&mut self, sa: &Tensor, y: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
-        self.opt_critic.clear()?;
-        let pass = |q: &Mlp| -> candle_core::Result<(Tensor, Tensor)> {
-            let out = q.forward(sa)?;
-            let loss = (&out - y)?.sqr()?.mean_all()?;
-            loss.backward()?;
-            Ok((out, loss))
-        };
-        if self.parallel && self.worker.is_none() {
-            let w = crate::worker::Worker::new("rsvac-critic").map_err(|e| {
+    /// Runs `two` (Q₂'s side) on the critics' worker and `one` (Q₁'s) on
+    /// this thread, or both here, `one` first, without
+    /// [`Td3Nets::parallel_critics`] (or when the worker is busy).
+    fn twin<R: Send>(
+        &mut self,
+        two: impl FnOnce(&Td3Nets) -> candle_core::Result<R> + Send,
+        one: impl FnOnce(&Td3Nets) -> candle_core::Result<R>,
+    ) -> candle_core::Result<(R, R)> {
+        if self.parallel && self.helper.is_none() {
+            let w = Worker::new("rsvac-critic").map_err(|e| {
                 candle_core::Error::Msg(format!("starting the critics' thread: {e}"))
             })?;
-            self.worker = Some(w);
+            self.helper = Some(w.helper());
+            self.own = Some(w);
         }
-        let (q1, q2) = (&self.q1, &self.q2);
-        let (r2, r1) = match self.worker.as_mut() {
-            Some(w) => w.join(|| pass(q2), || pass(q1)),
+        let nets = &*self;
+        let (r2, r1) = match nets.helper.as_ref().filter(|_| nets.parallel) {
+            Some(h) => h.join(|| two(nets), || one(nets)),
             None => {
-                let r1 = pass(q1);
-                (pass(q2), r1)
+                let r1 = one(nets);
+                (two(nets), r1)
             }
         };
-        let ((q1, l1), (_, l2)) = (r1?, r2?);
+        Ok((r1?, r2?))
+    }
+
+    /// The clipped double-Q target and Eq. 16's critic step: ã' on this
+    /// thread; then each side's target critic at (s', ã') and its critic's
+    /// forward pass at (s, a); y from both; then each side's loss and
+    /// backward pass; then one Adam step over both critics from their
+    /// gradient buffers. The summed loss is checked before the step, as one
+    /// backward pass of the sum would check it before its gradients.
+    /// Returns Q₁(s, a) and the summed loss.
+    fn critic_step(&mut self, b: &Batch, eps: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
+        let sa_next = self.target_input(b, eps)?;
+        let sa = cat(&[&b.obs, &b.action])?;
+        self.opt_critic.clear()?;
+        let ahead = |q: &Mlp, q_target: &Mlp| -> candle_core::Result<(Tensor, Tensor)> {
+            Ok((q_target.forward_frozen(&sa_next)?, q.forward(&sa)?))
+        };
+        let ((q1_next, out1), (q2_next, out2)) = self.twin(
+            |n| ahead(&n.q2, &n.q2_target),
+            |n| ahead(&n.q1, &n.q1_target),
+        )?;
+        let y = self.bellman(b, &q1_next, &q2_next)?;
+        let back = |out: &Tensor| -> candle_core::Result<Tensor> {
+            let loss = (out - &y)?.sqr()?.mean_all()?;
+            loss.backward()?;
+            Ok(loss)
+        };
+        let (l1, l2) = self.twin(|_| back(&out2), |_| back(&out1))?;
         let critic_loss = (l1 + l2)?;
         self.opt_critic.check_loss(&critic_loss)?;
         self.opt_critic.step_buffers()?;
-        Ok((q1, critic_loss))
+        Ok((out1, critic_loss))
     }
 
     /// One TD3 update; `eps` [n, width] ~ N(0, 1) is the target smoothing noise.
     pub fn update(&mut self, b: &Batch, eps: &Tensor) -> candle_core::Result<Td3Stats> {
         self.updates += 1;
-        let y = self.target(b, eps)?;
-        let sa = cat(&[&b.obs, &b.action])?;
-        let (q1, critic_loss) = self.critic_step(&sa, &y)?;
+        let (q1, critic_loss) = self.critic_step(b, eps)?;
 
         let delayed_step = self.updates.is_multiple_of(self.cfg.policy_delay as u64);
         if delayed_step {
@@ -347,6 +385,11 @@ impl MStep for Td3Nets {
 
     fn gamma(&self) -> f64 {
         self.cfg.gamma
+    }
+
+    /// Q₂'s side of each critic step goes to the E-step's worker.
+    fn share_worker(&mut self, helper: Helper) {
+        self.helper = Some(helper);
     }
 
     /// The target smoothing noise.
