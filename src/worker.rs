@@ -12,12 +12,12 @@
 //! relies on (V_ψ's step before the next E-step that reads it). A job that
 //! depends on none before it can be posted through a [`Helper`] instead: its
 //! poster, once done with its own side, takes it back and runs it itself if
-//! the worker has not started it yet, and a long job on the worker can run
-//! such jobs at a point of its own choosing ([`Helper::run_pending`]).
-//! rsVAC-TD3 posts TD3's second critic that way to the E-step's worker,
-//! which runs what is pending between the E-step's two halves; what the
-//! worker has not started when the main thread is done with its side, the
-//! main thread runs. Wherever a job runs, it computes the same bits.
+//! the worker has not started it yet, and a long job on the worker can stop
+//! to run such jobs as they come ([`Helper::serve`]). rsVAC-TD3 posts TD3's
+//! second critic that way to the E-step's worker, which serves it between
+//! the E-step's two halves, while the main thread is in its critic step;
+//! the E-step's second half then runs beside the actor's step. Wherever a
+//! job runs, it computes the same bits.
 
 use std::collections::VecDeque;
 use std::panic::{AssertUnwindSafe, catch_unwind, resume_unwind};
@@ -49,6 +49,10 @@ struct Shared {
     posted: AtomicU64,
     /// Jobs in the queue (not yet started by anyone).
     queued: AtomicU64,
+    /// Of those, the ones posted through a [`Helper`].
+    helped: AtomicU64,
+    /// Open while a job on the worker serves helpers' jobs ([`Helper::serve`]).
+    gate: AtomicBool,
     stop: AtomicBool,
     /// Guards nothing; pairs with `bell` for sleeping sides.
     lock: Mutex<()>,
@@ -84,6 +88,9 @@ impl Shared {
         let n = self.posted.fetch_add(1, Ordering::AcqRel) + 1;
         jobs.push_back(Entry { n, job, stealable });
         self.queued.fetch_add(1, Ordering::AcqRel);
+        if stealable {
+            self.helped.fetch_add(1, Ordering::AcqRel);
+        }
         drop(jobs);
         self.ring();
         n
@@ -98,6 +105,7 @@ impl Shared {
         }
         let e = jobs.remove(i)?;
         self.queued.fetch_sub(1, Ordering::AcqRel);
+        self.helped.fetch_sub(1, Ordering::AcqRel);
         Some(e.job)
     }
 
@@ -111,6 +119,7 @@ impl Shared {
             };
             let e = jobs.remove(i).expect("the position is in the queue");
             self.queued.fetch_sub(1, Ordering::AcqRel);
+            self.helped.fetch_sub(1, Ordering::AcqRel);
             drop(jobs);
             (e.job)(); // never unwinds: every job runs under catch_unwind
         }
@@ -170,6 +179,8 @@ impl Worker {
             jobs: Mutex::new(VecDeque::new()),
             posted: AtomicU64::new(0),
             queued: AtomicU64::new(0),
+            helped: AtomicU64::new(0),
+            gate: AtomicBool::new(false),
             stop: AtomicBool::new(false),
             lock: Mutex::new(()),
             bell: Condvar::new(),
@@ -190,6 +201,9 @@ impl Worker {
                         continue; // taken back by its poster
                     };
                     s.queued.fetch_sub(1, Ordering::AcqRel);
+                    if e.stealable {
+                        s.helped.fetch_sub(1, Ordering::AcqRel);
+                    }
                     drop(jobs);
                     (e.job)(); // never unwinds: every job runs under catch_unwind
                     s.ring();
@@ -243,12 +257,50 @@ impl Helper {
         self.shared.join(a, b, true)
     }
 
-    /// Runs, on this thread, the jobs posted through helpers that no thread
-    /// has started yet. Called inside a long job on the worker (the
-    /// E-step's, between its two halves), it lets a helper's job wait less
-    /// for the worker than the whole of that job.
-    pub fn run_pending(&self) {
-        self.shared.run_pending()
+    /// Opens the gate for a job about to be posted that will [`Helper::serve`].
+    pub fn open(&self) {
+        self.shared.gate.store(true, Ordering::Release);
+    }
+
+    /// Closes the gate: [`Helper::serve`] returns once nothing it could run
+    /// is queued. Closing a closed gate does nothing.
+    pub fn close(&self) {
+        if self.shared.gate.swap(false, Ordering::AcqRel) {
+            self.shared.ring();
+        }
+    }
+
+    /// A guard that closes the gate when dropped, also while unwinding.
+    pub fn closing(&self) -> Closing<'_> {
+        Closing(self)
+    }
+
+    /// Called inside a job on the worker: runs the jobs posted through
+    /// helpers, as they come, until the gate is closed ([`Helper::close`]),
+    /// and returns then. The E-step serves TD3's second critic this way
+    /// between its two halves: the main thread's side of the step posts
+    /// them and closes the gate once its critic steps are done (at the
+    /// latest when its side ends), so the wait cannot outlast that side.
+    pub fn serve(&self) {
+        let s = &*self.shared;
+        loop {
+            s.run_pending();
+            if !s.gate.load(Ordering::Acquire) {
+                // Posted before the close: still ours to run.
+                s.run_pending();
+                return;
+            }
+            s.wait(|| s.helped.load(Ordering::Acquire) > 0 || !s.gate.load(Ordering::Acquire));
+        }
+    }
+}
+
+/// Closes a [`Helper`]'s gate when dropped ([`Helper::closing`]).
+pub struct Closing<'a>(&'a Helper);
+
+impl Drop for Closing<'_> {
+    fn drop(&mut self) {
+        self.0.close();
     }
 }
 
@@ -391,6 +443,52 @@ mod tests {
         }));
         assert!(r.is_err());
         assert_eq!(h.join(|| 1, || 2), (1, 2));
+    }
+
+    /// A job on the worker that serves runs the helper's jobs posted while
+    /// it waits, there, and goes on once the gate is closed; a guard closes
+    /// it when the caller's side ends without closing it.
+    #[test]
+    fn a_serving_job_runs_the_helpers_jobs_until_the_gate_closes() {
+        let mut w = Worker::new("test-worker").unwrap();
+        let h = w.helper();
+        let here = std::thread::current().id();
+        for close_early in [true, false] {
+            h.open();
+            let log = Mutex::new(Vec::new());
+            let (worker_id, ids) = w.join(
+                || {
+                    log.lock().unwrap().push("first half");
+                    h.serve();
+                    log.lock().unwrap().push("second half");
+                    std::thread::current().id()
+                },
+                || {
+                    let _close = h.closing();
+                    let mut ids = Vec::new();
+                    for _ in 0..3 {
+                        let (a, _) = h.join(
+                            || {
+                                log.lock().unwrap().push("served");
+                                std::thread::current().id()
+                            },
+                            || std::thread::sleep(Duration::from_millis(30)),
+                        );
+                        ids.push(a);
+                    }
+                    if close_early {
+                        h.close();
+                    }
+                    ids
+                },
+            );
+            assert_ne!(worker_id, here);
+            assert_eq!(ids, vec![worker_id; 3], "served on the worker");
+            assert_eq!(
+                *log.lock().unwrap(),
+                ["first half", "served", "served", "served", "second half"]
+            );
+        }
     }
 
     #[test]

@@ -76,8 +76,12 @@ pub trait MStep {
     fn random_action(&self, rng: &mut Stream) -> Vec<f32>;
     fn nets(&self) -> Vec<&Mlp>;
     /// The parallel schedule's worker (the E-step's), for jobs of the
-    /// update that depend on no job before them; an M-step may ignore it.
-    fn share_worker(&mut self, _helper: Helper) {}
+    /// update that depend on no job before them. An M-step that takes it
+    /// returns true and closes the helper's gate ([`Helper::close`]) once
+    /// it will post no more this step: the E-step serves its jobs until then.
+    fn share_worker(&mut self, _helper: Helper) -> bool {
+        false
+    }
 }
 
 /// What one actor-critic update measured (α and entropy: SAC only).
@@ -196,6 +200,8 @@ pub struct Rsvac {
     /// and its duration. While it is set the outbox is held; the first held
     /// event is that step's metrics, whose `value_loss` it fills in.
     pending_value: Option<Spawned<candle_core::Result<(f32, Duration)>>>,
+    /// The M-step takes the worker's helper ([`MStep::share_worker`]).
+    serves: bool,
     times: StepTimes,
 }
 
@@ -279,6 +285,7 @@ impl Rsvac {
             updates: 0,
             worker: None,
             pending_value: None,
+            serves: false,
             times: StepTimes::default(),
             dev,
             cfg: cfg.clone(),
@@ -376,12 +383,21 @@ impl Rsvac {
         }
         if sched.parallel && self.worker.is_none() {
             let w = Worker::new("rsvac-e-step").context("starting the E-step's thread")?;
-            self.ac.share_worker(w.helper());
+            self.serves = self.ac.share_worker(w.helper());
             self.worker = Some(w);
         }
-        // The M-step's independent jobs (TD3's second critic) that the
-        // worker runs between the E-step's two halves.
-        let pending = self.worker.as_ref().map(Worker::helper);
+        // The M-step's jobs (TD3's second critic) that the worker serves
+        // between the E-step's two halves, until the M-step closes the gate
+        // (at the latest when the main side ends).
+        let pending = self
+            .worker
+            .as_ref()
+            .filter(|_| self.serves && sched.parallel && model_turn)
+            .map(Worker::helper);
+        if let Some(h) = &pending {
+            h.open();
+        }
+        let pending = pending.as_ref();
         let beta = self.current_beta().get();
         let gamma = self.ac.gamma();
         let clip = self.probe.model_clip();
@@ -423,8 +439,8 @@ impl Rsvac {
                 read_rx.recv().ok();
             }
             let prior = models.prior_step(&batch)?;
-            if let Some(h) = &pending {
-                h.run_pending();
+            if let Some(h) = pending {
+                h.serve();
             }
             // The rollouts read q_φ, which this step changes.
             read_rx.recv().ok();
@@ -444,6 +460,7 @@ impl Rsvac {
             Ok((Some((prior, var)), t0.elapsed()))
         };
         let main_side = move || -> anyhow::Result<MainSide> {
+            let _close = pending.map(Helper::closing);
             let t0 = Instant::now();
             let rollout = match (r_inputs, relabel_inputs) {
                 (None, Some(l)) => Some(relabel(

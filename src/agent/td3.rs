@@ -312,6 +312,11 @@ impl Td3Nets {
             Ok(loss)
         };
         let (l1, l2) = self.twin(|_| back(&out2), |_| back(&out1))?;
+        // Nothing more for the worker this update: an E-step serving the
+        // critics goes on with its second half.
+        if let Some(h) = self.helper.as_ref().filter(|_| self.parallel) {
+            h.close();
+        }
         let critic_loss = (l1 + l2)?;
         self.opt_critic.check_loss(&critic_loss)?;
         self.opt_critic.step_buffers()?;
@@ -388,8 +393,9 @@ impl MStep for Td3Nets {
     }
 
     /// Q₂'s side of each critic step goes to the E-step's worker.
-    fn share_worker(&mut self, helper: Helper) {
+    fn share_worker(&mut self, helper: Helper) -> bool {
         self.helper = Some(helper);
+        true
     }
 
     /// The target smoothing noise.
