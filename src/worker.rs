@@ -96,17 +96,30 @@ impl Shared {
         n
     }
 
-    /// Takes job `n` back out of the queue if the worker has not started it.
-    fn take_back(&self, n: u64) -> Option<Job> {
-        let mut jobs = self.jobs.lock().unwrap_or_else(|e| e.into_inner());
-        let i = jobs.iter().position(|e| e.n == n)?;
-        if !jobs[i].stealable {
-            return None;
-        }
+    /// Removes the `i`-th queued job (under the queue's lock, `jobs`),
+    /// keeping the counts in step.
+    fn remove(&self, jobs: &mut VecDeque<Entry>, i: usize) -> Option<Entry> {
         let e = jobs.remove(i)?;
         self.queued.fetch_sub(1, Ordering::AcqRel);
-        self.helped.fetch_sub(1, Ordering::AcqRel);
-        Some(e.job)
+        if e.stealable {
+            self.helped.fetch_sub(1, Ordering::AcqRel);
+        }
+        Some(e)
+    }
+
+    /// Runs a job taken from the queue and wakes whoever waits for it.
+    fn run(&self, e: Entry) {
+        (e.job)(); // never unwinds: every job runs under catch_unwind
+        self.ring();
+    }
+
+    /// Takes job `n` back out of the queue if it was posted through a
+    /// [`Helper`] and no thread has started it; a job that must keep its
+    /// place behind earlier ones is never taken back.
+    fn take_back(&self, n: u64) -> Option<Entry> {
+        let mut jobs = self.jobs.lock().unwrap_or_else(|e| e.into_inner());
+        let i = jobs.iter().position(|e| e.n == n && e.stealable)?;
+        self.remove(&mut jobs, i)
     }
 
     /// Runs every job posted through a [`Helper`] that is still queued, on
@@ -114,14 +127,15 @@ impl Shared {
     fn run_pending(&self) {
         loop {
             let mut jobs = self.jobs.lock().unwrap_or_else(|e| e.into_inner());
-            let Some(i) = jobs.iter().position(|e| e.stealable) else {
+            let Some(e) = jobs
+                .iter()
+                .position(|e| e.stealable)
+                .and_then(|i| self.remove(&mut jobs, i))
+            else {
                 return;
             };
-            let e = jobs.remove(i).expect("the position is in the queue");
-            self.queued.fetch_sub(1, Ordering::AcqRel);
-            self.helped.fetch_sub(1, Ordering::AcqRel);
             drop(jobs);
-            (e.job)(); // never unwinds: every job runs under catch_unwind
+            self.run(e);
         }
     }
 
@@ -151,9 +165,8 @@ impl Shared {
         let job: Job = unsafe { std::mem::transmute::<Box<dyn FnOnce() + Send + '_>, Job>(job) };
         let n = self.post(job, stealable);
         let rb = catch_unwind(AssertUnwindSafe(b));
-        // A job that must keep its place behind earlier ones is never taken back.
-        match stealable.then(|| self.take_back(n)).flatten() {
-            Some(job) => job(),
+        match self.take_back(n) {
+            Some(e) => (e.job)(),
             None => self.wait(|| done.load(Ordering::Acquire)),
         }
         let ra = slot
@@ -194,19 +207,14 @@ impl Worker {
                         s.queued.load(Ordering::Acquire) > 0 || s.stop.load(Ordering::Acquire)
                     });
                     let mut jobs = s.jobs.lock().unwrap_or_else(|e| e.into_inner());
-                    let Some(e) = jobs.pop_front() else {
+                    let Some(e) = s.remove(&mut jobs, 0) else {
                         if s.stop.load(Ordering::Acquire) {
                             return; // stopped, nothing pending
                         }
                         continue; // taken back by its poster
                     };
-                    s.queued.fetch_sub(1, Ordering::AcqRel);
-                    if e.stealable {
-                        s.helped.fetch_sub(1, Ordering::AcqRel);
-                    }
                     drop(jobs);
-                    (e.job)(); // never unwinds: every job runs under catch_unwind
-                    s.ring();
+                    s.run(e);
                 }
             })?;
         Ok(Worker {
@@ -403,6 +411,16 @@ mod tests {
         assert_eq!(w.join(|| 1, || 2), (1, 2));
     }
 
+    /// Spins until `flag` is set; panics after 10 s, so a broken worker
+    /// fails the test instead of hanging it.
+    fn until(flag: &AtomicBool) {
+        let start = Instant::now();
+        while !flag.load(Ordering::Acquire) {
+            assert!(start.elapsed() < Duration::from_secs(10), "timed out");
+            std::thread::yield_now();
+        }
+    }
+
     /// A helper's job posted while the worker is busy with an earlier job
     /// runs on the poster once its own side is done; posted to an idle
     /// worker it runs there. A worker's own join never gives its job back.
@@ -411,38 +429,61 @@ mod tests {
         let mut w = Worker::new("test-worker").unwrap();
         let h = w.helper();
         let here = std::thread::current().id();
+        let (released, started) = (AtomicBool::new(false), AtomicBool::new(false));
         let (busy, helped) = w.join(
             || {
-                std::thread::sleep(Duration::from_millis(200));
+                until(&released);
                 std::thread::current().id()
             },
             || {
                 let (a, b) = h.join(|| std::thread::current().id(), || 1 + 1);
                 assert_eq!(b, 2);
+                released.store(true, Ordering::Release);
                 a
             },
         );
         assert_ne!(busy, here);
-        assert_eq!(helped, here, "taken back while the worker slept");
-        // Idle and spinning, the worker starts a job long before a 200 ms side ends.
+        assert_eq!(helped, here, "taken back while the worker was busy");
+        // Idle, the worker starts the job while this side waits for it.
         let (a, _) = h.join(
-            || std::thread::current().id(),
-            || std::thread::sleep(Duration::from_millis(200)),
+            || {
+                started.store(true, Ordering::Release);
+                std::thread::current().id()
+            },
+            || until(&started),
         );
         assert_eq!(a, busy);
-        let job = w.spawn(|| std::thread::sleep(Duration::from_millis(100)));
-        let (a, _) = w.join(|| std::thread::current().id(), || ());
+        let gate = Arc::new(AtomicBool::new(false));
+        let g = gate.clone();
+        let job = w.spawn(move || until(&g));
+        let (a, _) = w.join(
+            || std::thread::current().id(),
+            || gate.store(true, Ordering::Release),
+        );
         assert_eq!(a, busy, "a join's job waits its turn on the worker");
         w.wait(job);
         // A panic in a job taken back still reaches the caller.
+        released.store(false, Ordering::Release);
         let r = catch_unwind(AssertUnwindSafe(|| {
             w.join(
-                || std::thread::sleep(Duration::from_millis(100)),
-                || h.join(|| -> u8 { panic!("helper side") }, || 0),
+                || until(&released),
+                || {
+                    let _release = Release(&released);
+                    h.join(|| -> u8 { panic!("helper side") }, || 0)
+                },
             )
         }));
         assert!(r.is_err());
         assert_eq!(h.join(|| 1, || 2), (1, 2));
+    }
+
+    /// Sets a flag when dropped, also while unwinding.
+    struct Release<'a>(&'a AtomicBool);
+
+    impl Drop for Release<'_> {
+        fn drop(&mut self) {
+            self.0.store(true, Ordering::Release);
+        }
     }
 
     /// A job on the worker that serves runs the helper's jobs posted while
@@ -467,12 +508,14 @@ mod tests {
                     let _close = h.closing();
                     let mut ids = Vec::new();
                     for _ in 0..3 {
+                        let started = AtomicBool::new(false);
                         let (a, _) = h.join(
                             || {
+                                started.store(true, Ordering::Release);
                                 log.lock().unwrap().push("served");
                                 std::thread::current().id()
                             },
-                            || std::thread::sleep(Duration::from_millis(30)),
+                            || until(&started),
                         );
                         ids.push(a);
                     }

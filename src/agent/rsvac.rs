@@ -392,7 +392,7 @@ impl Rsvac {
         let pending = self
             .worker
             .as_ref()
-            .filter(|_| self.serves && sched.parallel && model_turn)
+            .filter(|_| self.serves && model_turn)
             .map(Worker::helper);
         if let Some(h) = &pending {
             h.open();
@@ -537,7 +537,8 @@ impl Rsvac {
             })
         };
         let t_fork = Instant::now();
-        let (e_out, main_out) = if let Some(worker) = worker.as_mut().filter(|_| sched.parallel) {
+        // The worker exists in the parallel schedule only.
+        let (e_out, main_out) = if let Some(worker) = worker.as_mut() {
             // The E-step on the second core's worker; this thread does the rest.
             worker.join(e_step, main_side)
         } else {
