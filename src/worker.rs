@@ -16,8 +16,16 @@
 //! to run such jobs as they come ([`Helper::serve`]). rsVAC-TD3 posts TD3's
 //! second critic that way to the E-step's worker, which serves it between
 //! the E-step's two halves, while the main thread is in its critic step;
-//! the E-step's second half then runs beside the actor's step. Wherever a
-//! job runs, it computes the same bits.
+//! the E-step's second half then runs beside the actor's step.
+//!
+//! Between those coarse jobs, one thread often waits for the other: at the
+//! join, for a critic it took back, for the rollouts. The matrix products
+//! fill those gaps: a thread with a worker lent to it ([`Helper::lend`];
+//! every worker's thread lends itself) posts the second half of each large
+//! product's rows through [`beside`], and whichever thread waits on that
+//! worker's queue runs the posted halves as they come; nobody waiting, the
+//! poster takes its half back. Wherever a job runs, it computes the same
+//! bits.
 
 use std::collections::VecDeque;
 use std::panic::{AssertUnwindSafe, catch_unwind, resume_unwind};
@@ -67,14 +75,24 @@ impl Shared {
 
     /// Waits until `ready()`: spins (yielding) for [`SPIN`], then naps.
     fn wait(&self, ready: impl Fn() -> bool) {
-        let start = Instant::now();
+        self.wait_or_help(ready, false)
+    }
+
+    /// Waits until `ready()` as [`Shared::wait`] does; with `help`, runs
+    /// the jobs posted through helpers meanwhile, as they come (the other
+    /// thread's halves of its products, [`beside`]).
+    fn wait_or_help(&self, ready: impl Fn() -> bool, help: bool) {
+        let mut start = Instant::now();
+        let helpable = || help && self.helped.load(Ordering::Acquire) > 0;
         while !ready() {
-            if start.elapsed() < SPIN {
+            if helpable() && self.run_one_pending() {
+                start = Instant::now();
+            } else if start.elapsed() < SPIN {
                 std::hint::spin_loop();
                 std::thread::yield_now();
             } else {
                 let g = self.lock.lock().unwrap_or_else(|e| e.into_inner());
-                if !ready() {
+                if !ready() && !helpable() {
                     drop(self.bell.wait_timeout(g, NAP));
                 }
             }
@@ -125,18 +143,23 @@ impl Shared {
     /// Runs every job posted through a [`Helper`] that is still queued, on
     /// this thread, leaving the others in their places.
     fn run_pending(&self) {
-        loop {
-            let mut jobs = self.jobs.lock().unwrap_or_else(|e| e.into_inner());
-            let Some(e) = jobs
-                .iter()
-                .position(|e| e.stealable)
-                .and_then(|i| self.remove(&mut jobs, i))
-            else {
-                return;
-            };
-            drop(jobs);
-            self.run(e);
-        }
+        while self.run_one_pending() {}
+    }
+
+    /// Runs the first job posted through a [`Helper`] that is still queued,
+    /// if there is one, on this thread.
+    fn run_one_pending(&self) -> bool {
+        let mut jobs = self.jobs.lock().unwrap_or_else(|e| e.into_inner());
+        let Some(e) = jobs
+            .iter()
+            .position(|e| e.stealable)
+            .and_then(|i| self.remove(&mut jobs, i))
+        else {
+            return false;
+        };
+        drop(jobs);
+        self.run(e);
+        true
     }
 
     /// Runs `a` (on the worker, or here if `stealable` and the worker has
@@ -167,7 +190,7 @@ impl Shared {
         let rb = catch_unwind(AssertUnwindSafe(b));
         match self.take_back(n) {
             Some(e) => (e.job)(),
-            None => self.wait(|| done.load(Ordering::Acquire)),
+            None => self.wait_or_help(|| done.load(Ordering::Acquire), true),
         }
         let ra = slot
             .into_inner()
@@ -202,6 +225,9 @@ impl Worker {
         let thread = std::thread::Builder::new()
             .name(name.into())
             .spawn(move || {
+                // The products of the worker's jobs share with the thread
+                // that waits for them.
+                let _lent = Helper { shared: s.clone() }.lend();
                 loop {
                     s.wait(|| {
                         s.queued.load(Ordering::Acquire) > 0 || s.stop.load(Ordering::Acquire)
@@ -303,6 +329,76 @@ impl Helper {
     }
 }
 
+thread_local! {
+    /// The helper [`beside`] posts to on this thread ([`Helper::lend`]).
+    static LENT: std::cell::RefCell<Option<Helper>> = const { std::cell::RefCell::new(None) };
+}
+
+impl Helper {
+    /// Lends this helper's worker to the products on this thread until the
+    /// guard drops: [`beside`] posts one half of each to it. A worker's own
+    /// thread lends itself, so its jobs' products share with the thread
+    /// that waits for them.
+    pub fn lend(&self) -> Lent {
+        let previous = LENT.with(|l| l.replace(Some(self.clone())));
+        Lent { previous }
+    }
+}
+
+/// Restores what was lent before on this thread when dropped ([`Helper::lend`]).
+pub struct Lent {
+    previous: Option<Helper>,
+}
+
+impl Drop for Lent {
+    fn drop(&mut self) {
+        let previous = self.previous.take();
+        LENT.with(|l| *l.borrow_mut() = previous);
+    }
+}
+
+/// Whether [`beside`] on this thread may run its first closure on another.
+pub fn lent() -> bool {
+    LENT.with(|l| l.borrow().is_some())
+}
+
+/// Runs `a` and `b`, two independent parts of one computation (the two
+/// halves of a matrix product's rows): `b` on this thread and `a` on the
+/// worker lent here ([`Helper::lend`]) if that worker, or the thread it
+/// works for, is waiting when `a` is posted, else both here. Neither may
+/// wait for anything. Which thread runs `a` changes only the time.
+pub fn beside<A: FnOnce() + Send, B: FnOnce()>(a: A, b: B) {
+    match LENT.with(|l| l.borrow().clone()) {
+        Some(h) => {
+            h.join(a, b);
+        }
+        None => {
+            b();
+            a();
+        }
+    }
+}
+
+/// Waits until `ready()`, running meanwhile the jobs posted through the
+/// helper lent to this thread (on a worker's thread, the halves of the
+/// products of the thread it works for); without one, spins and naps as a
+/// worker waits.
+pub fn help_until(ready: impl Fn() -> bool) {
+    let lent = LENT.with(|l| l.borrow().clone());
+    match lent {
+        Some(h) => h.shared.wait_or_help(ready, true),
+        None => {
+            let start = Instant::now();
+            while !ready() {
+                match start.elapsed() < SPIN {
+                    true => std::thread::yield_now(),
+                    false => std::thread::sleep(Duration::from_micros(100)),
+                }
+            }
+        }
+    }
+}
+
 /// Closes a [`Helper`]'s gate when dropped ([`Helper::closing`]).
 pub struct Closing<'a>(&'a Helper);
 
@@ -338,7 +434,8 @@ impl Worker {
 
     /// Waits for a job from [`Worker::spawn`] to finish and returns its result.
     pub fn wait<R>(&self, job: Spawned<R>) -> R {
-        self.shared.wait(|| job.done.load(Ordering::Acquire));
+        self.shared
+            .wait_or_help(|| job.done.load(Ordering::Acquire), true);
         let r = job
             .slot
             .lock()
@@ -556,5 +653,62 @@ mod tests {
         assert!(r.is_err());
         // The worker survives both and keeps working.
         assert_eq!(w.join(|| 1, || 2), (1, 2));
+    }
+
+    fn this_thread() -> String {
+        std::thread::current().name().unwrap_or("?").to_string()
+    }
+
+    /// `beside` runs its first closure on a waiting thread: on the lent
+    /// worker when it idles, on the worker's caller while that waits at a
+    /// join (the worker's own thread lends itself), on the worker while it
+    /// waits in `help_until`; with nothing lent, both on the calling thread.
+    /// Each second closure waits until the first has started elsewhere, so
+    /// a beside that ran both on one thread would hang (and time out).
+    #[test]
+    fn beside_runs_its_first_half_on_whichever_thread_waits() {
+        let mut w = Worker::new("test-worker").unwrap();
+        let main = this_thread();
+        let pair = || {
+            let (ran, started) = (Mutex::new(String::new()), AtomicBool::new(false));
+            beside(
+                || {
+                    *ran.lock().unwrap() = this_thread();
+                    started.store(true, Ordering::Release);
+                },
+                || until(&started),
+            );
+            ran.into_inner().unwrap()
+        };
+        // Nothing lent: both halves here, the second first.
+        let order = Mutex::new(Vec::new());
+        beside(
+            || order.lock().unwrap().push("a"),
+            || order.lock().unwrap().push("b"),
+        );
+        assert_eq!(*order.lock().unwrap(), ["b", "a"]);
+        // The idle worker runs the posted half.
+        {
+            let _lent = w.helper().lend();
+            assert!(lent());
+            assert_eq!(pair(), "test-worker");
+        }
+        assert!(!lent(), "the guard restores what was lent before");
+        // A job on the worker posts its half; the caller waiting at the join runs it.
+        let (on_worker, ()) = w.join(pair, || ());
+        assert_eq!(on_worker, main);
+        // The worker waiting in help_until runs the caller's half.
+        let go = AtomicBool::new(false);
+        let helper = w.helper();
+        let ((), ran) = w.join(
+            || help_until(|| go.load(Ordering::Acquire)),
+            || {
+                let _lent = helper.lend();
+                let ran = pair();
+                go.store(true, Ordering::Release);
+                ran
+            },
+        );
+        assert_eq!(ran, "test-worker");
     }
 }

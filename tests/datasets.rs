@@ -135,6 +135,13 @@ fn training_prefix(rec: &Recording) -> u64 {
 /// with a verdict, not a crash. (tests/cli.rs records and replays on every
 /// host, with both kernel choices.)
 fn replays(rel: &str, whole: bool) {
+    replays_on(rel, whole, true)
+}
+
+/// [`replays`] on the sequential schedule (one core: the suite runs two
+/// tests at a time) or on the parallel one (the E-step's and the critics'
+/// workers, the products' rows split over both threads).
+fn replays_on(rel: &str, whole: bool, sequential: bool) {
     let rec = Recording::open(&path(rel)).unwrap();
     let cfg = rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap();
     let (then, now) = (
@@ -147,8 +154,10 @@ fn replays(rel: &str, whole: bool) {
         "{rel}: the prefix is shorter"
     );
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_rsvac"));
-    // The suite runs two tests at a time on two cores: one core each.
-    cmd.args(["replay", path(rel).to_str().unwrap(), "-q", "--sequential"]);
+    cmd.args(["replay", path(rel).to_str().unwrap(), "-q"]);
+    if sequential {
+        cmd.arg("--sequential");
+    }
     if !whole {
         cmd.args(["--until", &until.to_string()]);
     }
@@ -286,6 +295,15 @@ fn inverted_pendulum_td3_dataset_replays_whole() {
 #[test]
 fn inverted_pendulum_rsvac_td3_dataset_replays_through_training() {
     replays(IP_RSVAC_TD3, false);
+}
+
+/// The TD3 datasets through their training prefix on the parallel schedule:
+/// TD3's second critic on its own worker, rsVAC-TD3's on the E-step's, and
+/// the large products' rows split over both threads, give the recorded bits.
+#[test]
+fn inverted_pendulum_td3_datasets_replay_on_the_parallel_schedule() {
+    replays_on(IP_TD3, false, false);
+    replays_on(IP_RSVAC_TD3, false, false);
 }
 
 #[test]

@@ -28,6 +28,7 @@
 //! minibatches are drawn on this thread in a fixed order, so the result does
 //! not depend on threads (docs/determinism.md).
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -398,6 +399,8 @@ impl Rsvac {
             h.open();
         }
         let pending = pending.as_ref();
+        // The main side's products share with the worker when it waits.
+        let lend = self.worker.as_ref().map(Worker::helper);
         let beta = self.current_beta().get();
         let gamma = self.ac.gamma();
         let clip = self.probe.model_clip();
@@ -427,8 +430,13 @@ impl Rsvac {
             .as_deref()
             .filter(|_| cfg.model.next_state.exact().is_some());
         let (models, probe, value) = (&*models, &**probe, &**value);
-        // Dropped once the rollouts have read the models.
-        let (read_tx, read_rx) = std::sync::mpsc::channel::<()>();
+        // Raised once the rollouts have read the models (or the main side
+        // has ended without them).
+        let read = AtomicBool::new(false);
+        let read_done = Raise(&read);
+        // The E-step waits for it by running the rollouts' halves of their
+        // products meanwhile.
+        let await_read = || crate::worker::help_until(|| read.load(Ordering::Acquire));
         let e_step = move || -> candle_core::Result<(Option<EStepLosses>, Duration)> {
             let t0 = Instant::now();
             let Some((batch, eps_d, eps_r)) = e_inputs else {
@@ -436,14 +444,14 @@ impl Rsvac {
             };
             if log_ratio || resampled {
                 // The rollouts' log-ratio (or candidate moves) read p_θ too.
-                read_rx.recv().ok();
+                await_read();
             }
             let prior = models.prior_step(&batch)?;
             if let Some(h) = pending {
                 h.serve();
             }
             // The rollouts read q_φ, which this step changes.
-            read_rx.recv().ok();
+            await_read();
             let ends = |s: &[f32], s2: &[f32]| probe.ends(s, s2);
             let env_reward = |s: &[f32], s2: &[f32]| probe.known_reward(s, s2);
             // The last step's V_ψ step ran before this, on the same thread.
@@ -461,6 +469,7 @@ impl Rsvac {
         };
         let main_side = move || -> anyhow::Result<MainSide> {
             let _close = pending.map(Helper::closing);
+            let _lent = lend.as_ref().map(Helper::lend);
             let t0 = Instant::now();
             let rollout = match (r_inputs, relabel_inputs) {
                 (None, Some(l)) => Some(relabel(
@@ -511,7 +520,7 @@ impl Rsvac {
                 }
                 (None, None) => None,
             };
-            drop(read_tx);
+            drop(read_done);
             let t1 = Instant::now();
             let mut stats = AcStats::default();
             let mut last_obs = None;
@@ -907,6 +916,15 @@ impl Agent for Rsvac {
 
     fn times(&self) -> Option<&StepTimes> {
         Some(&self.times)
+    }
+}
+
+/// Raises its flag when dropped, also when its holder returns early.
+struct Raise<'a>(&'a AtomicBool);
+
+impl Drop for Raise<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
     }
 }
 

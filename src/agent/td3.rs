@@ -269,13 +269,6 @@ impl Td3Nets {
         two: impl FnOnce(&Td3Nets) -> candle_core::Result<R> + Send,
         one: impl FnOnce(&Td3Nets) -> candle_core::Result<R>,
     ) -> candle_core::Result<(R, R)> {
-        if self.parallel && self.helper.is_none() {
-            let w = Worker::new("rsvac-critic").map_err(|e| {
-                candle_core::Error::Msg(format!("starting the critics' thread: {e}"))
-            })?;
-            self.helper = Some(w.helper());
-            self.own = Some(w);
-        }
         let nets = &*self;
         let (r2, r1) = match nets.helper.as_ref().filter(|_| nets.parallel) {
             Some(h) => h.join(|| two(nets), || one(nets)),
@@ -325,6 +318,19 @@ impl Td3Nets {
 
     /// One TD3 update; `eps` [n, width] ~ N(0, 1) is the target smoothing noise.
     pub fn update(&mut self, b: &Batch, eps: &Tensor) -> candle_core::Result<Td3Stats> {
+        if self.parallel && self.helper.is_none() {
+            let w = Worker::new("rsvac-critic").map_err(|e| {
+                candle_core::Error::Msg(format!("starting the critics' thread: {e}"))
+            })?;
+            self.helper = Some(w.helper());
+            self.own = Some(w);
+        }
+        // Every product of the update shares with the critics' worker.
+        let _lent = self
+            .helper
+            .as_ref()
+            .filter(|_| self.parallel)
+            .map(Helper::lend);
         self.updates += 1;
         let (q1, critic_loss) = self.critic_step(b, eps)?;
 

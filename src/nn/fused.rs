@@ -20,8 +20,10 @@
 //! them (first + second). The gradient candle kept was 0 + g, where g is
 //! written here: they differ only in the sign of a zero, which no later
 //! operation can turn into a different number (Adam's moments start at +0 and
-//! are sums). Every product runs single-threaded on the kernels
-//! `schedule.kernels` selects ([`super::gemm`]).
+//! are sums). Every product runs on the kernels `schedule.kernels` selects
+//! ([`super::gemm`]), single-threaded in each call; a large one's rows may
+//! be computed in two calls on two threads ([`by_rows`]), which gives the
+//! same bits.
 //!
 //! The network's parameters are not arguments of the op: a call takes the
 //! input and the network's *handle*, a one-element variable that tells
@@ -249,33 +251,27 @@ impl CustomOp2 for MlpOp {
             // bias can be added in the ReLU's pass; elsewhere gemm adds into
             // the pre-filled bias its own way.
             let once = writes_once(n, d_out, d_in);
-            if !once {
-                for row in y.chunks_exact_mut(d_out) {
-                    row.copy_from_slice(b);
-                }
-            }
-            gemm_into(
-                self.kernels,
-                &mut y,
-                n,
-                d_out,
-                d_in,
-                !once,
-                input,
-                d_in,
-                1,
-                w,
-                d_out,
-                1,
-            );
-            if once || relu {
-                for row in y.chunks_exact_mut(d_out) {
-                    for (v, b) in row.iter_mut().zip(b) {
-                        let s = if once { *v + b } else { *v };
-                        *v = if relu { s.max(0.0) } else { s };
+            let kernels = self.kernels;
+            by_rows(n, d_out, d_in, &mut y, |i0, y| {
+                let rows = y.len() / d_out;
+                if !once {
+                    for row in y.chunks_exact_mut(d_out) {
+                        row.copy_from_slice(b);
                     }
                 }
-            }
+                let x = &input[i0 * d_in..];
+                gemm_into(
+                    kernels, y, rows, d_out, d_in, !once, x, d_in, 1, w, d_out, 1,
+                );
+                if once || relu {
+                    for row in y.chunks_exact_mut(d_out) {
+                        for (v, b) in row.iter_mut().zip(b) {
+                            let s = if once { *v + b } else { *v };
+                            *v = if relu { s.max(0.0) } else { s };
+                        }
+                    }
+                }
+            });
             match (h.replace(y), self.keep) {
                 (Some(input), true) => saved.push(input),
                 (Some(input), false) => self.pool.give(input),
@@ -322,21 +318,13 @@ impl CustomOp2 for MlpOp {
             let input: &[f32] = if i == 0 { x0 } else { &saved[i - 1] };
             if let Some(grads) = grads.as_mut() {
                 // dW = xᵀ · g, [in, out].
+                let kernels = self.kernels;
                 grads.put(2 * i, &mut scratch, |dw| {
-                    gemm_into(
-                        self.kernels,
-                        dw,
-                        d_in,
-                        d_out,
-                        n,
-                        false,
-                        input,
-                        1,
-                        d_in,
-                        g,
-                        d_out,
-                        1,
-                    )
+                    by_rows(d_in, d_out, n, dw, |i0, dw| {
+                        let rows = dw.len() / d_out;
+                        let x = &input[i0..];
+                        gemm_into(kernels, dw, rows, d_out, n, false, x, 1, d_in, g, d_out, 1)
+                    })
                 });
                 // db = Σ over rows of g.
                 grads.put(2 * i + 1, &mut scratch, |db| {
@@ -356,27 +344,23 @@ impl CustomOp2 for MlpOp {
                 0 => vec![0.0f32; n * d_in],
                 _ => self.pool.take(n * d_in),
             };
-            gemm_into(
-                self.kernels,
-                &mut gi,
-                n,
-                d_in,
-                d_out,
-                false,
-                g,
-                d_out,
-                1,
-                w,
-                1,
-                d_out,
-            );
+            let (kernels, mask) = (self.kernels, i.checked_sub(1).map(|j| &saved[j]));
+            by_rows(n, d_in, d_out, &mut gi, |i0, gi| {
+                let rows = gi.len() / d_in;
+                let g = &g[i0 * d_out..];
+                gemm_into(
+                    kernels, gi, rows, d_in, d_out, false, g, d_out, 1, w, 1, d_out,
+                );
+                // Through the ReLU of layer i − 1: g ⊙ 1[y > 0].
+                if let Some(y) = mask {
+                    for (g, y) in gi.iter_mut().zip(&y[i0 * d_in..]) {
+                        *g = if *y > 0.0 { *g } else { 0.0 };
+                    }
+                }
+            });
             if i == 0 {
                 dx = Some(Tensor::from_vec(gi, (n, d_in), x.device())?);
                 break;
-            }
-            // Through the ReLU of layer i − 1: g ⊙ 1[y > 0].
-            for (g, y) in gi.iter_mut().zip(&saved[i - 1]) {
-                *g = if *y > 0.0 { *g } else { 0.0 };
             }
             if let Some(done) = cur.replace(gi) {
                 self.pool.give(done);
@@ -386,6 +370,36 @@ impl CustomOp2 for MlpOp {
             self.pool.give(done);
         }
         Ok((dx, None))
+    }
+}
+
+/// Products smaller than this many multiply-adds run whole on one thread:
+/// handing half of one to the other thread costs a few microseconds.
+const SPLIT_MIN: usize = 1 << 20;
+
+/// Computes the `m` rows of an m×n product of depth `k` into `dst` [m×n] by
+/// `rows(i0, dst_rows)`, which writes rows i0.. of the product and whatever
+/// follows from them row by row. A product large enough is split at m/2 and
+/// its second half posted to the worker lent to this thread
+/// ([`crate::worker::beside`]),
+/// where both halves are products gemm writes once ([`writes_once`]): each
+/// entry is then one register's multiply-adds in depth order, whichever
+/// rows it shares a call with, so the bits are those of one call (tested
+/// in `src/nn/gemm.rs`).
+fn by_rows(m: usize, n: usize, k: usize, dst: &mut [f32], rows: impl Fn(usize, &mut [f32]) + Sync) {
+    let cut = m / 2;
+    let dst = &mut dst[..m * n];
+    if m * n * k >= SPLIT_MIN
+        && writes_once(m, n, k)
+        && writes_once(cut, n, k)
+        && writes_once(m - cut, n, k)
+        && crate::worker::lent()
+    {
+        let (top, bottom) = dst.split_at_mut(cut * n);
+        let rows = &rows;
+        crate::worker::beside(|| rows(cut, bottom), || rows(0, top));
+    } else {
+        rows(0, dst);
     }
 }
 
@@ -546,5 +560,59 @@ mod tests {
         let x = Tensor::from_vec(s.normals(6), (3, 2), &dev).unwrap();
         assert!(!net.forward_frozen(&x).unwrap().track_op());
         assert!(net.forward(&x).unwrap().track_op());
+    }
+
+    /// With a worker lent to the calling thread, which then computes the
+    /// large products' rows in two halves, one of them on the worker while it
+    /// idles, the output, the input's gradient and every parameter gradient
+    /// are the bits of the same calls on one thread: trainable and frozen
+    /// networks, the agents' shapes, batches of 128 and 256.
+    #[test]
+    fn a_lent_worker_gives_the_bits_of_one_thread() {
+        let dev = Device::Cpu;
+        let w = crate::worker::Worker::new("fused-test").unwrap();
+        let mut s = Stream::new(5, StreamName::Init);
+        for dims in [[24, 256, 256, 1], [17, 256, 256, 6], [42, 256, 256, 2]] {
+            let net = Mlp::new("net", &dims, &mut s, &dev).unwrap();
+            for n in [128, 256] {
+                let x0 = s.normals(n * dims[0]);
+                let weights = Tensor::from_vec(s.normals(n * dims[3]), (n, dims[3]), &dev).unwrap();
+                let run = |lend: bool, frozen: bool| -> Vec<Vec<u32>> {
+                    let _lent = lend.then(|| w.helper().lend());
+                    super::lock(net.grads()).unwrap().clear();
+                    let x = Var::from_vec(x0.clone(), (n, dims[0]), &dev).unwrap();
+                    let y = match frozen {
+                        true => net.forward_frozen(x.as_tensor()).unwrap(),
+                        false => net.forward(x.as_tensor()).unwrap(),
+                    };
+                    let g = (&y * &weights)
+                        .unwrap()
+                        .sum_all()
+                        .unwrap()
+                        .backward()
+                        .unwrap();
+                    let mut out = vec![host(&y), host(g.get(x.as_tensor()).unwrap())];
+                    if !frozen {
+                        for (_, grad) in net.gradients().unwrap() {
+                            out.push(grad.unwrap());
+                        }
+                    }
+                    out.iter()
+                        .map(|v| v.iter().map(|f| f.to_bits()).collect())
+                        .collect()
+                };
+                for frozen in [false, true] {
+                    let one = run(false, frozen);
+                    assert_eq!(one.len(), if frozen { 2 } else { 8 });
+                    let two = run(true, frozen);
+                    for (i, (a, b)) in two.iter().zip(&one).enumerate() {
+                        assert!(
+                            a == b,
+                            "{dims:?}, {n} rows, frozen {frozen}: part {i} differs"
+                        );
+                    }
+                }
+            }
+        }
     }
 }

@@ -331,4 +331,103 @@ mod tests {
             }
         }
     }
+
+    /// A product computed as two calls over complementary row ranges of its
+    /// output gives the bits of one call wherever gemm writes each part once
+    /// (`writes_once`), which is what lets the fused op split a product's
+    /// rows over two threads: each entry is one register's multiply-adds in
+    /// depth order, whatever rows share its call. Every shape the agents'
+    /// products take (batches of 128 and 256, layers 256 wide, inputs and
+    /// heads of the environments' sizes), in the three layouts (x·W, g·Wᵀ,
+    /// xᵀ·g), with and without a pre-filled dst, on both kernel choices,
+    /// cut in the middle and off it.
+    #[test]
+    fn a_product_split_by_rows_gives_the_bits_of_one_call() {
+        let mut s = Stream::new(9, StreamName::Init);
+        let mut compared = 0;
+        let shapes = [
+            (256, 256, 256),
+            (128, 256, 256),
+            (256, 256, 128),
+            (256, 256, 23),
+            (256, 23, 256),
+            (23, 256, 256),
+            (17, 256, 256),
+            (256, 6, 256),
+            (128, 256, 42),
+            (42, 256, 128),
+            (484, 256, 256),
+            (256, 256, 512),
+        ];
+        for (m, n, k) in shapes {
+            let a = s.normals(m * k);
+            let b = s.normals(k * n);
+            let c0 = s.normals(m * n);
+            let bt: Vec<f32> = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
+            let at: Vec<f32> = (0..k * m).map(|i| a[(i % m) * k + i / m]).collect();
+            for kernels in [Kernels::Portable, Kernels::Native] {
+                for layout in 0..3 {
+                    for read in [false, true] {
+                        // Rows i0..i1 of the product into their place in `d`.
+                        let rows = |d: &mut [f32], i0: usize, i1: usize| {
+                            let (d, r) = (&mut d[i0 * n..i1 * n], i1 - i0);
+                            match layout {
+                                0 => gemm_into(
+                                    kernels,
+                                    d,
+                                    r,
+                                    n,
+                                    k,
+                                    read,
+                                    &a[i0 * k..],
+                                    k,
+                                    1,
+                                    &b,
+                                    n,
+                                    1,
+                                ),
+                                1 => gemm_into(
+                                    kernels,
+                                    d,
+                                    r,
+                                    n,
+                                    k,
+                                    read,
+                                    &a[i0 * k..],
+                                    k,
+                                    1,
+                                    &bt,
+                                    1,
+                                    k,
+                                ),
+                                _ => {
+                                    gemm_into(kernels, d, r, n, k, read, &at[i0..], 1, m, &b, n, 1)
+                                }
+                            }
+                        };
+                        let mut whole = c0.clone();
+                        rows(&mut whole, 0, m);
+                        for cut in [m / 2, m / 2 + 3, 16, m - 11] {
+                            if !(writes_once(cut, n, k) && writes_once(m - cut, n, k)) {
+                                continue;
+                            }
+                            let mut d = c0.clone();
+                            rows(&mut d, cut, m);
+                            rows(&mut d, 0, cut);
+                            let same = d
+                                .iter()
+                                .zip(&whole)
+                                .all(|(x, y)| x.to_bits() == y.to_bits());
+                            assert!(
+                                same,
+                                "{kernels:?}, layout {layout}, read {read}: ({m}, {n}, {k}) cut at {cut}"
+                            );
+                            compared += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(compared >= 200, "{compared} splits compared");
+    }
 }
