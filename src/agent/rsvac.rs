@@ -345,7 +345,7 @@ impl Rsvac {
     ///
     /// Dependencies, which fix the result whatever the threads do: the rollouts
     /// read q_φ (and p_θ with `model.log_ratio`) before the E-step
-    /// steps them (a channel orders the two); the critic/actor updates read
+    /// steps them (a flag orders the two); the critic/actor updates read
     /// only D_model and their own networks; the E-step reads V_ψ before its
     /// step. All noise and minibatches are drawn on this thread in a fixed order.
     pub fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
