@@ -23,7 +23,8 @@ pub struct BenchArgs {
     /// Untimed warm-up steps with random actions that fill D_env first.
     #[arg(long, default_value_t = 500)]
     pub warmup: u64,
-    /// Repetitions of each measurement; the median is reported.
+    /// Repetitions of each measurement, recording off and on alternating; the
+    /// medians are reported, and the overhead as the median of the pairs.
     #[arg(long, default_value_t = 3)]
     pub repeat: usize,
     /// Environment (default: the config's, stochastic2d).
@@ -149,18 +150,23 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
         cfg.schedule.kernels.as_str(),
         crate::nn::gemm::kernel_name(cfg.schedule.kernels)
     );
-    let mut results = Vec::new();
-    let mut parts = Vec::new();
-    for record in [false, true] {
-        let runs: Vec<(f64, StepTimes)> = (0..a.repeat.max(1))
-            .map(|_| once(&cfg, record))
-            .collect::<anyhow::Result<_>>()?;
-        if !record {
-            parts = runs.iter().map(|(_, t)| t.clone()).collect();
+    // Recording off and on alternate, so that the VM's drift between minutes
+    // falls on both alike; the overhead is the median of the pairs' ratios.
+    let mut runs: [Vec<(f64, StepTimes)>; 2] = [Vec::new(), Vec::new()];
+    for _ in 0..a.repeat.max(1) {
+        for record in [false, true] {
+            runs[record as usize].push(once(&cfg, record)?);
         }
-        let mut ms: Vec<f64> = runs.iter().map(|(m, _)| *m).collect();
+    }
+    let parts: Vec<StepTimes> = runs[0].iter().map(|(_, t)| t.clone()).collect();
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(|x, y| x.total_cmp(y));
+        v[v.len() / 2]
+    };
+    for record in [false, true] {
+        let mut ms: Vec<f64> = runs[record as usize].iter().map(|(m, _)| *m).collect();
         ms.sort_by(|x, y| x.total_cmp(y));
-        let m = ms[ms.len() / 2];
+        let m = median(ms.clone());
         println!(
             "  recording {:<3}  {:>7.3} ms/step  {:>7.1} steps/s   (runs: {})",
             if record { "on" } else { "off" },
@@ -171,11 +177,21 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
                 .collect::<Vec<_>>()
                 .join(", ")
         );
-        results.push(m);
     }
+    let ratios: Vec<f64> = runs[0]
+        .iter()
+        .zip(&runs[1])
+        .map(|((off, _), (on, _))| 100.0 * (on / off - 1.0))
+        .collect();
     println!(
-        "  recording overhead: {:+.1}%",
-        100.0 * (results[1] / results[0] - 1.0)
+        "  recording overhead: {:+.1}% (median of {} pairs run off then on: {})",
+        median(ratios.clone()),
+        ratios.len(),
+        ratios
+            .iter()
+            .map(|x| format!("{x:+.1}%"))
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     // The parts of a step are rsVAC's (E-step, rollouts, V_ψ); the other
     // agents have one part, their update.
