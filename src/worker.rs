@@ -317,24 +317,11 @@ impl Helper {
     /// latest when its side ends), so the wait cannot outlast that side.
     pub fn serve(&self) {
         let s = &*self.shared;
-        loop {
-            s.run_pending();
-            if !s.gate.load(Ordering::Acquire) {
-                // Posted before the close: still ours to run.
-                s.run_pending();
-                return;
-            }
-            s.wait(|| s.helped.load(Ordering::Acquire) > 0 || !s.gate.load(Ordering::Acquire));
-        }
+        s.wait_or_help(|| !s.gate.load(Ordering::Acquire), true);
+        // Posted before the close: still ours to run.
+        s.run_pending();
     }
-}
 
-thread_local! {
-    /// The helper [`beside`] posts to on this thread ([`Helper::lend`]).
-    static LENT: std::cell::RefCell<Option<Helper>> = const { std::cell::RefCell::new(None) };
-}
-
-impl Helper {
     /// Lends this helper's worker to the products on this thread until the
     /// guard drops: [`beside`] posts one half of each to it. A worker's own
     /// thread lends itself, so its jobs' products share with the thread
@@ -343,6 +330,11 @@ impl Helper {
         let previous = LENT.with(|l| l.replace(Some(self.clone())));
         Lent { previous }
     }
+}
+
+thread_local! {
+    /// The helper [`beside`] posts to on this thread ([`Helper::lend`]).
+    static LENT: std::cell::RefCell<Option<Helper>> = const { std::cell::RefCell::new(None) };
 }
 
 /// Restores what was lent before on this thread when dropped ([`Helper::lend`]).

@@ -265,16 +265,15 @@ impl Td3Nets {
     /// this thread, or both here, `one` first, without
     /// [`Td3Nets::parallel_critics`] (or when the worker is busy).
     fn twin<R: Send>(
-        &mut self,
+        &self,
         two: impl FnOnce(&Td3Nets) -> candle_core::Result<R> + Send,
         one: impl FnOnce(&Td3Nets) -> candle_core::Result<R>,
     ) -> candle_core::Result<(R, R)> {
-        let nets = &*self;
-        let (r2, r1) = match nets.helper.as_ref().filter(|_| nets.parallel) {
-            Some(h) => h.join(|| two(nets), || one(nets)),
+        let (r2, r1) = match self.helper.as_ref().filter(|_| self.parallel) {
+            Some(h) => h.join(|| two(self), || one(self)),
             None => {
-                let r1 = one(nets);
-                (two(nets), r1)
+                let r1 = one(self);
+                (two(self), r1)
             }
         };
         Ok((r1?, r2?))

@@ -166,7 +166,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
     for record in [false, true] {
         let mut ms: Vec<f64> = runs[record as usize].iter().map(|(m, _)| *m).collect();
         ms.sort_by(|x, y| x.total_cmp(y));
-        let m = median(ms.clone());
+        let m = ms[ms.len() / 2];
         println!(
             "  recording {:<3}  {:>7.3} ms/step  {:>7.1} steps/s   (runs: {})",
             if record { "on" } else { "off" },

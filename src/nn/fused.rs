@@ -373,8 +373,11 @@ impl CustomOp2 for MlpOp {
     }
 }
 
-/// Products smaller than this many multiply-adds run whole on one thread:
-/// handing half of one to the other thread costs a few microseconds.
+/// Products smaller than this many multiply-adds run whole on one thread.
+/// Handing half of one to the other thread costs about 1.2 µs on the EPYC
+/// (a half taken back by its poster 1.16 µs, one run by an idle worker
+/// 1.24 µs beyond its own time: `beside` with empty and 20 µs halves), 5%
+/// of the smallest product split here (about 23 µs).
 const SPLIT_MIN: usize = 1 << 20;
 
 /// Computes the `m` rows of an m×n product of depth `k` into `dst` [m×n] by

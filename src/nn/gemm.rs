@@ -281,6 +281,52 @@ mod tests {
     /// that gemm does not transpose and a depth the portable path splits; on
     /// an AVX2 CPU without AVX-512 they run the same kernels and agree bit for
     /// bit up to 512 deep.
+    /// A product's operands, with lhs and rhs also stored transposed.
+    struct Operands {
+        m: usize,
+        n: usize,
+        k: usize,
+        a: Vec<f32>,
+        b: Vec<f32>,
+        c0: Vec<f32>,
+        bt: Vec<f32>,
+        at: Vec<f32>,
+    }
+
+    impl Operands {
+        fn draw(s: &mut Stream, m: usize, n: usize, k: usize) -> Operands {
+            let a = s.normals(m * k);
+            let b = s.normals(k * n);
+            let c0 = s.normals(m * n);
+            let bt = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
+            let at = (0..k * m).map(|i| a[(i % m) * k + i / m]).collect();
+            Operands {
+                m,
+                n,
+                k,
+                a,
+                b,
+                c0,
+                bt,
+                at,
+            }
+        }
+
+        /// Rows i0..i1 of the product into their place in `d`, in `layout`:
+        /// lhs and rhs row-major (x·W); rhs read transposed from an [n, k]
+        /// buffer (g·Wᵀ); lhs read transposed from [k, m] (xᵀ·g).
+        fn rows(&self, g: Kernels, layout: u8, read: bool, d: &mut [f32], i0: usize, i1: usize) {
+            let Operands { m, n, k, .. } = *self;
+            let (d, r) = (&mut d[i0 * n..i1 * n], i1 - i0);
+            let (a, at) = (&self.a[i0 * k..], &self.at[i0..]);
+            match layout {
+                0 => gemm_into(g, d, r, n, k, read, a, k, 1, &self.b, n, 1),
+                1 => gemm_into(g, d, r, n, k, read, a, k, 1, &self.bt, 1, k),
+                _ => gemm_into(g, d, r, n, k, read, at, 1, m, &self.b, n, 1),
+            }
+        }
+    }
+
     #[test]
     fn both_kernel_choices_compute_the_product() {
         let mut s = Stream::new(7, StreamName::Init);
@@ -292,13 +338,8 @@ mod tests {
             (7, 64, 1),
             (40, 24, 1100),
         ] {
-            let a = s.normals(m * k);
-            let b = s.normals(k * n);
-            let c0 = s.normals(m * n);
-            // lhs row-major, rhs row-major; then rhs read transposed from an
-            // [n, k] buffer (g·Wᵀ) and lhs read transposed from [k, m] (xᵀ·g).
-            let bt: Vec<f32> = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
-            let at: Vec<f32> = (0..k * m).map(|i| a[(i % m) * k + i / m]).collect();
+            let ops = Operands::draw(&mut s, m, n, k);
+            let (a, b, c0) = (&ops.a, &ops.b, &ops.c0);
             let want: Vec<f64> = (0..m * n)
                 .map(|ij| {
                     let (i, j) = (ij / n, ij % n);
@@ -312,12 +353,7 @@ mod tests {
             for kernels in [Kernels::Portable, Kernels::Native] {
                 for layout in 0..3 {
                     let mut d = c0.clone();
-                    let g = kernels;
-                    match layout {
-                        0 => gemm_into(g, &mut d, m, n, k, true, &a, k, 1, &b, n, 1),
-                        1 => gemm_into(g, &mut d, m, n, k, true, &a, k, 1, &bt, 1, k),
-                        _ => gemm_into(g, &mut d, m, n, k, true, &at, 1, m, &b, n, 1),
-                    }
+                    ops.rows(kernels, layout, true, &mut d, 0, m);
                     for (x, w) in d.iter().zip(&want) {
                         assert!((*x as f64 - w).abs() < 1e-3 * (1.0 + w.abs()), "{x} {w}");
                     }
@@ -360,58 +396,19 @@ mod tests {
             (256, 256, 512),
         ];
         for (m, n, k) in shapes {
-            let a = s.normals(m * k);
-            let b = s.normals(k * n);
-            let c0 = s.normals(m * n);
-            let bt: Vec<f32> = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
-            let at: Vec<f32> = (0..k * m).map(|i| a[(i % m) * k + i / m]).collect();
+            let ops = Operands::draw(&mut s, m, n, k);
             for kernels in [Kernels::Portable, Kernels::Native] {
                 for layout in 0..3 {
                     for read in [false, true] {
-                        // Rows i0..i1 of the product into their place in `d`.
-                        let rows = |d: &mut [f32], i0: usize, i1: usize| {
-                            let (d, r) = (&mut d[i0 * n..i1 * n], i1 - i0);
-                            match layout {
-                                0 => gemm_into(
-                                    kernels,
-                                    d,
-                                    r,
-                                    n,
-                                    k,
-                                    read,
-                                    &a[i0 * k..],
-                                    k,
-                                    1,
-                                    &b,
-                                    n,
-                                    1,
-                                ),
-                                1 => gemm_into(
-                                    kernels,
-                                    d,
-                                    r,
-                                    n,
-                                    k,
-                                    read,
-                                    &a[i0 * k..],
-                                    k,
-                                    1,
-                                    &bt,
-                                    1,
-                                    k,
-                                ),
-                                _ => {
-                                    gemm_into(kernels, d, r, n, k, read, &at[i0..], 1, m, &b, n, 1)
-                                }
-                            }
-                        };
-                        let mut whole = c0.clone();
+                        let rows =
+                            |d: &mut [f32], i0, i1| ops.rows(kernels, layout, read, d, i0, i1);
+                        let mut whole = ops.c0.clone();
                         rows(&mut whole, 0, m);
                         for cut in [m / 2, m / 2 + 3, 16, m - 11] {
                             if !(writes_once(cut, n, k) && writes_once(m - cut, n, k)) {
                                 continue;
                             }
-                            let mut d = c0.clone();
+                            let mut d = ops.c0.clone();
                             rows(&mut d, cut, m);
                             rows(&mut d, 0, cut);
                             let same = d
