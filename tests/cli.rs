@@ -904,10 +904,21 @@ fn portable_kernels_are_named_in_the_recording_and_replay() {
     if p.arch == "x86_64" && fma {
         assert_eq!(p.gemm_kernels, "x86_64 avx2+fma");
     }
+    if p.arch == "x86_64" {
+        // CPUID leaf 1 always gives a family and model on x86-64.
+        assert!(
+            p.cpu.contains("family ") && p.cpu.contains(", model "),
+            "{p:?}"
+        );
+    }
     let o = rsvac(&["info", "portable.mcap"], d.root());
     let (out, _) = text(&o);
     assert!(
         out.contains(&format!("kernels:    gemm {}", p.gemm_kernels)),
+        "{out}"
+    );
+    assert!(
+        p.cpu.is_empty() || out.contains(&format!("cpu:        {}", p.cpu)),
         "{out}"
     );
     if p.gemm_kernels == n.gemm_kernels {

@@ -139,13 +139,14 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
     lines.extend(a.set.iter().cloned());
     let cfg = build_config(None, None, &lines)?;
     println!(
-        "rsvac bench: {} on {}, {} timed steps after {} warm-up, median of {}; {} gemm thread(s), cpu [{}], kernels {} ({})",
+        "rsvac bench: {} on {}, {} timed steps after {} warm-up, median of {}; {} gemm thread(s), cpu {} [{}], kernels {} ({})",
         cfg.agent,
         cfg.env.name,
         a.steps,
         a.warmup,
         a.repeat,
         candle_core::utils::get_num_threads(),
+        super::cpu_name(),
         super::cpu_features(),
         cfg.schedule.kernels.as_str(),
         crate::nn::gemm::kernel_name(cfg.schedule.kernels)

@@ -361,6 +361,9 @@ pub fn render(rec: &Recording) -> anyhow::Result<String> {
             "host:       {} ({} {}, cpu [{}], {} gemm threads)",
             host.hostname, host.os, host.arch, host.cpu_features, host.threads
         )?;
+        if !host.cpu.is_empty() {
+            writeln!(s, "cpu:        {}", host.cpu)?;
+        }
         if !host.gemm_kernels.is_empty() {
             writeln!(s, "kernels:    gemm {}", host.gemm_kernels)?;
         }

@@ -155,6 +155,33 @@ pub fn host_info(kernels: crate::config::Kernels) -> crate::pb::Host {
         os: std::env::consts::OS.into(),
         arch: std::env::consts::ARCH.into(),
         gemm_kernels: crate::nn::gemm::kernel_name(kernels),
+        cpu: cpu_name(),
+    }
+}
+
+/// The CPU as its CPUID brand string names it, with its family and model
+/// (CPUID leaf 1, extended fields included), e.g. "AMD EPYC (family 25,
+/// model 17)": what tells two machines with the same SIMD features apart
+/// when their timings are compared. Empty where CPUID does not say.
+pub fn cpu_name() -> String {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let id = raw_cpuid::CpuId::new();
+        let brand = id
+            .get_processor_brand_string()
+            .map(|b| b.as_str().trim().to_string())
+            .unwrap_or_default();
+        match id.get_feature_info() {
+            Some(f) if brand.is_empty() => {
+                format!("family {}, model {}", f.family_id(), f.model_id())
+            }
+            Some(f) => format!("{brand} (family {}, model {})", f.family_id(), f.model_id()),
+            None => brand,
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        String::new()
     }
 }
 

@@ -276,11 +276,6 @@ mod tests {
     use super::*;
     use crate::rng::{Stream, StreamName};
 
-    /// Both kernel choices compute the product (against a plain f64 sum), in
-    /// every layout the dense layers use, including the one-column outputs
-    /// that gemm does not transpose and a depth the portable path splits; on
-    /// an AVX2 CPU without AVX-512 they run the same kernels and agree bit for
-    /// bit up to 512 deep.
     /// A product's operands, with lhs and rhs also stored transposed.
     struct Operands {
         m: usize,
@@ -327,6 +322,11 @@ mod tests {
         }
     }
 
+    /// Both kernel choices compute the product (against a plain f64 sum), in
+    /// every layout the dense layers use, including the one-column outputs
+    /// that gemm does not transpose and a depth the portable path splits; on
+    /// an AVX2 CPU without AVX-512 they run the same kernels and agree bit for
+    /// bit up to 512 deep.
     #[test]
     fn both_kernel_choices_compute_the_product() {
         let mut s = Stream::new(7, StreamName::Init);
