@@ -138,6 +138,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
     }
     lines.extend(a.set.iter().cloned());
     let cfg = build_config(None, None, &lines)?;
+    let host = super::host_info(cfg.schedule.kernels);
     println!(
         "rsvac bench: {} on {}, {} timed steps after {} warm-up, median of {}; {} gemm thread(s), cpu {} [{}], kernels {} ({})",
         cfg.agent,
@@ -145,11 +146,11 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
         a.steps,
         a.warmup,
         a.repeat,
-        candle_core::utils::get_num_threads(),
-        super::cpu_name(),
-        super::cpu_features(),
+        host.threads,
+        host.cpu,
+        host.cpu_features,
         cfg.schedule.kernels.as_str(),
-        crate::nn::gemm::kernel_name(cfg.schedule.kernels)
+        host.gemm_kernels
     );
     // Recording off and on alternate, so that the VM's drift between minutes
     // falls on both alike; the overhead is the median of the pairs' ratios.

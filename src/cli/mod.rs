@@ -163,7 +163,7 @@ pub fn host_info(kernels: crate::config::Kernels) -> crate::pb::Host {
 /// (CPUID leaf 1, extended fields included), e.g. "AMD EPYC (family 25,
 /// model 17)": what tells two machines with the same SIMD features apart
 /// when their timings are compared. Empty where CPUID does not say.
-pub fn cpu_name() -> String {
+fn cpu_name() -> String {
     #[cfg(target_arch = "x86_64")]
     {
         let id = raw_cpuid::CpuId::new();
@@ -171,12 +171,14 @@ pub fn cpu_name() -> String {
             .get_processor_brand_string()
             .map(|b| b.as_str().trim().to_string())
             .unwrap_or_default();
-        match id.get_feature_info() {
-            Some(f) if brand.is_empty() => {
-                format!("family {}, model {}", f.family_id(), f.model_id())
-            }
-            Some(f) => format!("{brand} (family {}, model {})", f.family_id(), f.model_id()),
-            None => brand,
+        let Some(f) = id.get_feature_info() else {
+            return brand;
+        };
+        let fm = format!("family {}, model {}", f.family_id(), f.model_id());
+        if brand.is_empty() {
+            fm
+        } else {
+            format!("{brand} ({fm})")
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
