@@ -10,6 +10,17 @@ fn main() {
     });
     let bytes = prost::Message::encode_to_vec(&fds);
     std::fs::write(out.join("rsvac_descriptor.bin"), bytes).expect("write descriptor set");
+    // The same set less its comments (source code info): what a result card
+    // carries in each schema record, a fifth of the size.
+    let mut compact = fds.clone();
+    for f in &mut compact.file {
+        f.source_code_info = None;
+    }
+    std::fs::write(
+        out.join("rsvac_descriptor_compact.bin"),
+        prost::Message::encode_to_vec(&compact),
+    )
+    .expect("write the compact descriptor set");
     prost_build::Config::new()
         .compile_fds(fds)
         .expect("prost-build generates the rsvac.v1 types");

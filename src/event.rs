@@ -29,6 +29,8 @@ pub enum Event {
     Switch(pb::SwitchPoint),
     Iteration(pb::TabularIteration),
     Visits(pb::StateVisits),
+    /// A result card's digests (src/card.rs): a card's last message.
+    Card(pb::Card),
 }
 
 /// A recorded channel: its MCAP topic and protobuf message name.
@@ -117,18 +119,25 @@ pub const VISITS: Channel = Channel {
     deterministic: true,
 };
 
+pub const CARD: Channel = Channel {
+    topic: "/rsvac/card",
+    schema: "rsvac.v1.Card",
+    deterministic: true,
+};
+
 impl Channel {
     /// Whether replay and resume check this channel's messages against a
     /// recording's: every deterministic channel but the header (which names
     /// the binary that wrote it; its config and seed are what is re-run).
+    /// A card's digests are of the checked messages, not among them.
     pub fn checked(self) -> bool {
-        self.deterministic && self != HEADER
+        self.deterministic && self != HEADER && self != CARD
     }
 }
 
 /// Every channel rsvac knows. A recording registers a channel when its
 /// first message is written, so it holds only the channels it uses.
-pub const CHANNELS: [Channel; 15] = [
+pub const CHANNELS: [Channel; 16] = [
     HEADER,
     HOST,
     TRANSITION,
@@ -144,6 +153,7 @@ pub const CHANNELS: [Channel; 15] = [
     SWITCH,
     ITERATION,
     VISITS,
+    CARD,
 ];
 
 pub fn channel_by_topic(topic: &str) -> Option<Channel> {
@@ -168,6 +178,7 @@ impl Event {
             Event::Switch(_) => SWITCH,
             Event::Iteration(_) => ITERATION,
             Event::Visits(_) => VISITS,
+            Event::Card(_) => CARD,
         }
     }
 
@@ -188,6 +199,7 @@ impl Event {
             Event::Switch(m) => m.step,
             Event::Iteration(m) => m.step,
             Event::Visits(m) => m.step,
+            Event::Card(m) => m.step,
         }
     }
 
@@ -208,6 +220,7 @@ impl Event {
             Event::Switch(m) => m.encode_to_vec(),
             Event::Iteration(m) => m.encode_to_vec(),
             Event::Visits(m) => m.encode_to_vec(),
+            Event::Card(m) => m.encode_to_vec(),
         }
     }
 
@@ -228,6 +241,7 @@ impl Event {
             t if t == SWITCH.topic => Event::Switch(pb::SwitchPoint::decode(data)?),
             t if t == ITERATION.topic => Event::Iteration(pb::TabularIteration::decode(data)?),
             t if t == VISITS.topic => Event::Visits(pb::StateVisits::decode(data)?),
+            t if t == CARD.topic => Event::Card(pb::Card::decode(data)?),
             _ => Event::End(pb::RunEnd::decode(data)?, None),
         })
     }

@@ -23,6 +23,7 @@
 //! | the exact optimum of the 2D world, and its V* and q* oracles | [`exact2d`] |
 //! | environments: the 2D world (§6.2), the risky MuJoCo tasks (§6.3, feature `mujoco`) | [`env`] |
 //! | recording contract (MCAP, protobuf) | [`recording`], [`event`] |
+//! | result cards: a recording less its bulk, with its digests | [`card`] |
 //! | the Rerun viewer: live stream, `.rrd`, blueprint | [`view`] |
 //! | exact inference on tabular MDPs (§2.1, §3, §6.1, App. A–C) | [`tabular`] |
 //! | determinism: named random streams | [`rng`] |
@@ -30,6 +31,7 @@
 pub mod agent;
 pub mod beta;
 pub mod buffer;
+pub mod card;
 pub mod cli;
 pub mod compare;
 pub mod config;

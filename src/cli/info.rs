@@ -295,6 +295,18 @@ pub fn render(rec: &Recording) -> anyhow::Result<String> {
     let mut s = String::new();
     writeln!(s, "file:       {}", rec.path.display())?;
     writeln!(s, "sha256:     {}", rec.sha256)?;
+    if crate::card::is_card(rec) {
+        let c = crate::card::check(rec)?;
+        writeln!(
+            s,
+            "card:       the card of a recording of {} bytes (sha256 {}), its {} checked messages digested ({}), {} checkpoints; its own messages are the ones it was made with",
+            c.source_bytes,
+            c.source_sha256,
+            c.messages,
+            c.digest,
+            c.checkpoints.len()
+        )?;
+    }
     match &rec.truncated {
         None => writeln!(s, "integrity:  intact (summary present)")?,
         Some(reason) => writeln!(

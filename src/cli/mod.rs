@@ -6,6 +6,7 @@
 
 pub mod bench;
 pub mod bench_env;
+pub mod card;
 pub mod diff;
 pub mod exact2d;
 pub mod figure;
@@ -66,6 +67,8 @@ pub enum Command {
     Figure(figure::FigureArgs),
     /// Run a grid of recordings from a spec, skipping complete cells; `status NAME` reads one back.
     Sweep(sweep::SweepArgs),
+    /// Result cards: a recording less its bulk, with digests that a re-run is checked against.
+    Card(card::CardArgs),
     /// Damaged copies of recordings and configs through every reader,
     /// counting panics, crashes and hangs (docs/fuzzing.md).
     #[command(hide = true)]

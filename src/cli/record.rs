@@ -39,11 +39,26 @@ pub struct RecordArgs {
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Once the run is complete, also write its result card here
+    /// (`rsvac card make`; what a sweep commits).
+    #[arg(long, value_name = "FILE.card")]
+    pub card: Option<PathBuf>,
     #[command(flatten)]
     pub viz: super::RerunArgs,
 }
 
 pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
+    let card = a.card.clone();
+    let (status, out) = record_run(a)?;
+    if let (0, Some(card), Some(out)) = (status, card, out) {
+        crate::card::make(&out, &card)?;
+        println!("  card:     {}", card.display());
+    }
+    Ok(status)
+}
+
+/// The run `a` asks for: its exit status and the recording it wrote.
+fn record_run(a: RecordArgs) -> anyhow::Result<(u8, Option<PathBuf>)> {
     let mut lines = Vec::new();
     if let Some(e) = &a.env {
         lines.push(format!("env.name={e:?}"));
@@ -55,7 +70,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
     let cfg = build_config(a.config.as_ref(), None, &lines)?;
     if a.print_config {
         print!("{}", cfg.to_toml());
-        return Ok(0);
+        return Ok((0, None));
     }
     let out = match a.out {
         Some(p) => p,
@@ -66,7 +81,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
         && out.exists()
         && let Some(status) = resume_existing(&cfg, &out, a.quiet, &viz)?
     {
-        return Ok(status);
+        return Ok((status, Some(out)));
     }
     let summary = record(&cfg, &out, a.quiet, &viz)?;
     println!(
@@ -78,7 +93,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
     );
     let status = super::stop_status(&summary.stop, &out);
     if status != 0 {
-        return Ok(status);
+        return Ok((status, Some(out)));
     }
     if let Some(e) = summary.last_eval {
         println!(
@@ -102,7 +117,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
     if let Some(rrd) = &viz.rrd {
         println!("  rerun:    rerun {}", rrd.display());
     }
-    Ok(0)
+    Ok((0, Some(out)))
 }
 
 /// `record --resume` on an existing `out`: the exit status if it was

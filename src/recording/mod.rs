@@ -12,6 +12,11 @@ pub use writer::McapSink;
 /// The compiled FileDescriptorSet of `proto/`, stored in every schema record.
 pub const DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/rsvac_descriptor.bin"));
 
+/// [`DESCRIPTOR_SET`] less its comments: the schema records of result cards
+/// (src/card.rs), which keep few messages and so would be mostly schemas.
+pub const DESCRIPTOR_SET_COMPACT: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/rsvac_descriptor_compact.bin"));
+
 /// Bumped when the meaning of a recorded field changes.
 pub const FORMAT_VERSION: u32 = 1;
 

@@ -28,6 +28,8 @@ pub struct McapSink<W: Write + Seek> {
     promote: Option<Promote>,
     /// The file, named in every error (a full disk: which file lost what).
     file: Option<std::path::PathBuf>,
+    /// The FileDescriptorSet each schema record carries.
+    descriptors: &'static [u8],
 }
 
 /// A resumed run's file replaces the truncated one it continues once it
@@ -41,7 +43,26 @@ struct Promote {
 
 impl<W: Write + Seek> McapSink<W> {
     pub fn new(out: W, cfg: &RecordingConfig) -> anyhow::Result<Self> {
+        Self::with_schemas(out, cfg, DESCRIPTOR_SET, true)
+    }
+
+    /// A sink for a file of few messages (a result card, src/card.rs): its
+    /// schema records carry the descriptor set less its comments
+    /// ([`super::DESCRIPTOR_SET_COMPACT`]) and are not repeated in the
+    /// summary, where they would be most of the file.
+    pub fn compact(out: W, cfg: &RecordingConfig) -> anyhow::Result<Self> {
+        Self::with_schemas(out, cfg, super::DESCRIPTOR_SET_COMPACT, false)
+    }
+
+    fn with_schemas(
+        out: W,
+        cfg: &RecordingConfig,
+        descriptors: &'static [u8],
+        repeat_schemas: bool,
+    ) -> anyhow::Result<Self> {
         let writer = mcap::WriteOptions::new()
+            .repeat_schemas(repeat_schemas)
+            .repeat_channels(repeat_schemas)
             .compression(Some(mcap::Compression::Zstd))
             .compression_threads(0)
             .profile("rsvac")
@@ -58,6 +79,7 @@ impl<W: Write + Seek> McapSink<W> {
             checked: 0,
             promote: None,
             file: None,
+            descriptors,
         })
     }
 
@@ -148,8 +170,9 @@ impl<W: Write + Seek> McapSink<W> {
             Some(id) => id,
             None => {
                 let c = CHANNELS[index];
+                let descriptors = self.descriptors;
                 let w = self.writer()?;
-                let schema = w.add_schema(c.schema, "protobuf", DESCRIPTOR_SET)?;
+                let schema = w.add_schema(c.schema, "protobuf", descriptors)?;
                 let id = w.add_channel(schema, c.topic, "protobuf", &BTreeMap::new())?;
                 self.channel_ids[index] = Some(id);
                 id

@@ -452,6 +452,8 @@ impl Sink for RerunSink {
             ),
             Event::Iteration(m) => tabular::iteration(&self.rec, m),
             Event::Visits(m) => tabular::visits(&self.rec, m),
+            // A card's digests have nothing to draw.
+            Event::Card(_) => Ok(()),
             Event::End(end, _) => {
                 self.at_step(end.steps);
                 let (level, how) = match end.stop() {
