@@ -12,7 +12,7 @@ use std::time::Duration;
 use clap::{Args, Subcommand, ValueEnum};
 
 use crate::sweep::slurm;
-use crate::sweep::{Cell, Manifest, ManifestCell, Spec, State, last_line};
+use crate::sweep::{Cell, Manifest, ManifestCell, Spec, State, last_line, state_on_disk};
 
 #[derive(Debug, Args)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
@@ -61,11 +61,36 @@ pub enum SweepCommand {
         #[arg(long)]
         wait: bool,
     },
+    /// Re-run the first cells that have result cards and check each run
+    /// against its card: exit 0 if all match, 3 naming the first
+    /// difference of each that does not.
+    Verify {
+        /// The sweep spec.
+        spec: PathBuf,
+        /// How many of the cells with cards, in the grid's order (default all).
+        #[arg(long, value_name = "K")]
+        cells: Option<usize>,
+        /// Re-run and check only each cell's first STEPS steps.
+        #[arg(long, value_name = "STEPS")]
+        until: Option<u64>,
+        /// No progress bar.
+        #[arg(long, short)]
+        quiet: bool,
+    },
 }
 
 pub fn run(a: SweepArgs) -> anyhow::Result<u8> {
     match (a.command, a.spec) {
         (Some(SweepCommand::Status { name, out, wait }), _) => status(&out.join(name), wait),
+        (
+            Some(SweepCommand::Verify {
+                spec,
+                cells,
+                until,
+                quiet,
+            }),
+            _,
+        ) => verify(&spec, cells, until, quiet),
         (None, Some(spec)) => run_spec(&spec, a.backend, a.jobs, a.dry_run, a.quiet),
         (None, None) => anyhow::bail!("rsvac sweep needs a spec file or `status NAME`"),
     }
@@ -124,6 +149,7 @@ fn run_spec(
                     .and_then(|m| m.cell.iter().find(|e| e.path == c.path));
                 ManifestCell {
                     path: c.path.clone(),
+                    card: c.card.clone(),
                     command: c.command(),
                     state: before.map_or(State::Pending, |e| e.state),
                     error: before.map_or(String::new(), |e| e.error.clone()),
@@ -140,9 +166,23 @@ fn run_spec(
         );
     };
     manifest.observe(&queue);
+    adopt_cards(&spec, &cells, &mut manifest, !dry_run)?;
     // A complete recording made with other settings (the spec changed) is
-    // neither kept as this cell's result nor overwritten.
+    // neither kept as this cell's result nor overwritten; nor is a card.
     for (m, c) in manifest.cell.iter_mut().zip(&cells) {
+        match crate::sweep::card_state(c) {
+            Some((State::Stale, why)) => {
+                m.state = State::Stale;
+                m.error = why;
+                continue;
+            }
+            Some((state, _)) => {
+                m.state = state;
+                m.error.clear();
+                continue;
+            }
+            None => {}
+        }
         if m.state == State::Complete {
             let d = crate::sweep::settings_differ(&c.path, c);
             if !d.is_empty() {
@@ -209,6 +249,96 @@ fn run_spec(
         Backend::Local => run_local(&spec, &cells, manifest, &todo, &dir, &exe, jobs, quiet),
         Backend::Slurm => submit_slurm(&spec, &cells, manifest, &todo, &dir, &exe, jobs),
     }
+}
+
+/// Gives cells their cards: a cell without one takes a card made elsewhere
+/// with its settings (another sweep's, under the spec's `cards`), and a
+/// complete recording without one gets its card made. `write` false (a dry
+/// run) only reports what would be done.
+fn adopt_cards(
+    spec: &Spec,
+    cells: &[Cell],
+    manifest: &mut Manifest,
+    write: bool,
+) -> anyhow::Result<()> {
+    let mut index: Option<Vec<(PathBuf, crate::config::Config)>> = None;
+    for (m, c) in manifest.cell.iter_mut().zip(cells) {
+        if c.card.exists() {
+            continue;
+        }
+        let recorded = state_on_disk(&c.path, spec.steps) == State::Complete
+            && crate::sweep::settings_differ(&c.path, c).is_empty();
+        if recorded {
+            if write {
+                crate::card::make(&c.path, &c.card)?;
+                eprintln!("rsvac: made the card {} of {}", c.card.display(), c.path.display());
+            }
+            continue;
+        }
+        let index = index.get_or_insert_with(|| crate::sweep::cards_under(&spec.cards));
+        if let Some((from, _)) = index.iter().find(|(_, cfg)| *cfg == c.config) {
+            if write {
+                if let Some(dir) = c.card.parent() {
+                    std::fs::create_dir_all(dir)
+                        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+                }
+                std::fs::copy(from, &c.card).map_err(|e| {
+                    anyhow::anyhow!("cannot copy {} to {}: {e}", from.display(), c.card.display())
+                })?;
+                eprintln!(
+                    "rsvac: cell {} is done: the card {} has its settings (copied to {})",
+                    c.path.display(),
+                    from.display(),
+                    c.card.display()
+                );
+            } else {
+                m.state = State::Complete;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `sweep verify`: re-runs the first `k` cells with cards (or their first
+/// `until` steps) and checks each against its card.
+fn verify(spec_path: &Path, k: Option<usize>, until: Option<u64>, quiet: bool) -> anyhow::Result<u8> {
+    let spec = Spec::read(spec_path)?;
+    let cells = spec.cells()?;
+    if k == Some(0) || until == Some(0) {
+        anyhow::bail!("--cells and --until must be at least 1");
+    }
+    let mut with_cards = Vec::new();
+    for c in &cells {
+        match crate::sweep::card_state(c) {
+            Some((State::Complete, _)) => with_cards.push(c),
+            Some((_, why)) => anyhow::bail!("cell {}: {why}", c.path.display()),
+            None => {}
+        }
+    }
+    if with_cards.is_empty() {
+        anyhow::bail!(
+            "sweep {}: no cell has a card under {}",
+            spec.name,
+            spec.cards.join(&spec.name).display()
+        );
+    }
+    let take = k.unwrap_or(with_cards.len()).min(with_cards.len());
+    let mut differ = 0;
+    for c in &with_cards[..take] {
+        let card = crate::card::Card::open(&c.card)?;
+        let outcome = super::card::verify(&card, until, None, quiet)?;
+        if !super::card::report(&c.card, &outcome) {
+            differ += 1;
+        }
+    }
+    println!(
+        "sweep {}: {take} of its {} cells with cards re-run{}: {} match, {differ} differ",
+        spec.name,
+        with_cards.len(),
+        until.map_or(String::new(), |u| format!(" (the first {u} steps)")),
+        take - differ
+    );
+    Ok(if differ == 0 { 0 } else { 3 })
 }
 
 /// Runs the cells `todo` as local processes, at most `jobs` at once.

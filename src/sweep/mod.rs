@@ -21,6 +21,12 @@
 //! (`out` defaults to `recordings/sweeps`), the grid's other keys in the
 //! spec's order; its log beside it (`.log`); the sweep's manifest, listing
 //! every cell's command and state, at `<out>/<name>/manifest.toml`.
+//!
+//! Each complete cell also has a result card (`crate::card`) at
+//! `<cards>/<name>/…/seed=<s>.card` (`cards` defaults to `recordings/cards`;
+//! the committed specs name `datasets/results`). A cell whose card is there,
+//! made with the cell's settings, is done, recording or not: so cells run on
+//! one machine or cluster and committed add up with cells run elsewhere.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -41,6 +47,9 @@ pub struct Spec {
     /// Where the sweep's directory goes.
     #[serde(default = "default_out")]
     pub out: PathBuf,
+    /// Where its cells' result cards go (`<cards>/<name>/…`).
+    #[serde(default = "default_cards")]
+    pub cards: PathBuf,
     /// Config keys and their values; the cells are their product.
     pub grid: toml::Table,
     /// Overrides every cell shares.
@@ -55,11 +64,17 @@ fn default_out() -> PathBuf {
     PathBuf::from("recordings/sweeps")
 }
 
+fn default_cards() -> PathBuf {
+    PathBuf::from("recordings/cards")
+}
+
 /// One run of the grid.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Cell {
     /// The recording, relative to the current directory.
     pub path: PathBuf,
+    /// Its result card, relative to the current directory.
+    pub card: PathBuf,
     /// `key=value` config overrides, as `--set` takes them.
     pub overrides: Vec<String>,
     /// Threads a run uses (2 with `schedule.parallel`).
@@ -82,6 +97,8 @@ impl Cell {
             "--out".into(),
             self.path.display().to_string(),
             "--resume".into(),
+            "--card".into(),
+            self.card.display().to_string(),
             "-q".into(),
         ]);
         a
@@ -144,7 +161,8 @@ pub enum State {
     /// Running under Slurm.
     Running,
     /// Complete, but recorded with settings other than the spec's (the spec
-    /// changed since): kept, not run, until it is removed.
+    /// changed since), or its card is refused: kept, not run, until it is
+    /// removed.
     Stale,
     /// Its training diverged (a non-finite value; the recording says where):
     /// a result, kept and not run again, since a re-run diverges the same.
@@ -287,8 +305,15 @@ impl Spec {
             Some(_) => format!("seed={}.mcap", cfg.seed),
             None => "run.mcap".to_string(),
         };
+        let path = path.join(file);
+        let card = self.cards.join(&self.name).join(
+            path.strip_prefix(self.dir())
+                .expect("a cell's path is under its sweep's")
+                .with_extension(crate::card::EXTENSION),
+        );
         Ok(Cell {
-            path: path.join(file),
+            path,
+            card,
             overrides,
             threads: if cfg.schedule.parallel { 2 } else { 1 },
             config: cfg,
@@ -321,7 +346,69 @@ pub fn settings_differ(path: &Path, cell: &Cell) -> Vec<String> {
     let Ok(rec) = crate::recording::Recording::open(path) else {
         return Vec::new();
     };
-    let recorded = match Config::from_recorded_toml(&rec.header.config_toml) {
+    config_differs(&rec.header.config_toml, cell)
+}
+
+/// The state of a cell's card: `None` without one; `Complete` when it
+/// opens (its messages are the ones it was made with) and was made with
+/// the cell's settings, else `Stale` with why.
+pub fn card_state(cell: &Cell) -> Option<(State, String)> {
+    if !cell.card.exists() {
+        return None;
+    }
+    Some(match crate::card::Card::open(&cell.card) {
+        Err(e) => (State::Stale, format!("card refused: {e}")),
+        Ok(c) => {
+            let d = config_differs(&c.header.config_toml, cell);
+            match d.is_empty() {
+                true => (State::Complete, String::new()),
+                false => (
+                    State::Stale,
+                    format!(
+                        "its card {} was made with other settings ({}); remove it to run the cell again",
+                        cell.card.display(),
+                        d.join("; ")
+                    ),
+                ),
+            }
+        }
+    })
+}
+
+/// Every card under `dir` that opens, with the config it was made with.
+pub fn cards_under(dir: &Path) -> Vec<(PathBuf, Config)> {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        let mut paths: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        paths.sort();
+        for p in paths {
+            if p.is_dir() {
+                walk(&p, out);
+            } else if p
+                .extension()
+                .is_some_and(|x| x == crate::card::EXTENSION)
+            {
+                out.push(p);
+            }
+        }
+    }
+    let mut files = Vec::new();
+    walk(dir, &mut files);
+    files
+        .into_iter()
+        .filter_map(|p| {
+            let c = crate::card::Card::open(&p).ok()?;
+            let cfg = c.config().ok()?;
+            Some((p, cfg))
+        })
+        .collect()
+}
+
+/// How a recorded config differs from `cell`'s (as [`settings_differ`]).
+pub fn config_differs(recorded_toml: &str, cell: &Cell) -> Vec<String> {
+    let recorded = match Config::from_recorded_toml(recorded_toml) {
         Ok(c) if c == cell.config => return Vec::new(),
         Ok(c) => c,
         Err(e) => return vec![format!("its config does not parse: {e}")],
@@ -362,6 +449,10 @@ fn flatten(prefix: &str, v: &toml::Value, out: &mut BTreeMap<String, String>) {
     }
 }
 
+fn is_empty_path(p: &Path) -> bool {
+    p.as_os_str().is_empty()
+}
+
 /// The manifest: the spec's cells, their commands and states.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Manifest {
@@ -374,6 +465,9 @@ pub struct Manifest {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ManifestCell {
     pub path: PathBuf,
+    /// Its result card (none in a manifest written before cards).
+    #[serde(default, skip_serializing_if = "crate::sweep::is_empty_path")]
+    pub card: PathBuf,
     pub command: String,
     pub state: State,
     /// The last line of the cell's log when it failed.
@@ -423,7 +517,14 @@ impl Manifest {
     /// until a recording completes the cell.
     pub fn observe(&mut self, queue: &BTreeMap<String, State>) {
         for c in &mut self.cell {
-            let disk = state_on_disk(&c.path, self.steps);
+            let mut disk = state_on_disk(&c.path, self.steps);
+            // A cell done elsewhere: its card, without the recording.
+            if disk != State::Complete
+                && !is_empty_path(&c.card)
+                && crate::card::Card::open(&c.card).is_ok()
+            {
+                disk = State::Complete;
+            }
             let queued = queue.get(&c.slurm).copied();
             let exit = slurm::exit_code(&c.path);
             c.state = match (disk, queued, exit) {

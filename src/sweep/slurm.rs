@@ -328,12 +328,14 @@ mod tests {
         let cells = [
             Cell {
                 path: "o/s/a b/seed=0.mcap".into(),
+                card: "c/s/a b/seed=0.card".into(),
                 overrides: vec!["steps=10".into(), "agent=\"td3\"".into()],
                 threads: 1,
                 config: crate::config::Config::default(),
             },
             Cell {
                 path: "o/s/x/seed=1.mcap".into(),
+                card: "c/s/x/seed=1.card".into(),
                 overrides: vec!["steps=10".into()],
                 threads: 2,
                 config: crate::config::Config::default(),
@@ -364,8 +366,8 @@ mod tests {
             "#SBATCH --account=rl",
             "#SBATCH --chdir=/home/me/work",
             "#SBATCH --output=/home/me/work/o/s/slurm/%A_%a.out",
-            "  0) out='o/s/a b/seed=0.mcap'; set -- record --set steps=10 --set 'agent=\"td3\"' --out 'o/s/a b/seed=0.mcap' --resume -q ;;",
-            "  1) out=o/s/x/seed=1.mcap; set -- record --set steps=10 --out o/s/x/seed=1.mcap --resume -q ;;",
+            "  0) out='o/s/a b/seed=0.mcap'; set -- record --set steps=10 --set 'agent=\"td3\"' --out 'o/s/a b/seed=0.mcap' --resume --card 'c/s/a b/seed=0.card' -q ;;",
+            "  1) out=o/s/x/seed=1.mcap; set -- record --set steps=10 --out o/s/x/seed=1.mcap --resume --card c/s/x/seed=1.card -q ;;",
             "rm -f -- \"${out%.mcap}.exit\"",
             "/opt/rsvac \"$@\" > \"${out%.mcap}.log\" 2>&1",
         ] {
