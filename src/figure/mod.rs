@@ -104,9 +104,23 @@ pub struct Curve {
     pub notes: Vec<String>,
 }
 
+/// An axis tick in environment steps: thousands, with as many decimals as
+/// the tick has (plotters puts ticks on round numbers, so at most three), so
+/// that no two ticks of a short run read alike ("0.25k", "0.5k", "1k").
+pub fn steps_label(x: f64) -> String {
+    let k = format!("{:.3}", x / 1000.0);
+    let k = k.trim_end_matches('0').trim_end_matches('.');
+    format!("{}k", if k == "-0" { "0" } else { k })
+}
+
 /// Reads one recording's cell and evaluations.
 pub fn load(path: &Path) -> anyhow::Result<Run> {
     let rec = Recording::open(path)?;
+    // A result card is read as the recording it was made of, once it is
+    // shown to hold the messages it was made with.
+    if crate::card::is_card(&rec) {
+        crate::card::check(&rec)?;
+    }
     let h = &rec.header;
     let agent = AgentKind::ALL
         .iter()
@@ -163,7 +177,10 @@ pub fn recordings(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
         for p in paths {
             if p.is_dir() {
                 walk(&p, out)?;
-            } else if p.extension().is_some_and(|x| x == "mcap") {
+            } else if p
+                .extension()
+                .is_some_and(|x| x == "mcap" || x == crate::card::EXTENSION)
+            {
                 out.push(p);
             }
         }
@@ -180,7 +197,7 @@ pub fn recordings(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
         }
     }
     if out.is_empty() {
-        anyhow::bail!("no recordings (.mcap) in {}", join(paths));
+        anyhow::bail!("no recordings (.mcap) or cards (.card) in {}", join(paths));
     }
     Ok(out)
 }
@@ -476,7 +493,7 @@ pub fn draw_mujoco(path: &Path, curves: &[Curve]) -> Result<(), DynErr> {
                 .configure_mesh()
                 .x_desc("environment steps")
                 .y_desc(if is_return { "return" } else { "% risky" })
-                .x_label_formatter(&|x| format!("{}k", (x / 1000.0).round()))
+                .x_label_formatter(&|x| steps_label(*x))
                 .y_label_formatter(&|y| format!("{y:.0}"))
                 .light_line_style(RGBColor(240, 240, 240))
                 .draw()
@@ -582,7 +599,7 @@ pub fn draw_exits(path: &Path, curves: &[Curve]) -> Result<(), DynErr> {
             .configure_mesh()
             .x_desc("environment steps")
             .y_desc("% of episodes")
-            .x_label_formatter(&|x| format!("{}k", (x / 1000.0).round()))
+            .x_label_formatter(&|x| steps_label(*x))
             .y_label_formatter(&|y| format!("{y:.0}"))
             .light_line_style(RGBColor(240, 240, 240))
             .draw()
@@ -607,6 +624,20 @@ pub fn draw_exits(path: &Path, curves: &[Curve]) -> Result<(), DynErr> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Ticks in thousands keep their decimals, so that a short run's ticks
+    /// read apart (issue 42 saw "0k 0k 0k 1k 1k" on a 2,500-step sweep).
+    #[test]
+    fn step_ticks_of_a_short_run_read_apart() {
+        let ticks: Vec<String> = (0..=10).map(|i| steps_label(f64::from(i) * 250.0)).collect();
+        assert_eq!(
+            ticks,
+            ["0k", "0.25k", "0.5k", "0.75k", "1k", "1.25k", "1.5k", "1.75k", "2k", "2.25k", "2.5k"]
+        );
+        assert_eq!(steps_label(1_000_000.0), "1000k");
+        assert_eq!(steps_label(12_500.0), "12.5k");
+        assert_eq!(steps_label(-0.0), "0k");
+    }
 
     /// Fig. 5's rows: two seeds whose exits are set give each region's
     /// mean and population std over them, in percent, in the CSV too.
