@@ -232,17 +232,19 @@ pub struct MujocoConfig {
 
 impl Default for MujocoConfig {
     fn default() -> Self {
-        let above = |threshold| RiskyConfig {
+        let region = |threshold, side| RiskyConfig {
             threshold,
-            side: RiskySide::Above,
+            side,
             noise_std: 10.0,
         };
+        let above = |threshold| region(threshold, RiskySide::Above);
         MujocoConfig {
             assets: String::new(),
             inverted_pendulum: above(0.01),
-            // The paper's x > −3; the authors' evaluation code tests x < −3
-            // (`side = "below"`).
-            half_cheetah: above(-3.0),
+            // x < −3, as the authors' evaluation code tests it: the paper's
+            // text says x > −3, which puts the start inside the region
+            // (`side = "above"`; docs/mujoco.md, "The risky variant").
+            half_cheetah: region(-3.0, RiskySide::Below),
             swimmer: above(0.5),
             ant: above(0.5),
         }
