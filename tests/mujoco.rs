@@ -251,14 +251,16 @@ fn risky_noise_is_n_0_100_inside_and_zero_outside() {
 }
 
 #[test]
-fn the_halfcheetah_region_defaults_to_the_papers_side() {
+fn the_halfcheetah_region_defaults_to_the_authors_side() {
     let c = MujocoConfig::default();
-    assert!(c.half_cheetah.contains(-2.0) && !c.half_cheetah.contains(-4.0));
-    let authors = RiskyConfig {
-        side: RiskySide::Below,
+    assert!(c.half_cheetah.contains(-4.0) && !c.half_cheetah.contains(-2.0));
+    assert!(!c.half_cheetah.contains(0.0), "the cheetah starts outside it");
+    // The paper's text, x > −3, is the other side.
+    let paper = RiskyConfig {
+        side: RiskySide::Above,
         ..c.half_cheetah
     };
-    assert!(authors.contains(-4.0) && !authors.contains(-2.0));
+    assert!(paper.contains(-2.0) && !paper.contains(-4.0));
 }
 
 /// A tiny run on `env`: 200 steps, training from step 100.
@@ -615,4 +617,51 @@ fn the_resampled_e_step_records_and_replays_on_each_environment() {
             "{env}: mean log q*/p {ratio}"
         );
     }
+}
+
+/// A committed result card re-checks on this machine: the MG cell of Fig. 6's
+/// InvertedPendulum panel re-runs whole to its card's digests, and the
+/// panel's first cell (TD3) re-runs its first 10,000 steps to the card's
+/// checkpoint and evaluations within them; the same card with one
+/// evaluation edited is refused (tests/cards.rs has the other edits).
+#[test]
+fn a_committed_card_re_runs_to_its_digest_and_an_edited_copy_is_refused() {
+    let repo = root();
+    let mg = "datasets/results/fig6-inverted-pendulum-50k/inverted-pendulum/mg/seed=1.card";
+    let (out, _) = ok(&rsvac(&["card", "verify", mg, "-q"], &repo));
+    assert!(out.contains(": match: ") && out.contains("checkpoints"), "{out}");
+    let (out, _) = ok(&rsvac(
+        &[
+            "sweep",
+            "verify",
+            "datasets/sweeps/fig6-inverted-pendulum-50k.toml",
+            "--cells",
+            "1",
+            "--until",
+            "10000",
+            "-q",
+        ],
+        &repo,
+    ));
+    assert!(
+        out.contains("the first 10000 steps match: the digests at 1 checkpoint (to step 9999)"),
+        "{out}"
+    );
+    assert!(out.contains("1 match, 0 differ"), "{out}");
+    let d = tempfile::tempdir().unwrap();
+    let mut c = rsvac::card::Card::open(&repo.join(mg)).unwrap();
+    let i = c
+        .messages
+        .iter()
+        .position(|m| m.channel == event::EVAL)
+        .unwrap();
+    let mut e = <rsvac::pb::Evaluation as prost::Message>::decode(&c.messages[i].data[..]).unwrap();
+    e.mean_return += 1.0;
+    c.messages[i].data = prost::Message::encode_to_vec(&e);
+    let edited = d.path().join("edited.card");
+    c.write(&edited).unwrap();
+    let o = rsvac(&["card", "verify", edited.to_str().unwrap(), "-q"], &repo);
+    let (out, err) = common::text(&o);
+    assert_eq!(o.status.code(), Some(1), "{out}{err}");
+    assert!(err.contains("the card was edited or damaged): refused"), "{err}");
 }
