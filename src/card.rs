@@ -160,7 +160,9 @@ impl Digests {
             .iter()
             .find(|m| m.channel == event::HEADER)
             .and_then(|m| pb::RunHeader::decode(&m.data[..]).ok())
-            .ok_or_else(|| anyhow::anyhow!("{}: no run header to make a card of", path.display()))?;
+            .ok_or_else(|| {
+                anyhow::anyhow!("{}: no run header to make a card of", path.display())
+            })?;
         let (source_sha256, source_bytes) = source.unwrap_or_default();
         let card = pb::Card {
             step: self.last_step,
@@ -365,7 +367,9 @@ fn parse(rec: &Recording) -> anyhow::Result<(pb::Card, Vec<RecordedMessage>)> {
 
 /// Whether a read file is a card (its last message is on `/rsvac/card`).
 pub fn is_card(rec: &Recording) -> bool {
-    rec.messages.last().is_some_and(|m| m.channel == event::CARD)
+    rec.messages
+        .last()
+        .is_some_and(|m| m.channel == event::CARD)
 }
 
 /// Makes the card of the recording at `recording` and writes it to `out`.
@@ -472,8 +476,14 @@ fn differing_channels(a: &[pb::ChannelDigest], b: &[pb::ChannelDigest]) -> Strin
                 x.messages, y.messages
             )),
             (Some(_), Some(_)) => Some(format!("{t} (as many messages, other bytes)")),
-            (Some(x), None) => Some(format!("{t} ({} messages in the card, none in the re-run)", x.messages)),
-            (None, Some(y)) => Some(format!("{t} (none in the card, {} in the re-run)", y.messages)),
+            (Some(x), None) => Some(format!(
+                "{t} ({} messages in the card, none in the re-run)",
+                x.messages
+            )),
+            (None, Some(y)) => Some(format!(
+                "{t} (none in the card, {} in the re-run)",
+                y.messages
+            )),
             (None, None) => None,
         })
         .collect();
@@ -490,13 +500,27 @@ fn header_difference(a: &Card, b: &Card) -> Option<String> {
         ("agent", x.agent.clone(), y.agent.clone()),
         ("seed", x.seed.to_string(), y.seed.to_string()),
         ("beta", format!("{:?}", x.beta), format!("{:?}", y.beta)),
-        ("total_steps", x.total_steps.to_string(), y.total_steps.to_string()),
-        ("rollout_every", x.rollout_every.to_string(), y.rollout_every.to_string()),
+        (
+            "total_steps",
+            x.total_steps.to_string(),
+            y.total_steps.to_string(),
+        ),
+        (
+            "rollout_every",
+            x.rollout_every.to_string(),
+            y.rollout_every.to_string(),
+        ),
         ("obs_dim", x.obs_dim.to_string(), y.obs_dim.to_string()),
-        ("action_dim", x.action_dim.to_string(), y.action_dim.to_string()),
+        (
+            "action_dim",
+            x.action_dim.to_string(),
+            y.action_dim.to_string(),
+        ),
     ];
     if let Some((f, v, w)) = fields.iter().find(|(_, v, w)| v != w) {
-        return Some(format!("the run header differs: {f}: card = {v}, re-run = {w}"));
+        return Some(format!(
+            "the run header differs: {f}: card = {v}, re-run = {w}"
+        ));
     }
     let (ca, cb) = (
         Config::from_recorded_toml(&x.config_toml),

@@ -48,22 +48,45 @@ fn a_card_draws_the_figure_of_its_recording_and_is_a_small_part_of_it() {
         std::fs::metadata(&card).unwrap().len(),
     );
     assert!(cb * 10 < rb, "card {cb} bytes, recording {rb}");
-    ok(&rsvac(&["figure", "exits", "run.mcap", "--out", "a", "-q"], d.path()));
-    ok(&rsvac(&["figure", "exits", "run.card", "--out", "b", "-q"], d.path()));
+    ok(&rsvac(
+        &["figure", "exits", "run.mcap", "--out", "a", "-q"],
+        d.path(),
+    ));
+    ok(&rsvac(
+        &["figure", "exits", "run.card", "--out", "b", "-q"],
+        d.path(),
+    ));
     assert_eq!(read(&d.path().join("a.csv")), read(&d.path().join("b.csv")));
     assert_eq!(read(&d.path().join("a.svg")), read(&d.path().join("b.svg")));
     // The card keeps the evaluations (less their paths), episodes and
     // checkpoints, and digests the rest.
     let c = rsvac::card::Card::open(&card).unwrap();
     let r = rsvac::recording::Recording::open(&rec).unwrap();
-    for ch in [rsvac::event::EVAL, rsvac::event::EPISODE, rsvac::event::CHECKPOINT] {
+    for ch in [
+        rsvac::event::EVAL,
+        rsvac::event::EPISODE,
+        rsvac::event::CHECKPOINT,
+    ] {
         let n = c.messages.iter().filter(|m| m.channel == ch).count();
         assert_eq!(n, r.count(ch), "{}", ch.topic);
         assert!(n > 0, "{}", ch.topic);
     }
-    assert!(!c.messages.iter().any(|m| m.channel == rsvac::event::TRANSITION));
-    let eval = c.messages.iter().find(|m| m.channel == rsvac::event::EVAL).unwrap();
-    assert!(rsvac::pb::Evaluation::decode(&eval.data[..]).unwrap().paths.is_empty());
+    assert!(
+        !c.messages
+            .iter()
+            .any(|m| m.channel == rsvac::event::TRANSITION)
+    );
+    let eval = c
+        .messages
+        .iter()
+        .find(|m| m.channel == rsvac::event::EVAL)
+        .unwrap();
+    assert!(
+        rsvac::pb::Evaluation::decode(&eval.data[..])
+            .unwrap()
+            .paths
+            .is_empty()
+    );
     assert_eq!(c.card.checkpoints.len(), 3);
     assert_eq!(c.card.source_sha256, r.sha256);
     // `info` reads it, and says what it is.
@@ -204,40 +227,72 @@ fn a_sweep_writes_cards_and_counts_a_cell_with_one_as_done() {
     let root = d.path();
     std::fs::write(root.join("t.toml"), spec("t", "")).unwrap();
     ok(&rsvac(&["sweep", "t.toml", "-q", "--jobs", "2"], root));
-    let cards = ["seed=0.card", "seed=1.card"]
-        .map(|f| root.join("c/t/stochastic2d/rsvac-sac").join(f));
+    let cards =
+        ["seed=0.card", "seed=1.card"].map(|f| root.join("c/t/stochastic2d/rsvac-sac").join(f));
     for c in &cards {
         assert!(c.exists(), "{}", c.display());
     }
     let manifest = read(&root.join("o/t/manifest.toml"));
-    assert!(manifest.contains("card = \"c/t/stochastic2d/rsvac-sac/seed=0.card\""), "{manifest}");
+    assert!(
+        manifest.contains("card = \"c/t/stochastic2d/rsvac-sac/seed=0.card\""),
+        "{manifest}"
+    );
     // The recordings gone, as on another machine: the cards make the cells done.
     std::fs::remove_dir_all(root.join("o")).unwrap();
     let (out, _) = ok(&rsvac(&["sweep", "t.toml", "-q"], root));
-    assert!(out.contains("2 cells, 0 run now, 2 complete already"), "{out}");
+    assert!(
+        out.contains("2 cells, 0 run now, 2 complete already"),
+        "{out}"
+    );
     let (out, _) = ok(&rsvac(&["sweep", "status", "t", "--out", "o"], root));
     assert!(out.contains("2 cells: 2 complete"), "{out}");
     // The first cell's first 150 steps re-run to its card.
     let (out, _) = ok(&rsvac(
-        &["sweep", "verify", "t.toml", "--cells", "1", "--until", "150", "-q"],
+        &[
+            "sweep", "verify", "t.toml", "--cells", "1", "--until", "150", "-q",
+        ],
         root,
     ));
-    assert!(out.contains("1 of its 2 cells with cards re-run (the first 150 steps): 1 match, 0 differ"), "{out}");
+    assert!(
+        out.contains("1 of its 2 cells with cards re-run (the first 150 steps): 1 match, 0 differ"),
+        "{out}"
+    );
     // Another sweep with a cell of the same settings takes its card.
-    std::fs::write(root.join("u.toml"), spec("u", "").replace("seed = [0, 1]", "seed = [1, 2]")).unwrap();
+    std::fs::write(
+        root.join("u.toml"),
+        spec("u", "").replace("seed = [0, 1]", "seed = [1, 2]"),
+    )
+    .unwrap();
     let o = rsvac(&["sweep", "u.toml", "-q", "--dry-run"], root);
     let (out, _) = ok(&o);
-    assert_eq!(out.lines().filter(|l| l.starts_with("complete")).count(), 1, "{out}");
+    assert_eq!(
+        out.lines().filter(|l| l.starts_with("complete")).count(),
+        1,
+        "{out}"
+    );
     let (out, err) = ok(&rsvac(&["sweep", "u.toml", "-q"], root));
-    assert!(out.contains("2 cells, 1 run now, 1 complete already"), "{out}");
-    assert!(err.contains("the card c/t/stochastic2d/rsvac-sac/seed=1.card has its settings"), "{err}");
+    assert!(
+        out.contains("2 cells, 1 run now, 1 complete already"),
+        "{out}"
+    );
+    assert!(
+        err.contains("the card c/t/stochastic2d/rsvac-sac/seed=1.card has its settings"),
+        "{err}"
+    );
     assert!(root.join("c/u/stochastic2d/rsvac-sac/seed=1.card").exists());
     // A spec changed since its cards were made: stale, named, not run.
-    std::fs::write(root.join("t.toml"), spec("t", "").replace("\"eval.episodes\" = 3", "\"eval.episodes\" = 2")).unwrap();
+    std::fs::write(
+        root.join("t.toml"),
+        spec("t", "").replace("\"eval.episodes\" = 3", "\"eval.episodes\" = 2"),
+    )
+    .unwrap();
     let o = rsvac(&["sweep", "t.toml", "-q"], root);
     let (out, err) = text(&o);
     assert_eq!(o.status.code(), Some(1), "{out}{err}");
-    assert!(err.contains("eval.episodes = 3 recorded, 2 in the spec"), "{err}");
+    assert!(
+        err.contains("eval.episodes = 3 recorded, 2 in the spec"),
+        "{err}"
+    );
     assert!(!root.join("o/t/stochastic2d/rsvac-sac/seed=0.mcap").exists());
 }
 
@@ -257,7 +312,10 @@ fn the_docs_figures_redraw_from_the_committed_cards() {
             &[
                 "figure",
                 "mujoco",
-                repo.join("datasets/results").join(results).to_str().unwrap(),
+                repo.join("datasets/results")
+                    .join(results)
+                    .to_str()
+                    .unwrap(),
                 "--out",
                 out.to_str().unwrap(),
                 "-q",
@@ -267,7 +325,10 @@ fn the_docs_figures_redraw_from_the_committed_cards() {
         for ext in ["csv", "svg"] {
             let a = read(&repo.join("docs").join(format!("{doc}.{ext}")));
             let b = read(&out.with_extension(ext));
-            assert!(a == b, "docs/{doc}.{ext} is not what the cards under datasets/results/{results} draw");
+            assert!(
+                a == b,
+                "docs/{doc}.{ext} is not what the cards under datasets/results/{results} draw"
+            );
         }
     }
 }
@@ -290,9 +351,14 @@ fn the_committed_specs_expand_and_every_committed_card_is_one_of_their_cells() {
     assert_eq!(std::env::current_dir().unwrap(), repo);
     for p in &specs {
         let spec = rsvac::sweep::Spec::read(p).unwrap();
-        let cells = spec.cells().unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        let cells = spec
+            .cells()
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         assert!(!cells.is_empty(), "{}", p.display());
-        if !spec.name.starts_with("fig6") && !spec.name.starts_with("fig8") && !spec.name.starts_with("fig9") {
+        if !spec.name.starts_with("fig6")
+            && !spec.name.starts_with("fig8")
+            && !spec.name.starts_with("fig9")
+        {
             continue;
         }
         assert_eq!(spec.cards, Path::new("datasets/results"), "{}", p.display());
@@ -304,7 +370,12 @@ fn the_committed_specs_expand_and_every_committed_card_is_one_of_their_cells() {
                 p.display()
             );
             if let Some((state, why)) = rsvac::sweep::card_state(c) {
-                assert_eq!(state, rsvac::sweep::State::Complete, "{}: {why}", c.card.display());
+                assert_eq!(
+                    state,
+                    rsvac::sweep::State::Complete,
+                    "{}: {why}",
+                    c.card.display()
+                );
             }
             cards_of_specs.insert(c.card.clone());
         }

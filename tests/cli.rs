@@ -93,7 +93,7 @@ fn figure_refuses_what_it_cannot_draw_in_one_line() {
         &["figure", "mujoco", "empty", "--out", "f"],
         r,
         1,
-        "no recordings (.mcap) in empty",
+        "no recordings (.mcap) or cards (.card) in empty",
     );
     one_line_error(&["figure", "nope", "2d.mcap"], r, 2, "nope");
     assert!(!d.path("f.svg").exists() && !d.path("f.csv").exists());
@@ -1474,9 +1474,13 @@ seed = [0, 1]
         .unwrap();
     assert_eq!(before, after);
 
-    // A killed job's file: cut short, it is truncated and resumed, alone.
+    // A killed job's file: cut short, it is truncated and resumed, alone. A
+    // killed job writes no card (a card is written at the run's end), and a
+    // cell with a card is done whatever its recording's state.
     let bytes = std::fs::read(d.path(cells[1])).unwrap();
     std::fs::write(d.path(cells[1]), &bytes[..bytes.len() / 2]).unwrap();
+    let card = d.path("recordings/cards/grid/stochastic2d/rsvac-sac/beta=-3/seed=1.card");
+    std::fs::remove_file(&card).unwrap();
     let (out, _) = common::ok(&rsvac(
         &["sweep", "status", "grid", "--out", "sw"],
         d.root(),
@@ -1618,8 +1622,9 @@ seed = [0, 1]
         "{out}"
     );
 
-    // The spec changed since: the recordings made with the old settings are
-    // stale, kept and not run over, each named with what differs.
+    // The spec changed since: the cells made with the old settings are
+    // stale, kept and not run over, each named with what differs (the card
+    // first, as it decides a cell's state).
     std::fs::write(
         d.path("grid.toml"),
         spec.replace("\"eval.episodes\" = 2", "\"eval.episodes\" = 3"),
@@ -1633,10 +1638,14 @@ seed = [0, 1]
         "{out}"
     );
     assert_eq!(
-        err.matches(
-            "stale: recorded with other settings (eval.episodes = 2 recorded, 3 in the spec)"
-        )
-        .count(),
+        err.matches("stale: its card recordings/cards/grid/stochastic2d/rsvac-sac/")
+            .count(),
+        4,
+        "{err}"
+    );
+    assert_eq!(
+        err.matches("with other settings (eval.episodes = 2 recorded, 3 in the spec)")
+            .count(),
         4,
         "{err}"
     );

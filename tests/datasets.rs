@@ -644,6 +644,10 @@ fn dataset_command_sets(recorded: &rsvac::config::Config) -> Vec<String> {
         "recording.rollout_every=100".into(),
         "schedule.parallel=false".into(),
         "schedule.kernels=portable".into(),
+        // Recorded while HalfCheetah's risky region defaulted to the paper's
+        // text (x > −3); the default is now the authors' side. A 2D run never
+        // reads env.mujoco, so this changes no number.
+        "env.mujoco.half_cheetah.side=above".into(),
     ]
 }
 

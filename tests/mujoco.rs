@@ -254,7 +254,10 @@ fn risky_noise_is_n_0_100_inside_and_zero_outside() {
 fn the_halfcheetah_region_defaults_to_the_authors_side() {
     let c = MujocoConfig::default();
     assert!(c.half_cheetah.contains(-4.0) && !c.half_cheetah.contains(-2.0));
-    assert!(!c.half_cheetah.contains(0.0), "the cheetah starts outside it");
+    assert!(
+        !c.half_cheetah.contains(0.0),
+        "the cheetah starts outside it"
+    );
     // The paper's text, x > −3, is the other side.
     let paper = RiskyConfig {
         side: RiskySide::Above,
@@ -629,7 +632,10 @@ fn a_committed_card_re_runs_to_its_digest_and_an_edited_copy_is_refused() {
     let repo = root();
     let mg = "datasets/results/fig6-inverted-pendulum-50k/inverted-pendulum/mg/seed=1.card";
     let (out, _) = ok(&rsvac(&["card", "verify", mg, "-q"], &repo));
-    assert!(out.contains(": match: ") && out.contains("checkpoints"), "{out}");
+    assert!(
+        out.contains(": match: ") && out.contains("checkpoints"),
+        "{out}"
+    );
     let (out, _) = ok(&rsvac(
         &[
             "sweep",
@@ -663,5 +669,8 @@ fn a_committed_card_re_runs_to_its_digest_and_an_edited_copy_is_refused() {
     let o = rsvac(&["card", "verify", edited.to_str().unwrap(), "-q"], &repo);
     let (out, err) = common::text(&o);
     assert_eq!(o.status.code(), Some(1), "{out}{err}");
-    assert!(err.contains("the card was edited or damaged): refused"), "{err}");
+    assert!(
+        err.contains("the card was edited or damaged): refused"),
+        "{err}"
+    );
 }

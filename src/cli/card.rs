@@ -50,7 +50,9 @@ pub fn run(a: CardArgs) -> anyhow::Result<u8> {
                 anyhow::bail!("--out names one card: give one recording with it");
             }
             for r in &recordings {
-                let path = out.clone().unwrap_or_else(|| r.with_extension(card::EXTENSION));
+                let path = out
+                    .clone()
+                    .unwrap_or_else(|| r.with_extension(card::EXTENSION));
                 let c = card::make(r, &path)?;
                 let size = std::fs::metadata(&path).map_or(0, |m| m.len());
                 println!(

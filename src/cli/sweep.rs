@@ -271,7 +271,11 @@ fn adopt_cards(
         if recorded {
             if write {
                 crate::card::make(&c.path, &c.card)?;
-                eprintln!("rsvac: made the card {} of {}", c.card.display(), c.path.display());
+                eprintln!(
+                    "rsvac: made the card {} of {}",
+                    c.card.display(),
+                    c.path.display()
+                );
             }
             continue;
         }
@@ -283,7 +287,11 @@ fn adopt_cards(
                         .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
                 }
                 std::fs::copy(from, &c.card).map_err(|e| {
-                    anyhow::anyhow!("cannot copy {} to {}: {e}", from.display(), c.card.display())
+                    anyhow::anyhow!(
+                        "cannot copy {} to {}: {e}",
+                        from.display(),
+                        c.card.display()
+                    )
                 })?;
                 eprintln!(
                     "rsvac: cell {} is done: the card {} has its settings (copied to {})",
@@ -301,7 +309,12 @@ fn adopt_cards(
 
 /// `sweep verify`: re-runs the first `k` cells with cards (or their first
 /// `until` steps) and checks each against its card.
-fn verify(spec_path: &Path, k: Option<usize>, until: Option<u64>, quiet: bool) -> anyhow::Result<u8> {
+fn verify(
+    spec_path: &Path,
+    k: Option<usize>,
+    until: Option<u64>,
+    quiet: bool,
+) -> anyhow::Result<u8> {
     let spec = Spec::read(spec_path)?;
     let cells = spec.cells()?;
     if k == Some(0) || until == Some(0) {

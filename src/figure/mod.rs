@@ -629,10 +629,15 @@ mod tests {
     /// read apart (issue 42 saw "0k 0k 0k 1k 1k" on a 2,500-step sweep).
     #[test]
     fn step_ticks_of_a_short_run_read_apart() {
-        let ticks: Vec<String> = (0..=10).map(|i| steps_label(f64::from(i) * 250.0)).collect();
+        let ticks: Vec<String> = (0..=10)
+            .map(|i| steps_label(f64::from(i) * 250.0))
+            .collect();
         assert_eq!(
             ticks,
-            ["0k", "0.25k", "0.5k", "0.75k", "1k", "1.25k", "1.5k", "1.75k", "2k", "2.25k", "2.5k"]
+            [
+                "0k", "0.25k", "0.5k", "0.75k", "1k", "1.25k", "1.5k", "1.75k", "2k", "2.25k",
+                "2.5k"
+            ]
         );
         assert_eq!(steps_label(1_000_000.0), "1000k");
         assert_eq!(steps_label(12_500.0), "12.5k");

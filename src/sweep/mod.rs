@@ -386,10 +386,7 @@ pub fn cards_under(dir: &Path) -> Vec<(PathBuf, Config)> {
         for p in paths {
             if p.is_dir() {
                 walk(&p, out);
-            } else if p
-                .extension()
-                .is_some_and(|x| x == crate::card::EXTENSION)
-            {
+            } else if p.extension().is_some_and(|x| x == crate::card::EXTENSION) {
                 out.push(p);
             }
         }
