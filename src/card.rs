@@ -1,6 +1,6 @@
 //! Result cards: a recording less its bulk, small enough to commit, with the
 //! digests that let anyone re-run its config and check the result
-//! (docs/results-mujoco.md, "Result cards").
+//! (docs/sweeps.md, "Result cards").
 //!
 //! A 10⁶-step MuJoCo recording is about a gigabyte, nearly all of it
 //! transitions, rollout batches and metrics. What a figure draws and a

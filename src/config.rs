@@ -1151,7 +1151,7 @@ impl Config {
             c.sac.target_entropy = -(mujoco_action_dim(name) as f64);
             // The 2D world's defaults from the authors' 2D code and the
             // done-aware reward (docs/results-2d.md) were measured there
-            // only; Fig. 6's runs (docs/mujoco.md) use the paper's SAC and a
+            // only; Fig. 6's runs (docs/results-mujoco.md) use the paper's SAC and a
             // reward model on [s, a, s'].
             c.sac.target_clip = 0.0;
             c.sac.actor_first = false;

@@ -296,17 +296,26 @@ fn a_sweep_writes_cards_and_counts_a_cell_with_one_as_done() {
     assert!(!root.join("o/t/stochastic2d/rsvac-sac/seed=0.mcap").exists());
 }
 
-/// Every figure in docs drawn from committed cards is redrawn from them to
-/// the byte (its SVG and CSV).
+/// Every sweep with committed cards (`datasets/results/<name>/`) has its
+/// figure in docs (`docs/<name>.svg`, `.csv`), and the cards redraw it to the
+/// byte.
 #[test]
 fn the_docs_figures_redraw_from_the_committed_cards() {
     let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
     let d = tempfile::tempdir().unwrap();
-    let figures = [
-        ("fig6-inverted-pendulum-50k", "fig6-inverted-pendulum"),
-        ("fig8-inverted-pendulum-30k", "fig8-inverted-pendulum"),
-    ];
-    for (results, doc) in figures {
+    let mut figures: Vec<String> = std::fs::read_dir(repo.join("datasets/results"))
+        .unwrap()
+        .map(|e| e.unwrap())
+        .filter(|e| e.file_type().unwrap().is_dir())
+        .map(|e| e.file_name().into_string().unwrap())
+        .collect();
+    figures.sort();
+    assert!(
+        figures.contains(&"fig6-inverted-pendulum-50k".to_string()),
+        "{figures:?}"
+    );
+    for results in &figures {
+        let doc = results;
         let out = d.path().join(doc);
         ok(&rsvac(
             &[
