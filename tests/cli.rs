@@ -1726,6 +1726,7 @@ fn a_slurm_sweep_runs_the_cells_the_local_one_does_to_the_same_recordings() {
 name = "grid"
 steps = 200
 out = "{out}"
+cards = "{out}-cards"
 [grid]
 beta = [-3.0, 8.0]
 seed = [0, 1]
@@ -1742,6 +1743,8 @@ mem = "1G"
 "#
         )
     };
+    // Each backend its own cards: with one place for both, the local sweep
+    // would count the Slurm one's cells as done and record nothing.
     std::fs::write(d.path("slurm.toml"), spec("sl")).unwrap();
     std::fs::write(d.path("local.toml"), spec("lo")).unwrap();
     let cells = [
@@ -1789,10 +1792,13 @@ mem = "1G"
     );
     assert!(!d.path("sl/grid/slurm/array-2.sbatch").exists());
 
-    // A pre-empted task's file: cut short, only its cell is resubmitted.
+    // A pre-empted task's file: cut short, only its cell is resubmitted. A
+    // pre-empted task writes no card (a card is written at the run's end).
     let victim = d.path(&format!("sl/{}", cells[2]));
     let bytes = std::fs::read(&victim).unwrap();
     std::fs::write(&victim, &bytes[..bytes.len() / 3]).unwrap();
+    let card = d.path(&format!("sl-cards/{}", cells[2].replace(".mcap", ".card")));
+    std::fs::remove_file(&card).unwrap();
     let (out, _) = common::ok(&rsvac(
         &["sweep", "slurm.toml", "--backend", "slurm"],
         d.root(),
