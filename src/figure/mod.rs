@@ -169,27 +169,14 @@ pub fn load(path: &Path) -> anyhow::Result<Run> {
 /// The `.mcap` files among `paths`: files as given, directories searched
 /// recursively, in sorted order.
 pub fn recordings(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
-    fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> anyhow::Result<()> {
-        let entries = std::fs::read_dir(dir)
-            .map_err(|e| anyhow::anyhow!("cannot read directory {}: {e}", dir.display()))?;
-        let mut paths: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
-        paths.sort();
-        for p in paths {
-            if p.is_dir() {
-                walk(&p, out)?;
-            } else if p
-                .extension()
-                .is_some_and(|x| x == "mcap" || x == crate::card::EXTENSION)
-            {
-                out.push(p);
-            }
-        }
-        Ok(())
-    }
     let mut out = Vec::new();
     for p in paths {
         if p.is_dir() {
-            walk(p, &mut out)?;
+            for f in crate::recording::files_under(p, &["mcap", crate::card::EXTENSION]) {
+                out.push(
+                    f.map_err(|e| anyhow::anyhow!("cannot read directory {}: {e}", p.display()))?,
+                );
+            }
         } else if p.exists() {
             out.push(p.clone());
         } else {

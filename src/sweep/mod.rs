@@ -377,25 +377,9 @@ pub fn card_state(cell: &Cell) -> Option<(State, String)> {
 
 /// Every card under `dir` that opens, with the config it was made with.
 pub fn cards_under(dir: &Path) -> Vec<(PathBuf, Config)> {
-    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
-        let Ok(entries) = std::fs::read_dir(dir) else {
-            return;
-        };
-        let mut paths: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
-        paths.sort();
-        for p in paths {
-            if p.is_dir() {
-                walk(&p, out);
-            } else if p.extension().is_some_and(|x| x == crate::card::EXTENSION) {
-                out.push(p);
-            }
-        }
-    }
-    let mut files = Vec::new();
-    walk(dir, &mut files);
-    files
-        .into_iter()
+    crate::recording::files_under(dir, &[crate::card::EXTENSION])
         .filter_map(|p| {
+            let p = p.ok()?;
             let c = crate::card::Card::open(&p).ok()?;
             let cfg = c.config().ok()?;
             Some((p, cfg))
