@@ -9,6 +9,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::beta::Beta;
+/// `schedule.kernels`: the gemm micro-kernels, which `src/nn/gemm.rs` owns.
+pub use crate::nn::gemm::Kernels;
 
 /// Errors of reading, patching and validating a configuration.
 #[derive(Debug, thiserror::Error)]
@@ -404,26 +406,6 @@ pub struct ScheduleConfig {
     /// them, so that its recordings replay bit for bit on any such CPU (on an
     /// AVX2 CPU the two are the same bits).
     pub kernels: Kernels,
-}
-
-/// Which gemm micro-kernels the dense layers run (`schedule.kernels`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Kernels {
-    /// AVX2+FMA on every x86-64 CPU that has them: the same bits on all of them.
-    Portable,
-    /// The widest kernels this CPU has (gemm's own dispatch).
-    Native,
-}
-
-impl Kernels {
-    /// The config value's spelling.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Kernels::Portable => "portable",
-            Kernels::Native => "native",
-        }
-    }
 }
 
 impl Default for ScheduleConfig {

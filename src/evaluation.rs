@@ -3,41 +3,19 @@
 //! its own seeded stream, so that it never perturbs training; replay re-runs
 //! it and compares every number (docs/architecture.md, "Replay").
 
-use crate::agent::Agent;
 use crate::config::Config;
-use crate::env::Env;
+use crate::env::{Env, Visited};
 use crate::pb;
 
-/// The transitions an evaluation's episodes visited, row-major, with each
-/// post-step x-position and whether it lay in the risky region: what the
-/// reward field is computed on (`Agent::reward_field`).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Visited {
-    pub obs: Vec<f32>,
-    pub actions: Vec<f32>,
-    pub next_obs: Vec<f32>,
-    pub x: Vec<f64>,
-    pub risky: Vec<bool>,
-}
-
-impl Visited {
-    pub fn len(&self) -> usize {
-        self.x.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.x.is_empty()
-    }
-}
-
-/// `eval.episodes` episodes of `agent`'s deterministic policy on `env`, the
+/// `eval.episodes` episodes of the deterministic policy `act` (an agent's
+/// `Agent::act`) on `env`, the
 /// evaluation environment, after environment step `step`: the returns'
 /// mean and spread, where the episodes ended (the 2D world's exit regions,
 /// Fig. 5) and the fraction of steps in the risky region (MuJoCo, §6.3).
 /// With `keep_visited`, also every transition the episodes visited.
 pub fn evaluate(
     env: &mut dyn Env,
-    agent: &dyn Agent,
+    act: &dyn Fn(&[f32]) -> anyhow::Result<Vec<f32>>,
     cfg: &Config,
     step: u64,
     keep_visited: bool,
@@ -65,7 +43,7 @@ pub fn evaluate(
             if keep {
                 path.extend_from_slice(&o);
             }
-            let a = agent.act(&o)?;
+            let a = act(&o)?;
             // A diverged policy never steps an environment (src/nn/health.rs).
             if let Some(x) = crate::nn::health::first_non_finite(&a) {
                 let what = format!(

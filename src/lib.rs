@@ -30,7 +30,6 @@
 
 pub mod agent;
 pub mod beta;
-pub mod buffer;
 pub mod card;
 pub mod cli;
 pub mod compare;

@@ -15,6 +15,7 @@ use std::sync::{Arc, Mutex};
 
 use candle_core::{CpuStorage, CustomOp1, Device, Layout, Result, Shape, Tensor};
 
+use crate::agent::common::Batch;
 use crate::config::ModelConfig;
 use crate::nn::{Adam, Mlp, cat, gaussian};
 use crate::rng::Stream;
@@ -63,17 +64,8 @@ impl GaussianNet {
     }
 }
 
-/// A batch of real transitions from D_env, as tensors.
-pub struct RealBatch {
-    pub obs: Tensor,
-    pub action: Tensor,
-    pub reward: Tensor,
-    pub next_obs: Tensor,
-    /// 1 where the transition terminated, else 0, [n, 1].
-    pub done: Tensor,
-}
-
-/// Losses and KLs of one model step.
+/// Losses and KLs of one E-step: the priors' step (Eq. 12) and the
+/// variational models' (Eq. 14, 15).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct ModelStats {
     pub prior_dynamics_nll: f32,
@@ -273,7 +265,7 @@ impl Models {
     }
 
     /// [`Models::reward_input`] of a real batch's transitions.
-    pub fn batch_reward_input(&self, b: &RealBatch) -> Result<Tensor> {
+    pub fn batch_reward_input(&self, b: &Batch) -> Result<Tensor> {
         self.reward_input(&b.obs, &b.action, &b.next_obs, Some(&b.done))
     }
 
@@ -293,7 +285,7 @@ impl Models {
 
     /// One step of Eq. 12 on both priors:
     /// J_d(θ) = −E[log p_θ(s'|s, a)], J_r(θ) = −E[log p_θ(r|s, a, s')].
-    pub fn prior_step(&self, b: &RealBatch) -> Result<(f32, f32)> {
+    pub fn prior_step(&self, b: &Batch) -> Result<(f32, f32)> {
         if !self.learn_dynamics {
             let sas = self.batch_reward_input(b)?;
             let (mu_r, ls_r) = self.p_r.dist(&sas)?;
@@ -324,7 +316,7 @@ impl Models {
     /// reparameterised samples. Returns (loss_d, loss_r, KL_d, KL_r) as batch means.
     pub fn variational_step(
         &self,
-        b: &RealBatch,
+        b: &Batch,
         beta: f64,
         target: &ValueTarget<'_>,
         eps_d: &Tensor,
@@ -399,7 +391,7 @@ pub fn variational_reward_loss(
 /// Returns (loss, mean KL(q_d ‖ p_d)).
 pub fn variational_dynamics_loss(
     m: &Models,
-    b: &RealBatch,
+    b: &Batch,
     beta: f64,
     target: &ValueTarget<'_>,
     eps: &Tensor,
@@ -433,7 +425,7 @@ pub fn variational_dynamics_loss(
 /// returned loss has the value −(mean f − mean KL) and the surrogate's gradient.
 pub fn variational_dynamics_loss_score(
     m: &Models,
-    b: &RealBatch,
+    b: &Batch,
     beta: f64,
     target: &ValueTarget<'_>,
     eps: &Tensor,
@@ -860,8 +852,8 @@ mod tests {
 
     /// n transitions of 1-D states and actions uniform in [−1, 1], rewards
     /// N(1, 0.5²) independent of them.
-    fn reward_batch(s: &mut Stream, n: usize) -> RealBatch {
-        RealBatch {
+    fn reward_batch(s: &mut Stream, n: usize) -> Batch {
+        Batch {
             obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
             action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
             next_obs: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
@@ -872,7 +864,7 @@ mod tests {
 
     /// p_r fits the batches' rewards N(1, 0.5²) and q_r is Lemma 4's tilt of
     /// it, N(μ_p + σ_p²/β, σ_p²), on average over `batch`.
-    fn assert_q_r_tilted(m: &Models, batch: &RealBatch, beta: f64, what: &str) {
+    fn assert_q_r_tilted(m: &Models, batch: &Batch, beta: f64, what: &str) {
         let sas = m.batch_reward_input(batch).unwrap();
         let (mp, lp) = m.p_r.dist(&sas).unwrap();
         let (mq, lq) = m.q_r.dist(&sas).unwrap();
@@ -948,7 +940,7 @@ mod tests {
             let batch = |s: &mut Stream| {
                 let obs: Vec<f32> = (0..n).map(|_| s.uniform(-1.0, 1.0)).collect();
                 let next: Vec<f32> = obs.iter().map(|o| o + 0.5 + 0.3 * s.normal()).collect();
-                RealBatch {
+                Batch {
                     obs: tensor(obs, n),
                     action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
                     next_obs: tensor(next, n),
@@ -1025,7 +1017,7 @@ mod tests {
             .to_vec1::<f32>()
             .unwrap();
         for beta in [4.0f64, -2.0] {
-            let b = RealBatch {
+            let b = Batch {
                 obs: tensor((0..n).map(|_| noise.uniform(-1.0, 1.0)).collect(), n),
                 action: tensor((0..n).map(|_| noise.uniform(-1.0, 1.0)).collect(), n),
                 next_obs: tensor((0..n).map(|_| noise.uniform(-1.0, 1.0)).collect(), n),
@@ -1092,7 +1084,7 @@ mod tests {
                     .iter()
                     .map(|x| if x.abs() >= 1.0 { 10.0 * x.abs() } else { -0.1 })
                     .collect();
-                RealBatch {
+                Batch {
                     obs: tensor(vec![0.0; n], n),
                     action: tensor(vec![0.0; n], n),
                     next_obs: tensor(next, n),

@@ -33,6 +33,7 @@ use crate::event::Event;
 use crate::nn::health::{self, Fault, Health};
 use crate::pb;
 use crate::recording::FORMAT_VERSION;
+use crate::recording::weights::INITIAL_WEIGHTS;
 use crate::rng::{Stream, StreamName};
 use crate::sink::{Outbox, Sink};
 use crate::source::Source;
@@ -49,9 +50,6 @@ pub enum Stop {
     /// says where and what, as the recording's end message does.
     Diverged { reason: String },
 }
-
-/// The attachment of a run that diverged before its first checkpoint.
-pub const INITIAL_WEIGHTS: &str = "weights-initial.safetensors";
 
 /// What a finished run did.
 #[derive(Debug, Clone, Default)]
@@ -403,8 +401,8 @@ impl Trainer {
         {
             let bins = cfg.recording.reward_field_bins;
             let keep = bins > 0 && cfg.agent.learns_model();
-            let (e, visited) =
-                crate::evaluation::evaluate(&mut **env, &*self.agent, cfg, step, keep)?;
+            let act = |o: &[f32]| self.agent.act(o);
+            let (e, visited) = crate::evaluation::evaluate(&mut **env, &act, cfg, step, keep)?;
             out.emit(Event::Eval(e.clone()))?;
             summary.last_eval = Some(e);
             if keep && let Some(f) = self.agent.reward_field(step, &visited, bins)? {

@@ -18,7 +18,7 @@
 
 use candle_core::{D, Device, Result, Tensor};
 
-use crate::config::{HeadingDensity, LogStdBound};
+use crate::config::{ActionKind2d, Config, HeadingDensity, LogStdBound};
 use crate::nn::{Mlp, gaussian};
 use crate::rng::Stream;
 
@@ -237,6 +237,17 @@ pub fn random_action(squash: Squash, action_dim: usize, rng: &mut Stream) -> Vec
             vec![th.cos(), th.sin()]
         }
         Squash::Tanh => (0..action_dim).map(|_| rng.uniform(-1.0, 1.0)).collect(),
+    }
+}
+
+/// How actions are drawn on `cfg`'s environment: unit headings in the 2D
+/// world, boxes in [−1, 1]^d elsewhere (`Squash`).
+pub fn squash(cfg: &Config) -> Squash {
+    match cfg.env.name.as_str() {
+        "stochastic2d" if cfg.env.stochastic2d.action == ActionKind2d::Direction => {
+            Squash::Heading(cfg.sac.heading_density)
+        }
+        _ => Squash::Tanh,
     }
 }
 

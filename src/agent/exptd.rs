@@ -37,8 +37,8 @@
 
 use candle_core::Tensor;
 
-use super::rsvac::AcStats;
-use super::td3::{Batch, Td3Nets, Td3Variant};
+use super::common::{AcStats, Batch};
+use super::td3::{Td3Nets, Td3Variant};
 use crate::config::{ActorWeight, Config};
 use crate::nn::cat;
 use crate::pb;

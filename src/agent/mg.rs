@@ -33,8 +33,8 @@
 
 use candle_core::{Device, Tensor};
 
-use super::Agent;
 use super::actor::Squash;
+use super::common::Agent;
 use crate::config::{Config, MgConfig};
 use crate::event::Event;
 use crate::nn::gaussian::{HALF_LN_2PI, log_prob, mean_log_std};
@@ -131,7 +131,7 @@ pub struct Mg {
 impl Mg {
     pub fn new(cfg: &Config, ds: usize, da: usize) -> anyhow::Result<Mg> {
         let dev = Device::Cpu;
-        let squash = super::squash(cfg);
+        let squash = super::actor::squash(cfg);
         let heading = matches!(squash, Squash::Heading(_));
         let width = if heading { 1 } else { da };
         let c = cfg.mg.clone();

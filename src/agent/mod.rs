@@ -15,6 +15,7 @@
 //! a fixed order, so that its runs replay bit for bit.
 
 pub mod actor;
+pub mod common;
 pub mod exptd;
 pub mod mg;
 pub mod mvpi;
@@ -22,81 +23,10 @@ pub mod rsvac;
 pub mod sac;
 pub mod td3;
 
-use crate::config::{ActionKind2d, AgentKind, Config};
+use crate::config::{AgentKind, Config};
 use crate::env::Env;
-use crate::nn::Mlp;
-use crate::pb;
-use crate::rng::Stream;
-use crate::sink::Outbox;
 
-pub use rsvac::StepTimes;
-
-pub trait Agent {
-    /// An exploring action for `obs` after the warm-up, its noise drawn from
-    /// `rng` (the run's policy stream).
-    fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>>;
-    /// A uniformly random action, the warm-up's, from `rng`.
-    fn random_action(&self, rng: &mut Stream) -> Vec<f32>;
-    /// The deterministic action for `obs` (evaluation).
-    fn act(&self, obs: &[f32]) -> anyhow::Result<Vec<f32>>;
-    /// Stores a real transition in D_env. `terminal` is the environment's
-    /// termination: a truncated s' is bootstrapped like any other.
-    fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool);
-    /// One training step after environment step `step`.
-    fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()>;
-    /// The episode whose last transition was just observed has ended, at
-    /// environment step `step`: terminated, or `truncated` (its last s' is
-    /// then bootstrapped). The on-policy agent (MG) updates here, after a
-    /// batch of whole episodes; the others need nothing.
-    fn end_episode(
-        &mut self,
-        _step: u64,
-        _truncated: bool,
-        _out: &mut Outbox<'_>,
-    ) -> anyhow::Result<()> {
-        Ok(())
-    }
-    /// Finishes any work the last training step left running and lets go of
-    /// what it held in `out`: before a checkpoint and at the end of a run.
-    fn settle(&mut self, _out: &mut Outbox<'_>) -> anyhow::Result<()> {
-        Ok(())
-    }
-    /// Every network, in a fixed order: what checkpoints hash and save.
-    fn nets(&self) -> Vec<&Mlp>;
-    /// Gradient updates of the policy's critic so far.
-    fn updates(&self) -> u64;
-    /// The learned dynamics on the environment's probe grid (Fig. 7), for
-    /// agents that learn a model.
-    fn field(&self, _step: u64) -> anyhow::Result<Option<pb::DynamicsField>> {
-        Ok(None)
-    }
-    /// The reward models against the x-position over the transitions an
-    /// evaluation visited, in `bins` bins (`pb::RewardField`), for agents
-    /// that learn a reward model.
-    fn reward_field(
-        &self,
-        _step: u64,
-        _visited: &crate::evaluation::Visited,
-        _bins: usize,
-    ) -> anyhow::Result<Option<pb::RewardField>> {
-        Ok(None)
-    }
-    /// Where the training steps' time went (`rsvac bench`), where an agent keeps it.
-    fn times(&self) -> Option<&StepTimes> {
-        None
-    }
-}
-
-/// How actions are drawn on `cfg`'s environment: unit headings in the 2D
-/// world, boxes in [−1, 1]^d elsewhere (`actor::Squash`).
-pub fn squash(cfg: &Config) -> actor::Squash {
-    match cfg.env.name.as_str() {
-        "stochastic2d" if cfg.env.stochastic2d.action == ActionKind2d::Direction => {
-            actor::Squash::Heading(cfg.sac.heading_density)
-        }
-        _ => actor::Squash::Tanh,
-    }
-}
+pub use common::{Agent, StepTimes};
 
 /// The agent `cfg.agent` names, for the environment `probe` describes (its
 /// functions of states; it is never stepped).

@@ -22,15 +22,15 @@
 //!    replay buffer keeps the real r; only the update sees r̂.
 //!
 //! With λ = 0, r̂ = r bit for bit and MVPI-TD3 is TD3: the same draws from
-//! the same streams in the same order (tests/baselines.rs checks every
-//! recorded message against `--agent td3`).
+//! the same streams in the same order (`mvpi_with_lambda_zero_is_td3_bit_for_bit`
+//! in tests/cli.rs checks every recorded message against `--agent td3`).
 
 use std::collections::VecDeque;
 
 use candle_core::Tensor;
 
-use super::rsvac::{AcStats, MStep};
-use super::td3::{Batch, Td3Nets, Td3Variant};
+use super::common::{AcStats, ActorCritic, Batch};
+use super::td3::{Td3Nets, Td3Variant};
 use crate::config::Config;
 use crate::pb;
 use crate::rng::Stream;
@@ -111,7 +111,7 @@ impl Td3Variant for Mvpi {
             reward: augmented_reward(&b.reward, self.lambda, self.y)?,
             ..b.clone()
         };
-        Ok(MStep::update(nets, &b, rng)?)
+        Ok(ActorCritic::update(nets, &b, rng)?)
     }
 
     fn fill_metrics(&self, m: &mut pb::Metrics) {

@@ -35,65 +35,20 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 use candle_core::{Device, Tensor};
 
-use super::Agent;
-use super::sac::{ModelBatch, Sac, ValueCritic};
+use super::common::{AcStats, ActorCritic, Agent, Batch, Buffer, Rows, StepTimes};
+use super::sac::{Sac, ValueCritic};
 use super::td3::Td3Nets;
 use crate::beta::{Beta, DualBeta};
-use crate::buffer::Buffer;
 use crate::config::{AgentKind, Config, LogRatioEstimate, ResampledProposal};
 use crate::env::Env;
 use crate::event::Event;
 use crate::exact2d;
-use crate::model::{Models, RealBatch, ValueOracle, ValueTarget};
+use crate::model::{ModelStats, Models, ValueOracle, ValueTarget};
 use crate::nn::{Mlp, cat, gaussian};
 use crate::pb;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
 use crate::worker::{Helper, Spawned, Worker};
-
-/// (prior NLLs of dynamics and reward, [variational losses d, r, KLs d, r]).
-type EStepLosses = ((f32, f32), [f32; 4]);
-
-/// The M-step's actor-critic (§4.2): rsVAC admits any actor-critic trained
-/// on the model's transitions; SAC (`rsvac-sac`) and TD3 (`rsvac-td3`) are
-/// built. Its updates read only D_model's minibatches and their own networks.
-pub trait MStep {
-    /// Width of the standard normal noise one action sample takes.
-    fn noise_width(&self) -> usize;
-    /// The rollouts' actions at `obs` [n, ds] with noise `eps` [n, width]:
-    /// a sample of π (SAC), π(s) plus exploration noise (TD3). No gradients.
-    fn rollout_action(&self, obs: &Tensor, eps: &Tensor) -> candle_core::Result<Tensor>;
-    /// The minibatch each update draws from D_model.
-    fn batch_size(&self) -> usize;
-    /// The discount of its critics, which Eq. 15's tilt shares.
-    fn gamma(&self) -> f64;
-    /// One update on `b`, its noise drawn from `rng` (the actor stream).
-    fn update(&mut self, b: &ModelBatch, rng: &mut Stream) -> candle_core::Result<AcStats>;
-    /// V_ψ's regression target at real states `obs`: min_j Q_j(s, π̄(s)) with
-    /// π̄ the deterministic policy, from the networks as they are now.
-    fn value_target(&self, obs: &Tensor) -> candle_core::Result<Tensor>;
-    fn act(&self, obs: &[f32]) -> candle_core::Result<Vec<f32>>;
-    fn explore(&self, obs: &[f32], rng: &mut Stream) -> candle_core::Result<Vec<f32>>;
-    fn random_action(&self, rng: &mut Stream) -> Vec<f32>;
-    fn nets(&self) -> Vec<&Mlp>;
-    /// The parallel schedule's worker (the E-step's), for jobs of the
-    /// update that depend on no job before them. An M-step that takes it
-    /// returns true and closes the helper's gate ([`Helper::close`]) once
-    /// it will post no more this step: the E-step serves its jobs until then.
-    fn share_worker(&mut self, _helper: Helper) -> bool {
-        false
-    }
-}
-
-/// What one actor-critic update measured (α and entropy: SAC only).
-#[derive(Debug, Clone, Copy, Default)]
-pub struct AcStats {
-    pub critic_loss: f32,
-    pub actor_loss: f32,
-    pub alpha: f32,
-    pub entropy: f32,
-    pub q_mean: f32,
-}
 
 /// What the main thread's side of a training step produces.
 struct MainSide {
@@ -105,31 +60,6 @@ struct MainSide {
     v_target: Option<Tensor>,
     /// Rollouts, critic and actor updates, V_ψ's target.
     times: [Duration; 3],
-}
-
-/// Wall time spent in the parts of the training steps so far (what `rsvac
-/// bench` reports; never recorded). In the parallel schedule `e_step` runs on
-/// the second core during `fork`, beside `rollouts`, `critic_actor` and
-/// `value_target`.
-#[derive(Debug, Clone, Default)]
-pub struct StepTimes {
-    pub steps: u64,
-    /// Whole training steps, from the first draw to the metrics event (in the
-    /// parallel schedule V_ψ's step runs on after it, on the second core).
-    pub total: Duration,
-    pub rollouts: Duration,
-    /// The SAC updates (Eq. 16, 17) and their Polyak step.
-    pub critic_actor: Duration,
-    pub value_target: Duration,
-    /// Priors and variational models (Eq. 12, 14, 15).
-    pub e_step: Duration,
-    /// V_ψ's step: on the second core, beside the next step's acting, in the
-    /// parallel schedule.
-    pub value_step: Duration,
-    /// From the fork to the join of the two sides.
-    pub fork: Duration,
-    /// After the join: the dual β step, the rollout and metrics events.
-    pub after_join: Duration,
 }
 
 /// The random inputs of one rollout batch, drawn before the fork.
@@ -149,7 +79,7 @@ struct RolloutInputs {
 
 /// The inputs of one batch of `model.next_state.draw = real` rollouts.
 struct Relabel {
-    rows: crate::buffer::Rows,
+    rows: Rows,
     eps_r: Tensor,
 }
 
@@ -173,7 +103,7 @@ pub struct Rsvac {
     probe: Box<dyn Env>,
     models: Models,
     /// The M-step's actor-critic: SAC or TD3.
-    ac: Box<dyn MStep>,
+    ac: Box<dyn ActorCritic>,
     /// Shared with the second core, which steps it (`pending_value`) and reads
     /// it (the E-step); the worker runs those in order.
     value: Arc<Mutex<ValueCritic>>,
@@ -201,7 +131,7 @@ pub struct Rsvac {
     /// and its duration. While it is set the outbox is held; the first held
     /// event is that step's metrics, whose `value_loss` it fills in.
     pending_value: Option<Spawned<candle_core::Result<(f32, Duration)>>>,
-    /// The M-step takes the worker's helper ([`MStep::share_worker`]).
+    /// The M-step takes the worker's helper ([`ActorCritic::share_worker`]).
     serves: bool,
     times: StepTimes,
 }
@@ -212,11 +142,11 @@ impl Rsvac {
         let seed = cfg.seed;
         let dev = Device::Cpu;
         let (ds, da) = (probe.obs_dim(), probe.action_dim());
-        let squash = super::squash(cfg);
+        let squash = super::actor::squash(cfg);
         let mut init = Stream::new(seed, StreamName::Init);
         let models = Models::new(ds, da, &cfg.model, &mut init, &dev)?
             .with_closed_form_q_r(cfg.diagnostics.closed_form_q_r);
-        let (ac, value): (Box<dyn MStep>, ValueCritic) = match cfg.agent {
+        let (ac, value): (Box<dyn ActorCritic>, ValueCritic) = match cfg.agent {
             AgentKind::RsvacTd3 => {
                 let td3 = Td3Nets::new(ds, da, squash, &cfg.td3, &mut init, &dev)?
                     .parallel_critics(cfg.schedule.parallel);
@@ -318,16 +248,9 @@ impl Rsvac {
         Ok(())
     }
 
-    fn real_batch(&mut self, n: usize) -> anyhow::Result<RealBatch> {
+    fn real_batch(&mut self, n: usize) -> anyhow::Result<Batch> {
         let rows = self.d_env.sample(&mut self.rng_buffer, n);
-        let [obs, action, reward, next_obs, done] = rows.tensors(self.ds, self.da, &self.dev)?;
-        Ok(RealBatch {
-            obs,
-            action,
-            reward,
-            next_obs,
-            done,
-        })
+        Ok(rows.batch(self.ds, self.da, &self.dev)?)
     }
 
     fn noise(&mut self, which: StreamName, n: usize, d: usize) -> anyhow::Result<Tensor> {
@@ -437,7 +360,7 @@ impl Rsvac {
         // The E-step waits for it by running the rollouts' halves of their
         // products meanwhile.
         let await_read = || crate::worker::help_until(|| read.load(Ordering::Acquire));
-        let e_step = move || -> candle_core::Result<(Option<EStepLosses>, Duration)> {
+        let e_step = move || -> candle_core::Result<(Option<ModelStats>, Duration)> {
             let t0 = Instant::now();
             let Some((batch, eps_d, eps_r)) = e_inputs else {
                 return Ok((None, Duration::ZERO));
@@ -464,8 +387,17 @@ impl Rsvac {
                 known_reward: known.then_some(&env_reward as &crate::model::KnownReward<'_>),
                 exact_value,
             };
-            let var = models.variational_step(&batch, beta, &target, &eps_d, &eps_r)?;
-            Ok((Some((prior, var)), t0.elapsed()))
+            let [loss_d, loss_r, kl_d, kl_r] =
+                models.variational_step(&batch, beta, &target, &eps_d, &eps_r)?;
+            let stats = ModelStats {
+                prior_dynamics_nll: prior.0,
+                prior_reward_nll: prior.1,
+                variational_dynamics_loss: loss_d,
+                variational_reward_loss: loss_r,
+                kl_dynamics: kl_d,
+                kl_reward: kl_r,
+            };
+            Ok((Some(stats), t0.elapsed()))
         };
         let main_side = move || -> anyhow::Result<MainSide> {
             let _close = pending.map(Helper::closing);
@@ -563,20 +495,20 @@ impl Rsvac {
             v_target,
             times: [t_rollouts, t_critic_actor, t_value_target],
         } = main_out?;
-        let (e_losses, t_e_step) = e_out?;
+        let (e_stats, t_e_step) = e_out?;
         // The last step's V_ψ step ran before this E-step: its metrics and
         // what followed them can go now.
         self.settle_value(out)?;
-        if let Some(((nll_d, nll_r), [loss_d, loss_r, kl_d, kl_r])) = e_losses {
+        if let Some(e) = e_stats {
             if let Some(d) = self.dual.as_mut() {
-                d.step((kl_d + kl_r) as f64);
+                d.step((e.kl_dynamics + e.kl_reward) as f64);
             }
-            m.prior_dynamics_nll = nll_d;
-            m.prior_reward_nll = nll_r;
-            m.variational_dynamics_loss = loss_d;
-            m.variational_reward_loss = loss_r;
-            m.kl_dynamics = kl_d;
-            m.kl_reward = kl_r;
+            m.prior_dynamics_nll = e.prior_dynamics_nll;
+            m.prior_reward_nll = e.prior_reward_nll;
+            m.variational_dynamics_loss = e.variational_dynamics_loss;
+            m.variational_reward_loss = e.variational_reward_loss;
+            m.kl_dynamics = e.kl_dynamics;
+            m.kl_reward = e.kl_reward;
         }
         if let Some(rollout) = rollout {
             m.rollout_reward_mean = rollout.augmented_reward.iter().sum::<f32>() / rollout.n as f32;
@@ -731,7 +663,7 @@ impl Rsvac {
     pub fn reward_field(
         &self,
         step: u64,
-        visited: &crate::evaluation::Visited,
+        visited: &crate::env::Visited,
         bins: usize,
     ) -> anyhow::Result<Option<pb::RewardField>> {
         let n = visited.len();
@@ -802,7 +734,7 @@ pub struct RewardRows {
 pub fn bin_reward_field(
     step: u64,
     beta: f64,
-    visited: &crate::evaluation::Visited,
+    visited: &crate::env::Visited,
     rows: &RewardRows,
     bins: usize,
 ) -> pb::RewardField {
@@ -908,7 +840,7 @@ impl Agent for Rsvac {
     fn reward_field(
         &self,
         step: u64,
-        visited: &crate::evaluation::Visited,
+        visited: &crate::env::Visited,
         bins: usize,
     ) -> anyhow::Result<Option<pb::RewardField>> {
         Rsvac::reward_field(self, step, visited, bins)
@@ -965,7 +897,7 @@ struct RewardRule {
 fn rollouts(
     step: u64,
     r: RolloutInputs,
-    ac: &dyn MStep,
+    ac: &dyn ActorCritic,
     models: &Models,
     beta: f64,
     rule: RewardRule,
@@ -1128,7 +1060,13 @@ fn relabel(
     let host = |t: &Tensor| -> anyhow::Result<Vec<f32>> {
         Ok(t.detach().flatten_all()?.to_vec1::<f32>()?)
     };
-    let [obs, action, _, next, done] = rows.tensors(ds, da, dev)?;
+    let Batch {
+        obs,
+        action,
+        next_obs: next,
+        done,
+        ..
+    } = rows.batch(ds, da, dev)?;
     let sas = models.reward_input(&obs, &action, &next, Some(&done))?;
     let (mu_q, ls_q) = models.variational_reward(&sas, beta)?;
     let reward = (&mu_q + (ls_q.exp()? * &eps_r)?)?;
@@ -1198,26 +1136,19 @@ fn model_batch(
     ds: usize,
     da: usize,
     dev: &Device,
-) -> anyhow::Result<ModelBatch> {
+) -> anyhow::Result<Batch> {
     let rows = if bs >= d_model.len() {
         d_model.all()
     } else {
         d_model.sample(rng_buffer, bs)
     };
-    let [obs, action, reward, next_obs, done] = rows.tensors(ds, da, dev)?;
-    Ok(ModelBatch {
-        obs,
-        action,
-        reward,
-        next_obs,
-        done,
-    })
+    Ok(rows.batch(ds, da, dev)?)
 }
 
 #[cfg(test)]
 mod reward_field_tests {
     use super::{RewardRows, bin_reward_field};
-    use crate::evaluation::Visited;
+    use crate::env::Visited;
 
     /// Bins span the visited x from its smallest to its largest value (the
     /// largest in the last bin), hold the means of what fell in them, and an

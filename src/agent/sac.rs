@@ -22,8 +22,7 @@
 use candle_core::{Device, Result, Tensor};
 
 use super::actor::{Actor, Squash};
-use super::rsvac::MStep;
-use crate::buffer::Buffer;
+use super::common::{AcStats, ActorCritic, Agent, Batch, Buffer};
 use crate::config::{Config, SacConfig};
 use crate::event::Event;
 use crate::nn::health::describe;
@@ -31,27 +30,6 @@ use crate::nn::{Adam, Mlp, cat};
 use crate::pb;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
-
-/// A minibatch from D_model.
-#[derive(Clone)]
-pub struct ModelBatch {
-    pub obs: Tensor,
-    pub action: Tensor,
-    /// The augmented reward r̂ of Eq. 11, [n, 1].
-    pub reward: Tensor,
-    pub next_obs: Tensor,
-    /// 1 for terminal next states, [n, 1].
-    pub done: Tensor,
-}
-
-#[derive(Debug, Clone, Copy, Default)]
-pub struct SacStats {
-    pub critic_loss: f32,
-    pub actor_loss: f32,
-    pub alpha: f32,
-    pub entropy: f32,
-    pub q_mean: f32,
-}
 
 pub struct Sac {
     pub actor: Actor,
@@ -180,12 +158,7 @@ impl Sac {
 
     /// One critic, actor (and α) update, then the Polyak step.
     /// `eps_next` and `eps_pi` are [n, gaussian_dim] standard normal noise.
-    pub fn update(
-        &mut self,
-        b: &ModelBatch,
-        eps_next: &Tensor,
-        eps_pi: &Tensor,
-    ) -> Result<SacStats> {
+    pub fn update(&mut self, b: &Batch, eps_next: &Tensor, eps_pi: &Tensor) -> Result<AcStats> {
         let alpha = self.alpha();
         let gamma = self.cfg.gamma;
 
@@ -250,7 +223,7 @@ impl Sac {
         self.q1_target.polyak_from(&self.q1, self.cfg.tau)?;
         self.q2_target.polyak_from(&self.q2, self.cfg.tau)?;
 
-        Ok(SacStats {
+        Ok(AcStats {
             critic_loss: critic_loss.to_scalar()?,
             actor_loss: actor_loss.to_scalar()?,
             alpha: alpha as f32,
@@ -262,7 +235,7 @@ impl Sac {
 
 /// SAC as rsVAC's M-step (`rsvac-sac`): updates on D_model's minibatches,
 /// r̂ in place of the reward.
-impl MStep for Sac {
+impl ActorCritic for Sac {
     fn noise_width(&self) -> usize {
         self.actor.gaussian_dim
     }
@@ -280,7 +253,7 @@ impl MStep for Sac {
     }
 
     /// The noise of a' ~ π(·|s') for the target, then of the actor's sample.
-    fn update(&mut self, b: &ModelBatch, rng: &mut Stream) -> Result<super::rsvac::AcStats> {
+    fn update(&mut self, b: &Batch, rng: &mut Stream) -> Result<AcStats> {
         let (n, g, dev) = (
             b.obs.dim(0)?,
             self.actor.gaussian_dim,
@@ -289,7 +262,7 @@ impl MStep for Sac {
         let eps_next = Tensor::from_vec(rng.normals(n * g), (n, g), &dev)?;
         let eps_pi = Tensor::from_vec(rng.normals(n * g), (n, g), &dev)?;
         let s = Sac::update(self, b, &eps_next, &eps_pi)?;
-        Ok(super::rsvac::AcStats {
+        Ok(AcStats {
             critic_loss: s.critic_loss,
             actor_loss: s.actor_loss,
             alpha: s.alpha,
@@ -339,7 +312,7 @@ impl SacAgent {
     pub fn new(cfg: &Config, ds: usize, da: usize) -> anyhow::Result<SacAgent> {
         let dev = Device::Cpu;
         let mut init = Stream::new(cfg.seed, StreamName::Init);
-        let squash = super::squash(cfg);
+        let squash = super::actor::squash(cfg);
         let sac = Sac::without_value(ds, da, squash, &cfg.sac, &mut init, &dev)?;
         Ok(SacAgent {
             sac,
@@ -355,17 +328,17 @@ impl SacAgent {
     }
 }
 
-impl super::Agent for SacAgent {
+impl Agent for SacAgent {
     fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>> {
-        Ok(MStep::explore(&self.sac, obs, rng)?)
+        Ok(ActorCritic::explore(&self.sac, obs, rng)?)
     }
 
     fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
-        MStep::random_action(&self.sac, rng)
+        ActorCritic::random_action(&self.sac, rng)
     }
 
     fn act(&self, obs: &[f32]) -> anyhow::Result<Vec<f32>> {
-        Ok(MStep::act(&self.sac, obs)?)
+        Ok(ActorCritic::act(&self.sac, obs)?)
     }
 
     fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool) {
@@ -373,21 +346,13 @@ impl super::Agent for SacAgent {
     }
 
     fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
-        let mut stats = super::rsvac::AcStats::default();
+        let mut stats = AcStats::default();
         for _ in 0..self.updates_per_step {
             let rows = self
                 .d_env
                 .sample(&mut self.rng_buffer, self.sac.cfg.batch_size);
-            let [obs, action, reward, next_obs, done] =
-                rows.tensors(self.ds, self.da, &self.dev)?;
-            let batch = ModelBatch {
-                obs,
-                action,
-                reward,
-                next_obs,
-                done,
-            };
-            stats = MStep::update(&mut self.sac, &batch, &mut self.rng_actor)?;
+            let batch = rows.batch(self.ds, self.da, &self.dev)?;
+            stats = ActorCritic::update(&mut self.sac, &batch, &mut self.rng_actor)?;
             self.updates += 1;
         }
         out.emit(Event::Metrics(pb::Metrics {
@@ -530,7 +495,7 @@ mod tests {
         let n = 32;
         let obs = Tensor::from_vec(s.normals(n * 2), (n, 2), &dev).unwrap();
         let action = Tensor::from_vec(s.normals(n * 2), (n, 2), &dev).unwrap();
-        let batch = |r: f32| ModelBatch {
+        let batch = |r: f32| Batch {
             obs: obs.clone(),
             action: action.clone(),
             reward: Tensor::full(r, (n, 1), &dev).unwrap(),

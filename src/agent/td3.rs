@@ -24,8 +24,7 @@
 use candle_core::{Device, Tensor};
 
 use super::actor::Squash;
-use super::rsvac::{AcStats, MStep};
-use crate::buffer::Buffer;
+use super::common::{AcStats, ActorCritic, Agent, Batch, Buffer};
 use crate::config::{Config, Td3Config};
 use crate::event::Event;
 use crate::nn::{Adam, Mlp, cat};
@@ -125,9 +124,6 @@ pub struct Td3Stats {
     pub delayed_step: bool,
 }
 
-/// A minibatch of transitions (D_env's for TD3, D_model's for rsVAC-TD3).
-pub use super::sac::ModelBatch as Batch;
-
 /// The networks and optimisers of TD3.
 pub struct Td3Nets {
     pub policy: Policy,
@@ -140,7 +136,7 @@ pub struct Td3Nets {
     pub(crate) opt_critic: Adam,
     /// Runs Q₂'s side of the critic step beside Q₁'s
     /// ([`Td3Nets::parallel_critics`]): the E-step's worker under rsVAC-TD3
-    /// ([`MStep::share_worker`]), else a thread of its own (`own`).
+    /// ([`ActorCritic::share_worker`]), else a thread of its own (`own`).
     helper: Option<Helper>,
     own: Option<Worker>,
     parallel: bool,
@@ -380,7 +376,7 @@ impl Td3Nets {
 
 /// TD3 as rsVAC's M-step (`rsvac-td3`): updates on D_model's minibatches,
 /// r̂ in place of the reward; the rollouts act with π(s) plus exploration noise.
-impl MStep for Td3Nets {
+impl ActorCritic for Td3Nets {
     fn noise_width(&self) -> usize {
         self.policy.width()
     }
@@ -404,14 +400,10 @@ impl MStep for Td3Nets {
     }
 
     /// The target smoothing noise.
-    fn update(
-        &mut self,
-        b: &Batch,
-        rng: &mut Stream,
-    ) -> candle_core::Result<super::rsvac::AcStats> {
+    fn update(&mut self, b: &Batch, rng: &mut Stream) -> candle_core::Result<AcStats> {
         let eps = self.smoothing_noise(b.obs.dim(0)?, rng, b.obs.device())?;
         let s = Td3Nets::update(self, b, &eps)?;
-        Ok(super::rsvac::AcStats {
+        Ok(AcStats {
             critic_loss: s.critic_loss,
             actor_loss: s.actor_loss,
             q_mean: s.q_mean,
@@ -487,7 +479,7 @@ impl Td3 {
 
     pub fn new(cfg: &Config, ds: usize, da: usize) -> anyhow::Result<Td3> {
         let dev = Device::Cpu;
-        let squash = super::squash(cfg);
+        let squash = super::actor::squash(cfg);
         let mut init = Stream::new(cfg.seed, StreamName::Init);
         Ok(Td3 {
             nets: Td3Nets::new(ds, da, squash, &cfg.td3, &mut init, &dev)?
@@ -508,7 +500,7 @@ impl Td3 {
     /// `schedule.updates_per_step` updates by `update`, each on a fresh
     /// minibatch of `td3.batch_size` rows of D_env (drawn from the buffer
     /// stream) with the actor stream for its noise; the last one's stats.
-    /// TD3's is [`MStep::update`], a [`Td3Variant`]'s its own.
+    /// TD3's is [`ActorCritic::update`], a [`Td3Variant`]'s its own.
     fn train_with(
         &mut self,
         mut update: impl FnMut(&mut Td3Nets, &Batch, &mut Stream) -> anyhow::Result<AcStats>,
@@ -518,15 +510,7 @@ impl Td3 {
             let rows = self
                 .d_env
                 .sample(&mut self.rng_buffer, self.nets.cfg.batch_size);
-            let [obs, action, reward, next_obs, done] =
-                rows.tensors(self.ds, self.da, &self.dev)?;
-            let batch = Batch {
-                obs,
-                action,
-                reward,
-                next_obs,
-                done,
-            };
+            let batch = rows.batch(self.ds, self.da, &self.dev)?;
             stats = update(&mut self.nets, &batch, &mut self.rng_actor)?;
         }
         Ok(stats)
@@ -545,17 +529,17 @@ impl Td3 {
     }
 }
 
-impl super::Agent for Td3 {
+impl Agent for Td3 {
     fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>> {
-        Ok(MStep::explore(&self.nets, obs, rng)?)
+        Ok(ActorCritic::explore(&self.nets, obs, rng)?)
     }
 
     fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
-        MStep::random_action(&self.nets, rng)
+        ActorCritic::random_action(&self.nets, rng)
     }
 
     fn act(&self, obs: &[f32]) -> anyhow::Result<Vec<f32>> {
-        Ok(MStep::act(&self.nets, obs)?)
+        Ok(ActorCritic::act(&self.nets, obs)?)
     }
 
     fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool) {
@@ -568,7 +552,7 @@ impl super::Agent for Td3 {
     fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
         let mut variant = self.variant.take();
         let stats = self.train_with(|nets, b, rng| match variant.as_mut() {
-            None => Ok(MStep::update(nets, b, rng)?),
+            None => Ok(ActorCritic::update(nets, b, rng)?),
             Some(v) => v.update(nets, b, rng),
         });
         self.variant = variant;

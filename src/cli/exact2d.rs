@@ -255,8 +255,14 @@ fn final_networks(rec: &Recording, cfg: &Config) -> anyhow::Result<Option<Learne
     };
     let dev = candle_core::Device::Cpu;
     let mut init = crate::rng::Stream::new(0, crate::rng::StreamName::Init);
-    let (sac, value) =
-        crate::agent::sac::Sac::new(2, 2, crate::agent::squash(cfg), &cfg.sac, &mut init, &dev)?;
+    let (sac, value) = crate::agent::sac::Sac::new(
+        2,
+        2,
+        crate::agent::actor::squash(cfg),
+        &cfg.sac,
+        &mut init,
+        &dev,
+    )?;
     crate::recording::weights::load_into(rec, &name, &tensors, &[&sac.actor.net, &value.net])?;
     Ok(Some(Learned {
         attachment: name,

@@ -40,6 +40,28 @@ pub struct FieldProbe {
     pub action_names: Vec<String>,
 }
 
+/// The transitions an evaluation's episodes visited, row-major, with each
+/// post-step x-position and whether it lay in the risky region: what the
+/// reward field is computed on (`Agent::reward_field`, src/agent/common/mod.rs).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Visited {
+    pub obs: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub next_obs: Vec<f32>,
+    pub x: Vec<f64>,
+    pub risky: Vec<bool>,
+}
+
+impl Visited {
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+}
+
 pub trait Env: Send + Sync {
     fn obs_dim(&self) -> usize;
     fn action_dim(&self) -> usize;

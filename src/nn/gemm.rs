@@ -16,7 +16,25 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-pub use crate::config::Kernels;
+/// Which gemm micro-kernels the dense layers run (`schedule.kernels`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Kernels {
+    /// AVX2+FMA on every x86-64 CPU that has them: the same bits on all of them.
+    Portable,
+    /// The widest kernels this CPU has (gemm's own dispatch).
+    Native,
+}
+
+impl Kernels {
+    /// The config value's spelling.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Kernels::Portable => "portable",
+            Kernels::Native => "native",
+        }
+    }
+}
 
 /// Set by [`select`]; read by every product. One per process: a trainer
 /// selects its config's kernels when it starts.

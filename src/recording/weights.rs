@@ -9,6 +9,9 @@ use candle_core::{Device, Tensor};
 use super::Recording;
 use crate::nn::Mlp;
 
+/// The attachment of a run that diverged before its first checkpoint.
+pub const INITIAL_WEIGHTS: &str = "weights-initial.safetensors";
+
 /// The last weights attachment: its name and tensors, on the CPU; `None`
 /// when the recording has none (a run killed before its end).
 pub fn final_weights(rec: &Recording) -> anyhow::Result<Option<(String, HashMap<String, Tensor>)>> {
@@ -18,7 +21,7 @@ pub fn final_weights(rec: &Recording) -> anyhow::Result<Option<(String, HashMap<
         .filter(|(n, _)| n.starts_with("weights-") && n.ends_with(".safetensors"))
         // The initial weights (a run that diverged before its first
         // checkpoint) come before every checkpoint's.
-        .max_by_key(|(n, _)| (n != crate::trainer::INITIAL_WEIGHTS, n.clone()))
+        .max_by_key(|(n, _)| (n != INITIAL_WEIGHTS, n.clone()))
     else {
         return Ok(None);
     };

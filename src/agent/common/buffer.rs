@@ -1,5 +1,6 @@
 //! Replay buffers: D_env (real experience) and D_model (branched rollouts).
-//! Struct-of-arrays rings of f32 rows; batches come out as tensors.
+//! Struct-of-arrays rings of f32 rows; minibatches come out as one type,
+//! [`Batch`], whichever buffer they are drawn from.
 
 use candle_core::{Device, Result, Tensor};
 
@@ -29,16 +30,33 @@ pub struct Rows {
     pub done: Vec<f32>,
 }
 
+/// A minibatch of transitions as tensors: D_env's, with the environment's
+/// rewards, or D_model's, whose reward is the augmented r̂ of Eq. 11.
+#[derive(Clone)]
+pub struct Batch {
+    /// s, [n, ds].
+    pub obs: Tensor,
+    /// a, [n, da].
+    pub action: Tensor,
+    /// r (D_env) or r̂ (D_model), [n, 1].
+    pub reward: Tensor,
+    /// s', [n, ds].
+    pub next_obs: Tensor,
+    /// 1 where s' is terminal, else 0, [n, 1]: a truncated s' is bootstrapped.
+    pub done: Tensor,
+}
+
 impl Rows {
-    pub fn tensors(&self, ds: usize, da: usize, dev: &Device) -> Result<[Tensor; 5]> {
+    /// These rows as a [`Batch`] on `dev`.
+    pub fn batch(&self, ds: usize, da: usize, dev: &Device) -> Result<Batch> {
         let n = self.n;
-        Ok([
-            Tensor::from_slice(&self.obs, (n, ds), dev)?,
-            Tensor::from_slice(&self.action, (n, da), dev)?,
-            Tensor::from_slice(&self.reward, (n, 1), dev)?,
-            Tensor::from_slice(&self.next_obs, (n, ds), dev)?,
-            Tensor::from_slice(&self.done, (n, 1), dev)?,
-        ])
+        Ok(Batch {
+            obs: Tensor::from_slice(&self.obs, (n, ds), dev)?,
+            action: Tensor::from_slice(&self.action, (n, da), dev)?,
+            reward: Tensor::from_slice(&self.reward, (n, 1), dev)?,
+            next_obs: Tensor::from_slice(&self.next_obs, (n, ds), dev)?,
+            done: Tensor::from_slice(&self.done, (n, 1), dev)?,
+        })
     }
 }
 

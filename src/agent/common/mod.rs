@@ -1,0 +1,99 @@
+//! What every agent shares, and nothing specific to one: the [`Agent`]
+//! interface the run loop drives, the [`ActorCritic`] the off-policy agents
+//! are built on, and the replay buffers with their one minibatch type,
+//! [`Batch`]. The algorithms' files import from here; nothing here imports
+//! an algorithm.
+
+pub mod actor_critic;
+pub mod buffer;
+
+use std::time::Duration;
+
+use crate::nn::Mlp;
+use crate::pb;
+use crate::rng::Stream;
+use crate::sink::Outbox;
+
+pub use actor_critic::{AcStats, ActorCritic};
+pub use buffer::{Batch, Buffer, Rows};
+
+pub trait Agent {
+    /// An exploring action for `obs` after the warm-up, its noise drawn from
+    /// `rng` (the run's policy stream).
+    fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>>;
+    /// A uniformly random action, the warm-up's, from `rng`.
+    fn random_action(&self, rng: &mut Stream) -> Vec<f32>;
+    /// The deterministic action for `obs` (evaluation).
+    fn act(&self, obs: &[f32]) -> anyhow::Result<Vec<f32>>;
+    /// Stores a real transition in D_env. `terminal` is the environment's
+    /// termination: a truncated s' is bootstrapped like any other.
+    fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool);
+    /// One training step after environment step `step`.
+    fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()>;
+    /// The episode whose last transition was just observed has ended, at
+    /// environment step `step`: terminated, or `truncated` (its last s' is
+    /// then bootstrapped). The on-policy agent (MG) updates here, after a
+    /// batch of whole episodes; the others need nothing.
+    fn end_episode(
+        &mut self,
+        _step: u64,
+        _truncated: bool,
+        _out: &mut Outbox<'_>,
+    ) -> anyhow::Result<()> {
+        Ok(())
+    }
+    /// Finishes any work the last training step left running and lets go of
+    /// what it held in `out`: before a checkpoint and at the end of a run.
+    fn settle(&mut self, _out: &mut Outbox<'_>) -> anyhow::Result<()> {
+        Ok(())
+    }
+    /// Every network, in a fixed order: what checkpoints hash and save.
+    fn nets(&self) -> Vec<&Mlp>;
+    /// Gradient updates of the policy's critic so far.
+    fn updates(&self) -> u64;
+    /// The learned dynamics on the environment's probe grid (Fig. 7), for
+    /// agents that learn a model.
+    fn field(&self, _step: u64) -> anyhow::Result<Option<pb::DynamicsField>> {
+        Ok(None)
+    }
+    /// The reward models against the x-position over the transitions an
+    /// evaluation visited, in `bins` bins (`pb::RewardField`), for agents
+    /// that learn a reward model.
+    fn reward_field(
+        &self,
+        _step: u64,
+        _visited: &crate::env::Visited,
+        _bins: usize,
+    ) -> anyhow::Result<Option<pb::RewardField>> {
+        Ok(None)
+    }
+    /// Where the training steps' time went (`rsvac bench`), where an agent keeps it.
+    fn times(&self) -> Option<&StepTimes> {
+        None
+    }
+}
+
+/// Wall time spent in the parts of the training steps so far (what `rsvac
+/// bench` reports; never recorded). In the parallel schedule `e_step` runs on
+/// the second core during `fork`, beside `rollouts`, `critic_actor` and
+/// `value_target`.
+#[derive(Debug, Clone, Default)]
+pub struct StepTimes {
+    pub steps: u64,
+    /// Whole training steps, from the first draw to the metrics event (in the
+    /// parallel schedule V_ψ's step runs on after it, on the second core).
+    pub total: Duration,
+    pub rollouts: Duration,
+    /// The SAC updates (Eq. 16, 17) and their Polyak step.
+    pub critic_actor: Duration,
+    pub value_target: Duration,
+    /// Priors and variational models (Eq. 12, 14, 15).
+    pub e_step: Duration,
+    /// V_ψ's step: on the second core, beside the next step's acting, in the
+    /// parallel schedule.
+    pub value_step: Duration,
+    /// From the fork to the join of the two sides.
+    pub fork: Duration,
+    /// After the join: the dual β step, the rollout and metrics events.
+    pub after_join: Duration,
+}
