@@ -293,13 +293,32 @@ fn a_second_signal_ends_the_run_at_once() {
     let r = d.path();
     let slow = ["--set", "eval.every=1", "--set", "eval.episodes=5000"];
     let mut child = spawn(&record_args("twice.mcap", &slow), r);
+    // The first signal once the file opens (its header is on disk), so that
+    // what the second leaves is a run's file however slowly the child starts.
+    let start = Instant::now();
+    while Recording::open(&r.join("twice.mcap")).is_err() {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended early");
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "the run stalled"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
     signal_at(&mut child, &r.join("twice.mcap"), 1, libc::SIGINT);
-    std::thread::sleep(Duration::from_millis(5));
-    // SAFETY: as in `signal_at`.
-    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    // Two signals that reach a child before it runs again are one (POSIX
+    // keeps one pending signal of a kind): on a loaded machine a single
+    // second kill 5 ms on could merge with the first, so the second is sent
+    // until the child is gone. The first one's graceful end needs the 5,000
+    // evaluation episodes of the step it is in, far longer than these.
+    while child.try_wait().unwrap().is_none() {
+        std::thread::sleep(Duration::from_millis(5));
+        // SAFETY: as in `signal_at`; a child that has just exited and not
+        // been waited for is a zombie, whose pid is still ours.
+        assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    }
     let (status, err) = wait(child);
     assert_eq!(status, Some(130), "{err}");
-    let rec = Recording::open(&r.join("twice.mcap")).unwrap();
+    let rec = Recording::open(&r.join("twice.mcap")).unwrap_or_else(|e| panic!("{e}"));
     assert!(
         rec.truncated.is_some(),
         "no end message: the file is a killed run's"
