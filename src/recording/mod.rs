@@ -95,6 +95,9 @@ mod tests {
             ["a.card", "b/c/z.card", "b/y.mcap", "b.card", "c/x.mcap"]
         );
         assert_eq!(listed(&["card"]), ["a.card", "b/c/z.card", "b.card"]);
-        assert!(files_under(&root.path().join("absent"), &["card"]).all(|p| p.is_err()));
+        // A directory that cannot be read is an error item, not an empty listing.
+        let absent: Vec<_> = files_under(&root.path().join("absent"), &["card"]).collect();
+        assert_eq!(absent.len(), 1);
+        assert!(absent[0].is_err());
     }
 }
