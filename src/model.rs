@@ -29,14 +29,12 @@ pub struct GaussianNet {
 }
 
 impl GaussianNet {
-    #[allow(clippy::too_many_arguments)]
+    /// `d_in` → `d_out` Gaussian outputs, log σ within (lo, hi).
     fn new(
         name: &str,
-        d_in: usize,
-        d_out: usize,
+        (d_in, d_out): (usize, usize),
         hidden: &[usize],
-        lo: f64,
-        hi: f64,
+        (lo, hi): (f64, f64),
         init: &mut Stream,
         dev: &Device,
     ) -> Result<Self> {
@@ -74,6 +72,18 @@ pub struct ModelStats {
     pub variational_reward_loss: f32,
     pub kl_dynamics: f32,
     pub kl_reward: f32,
+}
+
+impl ModelStats {
+    /// Writes these into a training step's metrics.
+    pub fn fill(&self, m: &mut crate::pb::Metrics) {
+        m.prior_dynamics_nll = self.prior_dynamics_nll;
+        m.prior_reward_nll = self.prior_reward_nll;
+        m.variational_dynamics_loss = self.variational_dynamics_loss;
+        m.variational_reward_loss = self.variational_reward_loss;
+        m.kl_dynamics = self.kl_dynamics;
+        m.kl_reward = self.kl_reward;
+    }
 }
 
 /// The four models and their optimisers.
@@ -197,11 +207,11 @@ impl Models {
         let h = &cfg.hidden;
         let (dlo, dhi) = (cfg.dynamics_log_std_min, cfg.dynamics_log_std_max);
         let (rlo, rhi) = (cfg.reward_log_std_min, cfg.reward_log_std_max);
-        let p_d = GaussianNet::new("p_d", ds + da, ds, h, dlo, dhi, init, dev)?;
+        let p_d = GaussianNet::new("p_d", (ds + da, ds), h, (dlo, dhi), init, dev)?;
         let r_in = 2 * ds + da + usize::from(cfg.reward_sees_done);
-        let p_r = GaussianNet::new("p_r", r_in, 1, h, rlo, rhi, init, dev)?;
-        let q_d = GaussianNet::new("q_d", ds + da, ds, h, dlo, dhi, init, dev)?;
-        let q_r = GaussianNet::new("q_r", r_in, 1, h, rlo, rhi, init, dev)?;
+        let p_r = GaussianNet::new("p_r", (r_in, 1), h, (rlo, rhi), init, dev)?;
+        let q_d = GaussianNet::new("q_d", (ds + da, ds), h, (dlo, dhi), init, dev)?;
+        let q_r = GaussianNet::new("q_r", (r_in, 1), h, (rlo, rhi), init, dev)?;
         if cfg.variational_from_prior {
             q_d.net.copy_from(&p_d.net)?;
             q_r.net.copy_from(&p_r.net)?;
@@ -502,11 +512,18 @@ fn log_tilt(
     Ok((reward + ((v * alive)? * (target.gamma / beta))?)?.detach())
 }
 
+/// The random inputs of [`resample_tilted`] for n states.
+pub struct Resampling {
+    /// Standard normals [K·n, ds]: candidate j of row i at j·n + i.
+    pub eps: Tensor,
+    /// One uniform per row: which candidate it takes.
+    pub picks: Vec<f64>,
+}
+
 /// Draws s' from Theorem 2's optimal variational dynamics with the learned
 /// models in place of the true ones (`model.next_state.draw = resampled`):
 /// q*(s'|s, a) ∝ p_θ(s'|s, a) exp f(s') with f of [`log_tilt`], by
-/// self-normalised importance resampling of K candidate moves (`eps` is
-/// [K·n, ds], candidate j of row i at j·n + i; `picks` one uniform per row).
+/// self-normalised importance resampling of K candidate moves (`draws`).
 /// The candidates are p_θ's moves, or with `from_q_d` = q_φ's (μ, log σ)
 /// (`model.next_state.proposal = mixture`) the odd ones are q_φ's, weighed by
 /// the deterministic mixture's balance heuristic (Veach & Guibas 1995):
@@ -515,17 +532,16 @@ fn log_tilt(
 /// (App. D.1). Returns the drawn states [n, ds] and log q*(s')/p_θ(s') =
 /// f(s') − log Z, with log Z estimated by log (1/K) Σ_j w_j, for Eq. 11's
 /// log-ratio.
-#[allow(clippy::too_many_arguments)]
 pub fn resample_tilted(
     m: &Models,
     obs: &Tensor,
     action: &Tensor,
     beta: f64,
     target: &ValueTarget<'_>,
-    eps: &Tensor,
-    picks: &[f64],
+    draws: &Resampling,
     from_q_d: Option<(&Tensor, &Tensor)>,
 ) -> Result<(Vec<f32>, Vec<f32>)> {
+    let Resampling { eps, picks } = draws;
     let (n, ds) = obs.dims2()?;
     let k = eps.dim(0)? / n;
     if k < 2 || k * n != eps.dim(0)? || picks.len() != n {
@@ -690,8 +706,9 @@ mod tests {
             mu_p.broadcast_add(&up).unwrap()
         });
         let from_q_d = mu_q.as_ref().map(|mu_q| (mu_q, &ls_p));
+        let draws = super::Resampling { eps, picks };
         let (drawn, ratio) =
-            resample_tilted(&m, &obs, &action, beta, &target, &eps, &picks, from_q_d).unwrap();
+            resample_tilted(&m, &obs, &action, beta, &target, &draws, from_q_d).unwrap();
         let mean = |d: usize| {
             let sum: f64 = drawn.iter().skip(d).step_by(2).map(|&x| x as f64).sum();
             sum / n as f64 - s[d] as f64 - mu0[d] as f64

@@ -128,10 +128,8 @@ pub struct ActionSample {
 }
 
 impl Actor {
-    #[allow(clippy::too_many_arguments)]
     pub fn new(
-        obs_dim: usize,
-        action_dim: usize,
+        (obs_dim, action_dim): (usize, usize),
         squash: Squash,
         hidden: &[usize],
         log_std: (f64, f64, LogStdBound),
@@ -260,7 +258,15 @@ mod tests {
     /// A small heading actor with the 2D world's log σ bounds.
     fn heading_actor(density: HeadingDensity, init: &mut Stream) -> Actor {
         let b = (-5.0, 0.5, LogStdBound::Clamp);
-        Actor::new(2, 2, Squash::Heading(density), &[8], b, init, &Device::Cpu).unwrap()
+        Actor::new(
+            (2, 2),
+            Squash::Heading(density),
+            &[8],
+            b,
+            init,
+            &Device::Cpu,
+        )
+        .unwrap()
     }
 
     #[test]
@@ -270,8 +276,7 @@ mod tests {
         let mut rng = Stream::new(1, StreamName::Policy);
         let h = heading_actor(HeadingDensity::Line, &mut init);
         let t = Actor::new(
-            2,
-            3,
+            (2, 3),
             Squash::Tanh,
             &[8],
             (-5.0, 2.0, LogStdBound::Clamp),

@@ -84,8 +84,7 @@ impl Sac {
     ) -> Result<(Sac, Option<ValueCritic>)> {
         let h = &cfg.hidden;
         let actor = Actor::new(
-            ds,
-            da,
+            (ds, da),
             squash,
             h,
             (cfg.log_std_min, cfg.log_std_max, cfg.log_std_bound),
@@ -261,14 +260,7 @@ impl ActorCritic for Sac {
         );
         let eps_next = Tensor::from_vec(rng.normals(n * g), (n, g), &dev)?;
         let eps_pi = Tensor::from_vec(rng.normals(n * g), (n, g), &dev)?;
-        let s = Sac::update(self, b, &eps_next, &eps_pi)?;
-        Ok(AcStats {
-            critic_loss: s.critic_loss,
-            actor_loss: s.actor_loss,
-            alpha: s.alpha,
-            entropy: s.entropy,
-            q_mean: s.q_mean,
-        })
+        Sac::update(self, b, &eps_next, &eps_pi)
     }
 
     fn value_target(&self, obs: &Tensor) -> Result<Tensor> {
@@ -355,16 +347,13 @@ impl Agent for SacAgent {
             stats = ActorCritic::update(&mut self.sac, &batch, &mut self.rng_actor)?;
             self.updates += 1;
         }
-        out.emit(Event::Metrics(pb::Metrics {
+        let mut m = pb::Metrics {
             step,
             update: self.updates,
-            critic_loss: stats.critic_loss,
-            actor_loss: stats.actor_loss,
-            alpha: stats.alpha,
-            entropy: stats.entropy,
-            q_mean: stats.q_mean,
             ..Default::default()
-        }))
+        };
+        stats.fill(&mut m);
+        out.emit(Event::Metrics(m))
     }
 
     /// The actor, the twin critics, their targets.

@@ -518,14 +518,13 @@ impl Td3 {
 
     /// The metrics of the training step that ended with `stats`.
     fn metrics(&self, step: u64, stats: &AcStats) -> pb::Metrics {
-        pb::Metrics {
+        let mut m = pb::Metrics {
             step,
             update: self.nets.updates,
-            critic_loss: stats.critic_loss,
-            actor_loss: stats.actor_loss,
-            q_mean: stats.q_mean,
             ..Default::default()
-        }
+        };
+        stats.fill(&mut m);
+        m
     }
 }
 

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use clap::Args;
 
-use super::build_config;
+use super::common::build_config;
 use crate::agent::StepTimes;
 use crate::event::Event;
 use crate::recording::McapSink;
@@ -138,7 +138,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
     }
     lines.extend(a.set.iter().cloned());
     let cfg = build_config(None, None, &lines)?;
-    let host = super::host_info(cfg.schedule.kernels);
+    let host = super::common::host_info(cfg.schedule.kernels);
     println!(
         "rsvac bench: {} on {}, {} timed steps after {} warm-up, median of {}; {} gemm thread(s), cpu {} [{}], kernels {} ({})",
         cfg.agent,

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use clap::Args;
 
-use super::build_config;
+use super::common::build_config;
 use crate::config::ENVS;
 use crate::rng::{Stream, StreamName};
 

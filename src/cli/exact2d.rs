@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 use clap::Args;
 
-use super::build_config;
+use super::common::build_config;
 use crate::config::Config;
 use crate::event::{self, Event};
 use crate::exact2d::{self, Outcomes, Resolution};

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 
-use super::{Overrides, build_config};
+use super::common::{Overrides, build_config};
 use crate::config::{AgentKind, Config};
 use crate::rng::{Stream, StreamName};
 use crate::source::Live;
@@ -44,7 +44,7 @@ pub struct RecordArgs {
     #[arg(long, value_name = "FILE.card")]
     pub card: Option<PathBuf>,
     #[command(flatten)]
-    pub viz: super::RerunArgs,
+    pub viz: super::common::RerunArgs,
 }
 
 pub fn run(a: RecordArgs) -> anyhow::Result<u8> {
@@ -91,7 +91,7 @@ fn record_run(a: RecordArgs) -> anyhow::Result<(u8, Option<PathBuf>)> {
         summary.updates,
         out.display()
     );
-    let status = super::stop_status(&summary.stop, &out);
+    let status = super::common::stop_status(&summary.stop, &out);
     if status != 0 {
         return Ok((status, Some(out)));
     }
@@ -171,8 +171,8 @@ pub fn record(
     let mut live = Live {
         env: crate::env::make(cfg, Stream::new(cfg.seed, StreamName::Env))?,
     };
-    let to = super::ToFile::new(out, quiet, viz);
-    super::train_to_file(&mut trainer, &mut live, header, cfg, to)
+    let to = super::common::ToFile::new(out, quiet, viz);
+    super::common::train_to_file(&mut trainer, &mut live, header, cfg, to)
 }
 
 fn default_path(cfg: &Config) -> anyhow::Result<PathBuf> {
@@ -185,5 +185,5 @@ fn default_path(cfg: &Config) -> anyhow::Result<PathBuf> {
         _ => String::new(),
     };
     let base = format!("{}_{}{risk}_seed{}", cfg.env.name, cfg.agent, cfg.seed);
-    Ok(super::fresh_recording_path(&base))
+    Ok(super::common::fresh_recording_path(&base))
 }

@@ -17,7 +17,7 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 use clap::Args;
 
-use super::{Overrides, build_config};
+use super::common::{Overrides, build_config};
 use crate::compare::first_difference;
 use crate::config::Config;
 use crate::event::{self, Channel, Event};
@@ -49,7 +49,7 @@ pub struct ReplayArgs {
     #[arg(long, short)]
     pub quiet: bool,
     #[command(flatten)]
-    pub viz: super::RerunArgs,
+    pub viz: super::common::RerunArgs,
 }
 
 /// Channels replay verification compares ([`Channel::checked`]).
@@ -335,7 +335,7 @@ fn retrain(
                 .file_stem()
                 .map(|s| s.to_string_lossy().to_string())
                 .unwrap_or_else(|| "replay".into());
-            super::fresh_recording_path(&format!("{stem}.offline"))
+            super::common::fresh_recording_path(&format!("{stem}.offline"))
         }
     };
     let mut trainer = Trainer::new(&cfg, true)?;
@@ -346,12 +346,12 @@ fn retrain(
     }));
     let mut source = Recorded::new(transitions, false);
     let viz = a.viz.targets()?;
-    let summary = super::train_to_file(
+    let summary = super::common::train_to_file(
         &mut trainer,
         &mut source,
         header,
         &cfg,
-        super::ToFile::new(&out, a.quiet, &viz),
+        super::common::ToFile::new(&out, a.quiet, &viz),
     )?;
     println!(
         "retrained offline: {} steps from {} (sha256 {}), written to {}",
@@ -360,7 +360,7 @@ fn retrain(
         &rec.sha256[..16],
         out.display()
     );
-    let status = super::stop_status(&summary.stop, &out);
+    let status = super::common::stop_status(&summary.stop, &out);
     if status != 0 {
         return Ok(status);
     }

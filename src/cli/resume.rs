@@ -48,7 +48,7 @@ pub struct ResumeArgs {
     #[arg(long, short)]
     pub quiet: bool,
     #[command(flatten)]
-    pub viz: super::RerunArgs,
+    pub viz: super::common::RerunArgs,
 }
 
 /// Checks each event on a checked channel against the next message of the
@@ -163,7 +163,7 @@ pub fn report(rec: &Recording, out: &Path, outcome: Outcome) -> u8 {
             println!(
                 "interrupted while re-running {file}'s recorded prefix ({matched} of its {prefix} messages identical so far); {file} is as it was"
             );
-            super::stop_status(&summary.stop, &rec.path)
+            super::common::stop_status(&summary.stop, &rec.path)
         }
         Outcome::Resumed {
             summary,
@@ -178,7 +178,7 @@ pub fn report(rec: &Recording, out: &Path, outcome: Outcome) -> u8 {
                 summary.updates,
                 out.display()
             );
-            super::stop_status(&summary.stop, out)
+            super::common::stop_status(&summary.stop, out)
         }
     }
 }
@@ -252,14 +252,14 @@ pub fn resume(
         matched: 0,
         interrupted: false,
     };
-    let to = super::ToFile {
+    let to = super::common::ToFile {
         out,
         quiet,
         viz,
         staged,
         check: Some(&mut check),
     };
-    let result = super::train_to_file(&mut trainer, &mut *source, header, &cfg, to);
+    let result = super::common::train_to_file(&mut trainer, &mut *source, header, &cfg, to);
     // A new file still under its staging name has less than the old one (the
     // resume was interrupted before it had all of it): the old one stays.
     if let Some(t) = tmp.as_ref().filter(|t| result.is_ok() && t.exists()) {

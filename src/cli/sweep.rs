@@ -246,7 +246,7 @@ fn run_spec(
             manifest.slurm_jobs().join(", "),
             spec.name
         ),
-        Backend::Local => run_local(&spec, &cells, manifest, &todo, &dir, &exe, jobs, quiet),
+        Backend::Local => run_local(&spec, &cells, manifest, &todo, (&dir, &exe), jobs, quiet),
         Backend::Slurm => submit_slurm(&spec, &cells, manifest, &todo, &dir, &exe, jobs),
     }
 }
@@ -354,15 +354,14 @@ fn verify(
     Ok(if differ == 0 { 0 } else { 3 })
 }
 
-/// Runs the cells `todo` as local processes, at most `jobs` at once.
-#[allow(clippy::too_many_arguments)]
+/// Runs the cells `todo` as local processes of `exe`, at most `jobs` at
+/// once, keeping the manifest in `dir`.
 fn run_local(
     spec: &Spec,
     cells: &[Cell],
     mut manifest: Manifest,
     todo: &[usize],
-    dir: &Path,
-    exe: &Path,
+    (dir, exe): (&Path, &Path),
     jobs: Option<usize>,
     quiet: bool,
 ) -> anyhow::Result<u8> {

@@ -39,7 +39,7 @@ pub struct TabularArgs {
     #[arg(long)]
     pub print_config: bool,
     #[command(flatten)]
-    pub viz: super::RerunArgs,
+    pub viz: super::common::RerunArgs,
 }
 
 pub fn run(a: TabularArgs) -> anyhow::Result<u8> {

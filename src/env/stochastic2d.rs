@@ -25,7 +25,7 @@
 //! medium < 5.6, high ≤ 7 for the bottom edge; `wall` for either side, `top`
 //! for the top edge.
 
-use super::{Env, FieldProbe, Info, StepResult};
+use super::api::{Env, FieldProbe, Info, StepResult};
 use crate::config::{ActionKind2d, Exit2d, Stochastic2dConfig};
 use crate::pb::ExitRegion;
 use crate::rng::Stream;

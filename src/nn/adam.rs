@@ -1,4 +1,4 @@
-//! Fused in-place Adam and Polyak updates.
+//! Fused in-place Adam.
 //!
 //! candle's `AdamW` spends about 13 full-size ops per tensor, each allocating
 //! (docs/performance.md); this one walks each parameter once, in place.
@@ -8,13 +8,12 @@
 use std::sync::{Arc, Mutex};
 
 use candle_core::backprop::GradStore;
-use candle_core::{
-    CpuStorage, DType, InplaceOp1, InplaceOp2, Layout, Result, Storage, Tensor, Var, bail,
-};
+use candle_core::{CpuStorage, DType, InplaceOp1, Layout, Result, Storage, Tensor, Var, bail};
 
-use super::Mlp;
 use super::fused::{SharedGrads, lock};
 use super::health::{Health, describe, first_non_finite};
+use super::mlp::Mlp;
+use super::storage::{slice, slice_mut};
 
 /// Adam over a fixed list of parameters.
 pub struct Adam {
@@ -212,28 +211,6 @@ struct AdamOp<'a> {
     health: &'a Health,
 }
 
-fn slice_mut<'a>(s: &'a mut CpuStorage, l: &Layout) -> Result<&'a mut [f32]> {
-    let (a, b) = match l.contiguous_offsets() {
-        Some(o) => o,
-        None => bail!("in-place update: parameter must be contiguous"),
-    };
-    match s {
-        CpuStorage::F32(v) => Ok(&mut v[a..b]),
-        _ => bail!("in-place update: only f32 parameters"),
-    }
-}
-
-fn slice<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
-    let (a, b) = match l.contiguous_offsets() {
-        Some(o) => o,
-        None => bail!("in-place update: operand must be contiguous"),
-    };
-    match s {
-        CpuStorage::F32(v) => Ok(&v[a..b]),
-        _ => bail!("in-place update: only f32 operands"),
-    }
-}
-
 impl InplaceOp1 for AdamOp<'_> {
     fn name(&self) -> &'static str {
         "rsvac-adam"
@@ -344,44 +321,6 @@ impl AdamStep {
     }
 }
 
-struct PolyakOp {
-    tau: f32,
-}
-
-impl InplaceOp2 for PolyakOp {
-    fn name(&self) -> &'static str {
-        "rsvac-polyak"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &mut CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<()> {
-        let t = slice_mut(s1, l1)?;
-        let s = slice(s2, l2)?;
-        for (t, s) in t.iter_mut().zip(s) {
-            *t = self.tau * s + (1.0 - self.tau) * *t;
-        }
-        Ok(())
-    }
-}
-
-/// target ← τ·source + (1 − τ)·target, in place.
-pub fn polyak(target: &Var, source: &Var, tau: f64) -> Result<()> {
-    if target.device().is_cpu() {
-        target
-            .as_tensor()
-            .inplace_op2(&source.as_detached_tensor(), &PolyakOp { tau: tau as f32 })
-    } else {
-        let mixed =
-            ((source.as_detached_tensor() * tau)? + (target.as_detached_tensor() * (1.0 - tau))?)?;
-        target.set(&mixed)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -487,13 +426,5 @@ mod tests {
                 assert_eq!(bits(&v1), bits(&v2), "{name}");
             }
         }
-    }
-
-    #[test]
-    fn polyak_mixes_in_place() {
-        let t = Var::new(&[0.0f32, 10.0], &Device::Cpu).unwrap();
-        let s = Var::new(&[1.0f32, 0.0], &Device::Cpu).unwrap();
-        polyak(&t, &s, 0.25).unwrap();
-        assert_eq!(t.as_tensor().to_vec1::<f32>().unwrap(), vec![0.25, 7.5]);
     }
 }

@@ -33,10 +33,16 @@
 
 use std::sync::{Arc, Mutex};
 
-use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Storage, Tensor, bail};
+use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Storage, Tensor, Var, bail};
 
-use super::Dense;
 use super::gemm::{Kernels, gemm_into, selected, writes_once};
+
+/// One dense layer's parameters.
+#[derive(Debug, Clone)]
+pub struct Dense {
+    pub weight: Var,
+    pub bias: Var,
+}
 
 /// One network's parameter gradients from its last backward pass, a buffer
 /// per parameter in layer order (`l0.weight`, `l0.bias`, `l1.weight`, …).
@@ -410,7 +416,7 @@ fn by_rows(m: usize, n: usize, k: usize, dst: &mut [f32], rows: impl Fn(usize, &
 mod tests {
     use candle_core::{Device, Tensor, Var};
 
-    use crate::nn::Mlp;
+    use crate::nn::mlp::Mlp;
     use crate::rng::{Stream, StreamName};
 
     /// candle's own ops over the same parameters: the reference autograd.

@@ -449,7 +449,7 @@ impl Recording {
             .iter()
             .rev()
             .find(|m| m.channel == event::TRANSITION)
-            .map(|m| super::step_of(m.log_time))
+            .map(|m| super::format::step_of(m.log_time))
             .unwrap_or(0)
     }
 

@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use anyhow::Context;
 use candle_core::{Device, Tensor};
 
-use super::Recording;
+use super::reader::Recording;
 use crate::nn::Mlp;
 
 /// The attachment of a run that diverged before its first checkpoint.

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use anyhow::Context as _;
 
-use super::{CONFIG_METADATA, DESCRIPTOR_SET, sim_time_ns};
+use super::format::{CONFIG_METADATA, DESCRIPTOR_SET, DESCRIPTOR_SET_COMPACT, sim_time_ns};
 use crate::config::RecordingConfig;
 use crate::event::{CHANNELS, Event};
 use crate::sink::Sink;
@@ -48,10 +48,10 @@ impl<W: Write + Seek> McapSink<W> {
 
     /// A sink for a file of few messages (a result card, src/card.rs): its
     /// schema records carry the descriptor set less its comments
-    /// ([`super::DESCRIPTOR_SET_COMPACT`]) and are not repeated in the
+    /// ([`DESCRIPTOR_SET_COMPACT`]) and are not repeated in the
     /// summary, where they would be most of the file.
     pub fn compact(out: W, cfg: &RecordingConfig) -> anyhow::Result<Self> {
-        Self::with_schemas(out, cfg, super::DESCRIPTOR_SET_COMPACT, false)
+        Self::with_schemas(out, cfg, DESCRIPTOR_SET_COMPACT, false)
     }
 
     fn with_schemas(

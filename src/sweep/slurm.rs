@@ -21,7 +21,7 @@ use std::process::Command;
 
 use serde::Deserialize;
 
-use super::{Cell, State, shell_quote};
+use super::cell::{Cell, State, shell_quote};
 
 /// The `[slurm]` table of a spec.
 #[derive(Debug, Clone, Deserialize, PartialEq)]

@@ -308,15 +308,14 @@ mod tests {
 
     /// log E[exp(Σr/β)] over every trajectory of a deterministic policy,
     /// by enumeration.
-    #[allow(clippy::too_many_arguments)]
+    /// From step t in state s, with the return `acc` so far and the path's
+    /// probability `prob`.
     fn brute_force(
         mdp: &Mdp,
         pi: &[f64],
         beta: f64,
-        t: usize,
-        s: usize,
-        acc: f64,
-        prob: f64,
+        (t, s): (usize, usize),
+        (acc, prob): (f64, f64),
         out: &mut Vec<(f64, f64)>,
     ) {
         if t == mdp.horizon || mdp.terminal[s] {
@@ -330,7 +329,14 @@ mod tests {
             }
             for &(r, pr) in &mdp.r[s][a] {
                 for &(s2, ps) in &mdp.p[s][a] {
-                    brute_force(mdp, pi, beta, t + 1, s2, acc + r, prob * w * pr * ps, out);
+                    brute_force(
+                        mdp,
+                        pi,
+                        beta,
+                        (t + 1, s2),
+                        (acc + r, prob * w * pr * ps),
+                        out,
+                    );
                 }
             }
         }
@@ -352,7 +358,7 @@ mod tests {
             for beta in [-3.0, -0.7, 0.5, 2.0, 25.0] {
                 let e = e_step(&mdp, &pi, beta);
                 let mut paths = Vec::new();
-                brute_force(&mdp, &pi, beta, 0, 0, 0.0, 1.0, &mut paths);
+                brute_force(&mdp, &pi, beta, (0, 0), (0.0, 1.0), &mut paths);
                 let total: f64 = paths.iter().map(|p| p.1).sum();
                 assert!((total - 1.0).abs() < 1e-12);
                 let exact = log_sum_exp_weighted(paths.iter().copied());
@@ -372,7 +378,7 @@ mod tests {
         for beta in [-1.0, 1.0, 4.0] {
             let e = e_step(&mdp, &pi, beta);
             let mut paths = Vec::new();
-            brute_force(&mdp, &pi, beta, 0, 0, 0.0, 1.0, &mut paths);
+            brute_force(&mdp, &pi, beta, (0, 0), (0.0, 1.0), &mut paths);
             let exact = log_sum_exp_weighted(paths.iter().copied());
             assert!(e.v[0] <= exact + 1e-12, "β {beta}: {} > {exact}", e.v[0]);
             assert!(

@@ -302,16 +302,15 @@ fn add_to_mean(sum: &mut Vec<(u64, f64)>, events: &[pb::TabularIteration], seeds
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// One iteration's event of the run `(method, seed)`.
 fn iteration_event(
     g: &Grid,
-    method: &str,
+    (method, seed): (&str, u64),
     step: u64,
     beta: f64,
     pi: &[f64],
     e: Option<&exact::EStep>,
     with_tilts: bool,
-    seed: u64,
 ) -> pb::TabularIteration {
     let m = &g.mdp;
     let cells = g.rows * g.cols;
@@ -380,13 +379,12 @@ pub fn run_cliff(cfg: &TabularConfig, sink: &mut dyn Sink) -> anyhow::Result<Cli
             |it, pi, e| {
                 let mut ev = iteration_event(
                     &g,
-                    &method,
+                    (&method, 0),
                     it.iteration as u64,
                     beta,
                     pi,
                     Some(e),
                     false,
-                    0,
                 );
                 ev.policy_change = it.policy_change;
                 events.push(ev);
@@ -394,7 +392,7 @@ pub fn run_cliff(cfg: &TabularConfig, sink: &mut dyn Sink) -> anyhow::Result<Cli
         );
         if let Some(last) = events.last_mut() {
             *last = pb::TabularIteration {
-                q_dynamics: iteration_event(&g, &method, last.step, beta, &pi, Some(&e), true, 0)
+                q_dynamics: iteration_event(&g, (&method, 0), last.step, beta, &pi, Some(&e), true)
                     .q_dynamics,
                 ..last.clone()
             };
@@ -422,13 +420,12 @@ pub fn run_cliff(cfg: &TabularConfig, sink: &mut dyn Sink) -> anyhow::Result<Cli
             |ep, pi| {
                 events.push(iteration_event(
                     &g,
-                    &format!("q-learning_seed{seed}"),
+                    (&format!("q-learning_seed{seed}"), seed),
                     ep as u64,
                     f64::NAN,
                     pi,
                     None,
                     false,
-                    seed,
                 ))
             },
         );
@@ -473,13 +470,12 @@ pub fn run_cliff(cfg: &TabularConfig, sink: &mut dyn Sink) -> anyhow::Result<Cli
                     };
                     events.push(iteration_event(
                         &g,
-                        &format!("{label}_seed{seed}"),
+                        (&format!("{label}_seed{seed}"), seed),
                         ep as u64,
                         beta,
                         pi,
                         None,
                         false,
-                        seed,
                     ))
                 },
             );
@@ -563,7 +559,8 @@ pub fn run_cliff(cfg: &TabularConfig, sink: &mut dyn Sink) -> anyhow::Result<Cli
             cfg.dual.iters,
             |it, beta, kl, pi| {
                 let e = exact::e_step(&g.mdp, pi, beta);
-                let mut ev = iteration_event(&g, &method, it as u64, beta, pi, Some(&e), false, 0);
+                let mut ev =
+                    iteration_event(&g, (&method, 0), it as u64, beta, pi, Some(&e), false);
                 ev.kl = kl;
                 last = (beta, kl);
                 events.push(ev);

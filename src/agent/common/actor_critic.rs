@@ -6,6 +6,7 @@ use candle_core::Tensor;
 
 use super::buffer::Batch;
 use crate::nn::Mlp;
+use crate::pb;
 use crate::rng::Stream;
 use crate::worker::Helper;
 
@@ -48,4 +49,15 @@ pub struct AcStats {
     pub alpha: f32,
     pub entropy: f32,
     pub q_mean: f32,
+}
+
+impl AcStats {
+    /// Writes these into a training step's metrics.
+    pub fn fill(&self, m: &mut pb::Metrics) {
+        m.critic_loss = self.critic_loss;
+        m.actor_loss = self.actor_loss;
+        m.alpha = self.alpha;
+        m.entropy = self.entropy;
+        m.q_mean = self.q_mean;
+    }
 }

@@ -7,7 +7,7 @@
 //! reset noise qpos U(±0.1) (the quaternion too, not renormalised),
 //! qvel 0.1·N(0, 1). x_position is qpos[0].
 
-use super::{Sim, Spec, Task, TaskStep, VelocityNoise, ctrl_cost, np_sum};
+use super::sim::{Sim, Spec, Task, TaskStep, VelocityNoise, ctrl_cost, np_sum};
 
 pub struct Ant;
 

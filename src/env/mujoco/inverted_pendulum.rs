@@ -4,7 +4,7 @@
 //! U(±0.01) on qpos and qvel. Gymnasium's v5 info has no x_position: it is
 //! the cart's qpos[0].
 
-use super::{Sim, Spec, Task, TaskStep, VelocityNoise};
+use super::sim::{Sim, Spec, Task, TaskStep, VelocityNoise};
 
 pub struct InvertedPendulum;
 

@@ -6,7 +6,7 @@
 //!   (slider x, slider y, the angles, the velocities), w = 1e-4, frame skip 4
 //!   (dt 0.04), reset noise U(±0.1) on qpos and qvel.
 
-use super::{Sim, Spec, Task, TaskStep, VelocityNoise, ctrl_cost};
+use super::sim::{Sim, Spec, Task, TaskStep, VelocityNoise, ctrl_cost};
 
 pub struct Runner {
     spec: Spec,
