@@ -35,7 +35,7 @@ use std::sync::{Arc, Mutex};
 
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Storage, Tensor, Var, bail};
 
-use super::gemm::{Kernels, gemm_into, selected, writes_once};
+use super::gemm::{Kernels, Strided, gemm_into, selected, writes_once};
 
 /// One dense layer's parameters.
 #[derive(Debug, Clone)]
@@ -267,7 +267,12 @@ impl CustomOp2 for MlpOp {
                 }
                 let x = &input[i0 * d_in..];
                 gemm_into(
-                    kernels, y, rows, d_out, d_in, !once, x, d_in, 1, w, d_out, 1,
+                    kernels,
+                    y,
+                    (rows, d_out, d_in),
+                    !once,
+                    Strided::new(x, d_in, 1),
+                    Strided::new(w, d_out, 1),
                 );
                 if once || relu {
                     for row in y.chunks_exact_mut(d_out) {
@@ -329,7 +334,14 @@ impl CustomOp2 for MlpOp {
                     by_rows(d_in, d_out, n, dw, |i0, dw| {
                         let rows = dw.len() / d_out;
                         let x = &input[i0..];
-                        gemm_into(kernels, dw, rows, d_out, n, false, x, 1, d_in, g, d_out, 1)
+                        gemm_into(
+                            kernels,
+                            dw,
+                            (rows, d_out, n),
+                            false,
+                            Strided::new(x, 1, d_in),
+                            Strided::new(g, d_out, 1),
+                        )
                     })
                 });
                 // db = Σ over rows of g.
@@ -355,7 +367,12 @@ impl CustomOp2 for MlpOp {
                 let rows = gi.len() / d_in;
                 let g = &g[i0 * d_out..];
                 gemm_into(
-                    kernels, gi, rows, d_in, d_out, false, g, d_out, 1, w, 1, d_out,
+                    kernels,
+                    gi,
+                    (rows, d_in, d_out),
+                    false,
+                    Strided::new(g, d_out, 1),
+                    Strided::new(w, 1, d_out),
                 );
                 // Through the ReLU of layer i − 1: g ⊙ 1[y > 0].
                 if let Some(y) = mask {

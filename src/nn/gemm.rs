@@ -112,24 +112,42 @@ pub fn recorded_kernels(host: &crate::pb::Host) -> String {
     }
 }
 
+/// A matrix operand of [`gemm_into`]: element (i, j) at `data[i·rs + j·cs]`
+/// (row-major: rs = columns, cs = 1; read transposed: the two swapped).
+#[derive(Debug, Clone, Copy)]
+pub struct Strided<'a> {
+    pub data: &'a [f32],
+    pub rs: usize,
+    pub cs: usize,
+}
+
+impl<'a> Strided<'a> {
+    pub fn new(data: &'a [f32], rs: usize, cs: usize) -> Strided<'a> {
+        Strided { data, rs, cs }
+    }
+}
+
 /// dst[m×n] (row-major) = (read_dst ? dst : 0) + lhs[m×k] · rhs[k×n], with
 /// explicit strides, on `kernels` (the dense layers pass [`selected`]): the
 /// portable kernels where this CPU has them, otherwise gemm's dispatch.
-#[allow(clippy::too_many_arguments)]
 pub fn gemm_into(
     kernels: Kernels,
     dst: &mut [f32],
-    m: usize,
-    n: usize,
-    k: usize,
+    (m, n, k): (usize, usize, usize),
     read_dst: bool,
-    lhs: &[f32],
-    lhs_rs: usize,
-    lhs_cs: usize,
-    rhs: &[f32],
-    rhs_rs: usize,
-    rhs_cs: usize,
+    lhs: Strided<'_>,
+    rhs: Strided<'_>,
 ) {
+    let Strided {
+        data: lhs,
+        rs: lhs_rs,
+        cs: lhs_cs,
+    } = lhs;
+    let Strided {
+        data: rhs,
+        rs: rhs_rs,
+        cs: rhs_cs,
+    } = rhs;
     assert!(dst.len() >= m * n, "gemm_into: dst too small");
     assert!(m == 0 || k == 0 || lhs.len() > (m - 1) * lhs_rs + (k - 1) * lhs_cs);
     assert!(n == 0 || k == 0 || rhs.len() > (k - 1) * rhs_rs + (n - 1) * rhs_cs);
@@ -333,9 +351,30 @@ mod tests {
             let (d, r) = (&mut d[i0 * n..i1 * n], i1 - i0);
             let (a, at) = (&self.a[i0 * k..], &self.at[i0..]);
             match layout {
-                0 => gemm_into(g, d, r, n, k, read, a, k, 1, &self.b, n, 1),
-                1 => gemm_into(g, d, r, n, k, read, a, k, 1, &self.bt, 1, k),
-                _ => gemm_into(g, d, r, n, k, read, at, 1, m, &self.b, n, 1),
+                0 => gemm_into(
+                    g,
+                    d,
+                    (r, n, k),
+                    read,
+                    Strided::new(a, k, 1),
+                    Strided::new(&self.b, n, 1),
+                ),
+                1 => gemm_into(
+                    g,
+                    d,
+                    (r, n, k),
+                    read,
+                    Strided::new(a, k, 1),
+                    Strided::new(&self.bt, 1, k),
+                ),
+                _ => gemm_into(
+                    g,
+                    d,
+                    (r, n, k),
+                    read,
+                    Strided::new(at, 1, m),
+                    Strided::new(&self.b, n, 1),
+                ),
             }
         }
     }
