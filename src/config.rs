@@ -56,7 +56,7 @@ pub enum AgentKind {
     /// SAC on the real transitions, risk-neutral: the `sac` section.
     #[serde(rename = "sac")]
     #[value(name = "sac")]
-    Sac,
+    SacNets,
     /// MVPI on TD3 (Zhang et al. 2021), mean-variance: the `mvpi` and `td3`
     /// sections.
     #[serde(rename = "mvpi-td3")]
@@ -79,7 +79,7 @@ impl AgentKind {
         AgentKind::RsvacSac,
         AgentKind::RsvacTd3,
         AgentKind::Td3,
-        AgentKind::Sac,
+        AgentKind::SacNets,
         AgentKind::MvpiTd3,
         AgentKind::ExptdTd3,
         AgentKind::Mg,
@@ -90,7 +90,7 @@ impl AgentKind {
             AgentKind::RsvacSac => "rsvac-sac",
             AgentKind::RsvacTd3 => "rsvac-td3",
             AgentKind::Td3 => "td3",
-            AgentKind::Sac => "sac",
+            AgentKind::SacNets => "sac",
             AgentKind::MvpiTd3 => "mvpi-td3",
             AgentKind::ExptdTd3 => "exptd-td3",
             AgentKind::Mg => "mg",
@@ -123,13 +123,13 @@ impl AgentKind {
         match self {
             AgentKind::RsvacSac | AgentKind::RsvacTd3 | AgentKind::ExptdTd3 => Some("β"),
             AgentKind::MvpiTd3 | AgentKind::Mg => Some("λ"),
-            AgentKind::Td3 | AgentKind::Sac => None,
+            AgentKind::Td3 | AgentKind::SacNets => None,
         }
     }
 
     /// Whether its policy is stochastic, with an entropy temperature α (SAC).
     pub fn has_entropy(self) -> bool {
-        matches!(self, AgentKind::RsvacSac | AgentKind::Sac)
+        matches!(self, AgentKind::RsvacSac | AgentKind::SacNets)
     }
 
     /// The agent a recording's header names.
@@ -1288,7 +1288,7 @@ impl Config {
             AgentKind::MvpiTd3 => Some(self.mvpi.lambda),
             AgentKind::ExptdTd3 => Some(self.exptd.beta()),
             AgentKind::Mg => Some(self.mg.lambda),
-            AgentKind::Td3 | AgentKind::Sac => None,
+            AgentKind::Td3 | AgentKind::SacNets => None,
         }
     }
 
@@ -2231,7 +2231,7 @@ mod tests {
     /// The model-free agents take no option of rsVAC's models.
     #[test]
     fn model_free_agents_reject_the_models_options() {
-        for agent in [AgentKind::Td3, AgentKind::Sac] {
+        for agent in [AgentKind::Td3, AgentKind::SacNets] {
             let mut c = Config {
                 agent,
                 ..Default::default()

@@ -231,7 +231,7 @@ impl Trainer {
                 }
                 // What the second core was running must finish (and may
                 // fail too) before the faults are read.
-                if self.agent.settle(&mut out).is_err() {
+                if self.agent.finish_pending(&mut out).is_err() {
                     out.release(|_| {})?;
                 }
                 let faults = match (own, self.health.fault()) {
@@ -265,7 +265,7 @@ impl Trainer {
             summary.steps = end;
             summary.episodes = cur.episode;
             summary.updates = self.agent.updates();
-            self.agent.settle(&mut out)?;
+            self.agent.finish_pending(&mut out)?;
             return Ok(summary);
         }
         self.end(&mut out, summary, &cur, pb::Stop::Completed, String::new())
@@ -281,7 +281,7 @@ impl Trainer {
         reason: String,
     ) -> anyhow::Result<RunSummary> {
         let diverged = stop == pb::Stop::Diverged;
-        let settled = self.agent.settle(out);
+        let settled = self.agent.finish_pending(out);
         match (settled, diverged) {
             (Ok(()), _) => {}
             // A diverged step may leave its worker's half failed too: what
@@ -419,7 +419,7 @@ impl Trainer {
             let attach = last || cfg.recording.weights_every_checkpoint;
             // The checkpoint hashes every network: what the agent left
             // running (rsVAC's V_ψ step) must be done.
-            self.agent.settle(out)?;
+            self.agent.finish_pending(out)?;
             let (c, w) = self.checkpoint(step, true)?;
             if let Some(w) = &w {
                 self.last_good = Some((format!("weights-{step:09}.safetensors"), w.clone()));

@@ -20,9 +20,9 @@
 //!
 //! Between those coarse jobs, one thread often waits for the other: at the
 //! join, for a critic it took back, for the rollouts. The matrix products
-//! fill those gaps: a thread with a worker lent to it ([`Helper::lend`];
+//! fill those gaps: a thread with a worker lent to it ([`Helper::share_products`];
 //! every worker's thread lends itself) posts the second half of each large
-//! product's rows through [`beside`], and whichever thread waits on that
+//! product's rows through [`run_halves`], and whichever thread waits on that
 //! worker's queue runs the posted halves as they come; nobody waiting, the
 //! poster takes its half back. Wherever a job runs, it computes the same
 //! bits.
@@ -80,7 +80,7 @@ impl Shared {
 
     /// Waits until `ready()` as [`Shared::wait`] does; with `help`, runs
     /// the jobs posted through helpers meanwhile, as they come (the other
-    /// thread's halves of its products, [`beside`]).
+    /// thread's halves of its products, [`run_halves`]).
     fn wait_or_help(&self, ready: impl Fn() -> bool, help: bool) {
         let mut start = Instant::now();
         let helpable = || help && self.helped.load(Ordering::Acquire) > 0;
@@ -227,7 +227,7 @@ impl Worker {
             .spawn(move || {
                 // The products of the worker's jobs share with the thread
                 // that waits for them.
-                let _lent = Helper { shared: s.clone() }.lend();
+                let _lent = Helper { shared: s.clone() }.share_products();
                 loop {
                     s.wait(|| {
                         s.queued.load(Ordering::Acquire) > 0 || s.stop.load(Ordering::Acquire)
@@ -323,43 +323,43 @@ impl Helper {
     }
 
     /// Lends this helper's worker to the products on this thread until the
-    /// guard drops: [`beside`] posts one half of each to it. A worker's own
+    /// guard drops: [`run_halves`] posts one half of each to it. A worker's own
     /// thread lends itself, so its jobs' products share with the thread
     /// that waits for them.
-    pub fn lend(&self) -> Lent {
+    pub fn share_products(&self) -> Sharing {
         let previous = LENT.with(|l| l.replace(Some(self.clone())));
-        Lent { previous }
+        Sharing { previous }
     }
 }
 
 thread_local! {
-    /// The helper [`beside`] posts to on this thread ([`Helper::lend`]).
+    /// The helper [`run_halves`] posts to on this thread ([`Helper::share_products`]).
     static LENT: std::cell::RefCell<Option<Helper>> = const { std::cell::RefCell::new(None) };
 }
 
-/// Restores what was lent before on this thread when dropped ([`Helper::lend`]).
-pub struct Lent {
+/// Restores what was lent before on this thread when dropped ([`Helper::share_products`]).
+pub struct Sharing {
     previous: Option<Helper>,
 }
 
-impl Drop for Lent {
+impl Drop for Sharing {
     fn drop(&mut self) {
         let previous = self.previous.take();
         LENT.with(|l| *l.borrow_mut() = previous);
     }
 }
 
-/// Whether [`beside`] on this thread may run its first closure on another.
-pub fn lent() -> bool {
+/// Whether [`run_halves`] on this thread may run its first closure on another.
+pub fn sharing() -> bool {
     LENT.with(|l| l.borrow().is_some())
 }
 
 /// Runs `a` and `b`, two independent parts of one computation (the two
 /// halves of a matrix product's rows): `b` on this thread and `a` on the
-/// worker lent here ([`Helper::lend`]) if that worker, or the thread it
+/// worker lent here ([`Helper::share_products`]) if that worker, or the thread it
 /// works for, is waiting when `a` is posted, else both here. Neither may
 /// wait for anything. Which thread runs `a` changes only the time.
-pub fn beside<A: FnOnce() + Send, B: FnOnce()>(a: A, b: B) {
+pub fn run_halves<A: FnOnce() + Send, B: FnOnce()>(a: A, b: B) {
     match LENT.with(|l| l.borrow().clone()) {
         Some(h) => {
             h.join(a, b);
@@ -651,19 +651,19 @@ mod tests {
         std::thread::current().name().unwrap_or("?").to_string()
     }
 
-    /// `beside` runs its first closure on a waiting thread: on the lent
+    /// `run_halves` runs its first closure on a waiting thread: on the lent
     /// worker when it idles, on the worker's caller while that waits at a
     /// join (the worker's own thread lends itself), on the worker while it
     /// waits in `help_until`; with nothing lent, both on the calling thread.
     /// Each second closure waits until the first has started elsewhere, so
-    /// a beside that ran both on one thread would hang (and time out).
+    /// a `run_halves` that ran both on one thread would hang (and time out).
     #[test]
-    fn beside_runs_its_first_half_on_whichever_thread_waits() {
+    fn run_halves_runs_its_first_half_on_whichever_thread_waits() {
         let mut w = Worker::new("test-worker").unwrap();
         let main = this_thread();
         let pair = || {
             let (ran, started) = (Mutex::new(String::new()), AtomicBool::new(false));
-            beside(
+            run_halves(
                 || {
                     *ran.lock().unwrap() = this_thread();
                     started.store(true, Ordering::Release);
@@ -674,18 +674,18 @@ mod tests {
         };
         // Nothing lent: both halves here, the second first.
         let order = Mutex::new(Vec::new());
-        beside(
+        run_halves(
             || order.lock().unwrap().push("a"),
             || order.lock().unwrap().push("b"),
         );
         assert_eq!(*order.lock().unwrap(), ["b", "a"]);
         // The idle worker runs the posted half.
         {
-            let _lent = w.helper().lend();
-            assert!(lent());
+            let _lent = w.helper().share_products();
+            assert!(sharing());
             assert_eq!(pair(), "test-worker");
         }
-        assert!(!lent(), "the guard restores what was lent before");
+        assert!(!sharing(), "the guard restores what was lent before");
         // A job on the worker posts its half; the caller waiting at the join runs it.
         let (on_worker, ()) = w.join(pair, || ());
         assert_eq!(on_worker, main);
@@ -695,7 +695,7 @@ mod tests {
         let ((), ran) = w.join(
             || help_until(|| go.load(Ordering::Acquire)),
             || {
-                let _lent = helper.lend();
+                let _lent = helper.share_products();
                 let ran = pair();
                 go.store(true, Ordering::Release);
                 ran

@@ -1,4 +1,5 @@
-//! The Gaussian policy π_θ and its map to environment actions.
+//! The Gaussian policy π_θ and its density on environment actions (the map
+//! itself is [`super::common::action`]'s).
 //!
 //! Two squashings:
 //! - [`Squash::Heading`] for the 2D world, whose actions are unit directions
@@ -18,26 +19,10 @@
 
 use candle_core::{D, Device, Result, Tensor};
 
-use crate::config::{ActionKind2d, Config, HeadingDensity, LogStdBound};
+use super::common::action::{self, Squash, heading};
+use crate::config::{HeadingDensity, LogStdBound};
 use crate::nn::{Mlp, gaussian};
 use crate::rng::Stream;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Squash {
-    /// A heading angle, with the density log π is taken in.
-    Heading(HeadingDensity),
-    Tanh,
-}
-
-impl Squash {
-    /// Width of the Gaussian for an environment action of width `action_dim`.
-    pub fn gaussian_dim(self, action_dim: usize) -> usize {
-        match self {
-            Squash::Heading(_) => 1,
-            Squash::Tanh => action_dim,
-        }
-    }
-}
 
 /// The actor's log σ from its raw output, held in [lo, hi] (`sac.log_std_bound`):
 /// cut by a clamp, whose gradient is zero past either bound, or mapped by
@@ -171,7 +156,7 @@ impl Actor {
 
     fn squash_action(&self, u: &Tensor) -> Result<Tensor> {
         match self.squash {
-            Squash::Heading(_) => Tensor::cat(&[u.cos()?, u.sin()?], 1),
+            Squash::Heading(_) => heading(u),
             Squash::Tanh => u.tanh(),
         }
     }
@@ -222,30 +207,7 @@ impl Actor {
 
     /// A uniformly random action (warm-up): a uniform heading, or uniform in the box.
     pub fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
-        random_action(self.squash, self.action_dim, rng)
-    }
-}
-
-/// A uniformly random action of width `action_dim`: a uniform heading, or
-/// uniform in the box [−1, 1]^d (every agent's warm-up).
-pub fn random_action(squash: Squash, action_dim: usize, rng: &mut Stream) -> Vec<f32> {
-    match squash {
-        Squash::Heading(_) => {
-            let th = rng.uniform(-std::f32::consts::PI, std::f32::consts::PI);
-            vec![th.cos(), th.sin()]
-        }
-        Squash::Tanh => (0..action_dim).map(|_| rng.uniform(-1.0, 1.0)).collect(),
-    }
-}
-
-/// How actions are drawn on `cfg`'s environment: unit headings in the 2D
-/// world, boxes in [−1, 1]^d elsewhere (`Squash`).
-pub fn squash(cfg: &Config) -> Squash {
-    match cfg.env.name.as_str() {
-        "stochastic2d" if cfg.env.stochastic2d.action == ActionKind2d::Direction => {
-            Squash::Heading(cfg.sac.heading_density)
-        }
-        _ => Squash::Tanh,
+        action::random_action(self.squash, self.action_dim, rng)
     }
 }
 

@@ -33,8 +33,8 @@
 
 use candle_core::{Device, Tensor};
 
-use super::actor::Squash;
 use super::common::Agent;
+use super::common::action::{Squash, heading_row};
 use crate::config::{Config, MgConfig};
 use crate::event::Event;
 use crate::nn::gaussian::{HALF_LN_2PI, log_prob, mean_log_std};
@@ -131,7 +131,7 @@ pub struct Mg {
 impl Mg {
     pub fn new(cfg: &Config, ds: usize, da: usize) -> anyhow::Result<Mg> {
         let dev = Device::Cpu;
-        let squash = super::actor::squash(cfg);
+        let squash = super::common::action::squash(cfg);
         let heading = matches!(squash, Squash::Heading(_));
         let width = if heading { 1 } else { da };
         let c = cfg.mg.clone();
@@ -180,8 +180,8 @@ impl Mg {
     fn env_action(&self, y: &[f32]) -> Vec<f32> {
         match self.heading {
             true => {
-                let th = std::f32::consts::PI * y[0];
-                vec![th.cos(), th.sin()]
+                // y = θ/π.
+                heading_row(std::f32::consts::PI * y[0])
             }
             false => y.iter().map(|v| v.clamp(-1.0, 1.0)).collect(),
         }
@@ -324,7 +324,7 @@ impl Agent for Mg {
 
     /// Uniform (never used by the run loop: MG has no warm-up).
     fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
-        super::actor::random_action(self.squash, self.da, rng)
+        super::common::action::random_action(self.squash, self.da, rng)
     }
 
     fn act(&self, obs: &[f32]) -> anyhow::Result<Vec<f32>> {

@@ -43,10 +43,6 @@ pub fn make(cfg: &Config, probe: Box<dyn Env>) -> anyhow::Result<Box<dyn Agent>>
                 .with_variant(Box::new(exptd::Exptd::new(cfg))),
         ),
         AgentKind::Mg => Box::new(mg::Mg::new(cfg, probe.obs_dim(), probe.action_dim())?),
-        AgentKind::Sac => Box::new(sac::SacAgent::new(
-            cfg,
-            probe.obs_dim(),
-            probe.action_dim(),
-        )?),
+        AgentKind::SacNets => Box::new(sac::Sac::new(cfg, probe.obs_dim(), probe.action_dim())?),
     })
 }

@@ -15,13 +15,14 @@
 //! - Order: critic step, actor step, (α), Polyak; then V (standard SAC; the
 //!   reference steps the actor first).
 //!
-//! [`SacAgent`] is the same SAC as a risk-neutral agent of its own (§6.3's SAC
+//! [`Sac`] is the same SAC as a risk-neutral agent of its own (§6.3's SAC
 //! baseline, Haarnoja et al. 2018): trained on minibatches of the real
 //! transitions in D_env, with the environment's reward, and no V_ψ.
 
 use candle_core::{Device, Result, Tensor};
 
-use super::actor::{Actor, Squash};
+use super::actor::Actor;
+use super::common::action::Squash;
 use super::common::{AcStats, ActorCritic, Agent, Batch, Buffer};
 use crate::config::{Config, SacConfig};
 use crate::event::Event;
@@ -31,7 +32,7 @@ use crate::pb;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
 
-pub struct Sac {
+pub struct SacNets {
     pub actor: Actor,
     pub q1: Mlp,
     pub q2: Mlp,
@@ -46,7 +47,7 @@ pub struct Sac {
     cfg: SacConfig,
 }
 
-impl Sac {
+impl SacNets {
     /// SAC with rsVAC's value critic V_ψ: the networks drawn from `init` in
     /// the order actor, Q₁, Q₂, V_ψ, Q₁', Q₂'.
     pub fn new(
@@ -56,8 +57,8 @@ impl Sac {
         cfg: &SacConfig,
         init: &mut Stream,
         dev: &Device,
-    ) -> Result<(Sac, ValueCritic)> {
-        let (sac, value) = Sac::build(ds, da, squash, cfg, init, dev, true)?;
+    ) -> Result<(SacNets, ValueCritic)> {
+        let (sac, value) = SacNets::build(ds, da, squash, cfg, init, dev, true)?;
         Ok((sac, value.expect("built with its value critic")))
     }
 
@@ -69,8 +70,8 @@ impl Sac {
         cfg: &SacConfig,
         init: &mut Stream,
         dev: &Device,
-    ) -> Result<Sac> {
-        Ok(Sac::build(ds, da, squash, cfg, init, dev, false)?.0)
+    ) -> Result<SacNets> {
+        Ok(SacNets::build(ds, da, squash, cfg, init, dev, false)?.0)
     }
 
     fn build(
@@ -81,7 +82,7 @@ impl Sac {
         init: &mut Stream,
         dev: &Device,
         with_value: bool,
-    ) -> Result<(Sac, Option<ValueCritic>)> {
+    ) -> Result<(SacNets, Option<ValueCritic>)> {
         let h = &cfg.hidden;
         let actor = Actor::new(
             (ds, da),
@@ -105,7 +106,7 @@ impl Sac {
         let q2_target = Mlp::new("q2_target", &q_dims, init, dev)?;
         q1_target.copy_from(&q1)?;
         q2_target.copy_from(&q2)?;
-        let sac = Sac {
+        let sac = SacNets {
             opt_actor: Adam::for_nets(&[&actor.net], cfg.lr).named("actor"),
             opt_critic: Adam::for_nets(&[&q1, &q2], cfg.lr).named("critic"),
             actor,
@@ -179,7 +180,7 @@ impl Sac {
         // Actor, Eq. 17, at the real start states: with `sac.actor_first`
         // before the critic's step, so that both steps read the networks as
         // they were before this update (the authors' order), else after it.
-        let actor_step = |sac: &mut Sac| -> Result<(Tensor, Tensor)> {
+        let actor_step = |sac: &mut SacNets| -> Result<(Tensor, Tensor)> {
             let pi = sac.actor.sample(&b.obs, eps_pi, false)?;
             let q_pi = sac.min_q_frozen(&cat(&[&b.obs, &pi.action])?)?;
             let actor_loss = ((&pi.log_pi * alpha)? - &q_pi)?.mean_all()?;
@@ -234,7 +235,7 @@ impl Sac {
 
 /// SAC as rsVAC's M-step (`rsvac-sac`): updates on D_model's minibatches,
 /// r̂ in place of the reward.
-impl ActorCritic for Sac {
+impl ActorCritic for SacNets {
     fn noise_width(&self) -> usize {
         self.actor.gaussian_dim
     }
@@ -260,7 +261,7 @@ impl ActorCritic for Sac {
         );
         let eps_next = Tensor::from_vec(rng.normals(n * g), (n, g), &dev)?;
         let eps_pi = Tensor::from_vec(rng.normals(n * g), (n, g), &dev)?;
-        Sac::update(self, b, &eps_next, &eps_pi)
+        SacNets::update(self, b, &eps_next, &eps_pi)
     }
 
     fn value_target(&self, obs: &Tensor) -> Result<Tensor> {
@@ -280,7 +281,7 @@ impl ActorCritic for Sac {
     }
 
     fn nets(&self) -> Vec<&Mlp> {
-        Sac::nets(self).to_vec()
+        SacNets::nets(self).to_vec()
     }
 }
 
@@ -288,8 +289,8 @@ impl ActorCritic for Sac {
 /// updates per environment step on minibatches of `sac.batch_size` real
 /// transitions from D_env (`model.env_buffer` of them), Eq. 16 and 17 with the
 /// environment's reward in place of r̂.
-pub struct SacAgent {
-    sac: Sac,
+pub struct Sac {
+    sac: SacNets,
     d_env: Buffer,
     rng_actor: Stream,
     rng_buffer: Stream,
@@ -300,13 +301,13 @@ pub struct SacAgent {
     updates: u64,
 }
 
-impl SacAgent {
-    pub fn new(cfg: &Config, ds: usize, da: usize) -> anyhow::Result<SacAgent> {
+impl Sac {
+    pub fn new(cfg: &Config, ds: usize, da: usize) -> anyhow::Result<Sac> {
         let dev = Device::Cpu;
         let mut init = Stream::new(cfg.seed, StreamName::Init);
-        let squash = super::actor::squash(cfg);
-        let sac = Sac::without_value(ds, da, squash, &cfg.sac, &mut init, &dev)?;
-        Ok(SacAgent {
+        let squash = super::common::action::squash(cfg);
+        let sac = SacNets::without_value(ds, da, squash, &cfg.sac, &mut init, &dev)?;
+        Ok(Sac {
             sac,
             d_env: Buffer::new(cfg.model.env_buffer, ds, da),
             rng_actor: Stream::new(cfg.seed, StreamName::Actor),
@@ -320,7 +321,7 @@ impl SacAgent {
     }
 }
 
-impl Agent for SacAgent {
+impl Agent for Sac {
     fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>> {
         Ok(ActorCritic::explore(&self.sac, obs, rng)?)
     }
@@ -403,7 +404,7 @@ impl ValueCritic {
 
     /// The regression target of V_ψ at real states `obs`:
     /// min_j Q_j(s, f_θ(0; s)), from the critics and actor as they are now.
-    pub fn target(obs: &Tensor, sac: &Sac) -> Result<Tensor> {
+    pub fn target(obs: &Tensor, sac: &SacNets) -> Result<Tensor> {
         let mean_a = sac.actor.mean_action(obs)?;
         Ok(sac.min_q_frozen(&cat(&[obs, &mean_a])?)?.detach())
     }
@@ -451,7 +452,7 @@ mod tests {
             };
             let mut init = Stream::new(5, StreamName::Init);
             let heading = Squash::Heading(cfg.heading_density);
-            let (_, mut value) = Sac::new(2, 2, heading, &cfg, &mut init, &dev).unwrap();
+            let (_, mut value) = SacNets::new(2, 2, heading, &cfg, &mut init, &dev).unwrap();
             assert_eq!(params(value.tilt_net()), params(&value.net));
             let before = params(&value.net);
             value.fit(&obs, &target).unwrap();
@@ -502,7 +503,7 @@ mod tests {
                 ..Default::default()
             };
             let mut init = Stream::new(5, StreamName::Init);
-            Sac::new(
+            SacNets::new(
                 2,
                 2,
                 Squash::Heading(cfg.heading_density),
@@ -571,7 +572,7 @@ mod tests {
                 ..Default::default()
             };
             let mut init = Stream::new(5, StreamName::Init);
-            let (sac, _) = Sac::new(
+            let (sac, _) = SacNets::new(
                 2,
                 2,
                 Squash::Heading(cfg.heading_density),

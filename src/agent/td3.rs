@@ -23,7 +23,7 @@
 
 use candle_core::{Device, Tensor};
 
-use super::actor::Squash;
+use super::common::action::{Squash, heading};
 use super::common::{AcStats, ActorCritic, Agent, Batch, Buffer};
 use crate::config::{Config, Td3Config};
 use crate::event::Event;
@@ -97,8 +97,8 @@ impl Policy {
     pub(crate) fn action(&self, y: &Tensor) -> candle_core::Result<Tensor> {
         match self.heading {
             true => {
-                let th = (y * std::f64::consts::PI)?;
-                Tensor::cat(&[th.cos()?, th.sin()?], 1)
+                // y = θ/π.
+                heading(&(y * std::f64::consts::PI)?)
             }
             false => Ok(y.clone()),
         }
@@ -325,7 +325,7 @@ impl Td3Nets {
             .helper
             .as_ref()
             .filter(|_| self.parallel)
-            .map(Helper::lend);
+            .map(Helper::share_products);
         self.updates += 1;
         let (q1, critic_loss) = self.critic_step(b, eps)?;
 
@@ -428,7 +428,7 @@ impl ActorCritic for Td3Nets {
     }
 
     fn random_action(&self, rng: &mut Stream) -> Vec<f32> {
-        super::actor::random_action(self.policy.squash, self.policy.action_dim, rng)
+        super::common::action::random_action(self.policy.squash, self.policy.action_dim, rng)
     }
 
     fn nets(&self) -> Vec<&Mlp> {
@@ -479,7 +479,7 @@ impl Td3 {
 
     pub fn new(cfg: &Config, ds: usize, da: usize) -> anyhow::Result<Td3> {
         let dev = Device::Cpu;
-        let squash = super::actor::squash(cfg);
+        let squash = super::common::action::squash(cfg);
         let mut init = Stream::new(cfg.seed, StreamName::Init);
         Ok(Td3 {
             nets: Td3Nets::new(ds, da, squash, &cfg.td3, &mut init, &dev)?

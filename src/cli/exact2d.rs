@@ -215,7 +215,7 @@ pub fn run(a: Exact2dArgs) -> anyhow::Result<u8> {
 /// The recording's last weights: its actor and V_ψ, on the CPU.
 struct Learned {
     attachment: String,
-    sac: crate::agent::sac::Sac,
+    sac: crate::agent::sac::SacNets,
     value: crate::nn::Mlp,
 }
 
@@ -255,10 +255,10 @@ fn final_networks(rec: &Recording, cfg: &Config) -> anyhow::Result<Option<Learne
     };
     let dev = candle_core::Device::Cpu;
     let mut init = crate::rng::Stream::new(0, crate::rng::StreamName::Init);
-    let (sac, value) = crate::agent::sac::Sac::new(
+    let (sac, value) = crate::agent::sac::SacNets::new(
         2,
         2,
-        crate::agent::actor::squash(cfg),
+        crate::agent::common::action::squash(cfg),
         &cfg.sac,
         &mut init,
         &dev,

@@ -399,7 +399,7 @@ impl CustomOp2 for MlpOp {
 /// Products smaller than this many multiply-adds run whole on one thread.
 /// Handing half of one to the other thread costs about 1.2 µs on the EPYC
 /// (a half taken back by its poster 1.16 µs, one run by an idle worker
-/// 1.24 µs beyond its own time: `beside` with empty and 20 µs halves), 5%
+/// 1.24 µs beyond its own time: `run_halves` with empty and 20 µs halves), 5%
 /// of the smallest product split here (about 23 µs).
 const SPLIT_MIN: usize = 1 << 20;
 
@@ -407,7 +407,7 @@ const SPLIT_MIN: usize = 1 << 20;
 /// `rows(i0, dst_rows)`, which writes rows i0.. of the product and whatever
 /// follows from them row by row. A product large enough is split at m/2 and
 /// its second half posted to the worker lent to this thread
-/// ([`crate::worker::beside`]),
+/// ([`crate::worker::run_halves`]),
 /// where both halves are products gemm writes once ([`writes_once`]): each
 /// entry is then one register's multiply-adds in depth order, whichever
 /// rows it shares a call with, so the bits are those of one call (tested
@@ -419,11 +419,11 @@ fn by_rows(m: usize, n: usize, k: usize, dst: &mut [f32], rows: impl Fn(usize, &
         && writes_once(m, n, k)
         && writes_once(cut, n, k)
         && writes_once(m - cut, n, k)
-        && crate::worker::lent()
+        && crate::worker::sharing()
     {
         let (top, bottom) = dst.split_at_mut(cut * n);
         let rows = &rows;
-        crate::worker::beside(|| rows(cut, bottom), || rows(0, top));
+        crate::worker::run_halves(|| rows(cut, bottom), || rows(0, top));
     } else {
         rows(0, dst);
     }
@@ -604,7 +604,7 @@ mod tests {
                 let x0 = s.normals(n * dims[0]);
                 let weights = Tensor::from_vec(s.normals(n * dims[3]), (n, dims[3]), &dev).unwrap();
                 let run = |lend: bool, frozen: bool| -> Vec<Vec<u32>> {
-                    let _lent = lend.then(|| w.helper().lend());
+                    let _lent = lend.then(|| w.helper().share_products());
                     super::lock(net.grads()).unwrap().clear();
                     let x = Var::from_vec(x0.clone(), (n, dims[0]), &dev).unwrap();
                     let y = match frozen {

@@ -4,6 +4,7 @@
 //! [`Batch`]. The algorithms' files import from here; nothing here imports
 //! an algorithm.
 
+pub mod action;
 pub mod actor_critic;
 pub mod buffer;
 
@@ -44,7 +45,7 @@ pub trait Agent {
     }
     /// Finishes any work the last training step left running and lets go of
     /// what it held in `out`: before a checkpoint and at the end of a run.
-    fn settle(&mut self, _out: &mut Outbox<'_>) -> anyhow::Result<()> {
+    fn finish_pending(&mut self, _out: &mut Outbox<'_>) -> anyhow::Result<()> {
         Ok(())
     }
     /// Every network, in a fixed order: what checkpoints hash and save.

@@ -33,7 +33,7 @@ use anyhow::Context as _;
 use candle_core::{Device, Tensor};
 
 use super::common::{AcStats, ActorCritic, Agent, Batch, Buffer, StepTimes};
-use super::sac::{Sac, ValueCritic};
+use super::sac::{SacNets, ValueCritic};
 use super::td3::Td3Nets;
 use crate::beta::{Beta, DualBeta};
 use crate::config::{AgentKind, Config, ResampledProposal};
@@ -150,7 +150,7 @@ impl Rsvac {
         let seed = cfg.seed;
         let dev = Device::Cpu;
         let (ds, da) = (probe.obs_dim(), probe.action_dim());
-        let squash = super::actor::squash(cfg);
+        let squash = super::common::action::squash(cfg);
         let mut init = Stream::new(seed, StreamName::Init);
         let models = Models::new(ds, da, &cfg.model, &mut init, &dev)?
             .with_closed_form_q_r(cfg.diagnostics.closed_form_q_r);
@@ -164,7 +164,7 @@ impl Rsvac {
                 (Box::new(td3), value)
             }
             _ => {
-                let (sac, value) = Sac::new(ds, da, squash, &cfg.sac, &mut init, &dev)?;
+                let (sac, value) = SacNets::new(ds, da, squash, &cfg.sac, &mut init, &dev)?;
                 (Box::new(sac), value)
             }
         };
@@ -250,7 +250,7 @@ impl Rsvac {
         let Draws { rollouts, e_step } = self.draw(model_turn)?;
         if self.rng_resampled.is_some() && rollouts.is_some() {
             // The resampled rollouts read V_ψ: its last step must be done.
-            self.schedule.settle(out, &mut self.times)?;
+            self.schedule.finish_pending(out, &mut self.times)?;
         }
 
         // 2.–3. The rollouts and the M-step beside the E-step.
@@ -309,7 +309,7 @@ impl Rsvac {
         let e_out = e_out.transpose()?;
         // The last step's V_ψ step ran before this E-step: its metrics and
         // what followed them can go now.
-        self.schedule.settle(out, &mut self.times)?;
+        self.schedule.finish_pending(out, &mut self.times)?;
 
         // 4. The dual step on β (Eq. 27/30), V_ψ's step, the metrics.
         let mut m = pb::Metrics {
@@ -589,8 +589,8 @@ impl Agent for Rsvac {
         Rsvac::train_step(self, step, out)
     }
 
-    fn settle(&mut self, out: &mut Outbox<'_>) -> anyhow::Result<()> {
-        self.schedule.settle(out, &mut self.times)
+    fn finish_pending(&mut self, out: &mut Outbox<'_>) -> anyhow::Result<()> {
+        self.schedule.finish_pending(out, &mut self.times)
     }
 
     /// The models, SAC's networks, V_ψ.
@@ -690,7 +690,7 @@ mod tests {
                 .train_step(cfg.schedule.start_steps + k, &mut out)
                 .unwrap();
         }
-        agent.settle(&mut out).unwrap();
+        agent.finish_pending(&mut out).unwrap();
         let nets = agent
             .nets()
             .iter()

@@ -17,7 +17,7 @@
 //! ([`Schedule::value_step`]), and the next E-step, which reads V_ψ, runs
 //! after it on the same core. The step's metrics, which carry V_ψ's loss, and
 //! every event after them are held back in the [`Outbox`] until that step has
-//! run ([`Schedule::settle`]), so a recording's events keep the order of a
+//! run ([`Schedule::finish_pending`]), so a recording's events keep the order of a
 //! sequential run. The difference from Algorithm 1 is one gradient step of
 //! q_φ's age, and the E-step still reads V_ψ after its update from the
 //! previous step's target. All noise and minibatches are drawn on the main
@@ -92,9 +92,9 @@ pub(super) fn lock_value(
 }
 
 /// Raises its flag when dropped, also when its holder returns early.
-struct Raise<'a>(&'a AtomicBool);
+struct RaiseOnDrop<'a>(&'a AtomicBool);
 
-impl Drop for Raise<'_> {
+impl Drop for RaiseOnDrop<'_> {
     fn drop(&mut self) {
         self.0.store(true, Ordering::Release);
     }
@@ -149,8 +149,8 @@ impl Schedule {
         let h = &handoff;
         let main = move || {
             let _close = h.serve.map(Helper::closing);
-            let _lent = lend.as_ref().map(Helper::lend);
-            let _read = Raise(&h.read);
+            let _lent = lend.as_ref().map(Helper::share_products);
+            let _read = RaiseOnDrop(&h.read);
             m_side(h)
         };
         let e_step = move || e_step(h);
@@ -165,7 +165,7 @@ impl Schedule {
 
     /// V_ψ's step toward `target` at `obs`: on the worker while this thread
     /// goes on to the next environment step (then its loss reaches the held
-    /// metrics at [`Schedule::settle`] and this returns None), or here in the
+    /// metrics at [`Schedule::finish_pending`] and this returns None), or here in the
     /// sequential schedule (its loss returned).
     pub fn value_step(
         &mut self,
@@ -202,7 +202,11 @@ impl Schedule {
     /// Waits for a pending V_ψ step and lets the held events go, its loss in
     /// the held metrics: after a join, before anything that reads V_ψ (a
     /// checkpoint, the resampled rollouts) and at the end.
-    pub fn settle(&mut self, out: &mut Outbox<'_>, times: &mut StepTimes) -> anyhow::Result<()> {
+    pub fn finish_pending(
+        &mut self,
+        out: &mut Outbox<'_>,
+        times: &mut StepTimes,
+    ) -> anyhow::Result<()> {
         if let Some(job) = self.pending_value.take() {
             let worker = self
                 .worker
