@@ -1,0 +1,18 @@
+//! The configuration tree: every tunable of a run, with the paper's settings as
+//! defaults (App. E.2, Table 1 for the 2D world).
+//!
+//! The same tree is read from TOML (`--config FILE.toml`), patched by flags
+//! (`--beta`, `--seed`, `--steps`, and `--set section.key=value` for any field),
+//! validated once, and written into the run header, from which `rsvac replay`
+//! rebuilds the run. Unknown keys are rejected so a typo never passes silently.
+
+mod build;
+mod io;
+#[cfg(test)]
+mod tests;
+mod translate;
+mod tree;
+mod validate;
+
+pub use translate::{RECORDED_BEFORE, RECORDED_REMOVED};
+pub use tree::*;
