@@ -12,7 +12,7 @@
 //!    Then the M-step: `schedule.updates_per_step` actor-critic updates on
 //!    D_model (Eq. 16, 17) and V_ψ's target ([`m_side`]).
 //! 3. Beside them the E-step: one step of the priors (Eq. 12) and one of the
-//!    variational models (Eq. 14, 15) on a minibatch of D_env ([`e_step`]).
+//!    variational models (Eq. 14, 15) on a minibatch of D_env ([`e_step_of`]).
 //! 4. Optionally one dual step on β (Eq. 27/30); then V_ψ's step and the
 //!    step's metrics.
 //!
