@@ -661,11 +661,17 @@ fn the_plain_config_resolves_to_the_older_2d_datasets_configs() {
     for (rel, extra) in [
         (
             AVERSE,
-            &["sac.log_std_bound=clamp", "sac.heading_density=line"][..],
+            &[
+                "sac.log_std_bound=clamp",
+                "env.stochastic2d.heading_density=line",
+            ][..],
         ),
         (
             SEEKING,
-            &["sac.log_std_bound=clamp", "sac.heading_density=line"][..],
+            &[
+                "sac.log_std_bound=clamp",
+                "env.stochastic2d.heading_density=line",
+            ][..],
         ),
         (
             AVERSE_RESAMPLED,

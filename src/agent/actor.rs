@@ -8,7 +8,7 @@
 //!   arises, but it is not one-to-one: θ and θ + 2πk give the same action. The
 //!   action's density on the circle is therefore the wrapped normal
 //!   Σ_k N(θ + 2πk; μ, σ²) ([`WrappedNormal`],
-//!   `sac.heading_density = "wrapped"`), whose entropy is bounded by log 2π.
+//!   `env.stochastic2d.heading_density = "wrapped"`), whose entropy is bounded by log 2π.
 //!   `"line"` keeps only the k = 0 term, the Gaussian density of the angle:
 //!   its entropy log σ + ½ log 2πe grows without bound although the actions
 //!   taken stop changing beyond σ ≈ 2 rad, so Eq. 17's entropy bonus always

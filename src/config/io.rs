@@ -18,8 +18,9 @@ impl Config {
         let mut tree: toml::Table =
             toml::from_str(&base.to_toml()).expect("a serialised config parses back into a table");
         if let Some(t) = text {
-            let given: toml::Table =
+            let mut given: toml::Table =
                 toml::from_str(t).map_err(|e| ConfigError::Parse(e.message().to_string()))?;
+            move_keys(&mut given).map_err(ConfigError::Parse)?;
             merge(&mut tree, given);
         }
         let text = toml::to_string(&tree).expect("a toml table serialises");
@@ -27,9 +28,11 @@ impl Config {
     }
 
     /// Parses a TOML document (missing fields take their defaults).
+    /// Keys that moved ([`MOVED`]) are read at their new place.
     pub fn from_toml(text: &str) -> Result<Config, ConfigError> {
-        let tree: toml::Table =
+        let mut tree: toml::Table =
             toml::from_str(text).map_err(|e| ConfigError::Parse(e.message().to_string()))?;
+        move_keys(&mut tree).map_err(ConfigError::Parse)?;
         if let Some(hint) = replaced_key(&tree) {
             return Err(ConfigError::Parse(hint));
         }
@@ -44,8 +47,9 @@ impl Config {
     pub fn from_recorded_toml(text: &str) -> Result<Config, ConfigError> {
         let mut tree: toml::Table =
             toml::from_str(text).map_err(|e| ConfigError::Parse(e.message().to_string()))?;
+        move_keys(&mut tree).map_err(ConfigError::Parse)?;
         for (section, key, value) in RECORDED_BEFORE {
-            if let Some(toml::Value::Table(t)) = tree.get_mut(*section) {
+            if let Some(t) = table_at(&mut tree, section) {
                 t.entry(key.to_string())
                     .or_insert_with(|| recorded_literal(value));
             }
@@ -79,6 +83,7 @@ impl Config {
                 .split_once('=')
                 .ok_or_else(|| ConfigError::OverrideSyntax(item.clone()))?;
             let key = key.trim();
+            let key = moved_to(key).unwrap_or(key);
             let raw = raw.trim();
             let replaced = key.strip_prefix("model.").and_then(|k| k.split('.').next());
             if let Some(hint) = replaced.and_then(replaced_hint) {

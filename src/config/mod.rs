@@ -5,6 +5,12 @@
 //! (`--beta`, `--seed`, `--steps`, and `--set section.key=value` for any field),
 //! validated once, and written into the run header, from which `rsvac replay`
 //! rebuilds the run. Unknown keys are rejected so a typo never passes silently.
+//!
+//! Each section's type, defaults and own checks live beside the code that
+//! reads it (`crate::agent::sac::config`, `crate::model::config`, ...; `tree.rs`
+//! names them all); here are the root, the defaults per task (`build.rs`),
+//! TOML (`io.rs`), the checks that join sections (`validate.rs`) and the
+//! spellings of earlier versions (`translate.rs`).
 
 mod build;
 mod io;
@@ -14,5 +20,5 @@ mod translate;
 mod tree;
 mod validate;
 
-pub use translate::{RECORDED_BEFORE, RECORDED_REMOVED};
+pub use translate::{MOVED, RECORDED_BEFORE, RECORDED_REMOVED};
 pub use tree::*;

@@ -204,7 +204,7 @@ fn defaults_round_trip_through_toml() {
 fn recorded_configs_fill_later_fields_with_their_old_behaviour() {
     let mut c = Config::default();
     c.sac.log_std_bound = LogStdBound::Tanh;
-    c.sac.heading_density = HeadingDensity::Wrapped;
+    c.env.stochastic2d.heading_density = HeadingDensity::Wrapped;
     assert_eq!(Config::from_recorded_toml(&c.to_toml()).unwrap(), c);
     let old: String = c
         .to_toml()
@@ -233,8 +233,55 @@ fn recorded_configs_fill_later_fields_with_their_old_behaviour() {
     assert!(with_epoch.contains("epoch_steps"));
     assert_eq!(Config::from_recorded_toml(&with_epoch).unwrap(), c);
     assert!(Config::from_toml(&with_epoch).is_err());
-    assert_eq!(r.sac.heading_density, HeadingDensity::Line);
+    assert_eq!(r.env.stochastic2d.heading_density, HeadingDensity::Line);
     assert_eq!(r.sac.lr, c.sac.lr);
+}
+
+/// A config in the spelling before keys moved to their readers' sections
+/// ([`MOVED`]) reads as today's: a recording's, a user's file, an override;
+/// naming a setting at both places is refused.
+#[test]
+fn moved_keys_read_at_their_new_place() {
+    let mut c = Config::default();
+    c.env.stochastic2d.heading_density = HeadingDensity::Line;
+    c.model.value_tau = 0.25;
+    c.env_buffer = 5000;
+    let mut tree: toml::Table = toml::from_str(&c.to_toml()).unwrap();
+    let mut old_tree = tree.clone();
+    for (old, new) in MOVED {
+        let (section, key) = new.rsplit_once('.').unwrap_or(("", new));
+        let mut at = &mut old_tree;
+        for seg in section.split('.').filter(|s| !s.is_empty()) {
+            at = at.get_mut(seg).unwrap().as_table_mut().unwrap();
+        }
+        let value = at.remove(key).unwrap();
+        let (section, key) = old.split_once('.').unwrap();
+        let at = old_tree[section].as_table_mut().unwrap();
+        at.insert(key.into(), value);
+    }
+    let old = toml::to_string(&old_tree).unwrap();
+    assert!(old.contains("value_tau = 0.25") && old.contains("env_buffer = 5000"));
+    assert_eq!(Config::from_recorded_toml(&old).unwrap(), c);
+    assert_eq!(Config::from_toml(&old).unwrap(), c);
+    let user = "[sac]\nvalue_tau = 0.5\n[model]\nenv_buffer = 7\n";
+    let u = Config::from_user(Some(user), &[]).unwrap();
+    assert_eq!((u.model.value_tau, u.env_buffer), (0.5, 7));
+    let o = Config::default()
+        .with_overrides(&[
+            "sac.heading_density=line".into(),
+            "model.env_buffer=9".into(),
+        ])
+        .unwrap();
+    assert_eq!(o.env.stochastic2d.heading_density, HeadingDensity::Line);
+    assert_eq!(o.env_buffer, 9);
+    // Both places at once: two values for one setting.
+    tree["sac"]
+        .as_table_mut()
+        .unwrap()
+        .insert("value_tau".into(), toml::Value::Float(0.5));
+    let both = toml::to_string(&tree).unwrap();
+    let e = Config::from_toml(&both).unwrap_err().to_string();
+    assert!(e.contains("sac.value_tau moved to model.value_tau"), "{e}");
 }
 
 #[test]

@@ -4,13 +4,66 @@
 /// Fields added since recording format v1 whose default changed the
 /// arithmetic, with the value the code before them ran: (section, key, value).
 /// The value is a TOML literal (`"clamp"`, `0.0`, `false`).
+/// The section is a dotted path, in today's spelling ([`MOVED`] runs first).
 pub const RECORDED_BEFORE: &[(&str, &str, &str)] = &[
     ("sac", "log_std_bound", "\"clamp\""),
-    ("sac", "heading_density", "\"line\""),
+    ("env.stochastic2d", "heading_density", "\"line\""),
     ("sac", "target_clip", "0.0"),
     ("sac", "actor_first", "false"),
     ("model", "reward_sees_done", "false"),
 ];
+
+/// Keys that moved to the section of the code that reads them, as (old, new)
+/// dotted paths: the heading policy's density shapes every agent's actions in
+/// the 2D world, V_ψ's pace is the E-step's (Eq. 15's tilt reads it), and
+/// D_env serves every off-policy agent, not only the models. A recording, a
+/// user's config or an override that names the old key reads as the new one.
+pub const MOVED: &[(&str, &str)] = &[
+    ("sac.heading_density", "env.stochastic2d.heading_density"),
+    ("sac.value_tau", "model.value_tau"),
+    ("model.env_buffer", "env_buffer"),
+];
+
+/// Today's spelling of the dotted `key`, where it is one that moved.
+pub(super) fn moved_to(key: &str) -> Option<&'static str> {
+    MOVED
+        .iter()
+        .find(|(old, _)| *old == key)
+        .map(|(_, new)| *new)
+}
+
+/// The table at the dotted `path` of `tree` (the root for ""), if there is one.
+pub(super) fn table_at<'a>(tree: &'a mut toml::Table, path: &str) -> Option<&'a mut toml::Table> {
+    path.split('.')
+        .filter(|s| !s.is_empty())
+        .try_fold(tree, |t, seg| t.get_mut(seg)?.as_table_mut())
+}
+
+/// Moves every [`MOVED`] key of `tree` to its new place; naming both the old
+/// and the new key is an error, as two values for one setting.
+pub(super) fn move_keys(tree: &mut toml::Table) -> Result<(), String> {
+    for (old, new) in MOVED {
+        let (old_section, old_key) = old.rsplit_once('.').unwrap_or(("", old));
+        let Some(value) = table_at(tree, old_section).and_then(|t| t.remove(old_key)) else {
+            continue;
+        };
+        let (section, key) = new.rsplit_once('.').unwrap_or(("", new));
+        let mut at = &mut *tree;
+        for seg in section.split('.').filter(|s| !s.is_empty()) {
+            let next = at
+                .entry(seg.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            at = next
+                .as_table_mut()
+                .ok_or_else(|| format!("{seg} must be a table (it holds {new})"))?;
+        }
+        if at.contains_key(key) {
+            return Err(format!("{old} moved to {new}: give only {new}"));
+        }
+        at.insert(key.to_string(), value);
+    }
+    Ok(())
+}
 
 /// A [`RECORDED_BEFORE`] value as TOML.
 pub(super) fn recorded_literal(literal: &str) -> toml::Value {

@@ -7,6 +7,7 @@
 mod api;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
+pub mod risky;
 pub mod stochastic2d;
 
 pub use api::{Env, FieldProbe, Info, StepResult, Visited};

@@ -2,11 +2,13 @@
 //! records carry the FileDescriptorSet, chunked and zstd-compressed, with
 //! simulated time only.
 
+pub mod config;
 mod format;
 pub mod reader;
 pub mod weights;
 pub mod writer;
 
+pub use config::RecordingConfig;
 pub use format::{
     CONFIG_METADATA, DESCRIPTOR_SET, DESCRIPTOR_SET_COMPACT, FORMAT_VERSION, sim_time_ns, step_of,
 };

@@ -54,7 +54,7 @@ pub fn random_action(squash: Squash, action_dim: usize, rng: &mut Stream) -> Vec
 pub fn squash(cfg: &Config) -> Squash {
     match cfg.env.name.as_str() {
         "stochastic2d" if cfg.env.stochastic2d.action == ActionKind2d::Direction => {
-            Squash::Heading(cfg.sac.heading_density)
+            Squash::Heading(cfg.env.stochastic2d.heading_density)
         }
         _ => Squash::Tanh,
     }

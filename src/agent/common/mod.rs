@@ -1,12 +1,13 @@
 //! What every agent shares, and nothing specific to one: the [`Agent`]
 //! interface the run loop drives, the [`ActorCritic`] the off-policy agents
-//! are built on, and the replay buffers with their one minibatch type,
-//! [`Batch`]. The algorithms' files import from here; nothing here imports
+//! are built on, the replay buffers with their one minibatch type,
+//! [`Batch`], and the loop the model-free ones share ([`OffPolicy`]). The algorithms' files import from here; nothing here imports
 //! an algorithm.
 
 pub mod action;
 pub mod actor_critic;
 pub mod buffer;
+pub mod off_policy;
 
 use std::time::Duration;
 
@@ -17,6 +18,7 @@ use crate::sink::Outbox;
 
 pub use actor_critic::{AcStats, ActorCritic};
 pub use buffer::{Batch, Buffer, Rows};
+pub use off_policy::OffPolicy;
 
 pub trait Agent {
     /// An exploring action for `obs` after the warm-up, its noise drawn from

@@ -22,6 +22,7 @@
 //! the recording (the variational dynamics field, the reward field) are in
 //! `fields.rs`.
 
+pub mod config;
 mod fields;
 mod rollouts;
 mod schedule;
@@ -36,15 +37,17 @@ use super::common::{AcStats, ActorCritic, Agent, Batch, Buffer, StepTimes};
 use super::sac::{SacNets, ValueCritic};
 use super::td3::Td3Nets;
 use crate::beta::{Beta, DualBeta};
-use crate::config::{AgentKind, Config, ResampledProposal};
+use crate::config::{AgentKind, Config};
 use crate::env::Env;
 use crate::event::Event;
 use crate::exact2d;
+use crate::model::ResampledProposal;
 use crate::model::{KnownReward, ModelStats, Models, Resampling, ValueOracle, ValueTarget};
 use crate::nn::Mlp;
 use crate::pb;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
+pub use config::{DiagnosticsConfig, DualBetaConfig, ExactGrid};
 pub use fields::{RewardRows, bin_reward_field};
 use rollouts::{Relabel, RewardRule, Rollout, RolloutInputs};
 use schedule::{Handoff, Schedule, lock_value};
@@ -159,8 +162,7 @@ impl Rsvac {
                 let td3 = Td3Nets::new(ds, da, squash, &cfg.td3, &mut init, &dev)?
                     .parallel_critics(cfg.schedule.parallel);
                 let t = &cfg.td3;
-                let value =
-                    ValueCritic::new(ds, &t.hidden, t.lr, cfg.sac.value_tau, &mut init, &dev)?;
+                let value = ValueCritic::new(ds, &t.hidden, t.lr, &mut init, &dev)?;
                 (Box::new(td3), value)
             }
             _ => {
@@ -168,6 +170,7 @@ impl Rsvac {
                 (Box::new(sac), value)
             }
         };
+        let value = value.paced(cfg.model.value_tau)?;
         let beta = cfg.beta()?;
         let dual = cfg
             .dual_beta
@@ -210,7 +213,7 @@ impl Rsvac {
             ac,
             value_net: value.net.clone(),
             value: Arc::new(Mutex::new(value)),
-            d_env: Buffer::new(cfg.model.env_buffer, ds, da),
+            d_env: Buffer::new(cfg.env_buffer, ds, da),
             d_model: Buffer::new(cfg.model.model_buffer, ds, da),
             rng_model: Stream::new(seed, StreamName::Model),
             rng_actor: Stream::new(seed, StreamName::Actor),

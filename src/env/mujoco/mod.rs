@@ -32,7 +32,8 @@ use anyhow::Context as _;
 use mujoco_rs::prelude::*;
 
 use super::api::{Env, FieldProbe, Info, StepResult};
-use crate::config::{Config, RiskyConfig};
+use super::risky::RiskyConfig;
+use crate::config::Config;
 use crate::pb::ExitRegion;
 use crate::rng::Stream;
 pub use sim::Sim;

@@ -19,18 +19,21 @@
 //! baseline, Haarnoja et al. 2018): trained on minibatches of the real
 //! transitions in D_env, with the environment's reward, and no V_ψ.
 
+pub mod config;
+
 use candle_core::{Device, Result, Tensor};
 
 use super::actor::Actor;
 use super::common::action::Squash;
-use super::common::{AcStats, ActorCritic, Agent, Batch, Buffer};
-use crate::config::{Config, SacConfig};
+use super::common::{AcStats, ActorCritic, Agent, Batch, OffPolicy};
+use crate::config::Config;
 use crate::event::Event;
 use crate::nn::health::describe;
 use crate::nn::{Adam, Mlp, cat};
 use crate::pb;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
+pub use config::{LogStdBound, SAC_LOG_STD_CAP, SacConfig};
 
 pub struct SacNets {
     pub actor: Actor,
@@ -100,7 +103,7 @@ impl SacNets {
         let q2 = Mlp::new("q2", &q_dims, init, dev)?;
         let value = match with_value {
             false => None,
-            true => Some(ValueCritic::new(ds, h, cfg.lr, cfg.value_tau, init, dev)?),
+            true => Some(ValueCritic::new(ds, h, cfg.lr, init, dev)?),
         };
         let q1_target = Mlp::new("q1_target", &q_dims, init, dev)?;
         let q2_target = Mlp::new("q2_target", &q_dims, init, dev)?;
@@ -287,17 +290,11 @@ impl ActorCritic for SacNets {
 
 /// SAC as a risk-neutral agent (§6.3's baseline): `schedule.updates_per_step`
 /// updates per environment step on minibatches of `sac.batch_size` real
-/// transitions from D_env (`model.env_buffer` of them), Eq. 16 and 17 with the
+/// transitions from D_env (`env_buffer` of them), Eq. 16 and 17 with the
 /// environment's reward in place of r̂.
 pub struct Sac {
     sac: SacNets,
-    d_env: Buffer,
-    rng_actor: Stream,
-    rng_buffer: Stream,
-    dev: Device,
-    ds: usize,
-    da: usize,
-    updates_per_step: u32,
+    run: OffPolicy,
     updates: u64,
 }
 
@@ -308,14 +305,8 @@ impl Sac {
         let squash = super::common::action::squash(cfg);
         let sac = SacNets::without_value(ds, da, squash, &cfg.sac, &mut init, &dev)?;
         Ok(Sac {
+            run: OffPolicy::new(cfg, ds, da, sac.cfg.batch_size),
             sac,
-            d_env: Buffer::new(cfg.model.env_buffer, ds, da),
-            rng_actor: Stream::new(cfg.seed, StreamName::Actor),
-            rng_buffer: Stream::new(cfg.seed, StreamName::Buffer),
-            dev,
-            ds,
-            da,
-            updates_per_step: cfg.schedule.updates_per_step,
             updates: 0,
         })
     }
@@ -335,19 +326,15 @@ impl Agent for Sac {
     }
 
     fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], terminal: bool) {
-        self.d_env.push(obs, action, reward, next, terminal);
+        self.run.observe(obs, action, reward, next, terminal);
     }
 
     fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
-        let mut stats = AcStats::default();
-        for _ in 0..self.updates_per_step {
-            let rows = self
-                .d_env
-                .sample(&mut self.rng_buffer, self.sac.cfg.batch_size);
-            let batch = rows.batch(self.ds, self.da, &self.dev)?;
-            stats = ActorCritic::update(&mut self.sac, &batch, &mut self.rng_actor)?;
-            self.updates += 1;
-        }
+        let updates = &mut self.updates;
+        let stats = self.run.train(&mut self.sac, |sac, b, rng| {
+            *updates += 1;
+            Ok(ActorCritic::update(sac, b, rng)?)
+        })?;
         let mut m = pb::Metrics {
             step,
             update: self.updates,
@@ -372,18 +359,17 @@ pub struct ValueCritic {
     pub net: Mlp,
     opt: Adam,
     /// The Polyak-averaged copy that Eq. 15's tilt reads and its τ
-    /// (`sac.value_tau` < 1).
+    /// (`model.value_tau` < 1).
     slow: Option<(Mlp, f64)>,
 }
 
 impl ValueCritic {
-    /// V_ψ: an MLP ds → `hidden` → 1 drawn from `init`, Adam(`lr`), and with
-    /// `tau` < 1 the slow copy the tilt reads (`sac.value_tau`).
+    /// V_ψ: an MLP ds → `hidden` → 1 drawn from `init`, Adam(`lr`); the tilt
+    /// reads it itself until [`ValueCritic::paced`] gives it a slow copy.
     pub fn new(
         ds: usize,
         hidden: &[usize],
         lr: f64,
-        tau: f64,
         init: &mut Stream,
         dev: &Device,
     ) -> Result<ValueCritic> {
@@ -394,12 +380,18 @@ impl ValueCritic {
         let net = Mlp::new("value", &dims, init, dev)?;
         Ok(ValueCritic {
             opt: Adam::for_nets(&[&net], lr).named("value"),
-            slow: match tau < 1.0 {
-                true => Some((net.copied("value_slow")?, tau)),
-                false => None,
-            },
+            slow: None,
             net,
         })
+    }
+
+    /// With `tau` < 1 (`model.value_tau`), the slow copy of V_ψ that the tilt
+    /// reads instead, starting at V_ψ as it is now (no draw).
+    pub fn paced(mut self, tau: f64) -> Result<ValueCritic> {
+        if tau < 1.0 {
+            self.slow = Some((self.net.copied("value_slow")?, tau));
+        }
+        Ok(self)
     }
 
     /// The regression target of V_ψ at real states `obs`:
@@ -410,7 +402,7 @@ impl ValueCritic {
     }
 
     /// One step of V_ψ(s) towards `target` (from [`ValueCritic::target`]),
-    /// then the slow copy's Polyak step (`sac.value_tau` < 1).
+    /// then the slow copy's Polyak step (`model.value_tau` < 1).
     pub fn fit(&mut self, obs: &Tensor, target: &Tensor) -> Result<f32> {
         let loss = (self.net.forward(obs)? - target)?.sqr()?.mean_all()?;
         self.opt.backward_step(&loss)?;
@@ -420,7 +412,7 @@ impl ValueCritic {
         loss.to_scalar()
     }
 
-    /// The value Eq. 15's tilt reads: V_ψ, or its slow copy with `sac.value_tau` < 1.
+    /// The value Eq. 15's tilt reads: V_ψ, or its slow copy with `model.value_tau` < 1.
     pub fn tilt_net(&self) -> &Mlp {
         self.slow.as_ref().map_or(&self.net, |(slow, _)| slow)
     }
@@ -429,9 +421,10 @@ impl ValueCritic {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::env::stochastic2d::HeadingDensity;
     use crate::rng::StreamName;
 
-    /// With `value_tau` < 1 the tilt reads a copy that starts at V_ψ and then
+    /// With `model.value_tau` < 1 the tilt reads a copy that starts at V_ψ and then
     /// follows it by θ' ← τθ + (1 − τ)θ' per step; with 1 it reads V_ψ itself.
     #[test]
     fn the_tilt_reads_v_psi_or_its_polyak_copy() {
@@ -447,12 +440,12 @@ mod tests {
         for tau in [1.0, 0.25] {
             let cfg = SacConfig {
                 hidden: vec![8],
-                value_tau: tau,
                 ..Default::default()
             };
             let mut init = Stream::new(5, StreamName::Init);
-            let heading = Squash::Heading(cfg.heading_density);
-            let (_, mut value) = SacNets::new(2, 2, heading, &cfg, &mut init, &dev).unwrap();
+            let heading = Squash::Heading(HeadingDensity::Wrapped);
+            let (_, value) = SacNets::new(2, 2, heading, &cfg, &mut init, &dev).unwrap();
+            let mut value = value.paced(tau).unwrap();
             assert_eq!(params(value.tilt_net()), params(&value.net));
             let before = params(&value.net);
             value.fit(&obs, &target).unwrap();
@@ -506,7 +499,7 @@ mod tests {
             SacNets::new(
                 2,
                 2,
-                Squash::Heading(cfg.heading_density),
+                Squash::Heading(HeadingDensity::Wrapped),
                 &cfg,
                 &mut init,
                 &dev,
@@ -575,7 +568,7 @@ mod tests {
             let (sac, _) = SacNets::new(
                 2,
                 2,
-                Squash::Heading(cfg.heading_density),
+                Squash::Heading(HeadingDensity::Wrapped),
                 &cfg,
                 &mut init,
                 &dev,

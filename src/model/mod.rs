@@ -11,14 +11,16 @@
 //!   variational dynamics of Theorem 2 tilt p_d by the reward's soft value
 //!   too: q_d*(s') ∝ p_d(s') · E_{p_r}[exp(r/β) | s, a, s'] · exp(V(s')).
 
+pub mod config;
+
 use std::sync::{Arc, Mutex};
 
 use candle_core::{CpuStorage, CustomOp1, Device, Layout, Result, Shape, Tensor};
 
 use crate::agent::common::Batch;
-use crate::config::ModelConfig;
 use crate::nn::{Adam, Mlp, cat, gaussian};
 use crate::rng::Stream;
+pub use config::{LogRatio, LogRatioEstimate, ModelConfig, NextState, ResampledProposal, Tilt};
 
 /// A diagonal Gaussian network with a bounded log σ.
 pub struct GaussianNet {

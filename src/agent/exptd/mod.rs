@@ -35,14 +35,16 @@
 //! (`inverse`, the default: §6.3's −10 is β = −0.1) or exp(risk·G) (`direct`,
 //! Eq. 1's β); docs/baselines.md says why −10 must be the inverse one.
 
+pub mod config;
+
 use candle_core::Tensor;
 
 use super::common::{AcStats, Batch};
-use super::td3::{Td3Nets, Td3Variant};
-use crate::config::{ActorWeight, Config};
-use crate::nn::cat;
+use super::td3::{CriticTerm, Td3Nets, Td3Objective, Td3Variant};
+use crate::config::Config;
 use crate::pb;
 use crate::rng::Stream;
+pub use config::{ActorWeight, ExptdConfig, RiskConvention};
 
 /// The critics' loss L_β and its gradient's weight, row by row.
 pub struct ExpLoss {
@@ -91,54 +93,11 @@ pub fn actor_weights(u: &Tensor, beta: f64, how: ActorWeight) -> candle_core::Re
     }
 }
 
-/// One expTD update of TD3's networks: the critics on L_β, every
-/// `td3.policy_delay`-th update the actor and the targets.
-fn update(
-    nets: &mut Td3Nets,
-    b: &Batch,
-    rng: &mut Stream,
-    beta: f64,
-    cfg: &crate::config::ExptdConfig,
-) -> anyhow::Result<(AcStats, f32)> {
-    nets.updates += 1;
-    let eps = nets.smoothing_noise(b.obs.dim(0)?, rng, b.obs.device())?;
-    let y = nets.target(b, &eps)?;
-    let sa = cat(&[&b.obs, &b.action])?;
-    let u1 = nets.q1.forward(&sa)?;
-    let u2 = nets.q2.forward(&sa)?;
-    let (l1, l2) = (
-        exp_loss(&u1, &y, beta, cfg.max_exponent)?,
-        exp_loss(&u2, &y, beta, cfg.max_exponent)?,
-    );
-    // The surrogate whose gradient is L_β's: mean(grad·u), grad detached.
-    let surrogate = ((&l1.grad * &u1)?.mean_all()? + (&l2.grad * &u2)?.mean_all()?)?;
-    nets.opt_critic.backward_step(&surrogate)?;
-
-    if nets.updates.is_multiple_of(nets.cfg.policy_delay as u64) {
-        let pi = nets
-            .policy
-            .action(&nets.policy.normalised(&nets.policy.net, &b.obs, false)?)?;
-        let u = nets.q1.forward_frozen(&cat(&[&b.obs, &pi])?)?;
-        let w = actor_weights(&u, beta, cfg.actor_weight)?;
-        let actor_loss = (w * &u)?.mean_all()?.neg()?;
-        nets.opt_actor.backward_step(&actor_loss)?;
-        nets.last_actor_loss = actor_loss.to_scalar()?;
-        nets.polyak_targets()?;
-    }
-    let stats = AcStats {
-        critic_loss: (l1.value + l2.value)?.to_scalar()?,
-        actor_loss: nets.last_actor_loss,
-        q_mean: u1.mean_all()?.to_scalar()?,
-        ..Default::default()
-    };
-    Ok((stats, 0.5 * (l1.clipped + l2.clipped)))
-}
-
-/// expTD's part of TD3 (`Td3::with_variant`): its critic loss and actor
-/// weighting.
+/// expTD's part of TD3 (`Td3::with_variant`): its critic loss L_β and its
+/// actor weighting; the update is otherwise TD3's ([`Td3Nets::update_with`]).
 pub struct Exptd {
     beta: f64,
-    cfg: crate::config::ExptdConfig,
+    cfg: ExptdConfig,
     /// The last update's fraction of clamped exponents.
     clipped: f32,
 }
@@ -153,16 +112,40 @@ impl Exptd {
     }
 }
 
+impl Td3Objective for Exptd {
+    /// L_β at U = q against y, by its surrogate mean(grad·u), whose gradient
+    /// is L_β's (grad detached); the value reported is L_β itself.
+    fn critic_term(&self, u: &Tensor, y: &Tensor) -> candle_core::Result<CriticTerm> {
+        let l = exp_loss(u, y, self.beta, self.cfg.max_exponent)?;
+        Ok(CriticTerm {
+            loss: (&l.grad * u)?.mean_all()?,
+            value: l.value,
+            clipped: l.clipped,
+        })
+    }
+
+    fn actor_weights(&self, u: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        actor_weights(u, self.beta, self.cfg.actor_weight).map(Some)
+    }
+}
+
 impl Td3Variant for Exptd {
+    /// TD3's update on L_β, its noise from the actor stream.
     fn update(
         &mut self,
         nets: &mut Td3Nets,
         b: &Batch,
         rng: &mut Stream,
     ) -> anyhow::Result<AcStats> {
-        let (stats, clipped) = update(nets, b, rng, self.beta, &self.cfg)?;
-        self.clipped = clipped;
-        Ok(stats)
+        let eps = nets.smoothing_noise(b.obs.dim(0)?, rng, b.obs.device())?;
+        let s = nets.update_with(b, &eps, &*self)?;
+        self.clipped = s.clipped;
+        Ok(AcStats {
+            critic_loss: s.critic_loss,
+            actor_loss: s.actor_loss,
+            q_mean: s.q_mean,
+            ..Default::default()
+        })
     }
 
     fn fill_metrics(&self, m: &mut pb::Metrics) {

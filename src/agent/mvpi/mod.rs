@@ -25,6 +25,8 @@
 //! the same streams in the same order (`mvpi_with_lambda_zero_is_td3_bit_for_bit`
 //! in tests/cli.rs checks every recorded message against `--agent td3`).
 
+pub mod config;
+
 use std::collections::VecDeque;
 
 use candle_core::Tensor;
@@ -34,6 +36,7 @@ use super::td3::{Td3Nets, Td3Variant};
 use crate::config::Config;
 use crate::pb;
 use crate::rng::Stream;
+pub use config::MvpiConfig;
 
 /// The latest `window` training rewards, whose mean is MVPI's y.
 #[derive(Debug, Clone)]

@@ -25,10 +25,12 @@
 //! medium < 5.6, high ≤ 7 for the bottom edge; `wall` for either side, `top`
 //! for the top edge.
 
+pub mod config;
+
 use super::api::{Env, FieldProbe, Info, StepResult};
-use crate::config::{ActionKind2d, Exit2d, Stochastic2dConfig};
 use crate::pb::ExitRegion;
 use crate::rng::Stream;
+pub use config::{ActionKind2d, Exit2d, HeadingDensity, Stochastic2dConfig};
 
 pub struct Stochastic2d {
     cfg: Stochastic2dConfig,

@@ -31,17 +31,20 @@
 //! own policy from the first step (no warm-up) and draws its exploration
 //! from the run's policy stream, its minibatch shuffles from `buffer`.
 
+pub mod config;
+
 use candle_core::{Device, Tensor};
 
 use super::common::Agent;
 use super::common::action::{Squash, heading_row};
-use crate::config::{Config, MgConfig};
+use crate::config::Config;
 use crate::event::Event;
 use crate::nn::gaussian::{HALF_LN_2PI, log_prob, mean_log_std};
 use crate::nn::{Adam, Mlp};
 use crate::pb;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
+pub use config::MgConfig;
 
 /// The plug-in Gini deviation D̂ = ½·(1/n²)·Σᵢⱼ |Gᵢ − Gⱼ| of `returns`,
 /// computed from the sorted returns as Σᵢ ((2i − 1 − n)/n²)·G₍ᵢ₎.

@@ -21,17 +21,20 @@
 //! in units of π, a = (cos πy, sin πy), and noise is added to y (the circle
 //! needs no clip), so σ = 0.1 is a spread of 0.1π rad.
 
+pub mod config;
+
 use candle_core::{Device, Tensor};
 
 use super::common::action::{Squash, heading};
-use super::common::{AcStats, ActorCritic, Agent, Batch, Buffer};
-use crate::config::{Config, Td3Config};
+use super::common::{AcStats, ActorCritic, Agent, Batch, OffPolicy};
+use crate::config::Config;
 use crate::event::Event;
 use crate::nn::{Adam, Mlp, cat};
 use crate::pb;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
 use crate::worker::{Helper, Worker};
+pub use config::Td3Config;
 
 /// The deterministic policy π(s): an MLP to the normalised action.
 pub struct Policy {
@@ -122,6 +125,45 @@ pub struct Td3Stats {
     pub q_mean: f32,
     /// Whether this update stepped the actor and the targets.
     pub delayed_step: bool,
+    /// The mean over the twins of [`CriticTerm::clipped`].
+    pub clipped: f32,
+}
+
+/// What a baseline on TD3 changes in TD3's update (as SB3's DDPG is TD3 with
+/// one override): each critic's loss term and the actor's weights over the
+/// batch. TD3's delay, its targets' Polyak steps, its smoothing and its
+/// threads stay TD3's ([`Td3Nets::update_with`]).
+pub trait Td3Objective: Sync {
+    /// One critic's loss term at its values `q` [n, 1] against the target `y`.
+    fn critic_term(&self, q: &Tensor, y: &Tensor) -> candle_core::Result<CriticTerm>;
+    /// The weights w of the actor's loss −mean(w·Q₁(s, π(s))) at the batch's
+    /// Q₁(s, π(s)) `q`; none weighs every state alike.
+    fn actor_weights(&self, _q: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        Ok(None)
+    }
+}
+
+/// One critic's loss term: what its backward pass differentiates, the value
+/// reported as its loss, and the fraction of rows whose loss was continued
+/// past a clamp (0 where none is).
+pub struct CriticTerm {
+    pub loss: Tensor,
+    pub value: Tensor,
+    pub clipped: f32,
+}
+
+/// TD3's own objective: mean (Q − y)² per critic, −mean Q₁(s, π(s)).
+pub struct MeanSquared;
+
+impl Td3Objective for MeanSquared {
+    fn critic_term(&self, q: &Tensor, y: &Tensor) -> candle_core::Result<CriticTerm> {
+        let loss = (q - y)?.sqr()?.mean_all()?;
+        Ok(CriticTerm {
+            value: loss.clone(),
+            loss,
+            clipped: 0.0,
+        })
+    }
 }
 
 /// The networks and optimisers of TD3.
@@ -275,14 +317,19 @@ impl Td3Nets {
         Ok((r1?, r2?))
     }
 
-    /// The clipped double-Q target and Eq. 16's critic step: ã' on this
+    /// The clipped double-Q target and the critics' step: ã' on this
     /// thread; then each side's target critic at (s', ã') and its critic's
-    /// forward pass at (s, a); y from both; then each side's loss and
-    /// backward pass; then one Adam step over both critics from their
-    /// gradient buffers. The summed loss is checked before the step, as one
-    /// backward pass of the sum would check it before its gradients.
-    /// Returns Q₁(s, a) and the summed loss.
-    fn critic_step(&mut self, b: &Batch, eps: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
+    /// forward pass at (s, a); y from both; then each side's loss term
+    /// (`objective`) and backward pass; then one Adam step over both critics
+    /// from their gradient buffers. The summed loss is checked before the
+    /// step, as one backward pass of the sum would check it before its
+    /// gradients. Returns Q₁(s, a) and the two terms.
+    fn critic_step(
+        &mut self,
+        b: &Batch,
+        eps: &Tensor,
+        objective: &dyn Td3Objective,
+    ) -> candle_core::Result<(Tensor, [CriticTerm; 2])> {
         let sa_next = self.target_input(b, eps)?;
         let sa = cat(&[&b.obs, &b.action])?;
         self.opt_critic.clear()?;
@@ -294,25 +341,36 @@ impl Td3Nets {
             |n| ahead(&n.q1, &n.q1_target),
         )?;
         let y = self.bellman(b, &q1_next, &q2_next)?;
-        let back = |out: &Tensor| -> candle_core::Result<Tensor> {
-            let loss = (out - &y)?.sqr()?.mean_all()?;
-            loss.backward()?;
-            Ok(loss)
+        let back = |out: &Tensor| -> candle_core::Result<CriticTerm> {
+            let term = objective.critic_term(out, &y)?;
+            term.loss.backward()?;
+            Ok(term)
         };
-        let (l1, l2) = self.twin(|_| back(&out2), |_| back(&out1))?;
+        let (t1, t2) = self.twin(|_| back(&out2), |_| back(&out1))?;
         // Nothing more for the worker this update: an E-step serving the
         // critics goes on with its second half.
         if let Some(h) = self.helper.as_ref().filter(|_| self.parallel) {
             h.close();
         }
-        let critic_loss = (l1 + l2)?;
-        self.opt_critic.check_loss(&critic_loss)?;
+        self.opt_critic.check_loss(&(&t1.loss + &t2.loss)?)?;
         self.opt_critic.step_buffers()?;
-        Ok((out1, critic_loss))
+        Ok((out1, [t1, t2]))
     }
 
     /// One TD3 update; `eps` [n, width] ~ N(0, 1) is the target smoothing noise.
     pub fn update(&mut self, b: &Batch, eps: &Tensor) -> candle_core::Result<Td3Stats> {
+        self.update_with(b, eps, &MeanSquared)
+    }
+
+    /// One update of TD3's networks with `objective`'s critic loss and
+    /// actor weights: the critics' step, and every `td3.policy_delay`-th
+    /// update the actor's and the targets' Polyak step.
+    pub fn update_with(
+        &mut self,
+        b: &Batch,
+        eps: &Tensor,
+        objective: &dyn Td3Objective,
+    ) -> candle_core::Result<Td3Stats> {
         if self.parallel && self.helper.is_none() {
             let w = Worker::new("rsvac-critic").map_err(|e| {
                 candle_core::Error::Msg(format!("starting the critics' thread: {e}"))
@@ -327,27 +385,28 @@ impl Td3Nets {
             .filter(|_| self.parallel)
             .map(Helper::share_products);
         self.updates += 1;
-        let (q1, critic_loss) = self.critic_step(b, eps)?;
+        let (q1, [t1, t2]) = self.critic_step(b, eps, objective)?;
 
         let delayed_step = self.updates.is_multiple_of(self.cfg.policy_delay as u64);
         if delayed_step {
             let pi =
                 self.policy
                     .action(&self.policy.normalised(&self.policy.net, &b.obs, false)?)?;
-            let actor_loss = self
-                .q1
-                .forward_frozen(&cat(&[&b.obs, &pi])?)?
-                .mean_all()?
-                .neg()?;
+            let q = self.q1.forward_frozen(&cat(&[&b.obs, &pi])?)?;
+            let actor_loss = match objective.actor_weights(&q)? {
+                None => q.mean_all()?.neg()?,
+                Some(w) => (w * &q)?.mean_all()?.neg()?,
+            };
             self.opt_actor.backward_step(&actor_loss)?;
             self.last_actor_loss = actor_loss.to_scalar()?;
             self.polyak_targets()?;
         }
         Ok(Td3Stats {
-            critic_loss: critic_loss.to_scalar()?,
+            critic_loss: (t1.value + t2.value)?.to_scalar()?,
             actor_loss: self.last_actor_loss,
             q_mean: q1.mean_all()?.to_scalar()?,
             delayed_step,
+            clipped: 0.5 * (t1.clipped + t2.clipped),
         })
     }
 
@@ -440,15 +499,7 @@ impl ActorCritic for Td3Nets {
 /// environment step on D_env, acting as rsVAC-TD3's M-step does.
 pub struct Td3 {
     nets: Td3Nets,
-    d_env: Buffer,
-    /// The target smoothing noise.
-    rng_actor: Stream,
-    /// Minibatch indices.
-    rng_buffer: Stream,
-    dev: Device,
-    ds: usize,
-    da: usize,
-    updates_per_step: u32,
+    run: OffPolicy,
     /// What a baseline on TD3 replaces (none for TD3 itself).
     variant: Option<Box<dyn Td3Variant>>,
 }
@@ -484,38 +535,13 @@ impl Td3 {
         Ok(Td3 {
             nets: Td3Nets::new(ds, da, squash, &cfg.td3, &mut init, &dev)?
                 .parallel_critics(cfg.schedule.parallel),
-            d_env: Buffer::new(cfg.model.env_buffer, ds, da),
-            rng_actor: Stream::new(cfg.seed, StreamName::Actor),
-            rng_buffer: Stream::new(cfg.seed, StreamName::Buffer),
-            dev,
-            ds,
-            da,
-            updates_per_step: cfg.schedule.updates_per_step,
+            run: OffPolicy::new(cfg, ds, da, cfg.td3.batch_size),
             variant: None,
         })
     }
 }
 
 impl Td3 {
-    /// `schedule.updates_per_step` updates by `update`, each on a fresh
-    /// minibatch of `td3.batch_size` rows of D_env (drawn from the buffer
-    /// stream) with the actor stream for its noise; the last one's stats.
-    /// TD3's is [`ActorCritic::update`], a [`Td3Variant`]'s its own.
-    fn train_with(
-        &mut self,
-        mut update: impl FnMut(&mut Td3Nets, &Batch, &mut Stream) -> anyhow::Result<AcStats>,
-    ) -> anyhow::Result<AcStats> {
-        let mut stats = AcStats::default();
-        for _ in 0..self.updates_per_step {
-            let rows = self
-                .d_env
-                .sample(&mut self.rng_buffer, self.nets.cfg.batch_size);
-            let batch = rows.batch(self.ds, self.da, &self.dev)?;
-            stats = update(&mut self.nets, &batch, &mut self.rng_actor)?;
-        }
-        Ok(stats)
-    }
-
     /// The metrics of the training step that ended with `stats`.
     fn metrics(&self, step: u64, stats: &AcStats) -> pb::Metrics {
         let mut m = pb::Metrics {
@@ -545,15 +571,17 @@ impl Agent for Td3 {
         if let Some(v) = &mut self.variant {
             v.observe_reward(reward);
         }
-        self.d_env.push(obs, action, reward, next, terminal);
+        self.run.observe(obs, action, reward, next, terminal);
     }
 
     fn train_step(&mut self, step: u64, out: &mut Outbox<'_>) -> anyhow::Result<()> {
         let mut variant = self.variant.take();
-        let stats = self.train_with(|nets, b, rng| match variant.as_mut() {
-            None => Ok(ActorCritic::update(nets, b, rng)?),
-            Some(v) => v.update(nets, b, rng),
-        });
+        let stats = self
+            .run
+            .train(&mut self.nets, |nets, b, rng| match variant.as_mut() {
+                None => Ok(ActorCritic::update(nets, b, rng)?),
+                Some(v) => v.update(nets, b, rng),
+            });
         self.variant = variant;
         let mut m = self.metrics(step, &stats?);
         if let Some(v) = &self.variant {
