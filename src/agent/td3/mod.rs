@@ -22,6 +22,7 @@
 //! needs no clip), so σ = 0.1 is a spread of 0.1π rad.
 
 pub mod config;
+mod schedule;
 
 use candle_core::{Device, Tensor};
 
@@ -33,8 +34,9 @@ use crate::nn::{Adam, Mlp, cat};
 use crate::pb;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
-use crate::worker::{Helper, Worker};
+use crate::worker::Helper;
 pub use config::Td3Config;
+use schedule::CriticThreads;
 
 /// The deterministic policy π(s): an MLP to the normalised action.
 pub struct Policy {
@@ -176,12 +178,8 @@ pub struct Td3Nets {
     pub q2_target: Mlp,
     pub(crate) opt_actor: Adam,
     pub(crate) opt_critic: Adam,
-    /// Runs Q₂'s side of the critic step beside Q₁'s
-    /// ([`Td3Nets::parallel_critics`]): the E-step's worker under rsVAC-TD3
-    /// ([`ActorCritic::share_worker`]), else a thread of its own (`own`).
-    helper: Option<Helper>,
-    own: Option<Worker>,
-    parallel: bool,
+    /// Where Q₂'s side of the critic step runs ([`Td3Nets::parallel_critics`]).
+    threads: CriticThreads,
     pub(crate) cfg: Td3Config,
     /// Critic updates so far.
     pub(crate) updates: u64,
@@ -212,9 +210,7 @@ impl Td3Nets {
             q2_target: q2.copied("q2_target")?,
             opt_actor: Adam::for_nets(&[&policy.net], cfg.lr).named("actor"),
             opt_critic: Adam::for_nets(&[&q1, &q2], cfg.lr).named("critic"),
-            helper: None,
-            own: None,
-            parallel: false,
+            threads: CriticThreads::default(),
             policy,
             q1,
             q2,
@@ -288,33 +284,11 @@ impl Td3Nets {
         self.q2_target.polyak_from(&self.q2, tau)
     }
 
-    /// With `on` (`schedule.parallel`), Q₂'s side of the critic step (its
-    /// target critic's value, its forward and its backward pass) runs on a
-    /// second thread beside Q₁'s. The two sides are independent but for the
-    /// target y, which joins them: the gradient of ‖Q₁ − y‖² + ‖Q₂ − y‖²
-    /// reaches each critic as that of its own term (the sum passes 1 to
-    /// both), so the bits are those of one thread (tested).
+    /// With `on` (`schedule.parallel`), Q₂'s side of the critic step runs
+    /// on a second thread beside Q₁'s, with the same bits (`schedule.rs`).
     pub fn parallel_critics(mut self, on: bool) -> Td3Nets {
-        self.parallel = on;
+        self.threads.set_parallel(on);
         self
-    }
-
-    /// Runs `two` (Q₂'s side) on the critics' worker and `one` (Q₁'s) on
-    /// this thread, or both here, `one` first, without
-    /// [`Td3Nets::parallel_critics`] (or when the worker is busy).
-    fn twin<R: Send>(
-        &self,
-        two: impl FnOnce(&Td3Nets) -> candle_core::Result<R> + Send,
-        one: impl FnOnce(&Td3Nets) -> candle_core::Result<R>,
-    ) -> candle_core::Result<(R, R)> {
-        let (r2, r1) = match self.helper.as_ref().filter(|_| self.parallel) {
-            Some(h) => h.join(|| two(self), || one(self)),
-            None => {
-                let r1 = one(self);
-                (two(self), r1)
-            }
-        };
-        Ok((r1?, r2?))
     }
 
     /// The clipped double-Q target and the critics' step: ã' on this
@@ -336,9 +310,9 @@ impl Td3Nets {
         let ahead = |q: &Mlp, q_target: &Mlp| -> candle_core::Result<(Tensor, Tensor)> {
             Ok((q_target.forward_frozen(&sa_next)?, q.forward(&sa)?))
         };
-        let ((q1_next, out1), (q2_next, out2)) = self.twin(
-            |n| ahead(&n.q2, &n.q2_target),
-            |n| ahead(&n.q1, &n.q1_target),
+        let ((q1_next, out1), (q2_next, out2)) = self.threads.twin(
+            || ahead(&self.q2, &self.q2_target),
+            || ahead(&self.q1, &self.q1_target),
         )?;
         let y = self.bellman(b, &q1_next, &q2_next)?;
         let back = |out: &Tensor| -> candle_core::Result<CriticTerm> {
@@ -346,12 +320,8 @@ impl Td3Nets {
             term.loss.backward()?;
             Ok(term)
         };
-        let (t1, t2) = self.twin(|_| back(&out2), |_| back(&out1))?;
-        // Nothing more for the worker this update: an E-step serving the
-        // critics goes on with its second half.
-        if let Some(h) = self.helper.as_ref().filter(|_| self.parallel) {
-            h.close();
-        }
+        let (t1, t2) = self.threads.twin(|| back(&out2), || back(&out1))?;
+        self.threads.close();
         self.opt_critic.check_loss(&(&t1.loss + &t2.loss)?)?;
         self.opt_critic.step_buffers()?;
         Ok((out1, [t1, t2]))
@@ -371,19 +341,8 @@ impl Td3Nets {
         eps: &Tensor,
         objective: &dyn Td3Objective,
     ) -> candle_core::Result<Td3Stats> {
-        if self.parallel && self.helper.is_none() {
-            let w = Worker::new("rsvac-critic").map_err(|e| {
-                candle_core::Error::Msg(format!("starting the critics' thread: {e}"))
-            })?;
-            self.helper = Some(w.helper());
-            self.own = Some(w);
-        }
-        // Every product of the update shares with the critics' worker.
-        let _lent = self
-            .helper
-            .as_ref()
-            .filter(|_| self.parallel)
-            .map(Helper::share_products);
+        // Every product of the update shares with the critics' thread.
+        let _lent = self.threads.lend()?;
         self.updates += 1;
         let (q1, [t1, t2]) = self.critic_step(b, eps, objective)?;
 
@@ -454,7 +413,7 @@ impl ActorCritic for Td3Nets {
 
     /// Q₂'s side of each critic step goes to the E-step's worker.
     fn share_worker(&mut self, helper: Helper) -> bool {
-        self.helper = Some(helper);
+        self.threads.share(helper);
         true
     }
 
