@@ -26,7 +26,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use anyhow::Context as _;
 use candle_core::Tensor;
 
-use crate::agent::{self, Agent, StepTimes};
+use crate::agent::{self, Agent, PhaseTimes};
 use crate::config::Config;
 use crate::env;
 use crate::event::Event;
@@ -180,7 +180,7 @@ impl Trainer {
     }
 
     /// Where the training steps' time went so far, for agents that keep it.
-    pub fn times(&self) -> Option<&StepTimes> {
+    pub fn times(&self) -> Option<PhaseTimes> {
         self.agent.times()
     }
 

@@ -26,7 +26,7 @@ pub mod td3;
 use crate::config::{AgentKind, Config};
 use crate::env::Env;
 
-pub use common::{Agent, StepTimes};
+pub use common::{Agent, PhaseTimes};
 
 /// The agent `cfg.agent` names, for the environment `probe` describes (its
 /// functions of states; it is never stepped).

@@ -7,7 +7,7 @@ use std::time::Instant;
 use clap::Args;
 
 use super::common::build_config;
-use crate::agent::StepTimes;
+use crate::agent::PhaseTimes;
 use crate::event::Event;
 use crate::recording::McapSink;
 use crate::rng::{Stream, StreamName};
@@ -57,7 +57,7 @@ impl Sink for Clock {
     }
 }
 
-fn once(cfg: &crate::config::Config, record: bool) -> anyhow::Result<(f64, StepTimes)> {
+fn once(cfg: &crate::config::Config, record: bool) -> anyhow::Result<(f64, PhaseTimes)> {
     let mut trainer = Trainer::new(cfg, false)?;
     let header = trainer.header(None);
     let mut live = Live {
@@ -87,41 +87,7 @@ fn once(cfg: &crate::config::Config, record: bool) -> anyhow::Result<(f64, StepT
         anyhow::bail!("no training step ran: raise --steps");
     };
     let ms = b.duration_since(a).as_secs_f64() * 1000.0 / (clock.updates.max(2) - 1) as f64;
-    Ok((ms, trainer.times().cloned().unwrap_or_default()))
-}
-
-/// Mean milliseconds per training step of each part, over all `runs`.
-fn breakdown(runs: &[StepTimes], parallel: bool) -> String {
-    let steps: u64 = runs.iter().map(|t| t.steps).sum();
-    let ms = |f: fn(&StepTimes) -> std::time::Duration| {
-        runs.iter().map(|t| f(t).as_secs_f64()).sum::<f64>() * 1000.0 / steps.max(1) as f64
-    };
-    let (r, c, v) = (
-        ms(|t| t.rollouts),
-        ms(|t| t.critic_actor),
-        ms(|t| t.value_target),
-    );
-    let (vs, e, fork, after, total) = (
-        ms(|t| t.value_step),
-        ms(|t| t.e_step),
-        ms(|t| t.fork),
-        ms(|t| t.after_join),
-        ms(|t| t.total),
-    );
-    let sides = if parallel {
-        format!(
-            "main thread: rollouts {r:.2} + critic/actor {c:.2} + V target {v:.2} = {:.2}; second core: V step (beside the next step's acting) {vs:.2} + E-step {e:.2} = {:.2}",
-            r + c + v,
-            vs + e
-        )
-    } else {
-        format!(
-            "rollouts {r:.2}, critic/actor {c:.2}, V target {v:.2}, V step {vs:.2}, E-step {e:.2}"
-        )
-    };
-    format!(
-        "  time per training step (ms, recording off): {sides}; fork to join {fork:.2}, after it {after:.2}; whole step {total:.2} (the rest of the ms/step: acting, the environment, events)"
-    )
+    Ok((ms, trainer.times().unwrap_or_default()))
 }
 
 pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
@@ -154,13 +120,13 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
     );
     // Recording off and on alternate, so that the VM's drift between minutes
     // falls on both alike; the overhead is the median of the pairs' ratios.
-    let mut runs: [Vec<(f64, StepTimes)>; 2] = [Vec::new(), Vec::new()];
+    let mut runs: [Vec<(f64, PhaseTimes)>; 2] = [Vec::new(), Vec::new()];
     for _ in 0..a.repeat.max(1) {
         for record in [false, true] {
             runs[record as usize].push(once(&cfg, record)?);
         }
     }
-    let parts: Vec<StepTimes> = runs[0].iter().map(|(_, t)| t.clone()).collect();
+    let parts: Vec<PhaseTimes> = runs[0].iter().map(|(_, t)| t.clone()).collect();
     let median = |mut v: Vec<f64>| {
         v.sort_by(|x, y| x.total_cmp(y));
         v[v.len() / 2]
@@ -196,9 +162,10 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
             .join(", ")
     );
     // The parts of a step are rsVAC's (E-step, rollouts, V_ψ); the other
-    // agents have one part, their update.
-    if parts.iter().any(|t| t.steps > 0) {
-        println!("{}", breakdown(&parts, cfg.schedule.parallel));
+    // agents keep none, their step being one update.
+    if parts.iter().any(|t| t.steps > 0) && cfg.agent.learns_model() {
+        let line = crate::agent::rsvac::breakdown(&parts, cfg.schedule.parallel);
+        println!("{line}");
     }
     Ok(0)
 }

@@ -71,32 +71,31 @@ pub trait Agent {
         Ok(None)
     }
     /// Where the training steps' time went (`rsvac bench`), where an agent keeps it.
-    fn times(&self) -> Option<&StepTimes> {
+    fn times(&self) -> Option<PhaseTimes> {
         None
     }
 }
 
-/// Wall time spent in the parts of the training steps so far (what `rsvac
-/// bench` reports; never recorded). In the parallel schedule `e_step` runs on
-/// the second core during `fork`, beside `rollouts`, `critic_actor` and
-/// `value_target`.
+/// Wall time of the named phases of an agent's training steps so far (what
+/// `rsvac bench` reports; never recorded), over `steps` steps. The names and
+/// what they mean are the agent's (rsVAC's: `crate::agent::rsvac::StepTimes`).
 #[derive(Debug, Clone, Default)]
-pub struct StepTimes {
+pub struct PhaseTimes {
     pub steps: u64,
-    /// Whole training steps, from the first draw to the metrics event (in the
-    /// parallel schedule V_ψ's step runs on after it, on the second core).
-    pub total: Duration,
-    pub rollouts: Duration,
-    /// The SAC updates (Eq. 16, 17) and their Polyak step.
-    pub critic_actor: Duration,
-    pub value_target: Duration,
-    /// Priors and variational models (Eq. 12, 14, 15).
-    pub e_step: Duration,
-    /// V_ψ's step: on the second core, beside the next step's acting, in the
-    /// parallel schedule.
-    pub value_step: Duration,
-    /// From the fork to the join of the two sides.
-    pub fork: Duration,
-    /// After the join: the dual β step, the rollout and metrics events.
-    pub after_join: Duration,
+    pub phases: Vec<(&'static str, Duration)>,
+}
+
+impl PhaseTimes {
+    /// Mean milliseconds per step of phase `name` over `runs` (0 where no
+    /// run has it).
+    pub fn mean_ms(runs: &[PhaseTimes], name: &str) -> f64 {
+        let steps: u64 = runs.iter().map(|t| t.steps).sum();
+        let total: f64 = runs
+            .iter()
+            .flat_map(|t| &t.phases)
+            .filter(|(n, _)| *n == name)
+            .map(|(_, d)| d.as_secs_f64())
+            .sum();
+        total * 1000.0 / steps.max(1) as f64
+    }
 }

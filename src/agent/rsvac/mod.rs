@@ -33,7 +33,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 use candle_core::{Device, Tensor};
 
-use super::common::{AcStats, ActorCritic, Agent, Batch, Buffer, StepTimes};
+use super::common::{AcStats, ActorCritic, Agent, Batch, Buffer, PhaseTimes};
 use super::sac::{SacNets, ValueCritic};
 use super::td3::Td3Nets;
 use crate::beta::{Beta, DualBeta};
@@ -51,6 +51,7 @@ pub use config::{DiagnosticsConfig, DualBetaConfig, ExactGrid};
 pub use fields::{RewardRows, bin_reward_field};
 use rollouts::{Relabel, RewardRule, Rollout, RolloutInputs};
 use schedule::{Handoff, Schedule, lock_value};
+pub use schedule::{StepTimes, breakdown};
 
 pub struct Rsvac {
     cfg: Config,
@@ -631,8 +632,8 @@ impl Agent for Rsvac {
         )
     }
 
-    fn times(&self) -> Option<&StepTimes> {
-        Some(&self.times)
+    fn times(&self) -> Option<PhaseTimes> {
+        Some(self.times.phases())
     }
 }
 

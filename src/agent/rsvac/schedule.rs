@@ -32,7 +32,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 use candle_core::Tensor;
 
-use super::super::common::{ActorCritic, StepTimes};
+use super::super::common::{ActorCritic, PhaseTimes};
 use super::super::sac::ValueCritic;
 use crate::event::Event;
 use crate::sink::Outbox;
@@ -222,4 +222,77 @@ impl Schedule {
         }
         Ok(())
     }
+}
+
+/// Wall time spent in the parts of the training steps so far (what `rsvac
+/// bench` reports, through [`StepTimes::phases`]; never recorded). In the parallel schedule `e_step` runs on
+/// the second core during `fork`, beside `rollouts`, `critic_actor` and
+/// `value_target`.
+#[derive(Debug, Clone, Default)]
+pub struct StepTimes {
+    pub steps: u64,
+    /// Whole training steps, from the first draw to the metrics event (in the
+    /// parallel schedule V_ψ's step runs on after it, on the second core).
+    pub total: Duration,
+    pub rollouts: Duration,
+    /// The SAC updates (Eq. 16, 17) and their Polyak step.
+    pub critic_actor: Duration,
+    pub value_target: Duration,
+    /// Priors and variational models (Eq. 12, 14, 15).
+    pub e_step: Duration,
+    /// V_ψ's step: on the second core, beside the next step's acting, in the
+    /// parallel schedule.
+    pub value_step: Duration,
+    /// From the fork to the join of the two sides.
+    pub fork: Duration,
+    /// After the join: the dual β step, the rollout and metrics events.
+    pub after_join: Duration,
+}
+
+impl StepTimes {
+    /// The parts by name, for `rsvac bench` ([`breakdown`] reads them back).
+    pub fn phases(&self) -> PhaseTimes {
+        PhaseTimes {
+            steps: self.steps,
+            phases: vec![
+                ("total", self.total),
+                ("rollouts", self.rollouts),
+                ("critic_actor", self.critic_actor),
+                ("value_target", self.value_target),
+                ("e_step", self.e_step),
+                ("value_step", self.value_step),
+                ("fork", self.fork),
+                ("after_join", self.after_join),
+            ],
+        }
+    }
+}
+
+/// `rsvac bench`'s line on where rsVAC's steps' time went: mean milliseconds
+/// per step of each part over `runs`, by the core that ran it under the
+/// `parallel` schedule.
+pub fn breakdown(runs: &[PhaseTimes], parallel: bool) -> String {
+    let ms = |name| PhaseTimes::mean_ms(runs, name);
+    let (r, c, v) = (ms("rollouts"), ms("critic_actor"), ms("value_target"));
+    let (vs, e, fork, after, total) = (
+        ms("value_step"),
+        ms("e_step"),
+        ms("fork"),
+        ms("after_join"),
+        ms("total"),
+    );
+    let sides = if parallel {
+        format!(
+            "main thread: rollouts {r:.2} + critic/actor {c:.2} + V target {v:.2} = {:.2}; second core: V step (beside the next step's acting) {vs:.2} + E-step {e:.2} = {:.2}",
+            r + c + v,
+            vs + e
+        )
+    } else {
+        format!(
+            "rollouts {r:.2}, critic/actor {c:.2}, V target {v:.2}, V step {vs:.2}, E-step {e:.2}"
+        )
+    };
+    format!(
+        "  time per training step (ms, recording off): {sides}; fork to join {fork:.2}, after it {after:.2}; whole step {total:.2} (the rest of the ms/step: acting, the environment, events)"
+    )
 }
