@@ -342,7 +342,7 @@ impl Td3Nets {
         objective: &dyn Td3Objective,
     ) -> candle_core::Result<Td3Stats> {
         // Every product of the update shares with the critics' thread.
-        let _lent = self.threads.lend()?;
+        let _lent = self.threads.share_products()?;
         self.updates += 1;
         let (q1, [t1, t2]) = self.critic_step(b, eps, objective)?;
 

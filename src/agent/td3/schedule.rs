@@ -31,7 +31,7 @@ impl CriticThreads {
     /// Before an update: starts TD3's own thread if it needs one and has
     /// none, and lends the update's matrix products to it while the
     /// returned guard lives.
-    pub(super) fn lend(&mut self) -> candle_core::Result<Option<Sharing>> {
+    pub(super) fn share_products(&mut self) -> candle_core::Result<Option<Sharing>> {
         if self.parallel && self.helper.is_none() {
             let w = Worker::new("rsvac-critic").map_err(|e| {
                 candle_core::Error::Msg(format!("starting the critics' thread: {e}"))
