@@ -137,15 +137,9 @@ impl Td3Variant for Exptd {
         b: &Batch,
         rng: &mut Stream,
     ) -> anyhow::Result<AcStats> {
-        let eps = nets.smoothing_noise(b.obs.dim(0)?, rng, b.obs.device())?;
-        let s = nets.update_with(b, &eps, &*self)?;
+        let s = nets.update_drawn(b, rng, &*self)?;
         self.clipped = s.clipped;
-        Ok(AcStats {
-            critic_loss: s.critic_loss,
-            actor_loss: s.actor_loss,
-            q_mean: s.q_mean,
-            ..Default::default()
-        })
+        Ok(s.into())
     }
 
     fn fill_metrics(&self, m: &mut pb::Metrics) {

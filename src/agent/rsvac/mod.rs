@@ -50,7 +50,7 @@ use crate::sink::Outbox;
 pub use config::{DiagnosticsConfig, DualBetaConfig, ExactGrid};
 pub use fields::{RewardRows, bin_reward_field};
 use rollouts::{Relabel, RewardRule, Rollout, RolloutInputs};
-use schedule::{Handoff, Schedule, lock_value};
+use schedule::{Handoff, MainTimes, Schedule, lock_value};
 pub use schedule::{StepTimes, breakdown};
 
 pub struct Rsvac {
@@ -144,8 +144,7 @@ struct MainSide {
     /// there (none with `model.next_state.draw = real`).
     obs: Tensor,
     v_target: Option<Tensor>,
-    /// Rollouts, critic and actor updates, V_ψ's target.
-    times: [Duration; 3],
+    times: MainTimes,
 }
 
 impl Rsvac {
@@ -248,16 +247,73 @@ impl Rsvac {
         let since = step - s.start_steps;
         let model_turn = since.is_multiple_of(s.model_every);
         let keep_rollout = (since / s.model_every).is_multiple_of(self.cfg.recording.rollout_every);
-        let updates = s.updates_per_step;
 
         // 1. Every random input of the step, in a fixed order.
-        let Draws { rollouts, e_step } = self.draw(model_turn)?;
-        if self.rng_resampled.is_some() && rollouts.is_some() {
+        let draws = self.draw(model_turn)?;
+        if self.rng_resampled.is_some() && draws.rollouts.is_some() {
             // The resampled rollouts read V_ψ: its last step must be done.
             self.schedule.finish_pending(out, &mut self.times)?;
         }
 
         // 2.–3. The rollouts and the M-step beside the E-step.
+        let t_fork = Instant::now();
+        let (e_out, main) = self.both_sides(step, model_turn, draws)?;
+        let t_joined = Instant::now();
+        // The last step's V_ψ step ran before this E-step: its metrics and
+        // what followed them can go now.
+        self.schedule.finish_pending(out, &mut self.times)?;
+
+        // 4. The dual step on β (Eq. 27/30), V_ψ's step, the metrics.
+        let mut m = pb::Metrics {
+            step,
+            ..Default::default()
+        };
+        if let Some((e, _)) = &e_out {
+            if let Some(d) = self.dual.as_mut() {
+                d.step((e.kl_dynamics + e.kl_reward) as f64);
+            }
+            e.fill(&mut m);
+        }
+        if let Some(rollout) = main.rollout {
+            rollouts::fill(&rollout, &mut m);
+            if keep_rollout {
+                out.emit(Event::Rollout(rollout))?;
+            }
+        }
+        if let Some(target) = main.v_target {
+            let loss = self
+                .schedule
+                .value_step(&self.value, main.obs, target, &mut self.times)?;
+            m.value_loss = loss.unwrap_or_default();
+        }
+        self.updates += self.cfg.schedule.updates_per_step as u64;
+        let e_time = e_out.map(|(_, took)| took);
+        let (fork, after) = (t_joined - t_fork, t_joined.elapsed());
+        self.times
+            .add(main.times, e_time, fork, after, t_start.elapsed());
+
+        m.update = self.updates;
+        main.stats.fill(&mut m);
+        m.beta = self.current_beta().get() as f32;
+        // Held back until V_ψ's step fills in `value_loss`.
+        if self.schedule.holds() {
+            out.hold();
+        }
+        out.emit(Event::Metrics(m))?;
+        Ok(())
+    }
+
+    /// Steps 2–3 of a training step: the rollouts and the M-step on this
+    /// thread beside the E-step ([`Schedule::fork`]), both on the models as
+    /// the last step left them; the E-step's statistics and time (none off
+    /// the model's turn) and the main side's results.
+    fn both_sides(
+        &mut self,
+        step: u64,
+        model_turn: bool,
+        draws: Draws,
+    ) -> anyhow::Result<(Option<(ModelStats, Duration)>, MainSide)> {
+        let Draws { rollouts, e_step } = draws;
         self.schedule.start(&mut *self.ac)?;
         let beta = self.current_beta().get();
         let rule = self.reward_rule();
@@ -293,73 +349,16 @@ impl Rsvac {
             d_model: &mut self.d_model,
             rng_actor: &mut self.rng_actor,
             rng_buffer: &mut self.rng_buffer,
-            updates,
+            updates: self.cfg.schedule.updates_per_step,
             dev: &self.dev,
         };
-        let t_fork = Instant::now();
         let (e_out, m_out) = self.schedule.fork(
             model_turn,
             |h| e_step.map(|e| timed(|| e_step_of(&both, e, rollouts_read_prior, h))),
             |h| m_side(&both, &rollout, m_step, rollouts, h),
         );
-        let t_joined = Instant::now();
-        let MainSide {
-            rollout,
-            stats,
-            obs,
-            v_target,
-            times: [t_rollouts, t_critic_actor, t_value_target],
-        } = m_out?;
-        let e_out = e_out.transpose()?;
-        // The last step's V_ψ step ran before this E-step: its metrics and
-        // what followed them can go now.
-        self.schedule.finish_pending(out, &mut self.times)?;
-
-        // 4. The dual step on β (Eq. 27/30), V_ψ's step, the metrics.
-        let mut m = pb::Metrics {
-            step,
-            ..Default::default()
-        };
-        if let Some((e, _)) = &e_out {
-            if let Some(d) = self.dual.as_mut() {
-                d.step((e.kl_dynamics + e.kl_reward) as f64);
-            }
-            e.fill(&mut m);
-        }
-        if let Some(rollout) = rollout {
-            m.rollout_reward_mean = rollout.augmented_reward.iter().sum::<f32>() / rollout.n as f32;
-            m.rollout_done_fraction =
-                rollout.done.iter().filter(|d| **d).count() as f32 / rollout.n as f32;
-            if keep_rollout {
-                out.emit(Event::Rollout(rollout))?;
-            }
-        }
-        if let Some(target) = v_target {
-            let loss = self
-                .schedule
-                .value_step(&self.value, obs, target, &mut self.times)?;
-            m.value_loss = loss.unwrap_or_default();
-        }
-        self.updates += updates as u64;
-        let t = &mut self.times;
-        t.steps += 1;
-        t.rollouts += t_rollouts;
-        t.critic_actor += t_critic_actor;
-        t.value_target += t_value_target;
-        t.e_step += e_out.map_or(Duration::ZERO, |(_, took)| took);
-        t.fork += t_joined - t_fork;
-        t.after_join += t_joined.elapsed();
-        t.total += t_start.elapsed();
-
-        m.update = self.updates;
-        stats.fill(&mut m);
-        m.beta = self.current_beta().get() as f32;
-        // Held back until V_ψ's step fills in `value_loss`.
-        if self.schedule.holds() {
-            out.hold();
-        }
-        out.emit(Event::Metrics(m))?;
-        Ok(())
+        let main = m_out?;
+        Ok((e_out.transpose()?, main))
     }
 
     /// Where the rollouts' reward comes from and which terms of Eq. 11 it keeps.
@@ -562,7 +561,11 @@ fn m_side(
         stats,
         obs,
         v_target,
-        times: [t1 - t0, t2 - t1, t2.elapsed()],
+        times: MainTimes {
+            rollouts: t1 - t0,
+            critic_actor: t2 - t1,
+            value_target: t2.elapsed(),
+        },
     })
 }
 

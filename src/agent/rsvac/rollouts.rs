@@ -316,6 +316,13 @@ fn per_batch(ratio: Tensor, estimate: LogRatioEstimate) -> candle_core::Result<T
     }
 }
 
+/// A rollout batch's summaries in the step's metrics: the mean augmented
+/// reward (Eq. 11) and the fraction of rollouts that ended.
+pub(super) fn fill(b: &pb::RolloutBatch, m: &mut pb::Metrics) {
+    m.rollout_reward_mean = b.augmented_reward.iter().sum::<f32>() / b.n as f32;
+    m.rollout_done_fraction = b.done.iter().filter(|d| **d).count() as f32 / b.n as f32;
+}
+
 /// Pushes a rollout batch's transitions, with their augmented rewards, into
 /// D_model, and hands the batch on for the recording.
 fn store(d_model: &mut Buffer, (ds, da): (usize, usize), b: pb::RolloutBatch) -> pb::RolloutBatch {

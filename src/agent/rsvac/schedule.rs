@@ -249,7 +249,36 @@ pub struct StepTimes {
     pub after_join: Duration,
 }
 
+/// The main side's parts of one training step.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct MainTimes {
+    pub rollouts: Duration,
+    /// The actor-critic's updates on D_model.
+    pub critic_actor: Duration,
+    pub value_target: Duration,
+}
+
 impl StepTimes {
+    /// Adds one training step: its main side's parts, its E-step's time (none
+    /// off the model's turn), fork to join, after the join, the whole step.
+    pub(super) fn add(
+        &mut self,
+        main: MainTimes,
+        e_step: Option<Duration>,
+        fork: Duration,
+        after_join: Duration,
+        total: Duration,
+    ) {
+        self.steps += 1;
+        self.rollouts += main.rollouts;
+        self.critic_actor += main.critic_actor;
+        self.value_target += main.value_target;
+        self.e_step += e_step.unwrap_or_default();
+        self.fork += fork;
+        self.after_join += after_join;
+        self.total += total;
+    }
+
     /// The parts by name, for `rsvac bench` ([`breakdown`] reads them back).
     pub fn phases(&self) -> PhaseTimes {
         PhaseTimes {

@@ -131,6 +131,18 @@ pub struct Td3Stats {
     pub clipped: f32,
 }
 
+/// The fields every actor-critic reports.
+impl From<Td3Stats> for AcStats {
+    fn from(s: Td3Stats) -> AcStats {
+        AcStats {
+            critic_loss: s.critic_loss,
+            actor_loss: s.actor_loss,
+            q_mean: s.q_mean,
+            ..Default::default()
+        }
+    }
+}
+
 /// What a baseline on TD3 changes in TD3's update (as SB3's DDPG is TD3 with
 /// one override): each critic's loss term and the actor's weights over the
 /// batch. TD3's delay, its targets' Polyak steps, its smoothing and its
@@ -241,7 +253,9 @@ impl Td3Nets {
         self.policy.action(&self.policy.perturbed(&y, &noise)?)
     }
 
-    /// y = r + γ (1 − d) min(Q₁'(s', ã'), Q₂'(s', ã')): the clipped double-Q target.
+    /// y = r + γ (1 − d) min(Q₁'(s', ã'), Q₂'(s', ã')): the clipped double-Q
+    /// target, as the critic step computes it (for the tests to check it).
+    #[cfg(test)]
     pub fn target(&self, b: &Batch, eps: &Tensor) -> candle_core::Result<Tensor> {
         let sa_next = self.target_input(b, eps)?;
         let q1_next = self.q1_target.forward_frozen(&sa_next)?;
@@ -266,7 +280,7 @@ impl Td3Nets {
     }
 
     /// The target smoothing noise ε [n, width] ~ N(0, 1) for a batch of `n`.
-    pub fn smoothing_noise(
+    fn smoothing_noise(
         &self,
         n: usize,
         rng: &mut Stream,
@@ -330,6 +344,18 @@ impl Td3Nets {
     /// One TD3 update; `eps` [n, width] ~ N(0, 1) is the target smoothing noise.
     pub fn update(&mut self, b: &Batch, eps: &Tensor) -> candle_core::Result<Td3Stats> {
         self.update_with(b, eps, &MeanSquared)
+    }
+
+    /// One update with `objective` ([`Td3Nets::update_with`]), its target
+    /// smoothing noise drawn from `rng` (the actor stream) for the batch.
+    pub fn update_drawn(
+        &mut self,
+        b: &Batch,
+        rng: &mut Stream,
+        objective: &dyn Td3Objective,
+    ) -> candle_core::Result<Td3Stats> {
+        let eps = self.smoothing_noise(b.obs.dim(0)?, rng, b.obs.device())?;
+        self.update_with(b, &eps, objective)
     }
 
     /// One update of TD3's networks with `objective`'s critic loss and
@@ -417,16 +443,9 @@ impl ActorCritic for Td3Nets {
         true
     }
 
-    /// The target smoothing noise.
+    /// TD3's own update, its target smoothing noise from `rng`.
     fn update(&mut self, b: &Batch, rng: &mut Stream) -> candle_core::Result<AcStats> {
-        let eps = self.smoothing_noise(b.obs.dim(0)?, rng, b.obs.device())?;
-        let s = Td3Nets::update(self, b, &eps)?;
-        Ok(AcStats {
-            critic_loss: s.critic_loss,
-            actor_loss: s.actor_loss,
-            q_mean: s.q_mean,
-            ..Default::default()
-        })
+        Ok(self.update_drawn(b, rng, &MeanSquared)?.into())
     }
 
     fn value_target(&self, obs: &Tensor) -> candle_core::Result<Tensor> {
