@@ -48,6 +48,26 @@ pub struct DualBeta {
     t: i32,
 }
 
+/// β's magnitude and its Adam state (ε and the step size are the config's).
+impl crate::state::Stateful for DualBeta {
+    fn save(&self, w: &mut crate::state::Writer<'_>) -> anyhow::Result<()> {
+        w.f64("beta", &[self.sign, self.log_abs, self.m, self.v]);
+        w.count("t", self.t as u64);
+        Ok(())
+    }
+
+    fn restore(&mut self, r: &crate::state::Reader<'_>) -> anyhow::Result<()> {
+        let b = r.f64("beta", 4)?;
+        if b[0] != self.sign {
+            anyhow::bail!("the snapshot's dual β has the other sign");
+        }
+        (self.log_abs, self.m, self.v) = (b[1], b[2], b[3]);
+        self.t = i32::try_from(r.count("t")?)
+            .map_err(|_| anyhow::anyhow!("snapshot: the dual step count is out of range"))?;
+        Ok(())
+    }
+}
+
 impl DualBeta {
     pub fn new(init: Beta, epsilon: f64, lr: f64) -> DualBeta {
         DualBeta {

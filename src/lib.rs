@@ -46,6 +46,7 @@ pub mod recording;
 pub mod rng;
 pub mod sink;
 pub mod source;
+pub mod state;
 pub mod sweep;
 pub mod tabular;
 pub mod trainer;

@@ -11,6 +11,8 @@ use rand_chacha::ChaCha12Rng;
 use rand_distr::{Distribution as _, StandardNormal};
 use sha2::{Digest as _, Sha256};
 
+use crate::state::{Reader, Stateful, Writer};
+
 /// The names of all streams. A newtype over `&'static str` would allow typos;
 /// an enum makes the set closed and greppable.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -113,9 +115,51 @@ impl Stream {
     }
 }
 
+/// A stream's place: its key (which names the run's seed and the stream)
+/// and how many 32-bit words it has handed out.
+impl Stateful for Stream {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.u64("key", &key_words(&self.rng));
+        let pos = self.rng.get_word_pos();
+        w.u64("word_pos", &[pos as u64, (pos >> 64) as u64]);
+        Ok(())
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        if r.u64("key", 4)? != key_words(&self.rng) {
+            anyhow::bail!("the snapshot's random stream belongs to another seed or stream");
+        }
+        let pos = r.u64("word_pos", 2)?;
+        self.rng
+            .set_word_pos(pos[0] as u128 | ((pos[1] as u128) << 64));
+        Ok(())
+    }
+}
+
+fn key_words(rng: &ChaCha12Rng) -> [u64; 4] {
+    let key = rng.get_seed();
+    std::array::from_fn(|i| {
+        u64::from_le_bytes(key[8 * i..8 * i + 8].try_into().unwrap_or_default())
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_restored_stream_draws_on_where_it_was() {
+        let mut a = Stream::new(7, StreamName::Model);
+        a.normals(5);
+        a.uniform(0.0, 1.0);
+        let mut s = crate::state::State::default();
+        a.save(&mut s.writer("s")).unwrap();
+        let mut b = Stream::new(7, StreamName::Model);
+        b.restore(&s.reader("s")).unwrap();
+        assert_eq!(a.normals(9), b.normals(9));
+        let mut other = Stream::new(8, StreamName::Model);
+        assert!(other.restore(&s.reader("s")).is_err());
+    }
 
     #[test]
     fn same_seed_and_name_give_the_same_draws() {

@@ -5,6 +5,7 @@
 
 use crate::env::{Env, Info, StepResult};
 use crate::pb;
+use crate::state::{Reader, Stateful, Writer};
 
 /// The first point where a replay departs from its recording.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -28,7 +29,10 @@ pub enum SourceError {
     Inconsistent { step: u64, what: String },
 }
 
-pub trait Source {
+/// Where real transitions come from. Its [`Stateful`] part is where it
+/// stands between two steps: the live environment's state, or the replay's
+/// place in the recording.
+pub trait Source: Stateful {
     /// Starts an episode and returns its first observation.
     fn reset(&mut self) -> Result<Vec<f64>, SourceError>;
     /// Applies `action` at global step `step`; returns the outcome and the
@@ -39,6 +43,15 @@ pub trait Source {
 /// Steps a real environment.
 pub struct Live {
     pub env: Box<dyn Env>,
+}
+
+impl Stateful for Live {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        self.env.save(w)
+    }
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        self.env.restore(r)
+    }
 }
 
 impl Source for Live {
@@ -85,6 +98,17 @@ fn bits(v: &[f32]) -> String {
         .map(|x| format!("{x:?} (0x{:08x})", x.to_bits()))
         .collect();
     format!("[{}]", vals.join(", "))
+}
+
+impl Stateful for Recorded {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.count("next", self.next as u64);
+        Ok(())
+    }
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        self.next = r.index("next", self.transitions.len())?;
+        Ok(())
+    }
 }
 
 impl Source for Recorded {

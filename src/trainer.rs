@@ -37,6 +37,7 @@ use crate::recording::weights::INITIAL_WEIGHTS;
 use crate::rng::{Stream, StreamName};
 use crate::sink::{Outbox, Sink};
 use crate::source::Source;
+use crate::state::State;
 
 /// How a run ended (docs/architecture.md, "How a run ends").
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -105,7 +106,16 @@ pub struct Trainer {
     /// The last checkpoint's weights (or the initial ones before the
     /// first): what a diverged run attaches.
     last_good: Option<(String, Arc<Vec<u8>>)>,
+    /// Every this many steps, at its checkpoint, the learner's state goes
+    /// to the callback ([`Trainer::snapshots`]).
+    snapshots: Option<(u64, SnapshotFn)>,
+    /// Go on from a snapshot ([`Trainer::resume_from`]): its state and the
+    /// recorded transitions before it.
+    resume: Option<(State, Vec<pb::Transition>)>,
 }
+
+/// Where a run's snapshots go: the step after which each was taken, and the state.
+pub type SnapshotFn = Box<dyn FnMut(u64, State) -> anyhow::Result<()>>;
 
 impl Trainer {
     /// Builds the agent `cfg.agent` names, its networks from the `init`
@@ -137,6 +147,8 @@ impl Trainer {
             interrupt: None,
             interrupt_after: None,
             last_good: None,
+            snapshots: None,
+            resume: None,
         })
     }
 
@@ -179,6 +191,30 @@ impl Trainer {
         self.interrupt_after = Some((steps, signal));
     }
 
+    /// After every `every`-th step (a multiple of `recording.checkpoint_every`,
+    /// so that each follows a checkpoint) but the last, hands the learner's
+    /// state to `f` ([`Trainer::snapshot`]).
+    pub fn snapshots(&mut self, every: u64, f: SnapshotFn) -> anyhow::Result<()> {
+        let c = self.cfg.recording.checkpoint_every;
+        if every == 0 || c == 0 || !every.is_multiple_of(c) {
+            anyhow::bail!(
+                "snapshots every {every} steps: must be a positive multiple of recording.checkpoint_every ({c})"
+            );
+        }
+        self.snapshots = Some((every, f));
+        Ok(())
+    }
+
+    /// Makes [`Trainer::run`] go on from `state` (a [`Trainer::snapshot`]
+    /// of a run of this config) instead of starting: `prefix` is the
+    /// recorded transitions of every step before it, from which D_env (and
+    /// MVPI's reward window) are rebuilt. The run then emits what the run
+    /// that was snapshotted emitted after that step (no header: the
+    /// resumed recording holds it), with the same bits.
+    pub fn resume_from(&mut self, state: State, prefix: Vec<pb::Transition>) {
+        self.resume = Some((state, prefix));
+    }
+
     /// Where the training steps' time went so far, for agents that keep it.
     pub fn times(&self) -> Option<PhaseTimes> {
         self.agent.times()
@@ -206,23 +242,31 @@ impl Trainer {
         header: pb::RunHeader,
     ) -> anyhow::Result<RunSummary> {
         let mut out = Outbox::new(sink);
-        out.emit(Event::Header(header))?;
         let mut summary = RunSummary::default();
-        let mut cur = Cursor {
-            obs: source.reset()?,
-            episode: 0,
-            t: 0,
-            ep_return: 0.0,
-            recorded: 0,
-            updates_before: 0,
-            in_update: false,
+        let (first, mut cur) = match self.resume.take() {
+            None => {
+                out.emit(Event::Header(header))?;
+                let cur = Cursor {
+                    obs: source.reset()?,
+                    episode: 0,
+                    t: 0,
+                    ep_return: 0.0,
+                    recorded: 0,
+                    updates_before: 0,
+                    in_update: false,
+                };
+                let (_, initial) = self.checkpoint(0, true)?;
+                self.last_good = initial.map(|w| (INITIAL_WEIGHTS.to_string(), w));
+                (0, cur)
+            }
+            Some((state, prefix)) => self
+                .restore(&state, &prefix, source, &mut summary)
+                .context("cannot go on from the snapshot")?,
         };
-        let (_, initial) = self.checkpoint(0, true)?;
-        self.last_good = initial.map(|w| (INITIAL_WEIGHTS.to_string(), w));
         let end = self
             .stop_after
             .map_or(self.cfg.steps, |n| n.min(self.cfg.steps));
-        for step in 0..end {
+        for step in first..end {
             cur.updates_before = self.agent.updates();
             if let Err(e) = self.step(step, &mut cur, &mut summary, source, &mut out) {
                 let own = e.downcast_ref::<Fault>().cloned();
@@ -249,6 +293,15 @@ impl Trainer {
                 return self.end(&mut out, summary, &cur, pb::Stop::Diverged, reason);
             }
             let done = step + 1;
+            if let Some((every, _)) = &self.snapshots
+                && done.is_multiple_of(*every)
+                && done < self.cfg.steps
+            {
+                let state = self.snapshot(done, &cur, &summary, source)?;
+                if let Some((_, f)) = self.snapshots.as_mut() {
+                    f(done, state)?;
+                }
+            }
             if done < self.cfg.steps
                 && let Some(signal) = self.interrupted(done)
             {
@@ -437,6 +490,109 @@ impl Trainer {
         Ok(())
     }
 
+    /// The learner's state after `done` steps: the loop's place (the
+    /// episode's observation, counters, the policy stream), every network,
+    /// the agent's optimisers, streams and buffers but D_env, the evaluation
+    /// environment's state and the source's (docs/architecture.md,
+    /// "Snapshots"). Taken right after a checkpoint, so nothing the agent
+    /// started is still running.
+    fn snapshot(
+        &self,
+        done: u64,
+        cur: &Cursor,
+        summary: &RunSummary,
+        source: &dyn Source,
+    ) -> anyhow::Result<State> {
+        let mut state = State::default();
+        let mut w = state.writer("trainer");
+        w.count("step", done);
+        w.f64("obs", &cur.obs);
+        w.count("episode", cur.episode);
+        w.count("t", cur.t as u64);
+        w.value("ep_return", cur.ep_return);
+        w.count("recorded", cur.recorded);
+        w.count("checkpoints", summary.checkpoints);
+        w.part("rng_policy", &self.rng_policy)?;
+        let mut w = state.writer("nets");
+        for net in self.agent.nets() {
+            net.save_params(&mut w)?;
+        }
+        self.agent.save(&mut state.writer("agent"))?;
+        if let Some(env) = &self.eval_env {
+            env.save(&mut state.writer("eval_env"))?;
+        }
+        source.save(&mut state.writer("source"))?;
+        Ok(state)
+    }
+
+    /// Restores [`Trainer::snapshot`]'s `state` after rebuilding D_env from
+    /// `prefix`; returns the first step to run and the loop's place.
+    fn restore(
+        &mut self,
+        state: &State,
+        prefix: &[pb::Transition],
+        source: &mut dyn Source,
+        summary: &mut RunSummary,
+    ) -> anyhow::Result<(u64, Cursor)> {
+        let r = state.reader("trainer");
+        let step = r.count("step")?;
+        if step >= self.cfg.steps {
+            anyhow::bail!(
+                "the snapshot is at step {step}, the run has {} steps",
+                self.cfg.steps
+            );
+        }
+        if prefix.len() as u64 != step {
+            anyhow::bail!(
+                "the snapshot at step {step} needs the {step} transitions before it, {} given",
+                prefix.len()
+            );
+        }
+        for (i, t) in prefix.iter().enumerate() {
+            if t.step != i as u64 {
+                anyhow::bail!("transition {i} of the prefix is step {}", t.step);
+            }
+            let obs: Vec<f32> = t.obs.iter().map(|&x| x as f32).collect();
+            let next: Vec<f32> = t.next_obs.iter().map(|&x| x as f32).collect();
+            self.agent
+                .observe(&obs, &t.action, t.reward as f32, &next, t.terminated);
+        }
+        let nets = state.reader("nets");
+        for net in self.agent.nets() {
+            net.restore_params(&nets)?;
+        }
+        self.agent.restore(&state.reader("agent"))?;
+        if let Some(env) = self.eval_env.as_mut() {
+            env.restore(&state.reader("eval_env"))?;
+        }
+        source.restore(&state.reader("source"))?;
+        r.part("rng_policy", &mut self.rng_policy)?;
+        let cur = Cursor {
+            obs: r.f64_any("obs")?.to_vec(),
+            episode: r.count("episode")?,
+            t: u32::try_from(r.count("t")?)
+                .context("the snapshot's episode step is out of range")?,
+            ep_return: r.value("ep_return")?,
+            recorded: r.count("recorded")?,
+            updates_before: 0,
+            in_update: false,
+        };
+        if cur.obs.len() != self.ds {
+            anyhow::bail!(
+                "the snapshot's observation has {} values, this run's {}",
+                cur.obs.len(),
+                self.ds
+            );
+        }
+        summary.checkpoints = r.count("checkpoints")?;
+        // The snapshot follows a checkpoint: what a divergence from here
+        // attaches is its weights.
+        if let (_, Some(w)) = self.checkpoint(step - 1, true)? {
+            self.last_good = Some((format!("weights-{:09}.safetensors", step - 1), w));
+        }
+        Ok((step, cur))
+    }
+
     /// Parameter hashes of every network; with `weights`, also the safetensors bytes.
     pub fn checkpoint(
         &self,
@@ -471,5 +627,154 @@ impl Trainer {
             },
             bytes,
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::{Arc, Mutex};
+
+    use super::Trainer;
+    use crate::config::{AgentKind, Config};
+    use crate::event::Event;
+    use crate::rng::{Stream, StreamName};
+    use crate::sink::Memory;
+    use crate::source::Live;
+    use crate::state::State;
+
+    /// Every event of a live run of `cfg`, and its snapshots every `every` steps.
+    fn run(cfg: &Config, every: u64) -> (Vec<Event>, Vec<(u64, State)>) {
+        let snaps = Arc::new(Mutex::new(Vec::new()));
+        let mut t = Trainer::new(cfg, true).unwrap();
+        let keep = snaps.clone();
+        t.snapshots(
+            every,
+            Box::new(move |step, s| {
+                keep.lock().unwrap().push((step, s));
+                Ok(())
+            }),
+        )
+        .unwrap();
+        let mut live = live(cfg);
+        let mut sink = Memory::default();
+        t.run(&mut live, &mut sink, t.header(None)).unwrap();
+        let snaps = std::mem::take(&mut *snaps.lock().unwrap());
+        (sink.0, snaps)
+    }
+
+    fn live(cfg: &Config) -> Live {
+        Live {
+            env: crate::env::make(cfg, Stream::new(cfg.seed, StreamName::Env)).unwrap(),
+        }
+    }
+
+    /// A run that goes on from a snapshot (through its bytes, with D_env
+    /// rebuilt from the recorded transitions before it) emits every event
+    /// the run that never stopped emitted after it, to the bit: for every
+    /// agent on the 2D world, with evaluations, checkpoints, episodes that
+    /// straddle the snapshot, and rsVAC with dual β and a slow V_ψ.
+    #[test]
+    fn a_run_resumed_from_a_snapshot_emits_the_bits_of_the_run_never_stopped() {
+        let mut cases = Vec::new();
+        for agent in AgentKind::ALL {
+            let mut cfg = Config::for_run("stochastic2d", agent);
+            cfg.seed = 5;
+            cfg.steps = 480;
+            if agent != AgentKind::Mg {
+                cfg.schedule.start_steps = 100;
+            }
+            cfg.recording.checkpoint_every = 80;
+            cfg.eval.every = 200;
+            cfg.eval.episodes = 2;
+            cases.push(cfg);
+        }
+        let mut dual = cases[0].clone();
+        dual.agent = AgentKind::RsvacSac;
+        dual.dual_beta.enabled = true;
+        dual.model.value_tau = 0.5;
+        cases.push(dual);
+        for cfg in cases {
+            resumes_to_the_same_bits(&cfg, 160, &[160, 320]);
+        }
+    }
+
+    /// The same on the MuJoCo tasks (the simulator's integration state and
+    /// its body positions): every agent on InvertedPendulum, TD3 and
+    /// rsVAC-TD3 on HalfCheetah, TD3 on Ant.
+    #[cfg(feature = "mujoco")]
+    #[test]
+    fn a_mujoco_run_resumed_from_a_snapshot_emits_the_bits_of_the_run_never_stopped() {
+        let mut cases: Vec<Config> = AgentKind::ALL
+            .into_iter()
+            .map(|a| Config::for_run("inverted-pendulum", a))
+            .collect();
+        for a in [AgentKind::Td3, AgentKind::RsvacTd3] {
+            cases.push(Config::for_run("half-cheetah", a));
+        }
+        // Ant's reward reads the torso's position before the step.
+        cases.push(Config::for_run("ant", AgentKind::Td3));
+        for mut cfg in cases {
+            cfg.seed = 5;
+            cfg.steps = 300;
+            if cfg.agent != AgentKind::Mg {
+                cfg.schedule.start_steps = 60;
+            }
+            cfg.recording.checkpoint_every = 50;
+            cfg.eval.every = 150;
+            cfg.eval.episodes = 1;
+            resumes_to_the_same_bits(&cfg, 100, &[100, 200]);
+        }
+    }
+
+    /// Runs `cfg` with snapshots `every` steps (at `expected`), then goes on
+    /// from each and checks the events after it.
+    fn resumes_to_the_same_bits(cfg: &Config, every: u64, expected: &[u64]) {
+        {
+            let cfg = cfg.clone();
+            let what = format!("{} on {}", cfg.agent, cfg.env.name);
+            let (events, snaps) = run(&cfg, every);
+            assert_eq!(
+                snaps.iter().map(|s| s.0).collect::<Vec<_>>(),
+                expected,
+                "{what}"
+            );
+            for (at, state) in snaps {
+                let state = State::from_bytes(&state.to_bytes().unwrap()).unwrap();
+                let prefix = events
+                    .iter()
+                    .filter_map(|e| match e {
+                        Event::Transition(t) if t.step < at => Some(t.clone()),
+                        _ => None,
+                    })
+                    .collect();
+                let mut t = Trainer::new(&cfg, true).unwrap();
+                t.resume_from(state, prefix);
+                let mut sink = Memory::default();
+                t.run(&mut live(&cfg), &mut sink, t.header(None)).unwrap();
+                let after: Vec<&Event> = events
+                    .iter()
+                    .filter(|e| e.step() >= at && !matches!(e, Event::Header(_)))
+                    .collect();
+                assert!(
+                    after.len() > 100,
+                    "{what}: {} events after {at}",
+                    after.len()
+                );
+                let got: Vec<&Event> = sink.0.iter().collect();
+                // As bytes: a reward field's empty bins are NaN.
+                let bits = |e: &Event| (e.channel().topic, e.step(), e.encode());
+                if let Some(i) =
+                    (0..got.len().min(after.len())).find(|&i| bits(got[i]) != bits(after[i]))
+                {
+                    let short = |e: &Event| format!("{e:?}").chars().take(1500).collect::<String>();
+                    panic!(
+                        "{what} from {at}: event {i} differs:\n resumed {}\n whole   {}",
+                        short(got[i]),
+                        short(after[i])
+                    );
+                }
+                assert_eq!(got.len(), after.len(), "{what} from {at}: event count");
+            }
+        }
     }
 }

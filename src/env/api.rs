@@ -2,6 +2,7 @@
 //! step gives back, and what an evaluation's visited transitions are.
 
 use crate::pb::ExitRegion;
+use crate::state::Stateful;
 
 /// Facts recorded with every transition.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -53,7 +54,10 @@ impl Visited {
     }
 }
 
-pub trait Env: Send + Sync {
+/// An environment. Its [`Stateful`] part is its state between two steps
+/// (the simulator's, the episode's step count, its noise stream), for a
+/// snapshot.
+pub trait Env: Stateful + Send + Sync {
     fn obs_dim(&self) -> usize;
     fn action_dim(&self) -> usize;
     fn reset(&mut self) -> Vec<f64>;

@@ -51,6 +51,15 @@ pub struct Rescaled {
     pub high: Vec<f32>,
 }
 
+impl crate::state::Stateful for Rescaled {
+    fn save(&self, w: &mut crate::state::Writer<'_>) -> anyhow::Result<()> {
+        self.inner.save(w)
+    }
+    fn restore(&mut self, r: &crate::state::Reader<'_>) -> anyhow::Result<()> {
+        self.inner.restore(r)
+    }
+}
+
 impl Env for Rescaled {
     fn obs_dim(&self) -> usize {
         self.inner.obs_dim()

@@ -20,6 +20,7 @@ use candle_core::{CpuStorage, CustomOp1, Device, Layout, Result, Shape, Tensor};
 use crate::agent::common::Batch;
 use crate::nn::{Adam, Mlp, cat, gaussian};
 use crate::rng::Stream;
+use crate::state::{Reader, Stateful, Writer};
 pub use config::{LogRatio, LogRatioEstimate, ModelConfig, NextState, ResampledProposal, Tilt};
 
 /// A diagonal Gaussian network with a bounded log σ.
@@ -108,6 +109,24 @@ pub struct Models {
     /// Whether the dynamics models train (every `model.next_state.draw` but
     /// `real`); with `real` only the reward models do.
     learn_dynamics: bool,
+}
+
+/// The two optimisers (the networks are the agent's `nets()`).
+impl Stateful for Models {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.part("opt_p", &*lock_opt(&self.opt_p)?)?;
+        w.part("opt_q", &*lock_opt(&self.opt_q)?)
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        r.part("opt_p", &mut *lock_opt(&self.opt_p)?)?;
+        r.part("opt_q", &mut *lock_opt(&self.opt_q)?)
+    }
+}
+
+fn lock_opt(m: &Mutex<Adam>) -> anyhow::Result<std::sync::MutexGuard<'_, Adam>> {
+    m.lock()
+        .map_err(|_| anyhow::anyhow!("a model's optimiser poisoned by a panic"))
 }
 
 /// What the variational dynamics' objective (Eq. 15) needs from the M-step:

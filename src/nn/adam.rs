@@ -14,6 +14,7 @@ use super::fused::{SharedGrads, lock};
 use super::health::{Health, describe, first_non_finite};
 use super::mlp::Mlp;
 use super::storage::{slice, slice_mut};
+use crate::state::{Reader, Stateful, Writer};
 
 /// Adam over a fixed list of parameters.
 pub struct Adam {
@@ -37,6 +38,41 @@ pub struct Adam {
 struct Moments {
     m: Vec<f32>,
     v: Vec<f32>,
+}
+
+/// The step count and every parameter's moments, in the order of its
+/// parameters (the networks' sorted names). The learning rate is the config's.
+impl Stateful for Adam {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.count("t", self.t as u64);
+        w.count("params", self.state.len() as u64);
+        for (i, state) in self.state.iter().enumerate() {
+            let s = lock_moments(state)?;
+            w.f32(&format!("m{i}"), &s.m);
+            w.f32(&format!("v{i}"), &s.v);
+        }
+        Ok(())
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        self.t = i32::try_from(r.count("t")?)
+            .map_err(|_| anyhow::anyhow!("snapshot: Adam's step count is out of range"))?;
+        if r.count("params")? != self.state.len() as u64 {
+            anyhow::bail!("the snapshot's optimiser has another number of parameters");
+        }
+        for (i, state) in self.state.iter().enumerate() {
+            let mut s = lock_moments(state)?;
+            let n = s.m.len();
+            s.m.copy_from_slice(r.f32(&format!("m{i}"), n)?);
+            s.v.copy_from_slice(r.f32(&format!("v{i}"), n)?);
+        }
+        Ok(())
+    }
+}
+
+fn lock_moments(m: &Mutex<Moments>) -> anyhow::Result<std::sync::MutexGuard<'_, Moments>> {
+    m.lock()
+        .map_err(|_| anyhow::anyhow!("Adam's moments poisoned by a panic"))
 }
 
 impl Adam {

@@ -10,6 +10,7 @@ use sha2::{Digest as _, Sha256};
 use super::fused::{self, Dense};
 use super::storage::{slice, slice_mut};
 use crate::rng::Stream;
+use crate::state::{Reader, Writer};
 
 /// A multilayer perceptron with ReLU between layers and a linear output.
 /// On the CPU a call is one fused op ([`fused`]) whose backward pass writes
@@ -201,6 +202,25 @@ impl Mlp {
             .into_iter()
             .map(|(n, v)| (n, v.as_detached_tensor()))
             .collect()
+    }
+}
+
+impl Mlp {
+    /// Every parameter into a snapshot, by its checkpoint name ("q1.l0.weight").
+    pub fn save_params(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        for (name, v) in self.named_vars() {
+            w.f32(&name, &v.flatten_all()?.to_vec1::<f32>()?);
+        }
+        Ok(())
+    }
+
+    /// Every parameter from a snapshot, shapes checked.
+    pub fn restore_params(&self, r: &Reader<'_>) -> anyhow::Result<()> {
+        for (name, v) in self.named_vars() {
+            let data = r.f32(&name, v.elem_count())?;
+            v.set(&Tensor::from_slice(data, v.shape(), v.device())?)?;
+        }
+        Ok(())
     }
 }
 

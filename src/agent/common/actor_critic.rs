@@ -8,12 +8,15 @@ use super::buffer::Batch;
 use crate::nn::Mlp;
 use crate::pb;
 use crate::rng::Stream;
+use crate::state::Stateful;
 use crate::worker::Helper;
 
 /// The M-step's actor-critic (§4.2): rsVAC admits any actor-critic trained
 /// on the model's transitions; SAC (`rsvac-sac`) and TD3 (`rsvac-td3`) are
 /// built. Its updates read only D_model's minibatches and their own networks.
-pub trait ActorCritic {
+/// Its [`Stateful`] part: the optimisers and counters a snapshot needs
+/// (its networks are in [`ActorCritic::nets`]).
+pub trait ActorCritic: Stateful {
     /// Width of the standard normal noise one action sample takes.
     fn noise_width(&self) -> usize;
     /// The rollouts' actions at `obs` [n, ds] with noise `eps` [n, width]:

@@ -5,6 +5,7 @@
 use candle_core::{Device, Result, Tensor};
 
 use crate::rng::Stream;
+use crate::state::{Reader, Stateful, Writer};
 
 /// A ring buffer of transitions (s, a, r, s', done).
 pub struct Buffer {
@@ -145,6 +146,57 @@ impl Buffer {
                 .collect()
         };
         self.rows(&idx)
+    }
+}
+
+impl Buffer {
+    /// The ring's length and next slot, for a buffer rebuilt from the
+    /// recording (D_env) to be checked against ([`Buffer::check_place`]).
+    pub fn save_place(&self, w: &mut Writer<'_>) {
+        w.count("len", self.len as u64);
+        w.count("next", self.next as u64);
+    }
+
+    /// Whether the rebuilt buffer stands where the snapshot's did.
+    pub fn check_place(&self, r: &Reader<'_>) -> anyhow::Result<()> {
+        let (len, next) = (r.count("len")?, r.count("next")?);
+        if (len, next) != (self.len as u64, self.next as u64) {
+            anyhow::bail!(
+                "the rebuilt replay buffer holds {} rows (next {}), the snapshot's {len} (next {next})",
+                self.len,
+                self.next
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Every row and the ring's place: for D_model, which no recording holds
+/// whole (D_env is rebuilt from the recorded transitions instead).
+impl Stateful for Buffer {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.count("len", self.len as u64);
+        w.count("next", self.next as u64);
+        w.f32("obs", &self.obs);
+        w.f32("action", &self.action);
+        w.f32("reward", &self.reward);
+        w.f32("next_obs", &self.next_obs);
+        w.f32("done", &self.done);
+        Ok(())
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        let len = r.index("len", self.capacity)?;
+        let next = r.index("next", self.capacity.saturating_sub(1))?;
+        let (ds, da) = (self.ds, self.da);
+        self.obs = r.f32("obs", len * ds)?.to_vec();
+        self.action = r.f32("action", len * da)?.to_vec();
+        self.reward = r.f32("reward", len)?.to_vec();
+        self.next_obs = r.f32("next_obs", len * ds)?.to_vec();
+        self.done = r.f32("done", len)?.to_vec();
+        self.len = len;
+        self.next = next;
+        Ok(())
     }
 }
 

@@ -15,12 +15,17 @@ use crate::nn::Mlp;
 use crate::pb;
 use crate::rng::Stream;
 use crate::sink::Outbox;
+use crate::state::Stateful;
 
 pub use actor_critic::{AcStats, ActorCritic};
 pub use buffer::{Batch, Buffer, Rows};
 pub use off_policy::OffPolicy;
 
-pub trait Agent {
+/// An agent of the run loop. Its [`Stateful`] part is what a snapshot needs
+/// besides its networks ([`Agent::nets`], which the trainer saves) and D_env
+/// (which [`Agent::observe`] rebuilds from the recorded transitions before
+/// the restore): optimisers, streams, counters, D_model, an episode batch.
+pub trait Agent: Stateful {
     /// An exploring action for `obs` after the warm-up, its noise drawn from
     /// `rng` (the run's policy stream).
     fn explore(&mut self, obs: &[f32], rng: &mut Stream) -> anyhow::Result<Vec<f32>>;

@@ -8,6 +8,7 @@ use super::actor_critic::AcStats;
 use super::buffer::{Batch, Buffer};
 use crate::config::Config;
 use crate::rng::{Stream, StreamName};
+use crate::state::{Reader, Stateful, Writer};
 
 /// D_env and `schedule.updates_per_step` updates per environment step, each
 /// on a fresh minibatch.
@@ -22,6 +23,22 @@ pub struct OffPolicy {
     da: usize,
     batch_size: usize,
     updates_per_step: u32,
+}
+
+/// The update streams, and D_env's length and ring place to check its rebuild.
+impl Stateful for OffPolicy {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.part("rng_actor", &self.rng_actor)?;
+        w.part("rng_buffer", &self.rng_buffer)?;
+        self.d_env.save_place(&mut w.scope("d_env"));
+        Ok(())
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        r.part("rng_actor", &mut self.rng_actor)?;
+        r.part("rng_buffer", &mut self.rng_buffer)?;
+        self.d_env.check_place(&r.scope("d_env"))
+    }
 }
 
 impl OffPolicy {

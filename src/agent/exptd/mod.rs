@@ -44,6 +44,7 @@ use super::td3::{CriticTerm, Td3Nets, Td3Objective, Td3Variant};
 use crate::config::Config;
 use crate::pb;
 use crate::rng::Stream;
+use crate::state::{Reader, Stateful, Writer};
 pub use config::{ActorWeight, ExptdConfig, RiskConvention};
 
 /// The critics' loss L_β and its gradient's weight, row by row.
@@ -126,6 +127,19 @@ impl Td3Objective for Exptd {
 
     fn actor_weights(&self, u: &Tensor) -> candle_core::Result<Option<Tensor>> {
         actor_weights(u, self.beta, self.cfg.actor_weight).map(Some)
+    }
+}
+
+/// The last update's clamped fraction.
+impl Stateful for Exptd {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.f32("clipped", &[self.clipped]);
+        Ok(())
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        self.clipped = r.f32("clipped", 1)?[0];
+        Ok(())
     }
 }
 

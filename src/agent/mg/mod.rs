@@ -44,6 +44,7 @@ use crate::nn::{Adam, Mlp};
 use crate::pb;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
+use crate::state::{Reader, Stateful, Writer};
 pub use config::MgConfig;
 
 /// The plug-in Gini deviation D̂ = ½·(1/n²)·Σᵢⱼ |Gᵢ − Gⱼ| of `returns`,
@@ -92,6 +93,7 @@ pub fn gae(rewards: &[f32], values: &[f32], bootstrap: f32, gamma: f64, lambda: 
 }
 
 /// One step of an episode as it was acted.
+#[derive(Clone)]
 struct Step {
     obs: Vec<f32>,
     /// The unclipped normalised action drawn, and its log-density.
@@ -129,6 +131,116 @@ pub struct Mg {
     /// Minibatch steps so far.
     updates: u64,
     dev: Device,
+}
+
+/// The optimisers, the batch of episodes so far (finished and current),
+/// the last exploring draw, the stream and the update count.
+impl Stateful for Mg {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.part("opt_policy", &self.opt_policy)?;
+        w.part("opt_value", &self.opt_value)?;
+        match &self.pending {
+            Some((y, logp)) => w.f32("pending", &[y.as_slice(), &[*logp]].concat()),
+            None => w.f32("pending", &[]),
+        }
+        save_steps(&mut w.scope("current"), &self.current);
+        w.f32("last_next", &self.last_next);
+        w.count("last_terminal", self.last_terminal as u64);
+        let mut all = Vec::new();
+        let mut lens = Vec::new();
+        let mut ends = Vec::new();
+        let mut terminal = Vec::new();
+        for e in &self.finished {
+            all.extend(e.steps.iter().cloned());
+            lens.push(e.steps.len() as u64);
+            ends.extend_from_slice(&e.last_next);
+            terminal.push(e.terminal as u64);
+        }
+        let mut f = w.scope("finished");
+        save_steps(&mut f, &all);
+        f.u64("lengths", &lens);
+        f.f32("last_next", &ends);
+        f.u64("terminal", &terminal);
+        w.part("rng_buffer", &self.rng_buffer)?;
+        w.count("updates", self.updates);
+        Ok(())
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        r.part("opt_policy", &mut self.opt_policy)?;
+        r.part("opt_value", &mut self.opt_value)?;
+        let w = self.width;
+        self.pending = match r.f32_any("pending")? {
+            [] => None,
+            p if p.len() == w + 1 => Some((p[..w].to_vec(), p[w])),
+            _ => anyhow::bail!("snapshot: MG's pending draw has the wrong width"),
+        };
+        self.current = load_steps(&r.scope("current"), self.ds, w)?;
+        self.last_next = r.f32_any("last_next")?.to_vec();
+        self.last_terminal = r.count("last_terminal")? != 0;
+        let f = r.scope("finished");
+        let mut all = load_steps(&f, self.ds, w)?.into_iter();
+        let lens = f.u64_any("lengths")?;
+        let terminal = f.u64("terminal", lens.len())?;
+        let ends = f.f32("last_next", lens.len() * self.ds)?;
+        self.finished = Vec::with_capacity(lens.len());
+        for (i, (&n, &t)) in lens.iter().zip(terminal).enumerate() {
+            let steps: Vec<Step> = all.by_ref().take(n as usize).collect();
+            if steps.len() as u64 != n {
+                anyhow::bail!("snapshot: MG's episodes hold fewer steps than their lengths");
+            }
+            self.finished.push(Episode {
+                steps,
+                last_next: ends[i * self.ds..(i + 1) * self.ds].to_vec(),
+                terminal: t != 0,
+            });
+        }
+        if all.next().is_some() {
+            anyhow::bail!("snapshot: MG's episodes hold more steps than their lengths");
+        }
+        r.part("rng_buffer", &mut self.rng_buffer)?;
+        self.updates = r.count("updates")?;
+        Ok(())
+    }
+}
+
+/// Steps as four flat arrays (obs, y, log π, reward).
+fn save_steps(w: &mut Writer<'_>, steps: &[Step]) {
+    w.f32(
+        "obs",
+        &steps
+            .iter()
+            .flat_map(|s| s.obs.iter().copied())
+            .collect::<Vec<_>>(),
+    );
+    w.f32(
+        "y",
+        &steps
+            .iter()
+            .flat_map(|s| s.y.iter().copied())
+            .collect::<Vec<_>>(),
+    );
+    w.f32("logp", &steps.iter().map(|s| s.logp).collect::<Vec<_>>());
+    w.f32(
+        "reward",
+        &steps.iter().map(|s| s.reward).collect::<Vec<_>>(),
+    );
+}
+
+fn load_steps(r: &Reader<'_>, ds: usize, width: usize) -> anyhow::Result<Vec<Step>> {
+    let logp = r.f32_any("logp")?;
+    let n = logp.len();
+    let reward = r.f32("reward", n)?;
+    let obs = r.f32("obs", n * ds)?;
+    let y = r.f32("y", n * width)?;
+    Ok((0..n)
+        .map(|i| Step {
+            obs: obs[i * ds..(i + 1) * ds].to_vec(),
+            y: y[i * width..(i + 1) * width].to_vec(),
+            logp: logp[i],
+            reward: reward[i],
+        })
+        .collect())
 }
 
 impl Mg {

@@ -36,6 +36,7 @@ use super::td3::{Td3Nets, Td3Variant};
 use crate::config::Config;
 use crate::pb;
 use crate::rng::Stream;
+use crate::state::{Reader, Stateful, Writer};
 pub use config::MvpiConfig;
 
 /// The latest `window` training rewards, whose mean is MVPI's y.
@@ -51,6 +52,15 @@ impl RewardWindow {
             rewards: VecDeque::with_capacity(window),
             window,
         }
+    }
+
+    /// How many rewards it holds.
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
     }
 
     /// Adds the newest reward, dropping the oldest past `window`.
@@ -92,6 +102,24 @@ impl Mvpi {
             rewards: RewardWindow::new(cfg.mvpi.window),
             y: 0.0,
         }
+    }
+}
+
+/// y at the last update (the reward window is rebuilt with D_env, from the
+/// recorded rewards).
+impl Stateful for Mvpi {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.value("y", self.y);
+        w.count("window_len", self.rewards.len() as u64);
+        Ok(())
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        self.y = r.value("y")?;
+        if r.count("window_len")? != self.rewards.len() as u64 {
+            anyhow::bail!("the rebuilt reward window of MVPI does not match the snapshot's");
+        }
+        Ok(())
     }
 }
 

@@ -47,6 +47,7 @@ use crate::nn::Mlp;
 use crate::pb;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
+use crate::state::{Reader, Stateful, Writer};
 pub use config::{DiagnosticsConfig, DualBetaConfig, ExactGrid};
 pub use fields::{RewardRows, bin_reward_field};
 use rollouts::{Relabel, RewardRule, Rollout, RolloutInputs};
@@ -573,6 +574,58 @@ fn m_side(
 fn timed<R>(f: impl FnOnce() -> candle_core::Result<R>) -> candle_core::Result<(R, Duration)> {
     let t0 = Instant::now();
     f().map(|r| (r, t0.elapsed()))
+}
+
+/// Everything but the networks and D_env: the optimisers (the models', the
+/// actor-critic's, V_ψ's with its slow copy), D_model, the streams, the
+/// update count, dual β. Taken between steps, after `finish_pending`.
+impl Stateful for Rsvac {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        if self.schedule.holds() {
+            anyhow::bail!("a snapshot while V_ψ's step is still running");
+        }
+        w.part("models", &self.models)?;
+        w.part("ac", &*self.ac)?;
+        w.part("value", &*lock_value(&self.value)?)?;
+        w.part("d_model", &self.d_model)?;
+        self.d_env.save_place(&mut w.scope("d_env"));
+        w.part("rng_model", &self.rng_model)?;
+        w.part("rng_actor", &self.rng_actor)?;
+        w.part("rng_buffer", &self.rng_buffer)?;
+        if let Some(s) = &self.rng_exact {
+            w.part("rng_exact", s)?;
+        }
+        if let Some(s) = &self.rng_resampled {
+            w.part("rng_resampled", s)?;
+        }
+        if let Some(d) = &self.dual {
+            w.part("dual_beta", d)?;
+        }
+        w.count("updates", self.updates);
+        Ok(())
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        r.part("models", &mut self.models)?;
+        r.part("ac", &mut *self.ac)?;
+        r.part("value", &mut *lock_value(&self.value)?)?;
+        r.part("d_model", &mut self.d_model)?;
+        self.d_env.check_place(&r.scope("d_env"))?;
+        r.part("rng_model", &mut self.rng_model)?;
+        r.part("rng_actor", &mut self.rng_actor)?;
+        r.part("rng_buffer", &mut self.rng_buffer)?;
+        if let Some(s) = &mut self.rng_exact {
+            r.part("rng_exact", s)?;
+        }
+        if let Some(s) = &mut self.rng_resampled {
+            r.part("rng_resampled", s)?;
+        }
+        if let Some(d) = &mut self.dual {
+            r.part("dual_beta", d)?;
+        }
+        self.updates = r.count("updates")?;
+        Ok(())
+    }
 }
 
 impl Agent for Rsvac {

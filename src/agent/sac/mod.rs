@@ -33,6 +33,7 @@ use crate::nn::{Adam, Mlp, cat};
 use crate::pb;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
+use crate::state::{Reader, Stateful, Writer};
 pub use config::{LogStdBound, SAC_LOG_STD_CAP, SacConfig};
 
 pub struct SacNets {
@@ -309,6 +310,63 @@ impl Sac {
             sac,
             updates: 0,
         })
+    }
+}
+
+/// The optimisers and the temperature's Adam state (the networks are the
+/// agent's `nets()`).
+impl Stateful for SacNets {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.part("opt_actor", &self.opt_actor)?;
+        w.part("opt_critic", &self.opt_critic)?;
+        w.f64("alpha", &[self.log_alpha, self.alpha_m, self.alpha_v]);
+        w.count("alpha_t", self.alpha_t as u64);
+        Ok(())
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        r.part("opt_actor", &mut self.opt_actor)?;
+        r.part("opt_critic", &mut self.opt_critic)?;
+        let a = r.f64("alpha", 3)?;
+        (self.log_alpha, self.alpha_m, self.alpha_v) = (a[0], a[1], a[2]);
+        self.alpha_t = i32::try_from(r.count("alpha_t")?)
+            .map_err(|_| anyhow::anyhow!("snapshot: α's step count is out of range"))?;
+        Ok(())
+    }
+}
+
+impl Stateful for Sac {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.part("sac", &self.sac)?;
+        w.part("off_policy", &self.run)?;
+        w.count("updates", self.updates);
+        Ok(())
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        r.part("sac", &mut self.sac)?;
+        r.part("off_policy", &mut self.run)?;
+        self.updates = r.count("updates")?;
+        Ok(())
+    }
+}
+
+/// V_ψ's optimiser and its slow copy (V_ψ itself is among the agent's `nets()`).
+impl Stateful for ValueCritic {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.part("opt", &self.opt)?;
+        if let Some((slow, _)) = &self.slow {
+            slow.save_params(&mut w.scope("slow"))?;
+        }
+        Ok(())
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        r.part("opt", &mut self.opt)?;
+        if let Some((slow, _)) = &self.slow {
+            slow.restore_params(&r.scope("slow"))?;
+        }
+        Ok(())
     }
 }
 

@@ -34,6 +34,7 @@ use crate::nn::{Adam, Mlp, cat};
 use crate::pb;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Outbox;
+use crate::state::{Reader, Stateful, Writer};
 use crate::worker::Helper;
 pub use config::Td3Config;
 use schedule::CriticThreads;
@@ -418,6 +419,25 @@ impl Td3Nets {
     }
 }
 
+/// The optimisers and counters (the networks are the agent's `nets()`).
+impl Stateful for Td3Nets {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.part("opt_actor", &self.opt_actor)?;
+        w.part("opt_critic", &self.opt_critic)?;
+        w.count("updates", self.updates);
+        w.f32("last_actor_loss", &[self.last_actor_loss]);
+        Ok(())
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        r.part("opt_actor", &mut self.opt_actor)?;
+        r.part("opt_critic", &mut self.opt_critic)?;
+        self.updates = r.count("updates")?;
+        self.last_actor_loss = r.f32("last_actor_loss", 1)?[0];
+        Ok(())
+    }
+}
+
 /// TD3 as rsVAC's M-step (`rsvac-td3`): updates on D_model's minibatches,
 /// r̂ in place of the reward; the rollouts act with π(s) plus exploration noise.
 impl ActorCritic for Td3Nets {
@@ -484,7 +504,7 @@ pub struct Td3 {
 
 /// A risk-sensitive baseline on TD3 (MVPI, expTD): TD3's acting, buffer,
 /// minibatches and streams, with the update and the metrics its own.
-pub trait Td3Variant {
+pub trait Td3Variant: Stateful {
     /// Sees each real reward as D_env stores it.
     fn observe_reward(&mut self, _reward: f32) {}
     /// One update of TD3's networks on a minibatch of D_env, its noise from
@@ -529,6 +549,26 @@ impl Td3 {
         };
         stats.fill(&mut m);
         m
+    }
+}
+
+impl Stateful for Td3 {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.part("td3", &self.nets)?;
+        w.part("off_policy", &self.run)?;
+        match &self.variant {
+            Some(v) => w.part("variant", &**v),
+            None => Ok(()),
+        }
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        r.part("td3", &mut self.nets)?;
+        r.part("off_policy", &mut self.run)?;
+        match &mut self.variant {
+            Some(v) => r.part("variant", &mut **v),
+            None => Ok(()),
+        }
     }
 }
 

@@ -36,6 +36,7 @@ use super::risky::RiskyConfig;
 use crate::config::Config;
 use crate::pb::ExitRegion;
 use crate::rng::Stream;
+use crate::state::{Reader, Stateful, Writer};
 pub use sim::Sim;
 use sim::{Spec, Task, VelocityNoise};
 pub use sim::{ctrl_cost, np_sum};
@@ -131,6 +132,22 @@ impl MujocoEnv {
 
     pub fn sim(&self) -> &Sim {
         &self.sim
+    }
+}
+
+/// The simulator's state, the episode's step count and the noise stream.
+impl Stateful for MujocoEnv {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.part("sim", &self.sim)?;
+        w.count("t", self.t as u64);
+        w.part("rng", &self.rng)
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        r.part("sim", &mut self.sim)?;
+        self.t = u32::try_from(r.count("t")?)
+            .map_err(|_| anyhow::anyhow!("snapshot: the episode's step count is out of range"))?;
+        r.part("rng", &mut self.rng)
     }
 }
 

@@ -7,6 +7,8 @@ use std::sync::Arc;
 
 use mujoco_rs::prelude::*;
 
+use crate::state::{Reader, Stateful, Writer};
+
 /// A MuJoCo model and its state, stepped as Gymnasium's `MujocoEnv` does.
 pub struct Sim {
     pub(super) data: MjData<Arc<MjModel>>,
@@ -89,6 +91,35 @@ impl Sim {
 
     pub(super) fn ctrl_range(&self) -> Vec<[f64; 2]> {
         self.data.model().actuator_ctrlrange().to_vec()
+    }
+}
+
+/// MuJoCo's integration state (`mj_getState` with `mjSTATE_INTEGRATION`:
+/// time, qpos, qvel, activations, the solver's warm start, controls and
+/// applied forces: everything `mj_step` reads) and the body positions, which
+/// a task reads before its step (Ant's torso) and which `mj_step` leaves
+/// from before its last integration, so no forward pass recomputes them.
+impl Stateful for Sim {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        let spec = MjtState::mjSTATE_INTEGRATION as u32;
+        w.f64("integration", &self.data.state(spec));
+        w.f64("xpos", &self.data.xpos().concat());
+        Ok(())
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        let spec = MjtState::mjSTATE_INTEGRATION as u32;
+        let n = self.data.model().state_size(spec);
+        let state = r.f64("integration", n)?;
+        self.data
+            .set_state(state, spec)
+            .map_err(|e| anyhow::anyhow!("snapshot: MuJoCo refuses the state: {e}"))?;
+        let nbody = self.data.xpos().len();
+        let xpos = r.f64("xpos", 3 * nbody)?;
+        for (x, v) in self.data.xpos_mut().iter_mut().zip(xpos.chunks_exact(3)) {
+            x.copy_from_slice(v);
+        }
+        Ok(())
     }
 }
 

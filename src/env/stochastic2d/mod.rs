@@ -30,6 +30,7 @@ pub mod config;
 use super::api::{Env, FieldProbe, Info, StepResult};
 use crate::pb::ExitRegion;
 use crate::rng::Stream;
+use crate::state::{Reader, Stateful, Writer};
 pub use config::{ActionKind2d, Exit2d, HeadingDensity, Stochastic2dConfig};
 
 pub struct Stochastic2d {
@@ -168,6 +169,23 @@ pub fn exit_reward(cfg: &Stochastic2dConfig, region: ExitRegion, p: [f64; 2]) ->
             ExitRegion::Top => cfg.top_reward,
             _ => cfg.bottom_reward_per_x * p[0].abs(),
         }
+}
+
+/// The agent's position, the episode's step count and the noise stream.
+impl Stateful for Stochastic2d {
+    fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
+        w.f64("pos", &self.pos);
+        w.count("t", self.t as u64);
+        w.part("rng", &self.rng)
+    }
+
+    fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
+        let p = r.f64("pos", 2)?;
+        self.pos = [p[0], p[1]];
+        self.t = u32::try_from(r.count("t")?)
+            .map_err(|_| anyhow::anyhow!("snapshot: the episode's step count is out of range"))?;
+        r.part("rng", &mut self.rng)
+    }
 }
 
 impl Env for Stochastic2d {
