@@ -726,6 +726,62 @@ mod tests {
         }
     }
 
+    /// A damaged snapshot (bytes overwritten, most in its safetensors
+    /// header; cut short) is an error on reading or restoring, never a panic.
+    #[test]
+    fn a_damaged_snapshot_is_an_error_never_a_panic() {
+        use rand::Rng as _;
+        for agent in [AgentKind::RsvacSac, AgentKind::Mg] {
+            let mut cfg = Config::for_run("stochastic2d", agent);
+            cfg.steps = 200;
+            if agent != AgentKind::Mg {
+                cfg.schedule.start_steps = 60;
+            }
+            cfg.recording.checkpoint_every = 50;
+            let (events, mut snaps) = run(&cfg, 100);
+            let (at, state) = snaps.remove(0);
+            let prefix: Vec<_> = events
+                .iter()
+                .filter_map(|e| match e {
+                    Event::Transition(t) if t.step < at => Some(t.clone()),
+                    _ => None,
+                })
+                .collect();
+            let bytes = state.to_bytes().unwrap();
+            let (mut unread, mut refused) = (0, 0);
+            for i in 0..300u64 {
+                let mut rng = crate::fuzz::rng_for(11, i);
+                let mut b = bytes.clone();
+                for _ in 0..rng.random_range(1..=6) {
+                    let span = match rng.random_bool(0.7) {
+                        true => b.len().min(512),
+                        false => b.len(),
+                    };
+                    let k = rng.random_range(0..span);
+                    b[k] = rng.random();
+                }
+                if rng.random_bool(0.1) {
+                    b.truncate(rng.random_range(0..b.len()));
+                }
+                let Ok(state) = State::from_bytes(&b) else {
+                    unread += 1;
+                    continue;
+                };
+                let mut t = Trainer::new(&cfg, true).unwrap();
+                let mut summary = super::RunSummary::default();
+                if t.restore(&state, &prefix, &mut live(&cfg), &mut summary)
+                    .is_err()
+                {
+                    refused += 1;
+                }
+            }
+            assert!(
+                unread > 50 && refused > 5,
+                "{agent}: {unread} unread, {refused} refused"
+            );
+        }
+    }
+
     /// Runs `cfg` with snapshots `every` steps (at `expected`), then goes on
     /// from each and checks the events after it.
     fn resumes_to_the_same_bits(cfg: &Config, every: u64, expected: &[u64]) {
