@@ -21,6 +21,8 @@ pub enum Event {
     Eval(pb::Evaluation),
     /// Parameter hashes, and the weights as safetensors bytes when attached.
     Checkpoint(pb::Checkpoint, Option<Arc<Vec<u8>>>),
+    /// The learner's state (src/state.rs) as safetensors bytes, attached.
+    Snapshot(pb::Snapshot, Option<Arc<Vec<u8>>>),
     /// The run's end; a diverged run's last good weights (safetensors) ride
     /// with it, attached as `weights_attachment`.
     End(pb::RunEnd, Option<Arc<Vec<u8>>>),
@@ -92,6 +94,13 @@ pub const CHECKPOINT: Channel = Channel {
     schema: "rsvac.v1.Checkpoint",
     deterministic: true,
 };
+/// Not deterministic in the comparisons' sense: a replay's snapshot holds
+/// its place in the recording where the run's holds the environment.
+pub const SNAPSHOT: Channel = Channel {
+    topic: "/rsvac/snapshot",
+    schema: "rsvac.v1.Snapshot",
+    deterministic: false,
+};
 pub const END: Channel = Channel {
     topic: "/rsvac/run/end",
     schema: "rsvac.v1.RunEnd",
@@ -137,7 +146,7 @@ impl Channel {
 
 /// Every channel rsvac knows. A recording registers a channel when its
 /// first message is written, so it holds only the channels it uses.
-pub const CHANNELS: [Channel; 16] = [
+pub const CHANNELS: [Channel; 17] = [
     HEADER,
     HOST,
     TRANSITION,
@@ -148,6 +157,7 @@ pub const CHANNELS: [Channel; 16] = [
     METRICS,
     EVAL,
     CHECKPOINT,
+    SNAPSHOT,
     END,
     SOFT_Q,
     SWITCH,
@@ -173,6 +183,7 @@ impl Event {
             Event::Metrics(_) => METRICS,
             Event::Eval(_) => EVAL,
             Event::Checkpoint(..) => CHECKPOINT,
+            Event::Snapshot(..) => SNAPSHOT,
             Event::End(..) => END,
             Event::SoftQ(_) => SOFT_Q,
             Event::Switch(_) => SWITCH,
@@ -194,6 +205,7 @@ impl Event {
             Event::Metrics(m) => m.step,
             Event::Eval(m) => m.step,
             Event::Checkpoint(m, _) => m.step,
+            Event::Snapshot(m, _) => m.step,
             Event::End(m, _) => m.steps,
             Event::SoftQ(m) => m.step,
             Event::Switch(m) => m.step,
@@ -215,6 +227,7 @@ impl Event {
             Event::Metrics(m) => m.encode_to_vec(),
             Event::Eval(m) => m.encode_to_vec(),
             Event::Checkpoint(m, _) => m.encode_to_vec(),
+            Event::Snapshot(m, _) => m.encode_to_vec(),
             Event::End(m, _) => m.encode_to_vec(),
             Event::SoftQ(m) => m.encode_to_vec(),
             Event::Switch(m) => m.encode_to_vec(),
@@ -237,6 +250,7 @@ impl Event {
             t if t == METRICS.topic => Event::Metrics(pb::Metrics::decode(data)?),
             t if t == EVAL.topic => Event::Eval(pb::Evaluation::decode(data)?),
             t if t == CHECKPOINT.topic => Event::Checkpoint(pb::Checkpoint::decode(data)?, None),
+            t if t == SNAPSHOT.topic => Event::Snapshot(pb::Snapshot::decode(data)?, None),
             t if t == SOFT_Q.topic => Event::SoftQ(pb::SoftQ::decode(data)?),
             t if t == SWITCH.topic => Event::Switch(pb::SwitchPoint::decode(data)?),
             t if t == ITERATION.topic => Event::Iteration(pb::TabularIteration::decode(data)?),

@@ -38,6 +38,7 @@ use crate::rng::{Stream, StreamName};
 use crate::sink::{Outbox, Sink};
 use crate::source::Source;
 use crate::state::State;
+use sha2::{Digest as _, Sha256};
 
 /// How a run ended (docs/architecture.md, "How a run ends").
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -106,16 +107,10 @@ pub struct Trainer {
     /// The last checkpoint's weights (or the initial ones before the
     /// first): what a diverged run attaches.
     last_good: Option<(String, Arc<Vec<u8>>)>,
-    /// Every this many steps, at its checkpoint, the learner's state goes
-    /// to the callback ([`Trainer::snapshots`]).
-    snapshots: Option<(u64, SnapshotFn)>,
     /// Go on from a snapshot ([`Trainer::resume_from`]): its state and the
     /// recorded transitions before it.
     resume: Option<(State, Vec<pb::Transition>)>,
 }
-
-/// Where a run's snapshots go: the step after which each was taken, and the state.
-pub type SnapshotFn = Box<dyn FnMut(u64, State) -> anyhow::Result<()>>;
 
 impl Trainer {
     /// Builds the agent `cfg.agent` names, its networks from the `init`
@@ -147,7 +142,6 @@ impl Trainer {
             interrupt: None,
             interrupt_after: None,
             last_good: None,
-            snapshots: None,
             resume: None,
         })
     }
@@ -189,20 +183,6 @@ impl Trainer {
     /// the last: the replay of an interrupted recording.
     pub fn interrupt_after(&mut self, steps: u64, signal: i32) {
         self.interrupt_after = Some((steps, signal));
-    }
-
-    /// After every `every`-th step (a multiple of `recording.checkpoint_every`,
-    /// so that each follows a checkpoint) but the last, hands the learner's
-    /// state to `f` ([`Trainer::snapshot`]).
-    pub fn snapshots(&mut self, every: u64, f: SnapshotFn) -> anyhow::Result<()> {
-        let c = self.cfg.recording.checkpoint_every;
-        if every == 0 || c == 0 || !every.is_multiple_of(c) {
-            anyhow::bail!(
-                "snapshots every {every} steps: must be a positive multiple of recording.checkpoint_every ({c})"
-            );
-        }
-        self.snapshots = Some((every, f));
-        Ok(())
     }
 
     /// Makes [`Trainer::run`] go on from `state` (a [`Trainer::snapshot`]
@@ -293,14 +273,16 @@ impl Trainer {
                 return self.end(&mut out, summary, &cur, pb::Stop::Diverged, reason);
             }
             let done = step + 1;
-            if let Some((every, _)) = &self.snapshots
-                && done.is_multiple_of(*every)
-                && done < self.cfg.steps
-            {
-                let state = self.snapshot(done, &cur, &summary, source)?;
-                if let Some((_, f)) = self.snapshots.as_mut() {
-                    f(done, state)?;
-                }
+            let every = self.cfg.recording.snapshot_every;
+            if every > 0 && done.is_multiple_of(every) && done < self.cfg.steps {
+                let bytes = self.snapshot(done, &cur, &summary, source)?.to_bytes()?;
+                let s = pb::Snapshot {
+                    step,
+                    attachment: format!("snapshot-{step:09}.safetensors"),
+                    sha256: hex::encode(Sha256::digest(&bytes)),
+                    size: bytes.len() as u64,
+                };
+                out.emit(Event::Snapshot(s, Some(Arc::new(bytes))))?;
             }
             if done < self.cfg.steps
                 && let Some(signal) = self.interrupted(done)
@@ -632,8 +614,6 @@ impl Trainer {
 
 #[cfg(test)]
 mod tests {
-    use std::sync::{Arc, Mutex};
-
     use super::Trainer;
     use crate::config::{AgentKind, Config};
     use crate::event::Event;
@@ -642,23 +622,24 @@ mod tests {
     use crate::source::Live;
     use crate::state::State;
 
-    /// Every event of a live run of `cfg`, and its snapshots every `every` steps.
-    fn run(cfg: &Config, every: u64) -> (Vec<Event>, Vec<(u64, State)>) {
-        let snaps = Arc::new(Mutex::new(Vec::new()));
+    /// Every event of a live run of `cfg`, and its snapshots read back from
+    /// their attachments.
+    fn run(cfg: &Config) -> (Vec<Event>, Vec<(u64, State)>) {
         let mut t = Trainer::new(cfg, true).unwrap();
-        let keep = snaps.clone();
-        t.snapshots(
-            every,
-            Box::new(move |step, s| {
-                keep.lock().unwrap().push((step, s));
-                Ok(())
-            }),
-        )
-        .unwrap();
-        let mut live = live(cfg);
         let mut sink = Memory::default();
-        t.run(&mut live, &mut sink, t.header(None)).unwrap();
-        let snaps = std::mem::take(&mut *snaps.lock().unwrap());
+        t.run(&mut live(cfg), &mut sink, t.header(None)).unwrap();
+        let snaps = sink
+            .0
+            .iter()
+            .filter_map(|e| match e {
+                Event::Snapshot(s, Some(bytes)) => {
+                    assert_eq!(s.size as usize, bytes.len());
+                    let state = State::from_bytes(bytes).unwrap();
+                    Some((s.step + 1, state))
+                }
+                _ => None,
+            })
+            .collect();
         (sink.0, snaps)
     }
 
@@ -670,7 +651,8 @@ mod tests {
 
     /// A run that goes on from a snapshot (through its bytes, with D_env
     /// rebuilt from the recorded transitions before it) emits every event
-    /// the run that never stopped emitted after it, to the bit: for every
+    /// the run that never stopped emitted after it (its later snapshots
+    /// included), to the bit: for every
     /// agent on the 2D world, with evaluations, checkpoints, episodes that
     /// straddle the snapshot, and rsVAC with dual β and a slow V_ψ.
     #[test]
@@ -738,7 +720,8 @@ mod tests {
                 cfg.schedule.start_steps = 60;
             }
             cfg.recording.checkpoint_every = 50;
-            let (events, mut snaps) = run(&cfg, 100);
+            cfg.recording.snapshot_every = 100;
+            let (events, mut snaps) = run(&cfg);
             let (at, state) = snaps.remove(0);
             let prefix: Vec<_> = events
                 .iter()
@@ -786,16 +769,16 @@ mod tests {
     /// from each and checks the events after it.
     fn resumes_to_the_same_bits(cfg: &Config, every: u64, expected: &[u64]) {
         {
-            let cfg = cfg.clone();
+            let mut cfg = cfg.clone();
+            cfg.recording.snapshot_every = every;
             let what = format!("{} on {}", cfg.agent, cfg.env.name);
-            let (events, snaps) = run(&cfg, every);
+            let (events, snaps) = run(&cfg);
             assert_eq!(
                 snaps.iter().map(|s| s.0).collect::<Vec<_>>(),
                 expected,
                 "{what}"
             );
             for (at, state) in snaps {
-                let state = State::from_bytes(&state.to_bytes().unwrap()).unwrap();
                 let prefix = events
                     .iter()
                     .filter_map(|e| match e {

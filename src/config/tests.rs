@@ -334,6 +334,14 @@ fn unknown_fields_and_bad_values_are_rejected() {
     c.env.name = "nope".into();
     let e = c.validate().unwrap_err().to_string();
     assert!(e.contains("stochastic2d"), "{e}");
+    // Snapshots follow checkpoints.
+    let mut c = Config::default();
+    c.recording.checkpoint_every = 1000;
+    c.recording.snapshot_every = 1500;
+    let e = c.validate().unwrap_err().to_string();
+    assert!(e.contains("recording.snapshot_every = 1500"), "{e}");
+    c.recording.snapshot_every = 3000;
+    c.validate().unwrap();
 }
 
 /// A MuJoCo task starts from Table 2's settings, the 2D world from

@@ -19,6 +19,10 @@ pub struct RecordingConfig {
     pub checkpoint_every: u64,
     /// Attach the weights (safetensors) to every checkpoint, not only the last.
     pub weights_every_checkpoint: bool,
+    /// Attach a snapshot of the learner's whole state (`pb::Snapshot`) after
+    /// every this many env steps but the last, right after that step's
+    /// checkpoint: a multiple of `checkpoint_every` (0 = none).
+    pub snapshot_every: u64,
     /// Close the current MCAP chunk at the first episode end after this many
     /// steps since the last flush...
     pub flush_min_steps: u64,
@@ -41,6 +45,7 @@ impl Default for RecordingConfig {
             reward_field_bins: 0,
             checkpoint_every: 10_000,
             weights_every_checkpoint: false,
+            snapshot_every: 0,
             flush_min_steps: 100,
             flush_max_steps: 1000,
             eval_paths: 10,
@@ -54,6 +59,13 @@ impl RecordingConfig {
     pub fn validate(&self) -> Result<(), String> {
         if self.rollout_every == 0 || self.flush_max_steps == 0 || self.field_grid < 2 {
             return Err("recording.rollout_every and flush_max_steps ≥ 1, field_grid ≥ 2".into());
+        }
+        let c = self.checkpoint_every;
+        if self.snapshot_every > 0 && (c == 0 || !self.snapshot_every.is_multiple_of(c)) {
+            return Err(format!(
+                "recording.snapshot_every = {}: a multiple of recording.checkpoint_every ({c}), or 0",
+                self.snapshot_every
+            ));
         }
         if self.reward_field_bins > 1000 {
             return Err(format!(

@@ -213,6 +213,9 @@ impl<W: Write + Seek> McapSink<W> {
             Event::Checkpoint(c, Some(weights)) => {
                 attach(w, time, &c.attachment, weights)?;
             }
+            Event::Snapshot(s, Some(bytes)) => {
+                attach(w, time, &s.attachment, bytes)?;
+            }
             Event::End(e, Some(weights)) => {
                 attach(w, time, &e.weights_attachment, weights)?;
             }

@@ -442,6 +442,17 @@ impl Sink for RerunSink {
                     ),
                 )
             }
+            Event::Snapshot(snap, _) => {
+                self.at_step(snap.step);
+                self.text(
+                    "DEBUG",
+                    format!(
+                        "snapshot after step {}: {} KB",
+                        snap.step,
+                        snap.size / 1024
+                    ),
+                )
+            }
             Event::SoftQ(m) => tabular::soft_q(&self.rec, m),
             Event::Switch(m) => self.text(
                 "INFO",
