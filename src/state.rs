@@ -47,6 +47,31 @@ impl Array {
     }
 }
 
+/// The element types of the arrays.
+pub trait Element: Sized {
+    const KIND: &'static str;
+    /// The values of `a` if it holds this type.
+    fn of(a: &Array) -> Option<&[Self]>;
+}
+
+macro_rules! element {
+    ($t:ty, $variant:ident) => {
+        impl Element for $t {
+            const KIND: &'static str = stringify!($t);
+            fn of(a: &Array) -> Option<&[$t]> {
+                match a {
+                    Array::$variant(v) => Some(v),
+                    _ => None,
+                }
+            }
+        }
+    };
+}
+
+element!(f32, F32);
+element!(f64, F64);
+element!(u64, U64);
+
 /// A whole snapshot: named arrays.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct State {
@@ -248,52 +273,51 @@ impl Reader<'_> {
         )
     }
 
+    /// The array `key` of `T`, which must hold `n` values (any number
+    /// with `None`).
+    pub fn array<T: Element>(&self, key: &str, n: Option<usize>) -> anyhow::Result<&[T]> {
+        let a = self.get(key)?;
+        match T::of(a) {
+            Some(v) if n.is_none_or(|n| v.len() == n) => Ok(v),
+            _ => Err(self.mismatch(
+                key,
+                a,
+                &match n {
+                    Some(n) => format!("has {n} {}", T::KIND),
+                    None => format!("is {}", T::KIND),
+                },
+            )),
+        }
+    }
+
     /// The f32 array `key`, which must hold `n` values.
     pub fn f32(&self, key: &str, n: usize) -> anyhow::Result<&[f32]> {
-        match self.get(key)? {
-            Array::F32(v) if v.len() == n => Ok(v),
-            a => Err(self.mismatch(key, a, &format!("has {n} f32"))),
-        }
+        self.array(key, Some(n))
     }
 
     /// The f32 array `key`, of any length.
     pub fn f32_any(&self, key: &str) -> anyhow::Result<&[f32]> {
-        match self.get(key)? {
-            Array::F32(v) => Ok(v),
-            a => Err(self.mismatch(key, a, "is f32")),
-        }
+        self.array(key, None)
     }
 
     /// The f64 array `key`, which must hold `n` values.
     pub fn f64(&self, key: &str, n: usize) -> anyhow::Result<&[f64]> {
-        match self.get(key)? {
-            Array::F64(v) if v.len() == n => Ok(v),
-            a => Err(self.mismatch(key, a, &format!("has {n} f64"))),
-        }
+        self.array(key, Some(n))
     }
 
     /// The f64 array `key`, of any length.
     pub fn f64_any(&self, key: &str) -> anyhow::Result<&[f64]> {
-        match self.get(key)? {
-            Array::F64(v) => Ok(v),
-            a => Err(self.mismatch(key, a, "is f64")),
-        }
+        self.array(key, None)
     }
 
     /// The u64 array `key`, which must hold `n` values.
     pub fn u64(&self, key: &str, n: usize) -> anyhow::Result<&[u64]> {
-        match self.get(key)? {
-            Array::U64(v) if v.len() == n => Ok(v),
-            a => Err(self.mismatch(key, a, &format!("has {n} u64"))),
-        }
+        self.array(key, Some(n))
     }
 
     /// The u64 array `key`, of any length.
     pub fn u64_any(&self, key: &str) -> anyhow::Result<&[u64]> {
-        match self.get(key)? {
-            Array::U64(v) => Ok(v),
-            a => Err(self.mismatch(key, a, "is u64")),
-        }
+        self.array(key, None)
     }
 
     /// One counter.
