@@ -303,3 +303,85 @@ fn offline_source(file: &Path, p: &pb::Provenance) -> anyhow::Result<Vec<pb::Tra
     }
     Ok(src.transitions()?)
 }
+
+#[cfg(test)]
+mod tests {
+    use sha2::{Digest as _, Sha256};
+
+    use crate::config::{AgentKind, Config};
+    use crate::event::{self, Event};
+    use crate::pb;
+    use crate::recording::{Recording, step_of};
+    use crate::rng::{Stream, StreamName};
+    use crate::sink::Memory;
+    use crate::source::Live;
+    use crate::state::State;
+    use crate::trainer::Trainer;
+
+    /// A recording made with `recording.snapshot_every` carries each
+    /// snapshot as the attachment its message names, of the size and
+    /// SHA-256 it gives; a run that goes on from the first, with the
+    /// recorded transitions before it, emits every checked message the file
+    /// holds after it, byte for byte.
+    #[test]
+    fn a_recording_carries_its_snapshots_and_goes_on_from_them() {
+        let mut cfg = Config::for_run("stochastic2d", AgentKind::RsvacTd3);
+        cfg.steps = 240;
+        cfg.schedule.start_steps = 60;
+        cfg.recording.checkpoint_every = 40;
+        cfg.recording.snapshot_every = 120;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.mcap");
+        let viz = crate::view::Targets::default();
+        super::super::record::record(&cfg, &path, true, &viz).unwrap();
+        let rec = Recording::open(&path).unwrap();
+        let snaps: Vec<pb::Snapshot> = rec
+            .messages
+            .iter()
+            .filter(|m| m.channel == event::SNAPSHOT)
+            .map(|m| match Event::decode(m.channel, &m.data).unwrap() {
+                Event::Snapshot(s, _) => s,
+                e => panic!("{e:?} on the snapshot channel"),
+            })
+            .collect();
+        assert_eq!(snaps.iter().map(|s| s.step).collect::<Vec<_>>(), [119]);
+        let s = &snaps[0];
+        let bytes = rec.attachment(&s.attachment).unwrap();
+        assert_eq!(
+            (bytes.len() as u64, hex::encode(Sha256::digest(&bytes))),
+            (s.size, s.sha256.clone())
+        );
+        let at = s.step + 1;
+        let prefix = rec
+            .transitions()
+            .unwrap()
+            .into_iter()
+            .filter(|t| t.step < at)
+            .collect();
+        let mut t = Trainer::new(&cfg, true).unwrap();
+        t.resume_from(State::from_bytes(&bytes).unwrap(), prefix);
+        let mut live = Live {
+            env: crate::env::make(&cfg, Stream::new(cfg.seed, StreamName::Env)).unwrap(),
+        };
+        let mut sink = Memory::default();
+        t.run(&mut live, &mut sink, t.header(None)).unwrap();
+        let resumed: Vec<(&str, u64, Vec<u8>)> = sink
+            .0
+            .iter()
+            .filter(|e| e.channel().checked())
+            .map(|e| (e.channel().topic, e.step(), e.encode()))
+            .collect();
+        let recorded: Vec<(&str, u64, Vec<u8>)> = rec
+            .messages
+            .iter()
+            .filter(|m| m.channel.checked() && step_of(m.log_time) >= at)
+            .map(|m| (m.channel.topic, step_of(m.log_time), m.data.clone()))
+            .collect();
+        assert!(
+            recorded.len() > 200,
+            "{} messages after the snapshot",
+            recorded.len()
+        );
+        assert_eq!(resumed, recorded);
+    }
+}
