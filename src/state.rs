@@ -117,23 +117,6 @@ impl State {
         }
     }
 
-    /// Every array's name, sorted.
-    pub fn names(&self) -> impl Iterator<Item = &str> {
-        self.arrays.keys().map(String::as_str)
-    }
-
-    /// Bytes of every array's values together.
-    pub fn payload_bytes(&self) -> usize {
-        self.arrays
-            .values()
-            .map(|a| match a {
-                Array::F32(v) => 4 * v.len(),
-                Array::F64(v) => 8 * v.len(),
-                Array::U64(v) => 8 * v.len(),
-            })
-            .sum()
-    }
-
     /// The state as one safetensors blob.
     pub fn to_bytes(&self) -> anyhow::Result<Vec<u8>> {
         let bytes: Vec<(String, Bytes)> = self
