@@ -398,4 +398,21 @@ pub fn exercise(bytes: &[u8], is_toml: bool, with_view: bool, cx: &Context) {
     let _ = rec.transitions();
     let _ = rec.host();
     let _ = crate::recording::weights::final_weights(&rec);
+    // resume's: the snapshots, each read, checked and restored into a
+    // trainer, last first. Only under the seed's own config: a damaged one
+    // may ask for networks of any size, which building a trainer allocates.
+    if let Some(seed) = &cx.against
+        && seed.header.config_toml == rec.header.config_toml
+        && let Ok(cfg) = crate::config::Config::from_recorded_toml(&rec.header.config_toml)
+        && cfg.validate().is_ok()
+    {
+        let live = || -> anyhow::Result<Box<dyn crate::source::Source>> {
+            let env = crate::env::make(
+                &cfg,
+                crate::rng::Stream::new(cfg.seed, crate::rng::StreamName::Env),
+            )?;
+            Ok(Box::new(crate::source::Live { env }))
+        };
+        let _ = crate::cli::resume::restore_snapshot(&rec, &cfg, &live);
+    }
 }

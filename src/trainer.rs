@@ -107,9 +107,9 @@ pub struct Trainer {
     /// The last checkpoint's weights (or the initial ones before the
     /// first): what a diverged run attaches.
     last_good: Option<(String, Arc<Vec<u8>>)>,
-    /// Go on from a snapshot ([`Trainer::resume_from`]): its state and the
-    /// recorded transitions before it.
-    resume: Option<(State, Vec<pb::Transition>)>,
+    /// Go on from a snapshot ([`Trainer::resume_from`]): the first step to
+    /// run, the loop's place and the checkpoints emitted before it.
+    resumed: Option<(u64, Cursor, u64)>,
 }
 
 impl Trainer {
@@ -142,7 +142,7 @@ impl Trainer {
             interrupt: None,
             interrupt_after: None,
             last_good: None,
-            resume: None,
+            resumed: None,
         })
     }
 
@@ -188,11 +188,24 @@ impl Trainer {
     /// Makes [`Trainer::run`] go on from `state` (a [`Trainer::snapshot`]
     /// of a run of this config) instead of starting: `prefix` is the
     /// recorded transitions of every step before it, from which D_env (and
-    /// MVPI's reward window) are rebuilt. The run then emits what the run
-    /// that was snapshotted emitted after that step (no header: the
-    /// resumed recording holds it), with the same bits.
-    pub fn resume_from(&mut self, state: State, prefix: Vec<pb::Transition>) {
-        self.resume = Some((state, prefix));
+    /// MVPI's reward window) are rebuilt, and `source` is the one `run` will
+    /// be given. The run then emits what the run that was snapshotted
+    /// emitted after that step (no header: the resumed recording holds it),
+    /// with the same bits. Returns the restored networks' checkpoint at the
+    /// snapshot's step, which equals the one the snapshotted run recorded
+    /// there if the snapshot is that run's. On an error the trainer is half
+    /// restored: build another.
+    pub fn resume_from(
+        &mut self,
+        state: &State,
+        prefix: &[pb::Transition],
+        source: &mut dyn Source,
+    ) -> anyhow::Result<pb::Checkpoint> {
+        let (first, cur, checkpoints, at) = self
+            .restore(state, prefix, source)
+            .context("cannot go on from the snapshot")?;
+        self.resumed = Some((first, cur, checkpoints));
+        Ok(at)
     }
 
     /// Where the training steps' time went so far, for agents that keep it.
@@ -223,7 +236,7 @@ impl Trainer {
     ) -> anyhow::Result<RunSummary> {
         let mut out = Outbox::new(sink);
         let mut summary = RunSummary::default();
-        let (first, mut cur) = match self.resume.take() {
+        let (first, mut cur) = match self.resumed.take() {
             None => {
                 out.emit(Event::Header(header))?;
                 let cur = Cursor {
@@ -239,9 +252,10 @@ impl Trainer {
                 self.last_good = initial.map(|w| (INITIAL_WEIGHTS.to_string(), w));
                 (0, cur)
             }
-            Some((state, prefix)) => self
-                .restore(&state, &prefix, source, &mut summary)
-                .context("cannot go on from the snapshot")?,
+            Some((first, cur, checkpoints)) => {
+                summary.checkpoints = checkpoints;
+                (first, cur)
+            }
         };
         let end = self
             .stop_after
@@ -508,19 +522,19 @@ impl Trainer {
     }
 
     /// Restores [`Trainer::snapshot`]'s `state` after rebuilding D_env from
-    /// `prefix`; returns the first step to run and the loop's place.
+    /// `prefix`; returns the first step to run, the loop's place, the
+    /// checkpoints emitted before it and the restored networks' checkpoint.
     fn restore(
         &mut self,
         state: &State,
         prefix: &[pb::Transition],
         source: &mut dyn Source,
-        summary: &mut RunSummary,
-    ) -> anyhow::Result<(u64, Cursor)> {
+    ) -> anyhow::Result<(u64, Cursor, u64, pb::Checkpoint)> {
         let r = state.reader("trainer");
         let step = r.count("step")?;
-        if step >= self.cfg.steps {
+        if step == 0 || step >= self.cfg.steps {
             anyhow::bail!(
-                "the snapshot is at step {step}, the run has {} steps",
+                "the snapshot is after step {step}, the run has {} steps",
                 self.cfg.steps
             );
         }
@@ -566,13 +580,14 @@ impl Trainer {
                 self.ds
             );
         }
-        summary.checkpoints = r.count("checkpoints")?;
+        let checkpoints = r.count("checkpoints")?;
         // The snapshot follows a checkpoint: what a divergence from here
         // attaches is its weights.
-        if let (_, Some(w)) = self.checkpoint(step - 1, true)? {
+        let (at, weights) = self.checkpoint(step - 1, true)?;
+        if let Some(w) = weights {
             self.last_good = Some((format!("weights-{:09}.safetensors", step - 1), w));
         }
-        Ok((step, cur))
+        Ok((step, cur, checkpoints, at))
     }
 
     /// Parameter hashes of every network; with `weights`, also the safetensors bytes.
@@ -751,10 +766,7 @@ mod tests {
                     continue;
                 };
                 let mut t = Trainer::new(&cfg, true).unwrap();
-                let mut summary = super::RunSummary::default();
-                if t.restore(&state, &prefix, &mut live(&cfg), &mut summary)
-                    .is_err()
-                {
+                if t.resume_from(&state, &prefix, &mut live(&cfg)).is_err() {
                     refused += 1;
                 }
             }
@@ -779,7 +791,7 @@ mod tests {
                 "{what}"
             );
             for (at, state) in snaps {
-                let prefix = events
+                let prefix: Vec<_> = events
                     .iter()
                     .filter_map(|e| match e {
                         Event::Transition(t) if t.step < at => Some(t.clone()),
@@ -787,9 +799,10 @@ mod tests {
                     })
                     .collect();
                 let mut t = Trainer::new(&cfg, true).unwrap();
-                t.resume_from(state, prefix);
+                let mut source = live(&cfg);
+                t.resume_from(&state, &prefix, &mut source).unwrap();
                 let mut sink = Memory::default();
-                t.run(&mut live(&cfg), &mut sink, t.header(None)).unwrap();
+                t.run(&mut source, &mut sink, t.header(None)).unwrap();
                 let after: Vec<&Event> = events
                     .iter()
                     .filter(|e| e.step() >= at && !matches!(e, Event::Header(_)))

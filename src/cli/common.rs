@@ -260,7 +260,14 @@ pub struct ToFile<'a> {
     /// A sink that sees every event before the file does (resume's check of
     /// the recorded prefix).
     pub check: Option<&'a mut dyn crate::sink::Sink>,
+    /// Writes what the file holds before the trainer's first event (a
+    /// resume from a snapshot: the old file's messages up to it) into the
+    /// sink it is given; `check` does not see it.
+    pub prefix: Option<Prefix<'a>>,
 }
+
+/// See [`ToFile::prefix`].
+pub type Prefix<'a> = &'a mut dyn FnMut(&mut dyn crate::sink::Sink) -> anyhow::Result<()>;
 
 impl<'a> ToFile<'a> {
     pub fn new(out: &'a std::path::Path, quiet: bool, viz: &'a crate::view::Targets) -> Self {
@@ -270,6 +277,7 @@ impl<'a> ToFile<'a> {
             viz,
             staged: None,
             check: None,
+            prefix: None,
         }
     }
 }
@@ -294,6 +302,7 @@ pub fn train_to_file(
         viz,
         staged,
         check,
+        prefix,
     } = to;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -320,6 +329,13 @@ pub fn train_to_file(
     trainer.interrupt_on(interrupts()?);
     let mut host = host_info(cfg.schedule.kernels);
     mcap.event(&Event::Host(host.clone()))?;
+    if let Some(copy) = prefix {
+        let mut sinks: Vec<&mut dyn crate::sink::Sink> = vec![&mut mcap, &mut progress];
+        if let Some(r) = rerun.as_mut() {
+            sinks.push(r);
+        }
+        copy(&mut Fanout(sinks))?;
+    }
     let summary = {
         let mut sinks: Vec<&mut dyn crate::sink::Sink> = Vec::new();
         let mut check = check;

@@ -136,7 +136,12 @@ fn resume_existing(
         Ok(r) => r,
         Err(e) => return anew(format!("cannot resume it ({e})")),
     };
-    if rec.header.config_toml != cfg.to_toml() || rec.header.source.is_some() {
+    // The same run at another snapshot cadence goes on at its own.
+    let mut same = cfg.clone();
+    if let Ok(c) = Config::from_recorded_toml(&rec.header.config_toml) {
+        same.recording.snapshot_every = c.recording.snapshot_every;
+    }
+    if rec.header.config_toml != same.to_toml() || rec.header.source.is_some() {
         return anew("it holds a run of other settings".into());
     }
     if let Ok(Some(e)) = rec.end()
@@ -149,7 +154,7 @@ fn resume_existing(
         );
         return Ok(Some(4));
     }
-    match super::resume::resume(&rec, out, quiet, viz) {
+    match super::resume::resume(&rec, out, false, quiet, viz) {
         Ok(outcome) => Ok(Some(super::resume::report(&rec, out, outcome))),
         Err(e) if crate::source::is_divergence(&e) => {
             let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();

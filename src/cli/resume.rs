@@ -2,22 +2,30 @@
 //! interrupted (SIGINT, SIGTERM), into one file that holds the whole run
 //! (docs/architecture.md, "Resuming a run").
 //!
-//! A run's state (networks, optimiser moments, buffers, random streams, the
-//! environment's simulator) is not in its recording, but everything that
-//! made it is: the config, the seed, and every step's messages. So resume
-//! re-runs the recorded config from step 0 on a live environment, as
-//! `record` did, and checks each message the re-run emits against the
-//! recording's, in order, on every deterministic channel (the transitions
-//! hold the actions and what the environment did with them, so the live
-//! environment is re-stepped through the recorded actions and checked
-//! against them). Past the end of the recording it goes on live. The new
-//! file is written beside the old one and takes its name once it holds
-//! every message the old one had: at any moment the path names the longer
-//! of the two, and a resume that is itself killed can be resumed.
+//! A recording made with `recording.snapshot_every` carries the learner's
+//! whole state every so many steps (docs/architecture.md, "Snapshots").
+//! Resume goes on from the last snapshot the file holds whole and that is
+//! the run's own: its SHA-256 is the one its message names, and its
+//! networks, restored, hash to the checkpoint recorded at its step (else
+//! the snapshot before it). The new file gets the old one's messages and
+//! attachments up to that snapshot as they are; the run goes on from it,
+//! and every message it emits that the old file holds (the steps after the
+//! snapshot that were recorded before the kill) is checked against the
+//! recorded one. The cost is the steps after the snapshot, not the run.
 //!
-//! The prefix costs what it cost the first time (it is recomputed, not
-//! loaded); what resume adds over re-recording is the proof that the file
-//! it finishes is the run it says it is.
+//! Without a snapshot (or with `--verify-prefix`), resume re-runs the
+//! recorded config from step 0 on a live environment, as `record` did, and
+//! checks each message the re-run emits against the recording's, in order,
+//! on every deterministic channel (the transitions hold the actions and
+//! what the environment did with them, so the live environment is
+//! re-stepped through the recorded actions and checked against them). The
+//! prefix then costs what it cost the first time; what the re-run adds is
+//! the proof that the file it finishes is the run it says it is.
+//!
+//! Past the end of the recording the run goes on live. The new file is
+//! written beside the old one and takes its name once it holds every
+//! message the old one had: at any moment the path names the longer of the
+//! two, and a resume that is itself killed can be resumed.
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -34,7 +42,10 @@ use crate::recording::{Recording, step_of};
 use crate::rng::{Stream, StreamName};
 use crate::sink::Sink;
 use crate::source::{Divergence, Live, Recorded, Source};
+use crate::state::State;
 use crate::trainer::{RunSummary, Trainer};
+use prost::Message as _;
+use sha2::{Digest as _, Sha256};
 
 #[derive(Debug, Args)]
 pub struct ResumeArgs {
@@ -44,6 +55,10 @@ pub struct ResumeArgs {
     /// file replaces FILE once it holds everything FILE held).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Re-run the whole recorded prefix from step 0 and check every message
+    /// of it, rather than go on from the file's last snapshot.
+    #[arg(long)]
+    pub verify_prefix: bool,
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
@@ -123,7 +138,7 @@ pub fn run(a: ResumeArgs) -> anyhow::Result<u8> {
     let rec = Recording::open(&a.file)?;
     let out = a.out.clone().unwrap_or_else(|| a.file.clone());
     let viz = a.viz.targets()?;
-    let outcome = resume(&rec, &out, a.quiet, &viz)?;
+    let outcome = resume(&rec, &out, a.verify_prefix, a.quiet, &viz)?;
     Ok(report(&rec, &out, outcome))
 }
 
@@ -132,9 +147,13 @@ pub enum Outcome {
     /// The file holds a complete run already.
     Complete,
     /// The run was re-run through its prefix (`matched` messages, `steps`
-    /// transitions) and went on into `out`.
+    /// transitions), or from the snapshot after `snapshot` steps through the
+    /// messages recorded after it, and went on into `out`.
     Resumed {
         summary: Box<RunSummary>,
+        /// The steps before the snapshot it went on from, and the messages
+        /// copied from the old file up to it.
+        snapshot: Option<(u64, usize)>,
         matched: usize,
         /// The messages of the recorded prefix (more than `matched` if the
         /// resume was itself interrupted before it re-ran them all).
@@ -156,23 +175,37 @@ pub fn report(rec: &Recording, out: &Path, outcome: Outcome) -> u8 {
         }
         Outcome::Resumed {
             summary,
+            snapshot,
             matched,
             prefix,
             steps: _,
         } if matched < prefix => {
+            let what = match snapshot {
+                None => format!("{file}'s recorded prefix"),
+                Some((n, _)) => format!("what {file} recorded after its snapshot after step {n}"),
+            };
             println!(
-                "interrupted while re-running {file}'s recorded prefix ({matched} of its {prefix} messages identical so far); {file} is as it was"
+                "interrupted while re-running {what} ({matched} of its {prefix} messages identical so far); {file} is as it was"
             );
             super::common::stop_status(&summary.stop, &rec.path)
         }
         Outcome::Resumed {
             summary,
+            snapshot,
             matched,
             prefix: _,
             steps,
         } => {
+            let how = match snapshot {
+                None => format!(
+                    "after its {steps} recorded steps (every one of its {matched} messages re-run and identical)"
+                ),
+                Some((n, copied)) => format!(
+                    "from its snapshot after step {n} of its {steps} recorded steps ({copied} messages copied, the {matched} after it re-run and identical)"
+                ),
+            };
             println!(
-                "resumed {file} after its {steps} recorded steps (every one of its {matched} messages re-run and identical): {} steps, {} episodes, {} updates in {}",
+                "resumed {file} {how}: {} steps, {} episodes, {} updates in {}",
                 summary.steps,
                 summary.episodes,
                 summary.updates,
@@ -186,10 +219,12 @@ pub fn report(rec: &Recording, out: &Path, outcome: Outcome) -> u8 {
 /// Finishes the run `rec` holds into `out` (which may be `rec`'s own path:
 /// the new file then replaces it once it holds all it held). An error whose
 /// chain holds a [`Divergence`] is a prefix that does not verify; `rec`'s
-/// file is then as it was.
+/// file is then as it was. `verify_prefix` re-runs the prefix from step 0
+/// even where the file holds a snapshot to go on from.
 pub fn resume(
     rec: &Recording,
     out: &Path,
+    verify_prefix: bool,
     quiet: bool,
     viz: &crate::view::Targets,
 ) -> anyhow::Result<Outcome> {
@@ -219,23 +254,50 @@ pub fn resume(
         );
     }
     super::replay::warn_host(rec, &cfg)?;
-    // Everything the re-run must reproduce: every checked message but the
-    // interruption's end message.
-    let expected: VecDeque<RecordedMessage> = rec
-        .messages
+    let offline = match &rec.header.source {
+        None => None,
+        Some(p) => Some(offline_source(&rec.path, p)?),
+    };
+    let make_source = || -> anyhow::Result<Box<dyn Source>> {
+        Ok(match &offline {
+            None => Box::new(Live {
+                env: crate::env::make(&cfg, Stream::new(cfg.seed, StreamName::Env))?,
+            }),
+            Some(t) => Box::new(Recorded::new(t.clone(), false)),
+        })
+    };
+    // Everything the new file must hold to replace the old one: every
+    // checked message but the interruption's end message.
+    let resumes = |m: &&RecordedMessage| m.channel.checked() && m.channel != event::END;
+    let total = rec.messages.iter().filter(resumes).count();
+    let start = match verify_prefix {
+        true => None,
+        false => {
+            let (start, notes) = from_snapshot(rec, &cfg, &make_source)?;
+            for n in notes {
+                eprintln!("rsvac: {file}: {n}");
+            }
+            start
+        }
+    };
+    let (mut trainer, mut source, cut) = match start {
+        Some(s) => (s.trainer, s.source, Some((s.cut, s.steps))),
+        None => (Trainer::new(&cfg, true)?, make_source()?, None),
+    };
+    let header = trainer.header(rec.header.source.clone());
+    // What the run must reproduce: the checked messages after the snapshot
+    // (after the header's place without one).
+    let after = cut.map_or(0, |(i, _)| i + 1);
+    let expected: VecDeque<RecordedMessage> = rec.messages[after..]
         .iter()
-        .filter(|m| m.channel.checked() && m.channel != event::END)
+        .filter(resumes)
         .cloned()
         .collect();
+    let copied = rec.messages[..after]
+        .iter()
+        .filter(|m| m.channel != event::HOST)
+        .count();
     let steps = rec.count(event::TRANSITION);
-    let mut source: Box<dyn Source> = match &rec.header.source {
-        None => Box::new(Live {
-            env: crate::env::make(&cfg, Stream::new(cfg.seed, StreamName::Env))?,
-        }),
-        Some(p) => Box::new(Recorded::new(offline_source(&rec.path, p)?, false)),
-    };
-    let mut trainer = Trainer::new(&cfg, true)?;
-    let header = trainer.header(rec.header.source.clone());
     // The same file, however its two paths are spelled.
     let same = out == rec.path
         || (out.exists()
@@ -243,7 +305,7 @@ pub fn resume(
     let staged = same.then(|| {
         let mut name = rec.path.as_os_str().to_owned();
         name.push(".resuming");
-        (PathBuf::from(name), expected.len())
+        (PathBuf::from(name), total)
     });
     let tmp = staged.as_ref().map(|s| s.0.clone());
     let prefix = expected.len();
@@ -252,12 +314,14 @@ pub fn resume(
         matched: 0,
         interrupted: false,
     };
+    let mut copy = |sink: &mut dyn Sink| copy_prefix(rec, after, sink);
     let to = super::common::ToFile {
         out,
         quiet,
         viz,
         staged,
         check: Some(&mut check),
+        prefix: cut.map(|_| &mut copy as super::common::Prefix<'_>),
     };
     let result = super::common::train_to_file(&mut trainer, &mut *source, header, &cfg, to);
     // A new file still under its staging name has less than the old one (the
@@ -268,6 +332,7 @@ pub fn resume(
     match result {
         Ok(summary) => Ok(Outcome::Resumed {
             summary: Box::new(summary),
+            snapshot: cut.map(|(_, n)| (n, copied)),
             matched: check.matched,
             prefix,
             steps,
@@ -281,6 +346,166 @@ pub fn resume(
             Err(e.context(format!("cannot resume {file}")))
         }
     }
+}
+
+/// A trainer restored from a snapshot of the run, ready to go on.
+pub(crate) struct Start {
+    trainer: Trainer,
+    source: Box<dyn Source>,
+    /// The snapshot's message in `rec.messages`: it and everything before
+    /// it are copied.
+    cut: usize,
+    /// The steps before it.
+    steps: u64,
+}
+
+/// The last snapshot in `rec` the run can go on from, restored (`None`
+/// where there is none), and why each later one is not used, or why none
+/// is. `cfg` is the recorded config.
+fn from_snapshot(
+    rec: &Recording,
+    cfg: &Config,
+    make_source: &dyn Fn() -> anyhow::Result<Box<dyn Source>>,
+) -> anyhow::Result<(Option<Start>, Vec<String>)> {
+    if rec.count(event::SNAPSHOT) == 0 {
+        return Ok((None, Vec::new()));
+    }
+    // Copied, the old file's messages must be what this build emits: the
+    // same header (version, commit, config).
+    let ours = Trainer::new(cfg, true)?
+        .header(rec.header.source.clone())
+        .encode_to_vec();
+    let recorded = rec.messages.iter().find(|m| m.channel == event::HEADER);
+    if recorded.map(|m| &m.data) != Some(&ours) {
+        let why = format!(
+            "recorded by rsvac {} (commit {}), not this build: its prefix is re-run from step 0 to be checked",
+            rec.header.crate_version, rec.header.git_commit
+        );
+        return Ok((None, vec![why]));
+    }
+    restore_snapshot(rec, cfg, make_source)
+}
+
+/// [`from_snapshot`] past its check of the header: each snapshot, last
+/// first, read, checked and restored into a trainer of `cfg` (what `rsvac
+/// fuzz` runs on damaged files).
+pub(crate) fn restore_snapshot(
+    rec: &Recording,
+    cfg: &Config,
+    make_source: &dyn Fn() -> anyhow::Result<Box<dyn Source>>,
+) -> anyhow::Result<(Option<Start>, Vec<String>)> {
+    let snaps: Vec<(usize, pb::Snapshot)> = rec
+        .messages
+        .iter()
+        .enumerate()
+        .filter(|(_, m)| m.channel == event::SNAPSHOT)
+        .filter_map(|(i, m)| match Event::decode(m.channel, &m.data) {
+            Ok(Event::Snapshot(s, _)) => Some((i, s)),
+            _ => None,
+        })
+        .collect();
+    let mut notes = Vec::new();
+    let transitions = rec.transitions()?;
+    let checkpoints: Vec<pb::Checkpoint> = rec
+        .events(event::CHECKPOINT)?
+        .into_iter()
+        .filter_map(|e| match e {
+            Event::Checkpoint(c, _) => Some(c),
+            _ => None,
+        })
+        .collect();
+    for (cut, s) in snaps.into_iter().rev() {
+        let steps = s.step + 1;
+        let tried = (|| -> anyhow::Result<Start> {
+            let bytes = rec
+                .attachment(&s.attachment)
+                .context("its attachment is not in the file whole")?;
+            if bytes.len() as u64 != s.size || hex::encode(Sha256::digest(&bytes)) != s.sha256 {
+                anyhow::bail!("its attachment is not the one its message names (size, SHA-256)");
+            }
+            let state = State::from_bytes(&bytes)?;
+            let at = checkpoints
+                .iter()
+                .find(|c| c.step == s.step)
+                .context("the file has no checkpoint at its step")?;
+            let prefix: Vec<pb::Transition> = transitions
+                .iter()
+                .take_while(|t| t.step < steps)
+                .cloned()
+                .collect();
+            let mut trainer = Trainer::new(cfg, true)?;
+            let mut source = make_source()?;
+            let restored = trainer.resume_from(&state, &prefix, &mut *source)?;
+            if restored.networks != at.networks {
+                anyhow::bail!(
+                    "its networks do not hash to the checkpoint recorded after step {steps}"
+                );
+            }
+            Ok(Start {
+                trainer,
+                source,
+                cut,
+                steps,
+            })
+        })();
+        match tried {
+            Ok(start) => return Ok((Some(start), notes)),
+            Err(e) => notes.push(format!(
+                "its snapshot after step {steps} is not used: {e:#}"
+            )),
+        }
+    }
+    notes.push("no snapshot to go on from: its prefix is re-run from step 0".into());
+    Ok((None, notes))
+}
+
+/// Writes `rec`'s first `upto` messages but its host records into `sink`,
+/// with the attachments they name: the new file's copy of the old one up
+/// to a snapshot.
+fn copy_prefix(rec: &Recording, upto: usize, sink: &mut dyn Sink) -> anyhow::Result<()> {
+    let attached = |name: &str| -> anyhow::Result<Option<std::sync::Arc<Vec<u8>>>> {
+        match name.is_empty() {
+            true => Ok(None),
+            false => rec
+                .attachment(name)
+                .map(|b| Some(std::sync::Arc::new(b)))
+                .with_context(|| {
+                    format!(
+                        "{}: attachment {name} is not in the file",
+                        rec.path.display()
+                    )
+                }),
+        }
+    };
+    for (i, m) in rec.messages[..upto].iter().enumerate() {
+        if m.channel == event::HOST {
+            continue;
+        }
+        let e = Event::decode(m.channel, &m.data).with_context(|| {
+            format!(
+                "{}: message {i} ({}) does not decode",
+                rec.path.display(),
+                m.channel.topic
+            )
+        })?;
+        let e = match e {
+            Event::Checkpoint(c, _) => {
+                let w = attached(&c.attachment)?;
+                Event::Checkpoint(c, w)
+            }
+            Event::Snapshot(s, _) => {
+                let b = attached(&s.attachment)?;
+                Event::Snapshot(s, b)
+            }
+            Event::End(e, _) => {
+                let w = attached(&e.weights_attachment)?;
+                Event::End(e, w)
+            }
+            e => e,
+        };
+        sink.event(&e)?;
+    }
+    Ok(())
 }
 
 /// The transitions an offline retraining learnt from: its source recording,
@@ -352,17 +577,18 @@ mod tests {
             (s.size, s.sha256.clone())
         );
         let at = s.step + 1;
-        let prefix = rec
+        let prefix: Vec<pb::Transition> = rec
             .transitions()
             .unwrap()
             .into_iter()
             .filter(|t| t.step < at)
             .collect();
         let mut t = Trainer::new(&cfg, true).unwrap();
-        t.resume_from(State::from_bytes(&bytes).unwrap(), prefix);
         let mut live = Live {
             env: crate::env::make(&cfg, Stream::new(cfg.seed, StreamName::Env)).unwrap(),
         };
+        t.resume_from(&State::from_bytes(&bytes).unwrap(), &prefix, &mut live)
+            .unwrap();
         let mut sink = Memory::default();
         t.run(&mut live, &mut sink, t.header(None)).unwrap();
         let resumed: Vec<(&str, u64, Vec<u8>)> = sink
@@ -383,5 +609,157 @@ mod tests {
             recorded.len()
         );
         assert_eq!(resumed, recorded);
+    }
+
+    /// Records `cfg` (snapshots every `every` steps) whole, then cuts the
+    /// file short as `kill -9` would at several points (a third in, two
+    /// inside the first snapshot's attachment, between the first two
+    /// snapshots, inside the last one's attachment, after it), resumes each
+    /// in place, and checks the result against the whole run: no difference
+    /// on any deterministic channel (`rsvac diff`), the same attachments
+    /// (weights and snapshots) byte for byte, and a resume that went on from
+    /// the last snapshot the file holds whole (re-ran its prefix where it
+    /// holds none).
+    fn killed_runs_resume_from_their_snapshots(cfg: &Config, every: u64) {
+        let mut cfg = cfg.clone();
+        cfg.recording.snapshot_every = every;
+        let what = format!("{} on {}", cfg.agent, cfg.env.name);
+        let dir = tempfile::tempdir().unwrap();
+        let whole = dir.path().join("whole.mcap");
+        let viz = crate::view::Targets::default();
+        super::super::record::record(&cfg, &whole, true, &viz).unwrap();
+        let bytes = std::fs::read(&whole).unwrap();
+        let full = Recording::open(&whole).unwrap();
+        let snaps: Vec<(u64, usize, usize)> = full
+            .events(event::SNAPSHOT)
+            .unwrap()
+            .into_iter()
+            .map(|e| match e {
+                // Steps before it, where its attachment starts, its size.
+                Event::Snapshot(s, _) => {
+                    let at = bytes
+                        .windows(s.attachment.len())
+                        .position(|w| w == s.attachment.as_bytes())
+                        .expect("the snapshot's attachment");
+                    (s.step + 1, at, s.size as usize)
+                }
+                e => panic!("{e:?}"),
+            })
+            .collect();
+        assert!(snaps.len() >= 2, "{what}: snapshots {snaps:?}");
+        let (first, last) = (snaps[0], snaps[snaps.len() - 1]);
+        let end = |s: (u64, usize, usize)| s.1 + s.2 + 100;
+        // Where the file is cut, and the snapshot the resume goes on from.
+        let cuts = [
+            // Inside the first snapshot: none whole, the prefix is re-run.
+            (first.1 + 1000, None),
+            ((end(first) + snaps[1].1) / 2, Some(first.0)),
+            (last.1 + 1000, Some(snaps[snaps.len() - 2].0)),
+            ((end(last) + bytes.len()) / 2, Some(last.0)),
+        ];
+        let attachments = |r: &Recording| -> Vec<(String, Vec<u8>)> {
+            let mut v: Vec<_> = r
+                .attachments()
+                .into_iter()
+                .map(|(n, _)| {
+                    let b = r.attachment(&n).unwrap();
+                    (n, b)
+                })
+                .collect();
+            v.sort();
+            v
+        };
+        for (i, (cut, from)) in cuts.into_iter().enumerate() {
+            let path = dir.path().join(format!("killed{i}.mcap"));
+            std::fs::write(&path, &bytes[..cut]).unwrap();
+            let rec = Recording::open(&path).unwrap();
+            assert!(rec.truncated.is_some(), "{what}: cut {i}");
+            let outcome = super::resume(&rec, &path, false, true, &viz).unwrap();
+            let super::Outcome::Resumed { snapshot, .. } = outcome else {
+                panic!("{what}: cut {i} is complete");
+            };
+            assert_eq!(snapshot.map(|s| s.0), from, "{what}: cut {i}");
+            let resumed = Recording::open(&path).unwrap();
+            let (text, same) = super::super::diff::render(&full, &resumed);
+            assert!(same, "{what}: cut {i} (from {from:?}): {text}");
+            assert!(
+                attachments(&resumed) == attachments(&full),
+                "{what}: cut {i}: the attachments differ"
+            );
+        }
+    }
+
+    /// Every agent on the 2D world, and rsVAC-SAC with dual β and a slow
+    /// V_ψ, killed at three points, resumes from its snapshots into the run
+    /// never killed.
+    #[test]
+    fn a_killed_run_resumes_from_its_last_whole_snapshot_to_the_bits_of_the_run_never_killed() {
+        let mut cases: Vec<Config> = AgentKind::ALL
+            .into_iter()
+            .map(|a| Config::for_run("stochastic2d", a))
+            .collect();
+        let mut dual = Config::for_run("stochastic2d", AgentKind::RsvacSac);
+        dual.dual_beta.enabled = true;
+        dual.model.value_tau = 0.5;
+        cases.push(dual);
+        for mut cfg in cases {
+            cfg.steps = 480;
+            if cfg.agent != AgentKind::Mg {
+                cfg.schedule.start_steps = 60;
+            }
+            cfg.recording.checkpoint_every = 40;
+            cfg.recording.flush_min_steps = 10;
+            cfg.recording.flush_max_steps = 20;
+            cfg.eval.every = 120;
+            cfg.eval.episodes = 2;
+            killed_runs_resume_from_their_snapshots(&cfg, 120);
+        }
+    }
+
+    /// The same on MuJoCo: every agent on InvertedPendulum, TD3 and
+    /// rsVAC-TD3 on HalfCheetah.
+    #[cfg(feature = "mujoco")]
+    #[test]
+    fn a_killed_mujoco_run_resumes_from_its_last_whole_snapshot_to_the_bits_of_the_run_never_killed()
+     {
+        let mut cases: Vec<Config> = AgentKind::ALL
+            .into_iter()
+            .map(|a| Config::for_run("inverted-pendulum", a))
+            .collect();
+        for a in [AgentKind::Td3, AgentKind::RsvacTd3] {
+            cases.push(Config::for_run("half-cheetah", a));
+        }
+        for mut cfg in cases {
+            cfg.seed = 5;
+            cfg.steps = 360;
+            if cfg.agent != AgentKind::Mg {
+                cfg.schedule.start_steps = 60;
+            }
+            cfg.recording.checkpoint_every = 60;
+            cfg.recording.flush_min_steps = 10;
+            cfg.recording.flush_max_steps = 20;
+            cfg.eval.every = 120;
+            cfg.eval.episodes = 1;
+            killed_runs_resume_from_their_snapshots(&cfg, 120);
+        }
+    }
+
+    /// The fuzzing seed with snapshots (tests/fuzz/, docs/fuzzing.md) goes
+    /// on from its last under the path `rsvac fuzz` drives: were its config
+    /// no longer this version's, or its snapshots no longer readable, the
+    /// fuzzer would damage a file whose snapshots it never restores.
+    #[test]
+    fn the_fuzzing_seed_with_snapshots_restores_from_its_last() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fuzz/seed-2d-snapshots.mcap");
+        let rec = Recording::open(&path).unwrap();
+        let cfg = Config::from_recorded_toml(&rec.header.config_toml).unwrap();
+        assert_eq!(cfg.to_toml(), rec.header.config_toml);
+        let live = || -> anyhow::Result<Box<dyn crate::source::Source>> {
+            let env = crate::env::make(&cfg, Stream::new(cfg.seed, StreamName::Env))?;
+            Ok(Box::new(Live { env }))
+        };
+        let (start, notes) = super::restore_snapshot(&rec, &cfg, &live).unwrap();
+        assert_eq!(start.map(|s| s.steps), Some(200), "{notes:?}");
     }
 }

@@ -63,6 +63,10 @@ impl Config {
                 "ant" => 250,
                 _ => 50,
             };
+            // One snapshot is 3.0–8.2 MB, a 10⁵-step recording 22–108 MB:
+            // one every 2·10⁵ steps keeps a 10⁶-step run's within 10 % of
+            // its recording (docs/architecture.md, "Snapshots").
+            c.recording.snapshot_every = 200_000;
         }
         c
     }

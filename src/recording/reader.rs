@@ -58,7 +58,9 @@ pub struct Recording {
     /// Messages on topics this version does not know (kept for `info`).
     pub unknown_topics: Vec<String>,
     bytes: Vec<u8>,
-    summary: Option<mcap::Summary>,
+    /// Where each attachment lies: the summary's index in an intact file,
+    /// the complete attachment records before the damage in a truncated one.
+    attachment_index: Vec<mcap::records::AttachmentIndex>,
 }
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
@@ -333,6 +335,43 @@ pub fn check_chunks(bytes: &[u8]) -> Result<(), (usize, String)> {
     Ok(())
 }
 
+/// The attachment records among the top-level records of `bytes` (a file
+/// without its summary, already walked by [`check_chunks`]), up to the first
+/// that is cut short or fails its CRC: what a killed run had written whole.
+fn attachment_records(bytes: &[u8]) -> Vec<mcap::records::AttachmentIndex> {
+    const ATTACHMENT: u8 = 0x09;
+    let mut found = Vec::new();
+    let mut at = MAGIC.len();
+    while let Some(len) = bytes
+        .get(at + 1..at + 9)
+        .map(|s| u64::from_le_bytes(s.try_into().expect("8 bytes")))
+    {
+        let body_start = at + 9;
+        if len > (bytes.len() - body_start) as u64 {
+            break;
+        }
+        let end = body_start + len as usize;
+        if bytes[at] == ATTACHMENT {
+            match mcap::parse_record(ATTACHMENT, &bytes[body_start..end]) {
+                Ok(mcap::records::Record::Attachment { header, data, .. }) => {
+                    found.push(mcap::records::AttachmentIndex {
+                        offset: at as u64,
+                        length: (end - at) as u64,
+                        log_time: header.log_time,
+                        create_time: header.create_time,
+                        data_size: data.len() as u64,
+                        name: header.name,
+                        media_type: header.media_type,
+                    })
+                }
+                _ => break,
+            }
+        }
+        at = end;
+    }
+    found
+}
+
 impl Recording {
     pub fn open(path: &Path) -> Result<Recording, RecordingError> {
         let bytes = std::fs::read(path).map_err(|source| RecordingError::Io {
@@ -418,6 +457,10 @@ impl Recording {
                 }
             },
         };
+        let attachment_index = match summary {
+            Some(s) => s.attachment_indexes,
+            None => attachment_records(readable),
+        };
         let sha256 = hex::encode(Sha256::digest(&bytes));
         Ok(Recording {
             path: path.to_path_buf(),
@@ -427,7 +470,7 @@ impl Recording {
             truncated,
             unknown_topics,
             bytes,
-            summary,
+            attachment_index,
         })
     }
 
@@ -531,23 +574,23 @@ impl Recording {
             .count()
     }
 
-    /// Names and sizes of the attachments (intact files only).
+    /// Names and sizes of the attachments: in a truncated file, those
+    /// written whole before it ends.
     pub fn attachments(&self) -> Vec<(String, u64)> {
-        self.summary
-            .as_ref()
-            .map(|s| {
-                s.attachment_indexes
-                    .iter()
-                    .map(|a| (a.name.clone(), a.data_size))
-                    .collect()
-            })
-            .unwrap_or_default()
+        self.attachment_index
+            .iter()
+            .map(|a| (a.name.clone(), a.data_size))
+            .collect()
     }
 
-    /// The bytes of the attachment `name`, if the file is intact and has it.
+    /// The bytes of the attachment `name`, if the file has it whole (the
+    /// last of that name).
     pub fn attachment(&self, name: &str) -> Option<Vec<u8>> {
-        let s = self.summary.as_ref()?;
-        let idx = s.attachment_indexes.iter().find(|a| a.name == name)?;
+        let idx = self
+            .attachment_index
+            .iter()
+            .rev()
+            .find(|a| a.name == name)?;
         mcap::read::attachment(&self.bytes, idx)
             .ok()
             .map(|a| a.data.into_owned())

@@ -286,10 +286,17 @@ pub fn cards_under(dir: &Path) -> Vec<(PathBuf, Config)> {
 }
 
 /// How a recorded config differs from `cell`'s (as [`settings_differ`]).
+/// How often the run snapshots itself is not a difference: it changes only
+/// the snapshot channel, which comparisons and cards skip.
 pub fn config_differs(recorded_toml: &str, cell: &Cell) -> Vec<String> {
     let recorded = match Config::from_recorded_toml(recorded_toml) {
-        Ok(c) if c == cell.config => return Vec::new(),
-        Ok(c) => c,
+        Ok(mut c) => {
+            c.recording.snapshot_every = cell.config.recording.snapshot_every;
+            if c == cell.config {
+                return Vec::new();
+            }
+            c
+        }
         Err(e) => return vec![format!("its config does not parse: {e}")],
     };
     let flat = |c: &Config| {

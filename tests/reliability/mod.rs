@@ -166,6 +166,75 @@ fn a_run_killed_at_any_point_resumes_to_the_bits_of_the_run_never_killed() {
     }
 }
 
+/// A run recorded with snapshots and killed with SIGKILL after its second
+/// resumes from that snapshot, not from step 0; killed again while it is
+/// being resumed (once the new file has the old one's name) it resumes from
+/// a snapshot again; `--verify-prefix` re-runs the prefix instead; both
+/// files are the run never killed.
+#[test]
+fn a_killed_run_with_snapshots_resumes_from_its_last() {
+    let d = dir(RUN);
+    let r = d.path();
+    let snaps = ["--set", "recording.snapshot_every=500"];
+    ok(&rsvac(&record_args("full.mcap", &snaps), r));
+    let bytes = std::fs::read(r.join("full.mcap")).unwrap();
+    // Past the second snapshot's attachment (at step 1,000 of 1,500).
+    let name = b"snapshot-000000999.safetensors";
+    let at = bytes
+        .windows(name.len())
+        .position(|w| w == name)
+        .expect("the snapshot after step 1000");
+    let size = Recording::open(&r.join("full.mcap"))
+        .unwrap()
+        .attachments()
+        .into_iter()
+        .find(|(n, _)| n.as_bytes() == name)
+        .unwrap()
+        .1;
+    let kill_at = at as u64 + size + (bytes.len() as u64 - at as u64 - size) / 3;
+    let mut child = spawn(&record_args("killed.mcap", &snaps), r);
+    signal_at(&mut child, &r.join("killed.mcap"), kill_at, libc::SIGKILL);
+    assert_eq!(wait(child).0, None, "killed by a signal");
+    let rec = Recording::open(&r.join("killed.mcap")).unwrap();
+    assert!(rec.truncated.is_some());
+    assert!(rec.last_step() >= 1000, "{}", rec.last_step());
+    std::fs::copy(r.join("killed.mcap"), r.join("copy.mcap")).unwrap();
+    let (out, _) = ok(&rsvac(
+        &[
+            "resume",
+            "copy.mcap",
+            "--verify-prefix",
+            "--out",
+            "verified.mcap",
+            "-q",
+        ],
+        r,
+    ));
+    assert!(out.starts_with("resumed copy.mcap after its "), "{out}");
+    assert_same_run(r, "full.mcap", "verified.mcap");
+    // Killed while resumed, once the new file has taken the old one's name.
+    let mut child = spawn(&["resume", "killed.mcap", "-q"], r);
+    let staged = r.join("killed.mcap.resuming");
+    let (start, mut seen) = (Instant::now(), false);
+    while !seen || staged.exists() {
+        seen |= staged.exists();
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the resume ended first"
+        );
+        assert!(start.elapsed() < Duration::from_secs(120));
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    child.kill().unwrap();
+    assert_eq!(wait(child).0, None);
+    let (out, _) = ok(&rsvac(&["resume", "killed.mcap", "-q"], r));
+    assert!(
+        out.starts_with("resumed killed.mcap from its snapshot after step 1000 of its "),
+        "{out}"
+    );
+    assert_same_run(r, "full.mcap", "killed.mcap");
+}
+
 /// SIGTERM and SIGINT end the run after the step they arrive in: exit 143
 /// or 130, an intact file whose end says so, a replay that reproduces it to
 /// there, and a resume that finishes it into the uninterrupted run.
