@@ -38,36 +38,52 @@ pub struct BenchArgs {
     pub set: Vec<String>,
 }
 
-/// Notes the wall time of the first and last training update.
+/// Notes the wall time of the first and last training update, and how long
+/// each snapshot took: the trainer takes one right after emitting its
+/// checkpoint, so the time from that event to the snapshot's is its
+/// serialisation and hash.
+#[derive(Default)]
 struct Clock {
     first: Option<Instant>,
     last: Option<Instant>,
     updates: u64,
+    previous: Option<Instant>,
+    /// (milliseconds, bytes) of each snapshot.
+    snapshots: Vec<(f64, u64)>,
 }
 
 impl Sink for Clock {
     fn event(&mut self, e: &Event) -> anyhow::Result<()> {
-        if let Event::Metrics(_) = e {
-            let now = Instant::now();
-            self.first.get_or_insert(now);
-            self.last = Some(now);
-            self.updates += 1;
+        let now = Instant::now();
+        match e {
+            Event::Metrics(_) => {
+                self.first.get_or_insert(now);
+                self.last = Some(now);
+                self.updates += 1;
+            }
+            Event::Snapshot(s, _) => {
+                if let Some(p) = self.previous {
+                    let ms = now.duration_since(p).as_secs_f64() * 1000.0;
+                    self.snapshots.push((ms, s.size));
+                }
+            }
+            _ => {}
         }
+        self.previous = Some(now);
         Ok(())
     }
 }
 
-fn once(cfg: &crate::config::Config, record: bool) -> anyhow::Result<(f64, PhaseTimes)> {
+/// One timed run: ms per step, where the step's time went, the snapshots.
+type Timed = (f64, PhaseTimes, Vec<(f64, u64)>);
+
+fn once(cfg: &crate::config::Config, record: bool) -> anyhow::Result<Timed> {
     let mut trainer = Trainer::new(cfg, false)?;
     let header = trainer.header(None);
     let mut live = Live {
         env: crate::env::make(cfg, Stream::new(cfg.seed, StreamName::Env))?,
     };
-    let mut clock = Clock {
-        first: None,
-        last: None,
-        updates: 0,
-    };
+    let mut clock = Clock::default();
     if record {
         let path = std::env::temp_dir().join(format!("rsvac-bench-{}.mcap", std::process::id()));
         let mcap = McapSink::new(
@@ -87,7 +103,7 @@ fn once(cfg: &crate::config::Config, record: bool) -> anyhow::Result<(f64, Phase
         anyhow::bail!("no training step ran: raise --steps");
     };
     let ms = b.duration_since(a).as_secs_f64() * 1000.0 / (clock.updates.max(2) - 1) as f64;
-    Ok((ms, trainer.times().unwrap_or_default()))
+    Ok((ms, trainer.times().unwrap_or_default(), clock.snapshots))
 }
 
 pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
@@ -120,19 +136,19 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
     );
     // Recording off and on alternate, so that the VM's drift between minutes
     // falls on both alike; the overhead is the median of the pairs' ratios.
-    let mut runs: [Vec<(f64, PhaseTimes)>; 2] = [Vec::new(), Vec::new()];
+    let mut runs: [Vec<Timed>; 2] = [Vec::new(), Vec::new()];
     for _ in 0..a.repeat.max(1) {
         for record in [false, true] {
             runs[record as usize].push(once(&cfg, record)?);
         }
     }
-    let parts: Vec<PhaseTimes> = runs[0].iter().map(|(_, t)| t.clone()).collect();
+    let parts: Vec<PhaseTimes> = runs[0].iter().map(|(_, t, _)| t.clone()).collect();
     let median = |mut v: Vec<f64>| {
         v.sort_by(|x, y| x.total_cmp(y));
         v[v.len() / 2]
     };
     for record in [false, true] {
-        let mut ms: Vec<f64> = runs[record as usize].iter().map(|(m, _)| *m).collect();
+        let mut ms: Vec<f64> = runs[record as usize].iter().map(|(m, _, _)| *m).collect();
         ms.sort_by(|x, y| x.total_cmp(y));
         let m = ms[ms.len() / 2];
         println!(
@@ -149,7 +165,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
     let ratios: Vec<f64> = runs[0]
         .iter()
         .zip(&runs[1])
-        .map(|((off, _), (on, _))| 100.0 * (on / off - 1.0))
+        .map(|((off, _, _), (on, _, _))| 100.0 * (on / off - 1.0))
         .collect();
     println!(
         "  recording overhead: {:+.1}% (median of {} pairs run off then on: {})",
@@ -161,6 +177,19 @@ pub fn run(a: BenchArgs) -> anyhow::Result<u8> {
             .collect::<Vec<_>>()
             .join(", ")
     );
+    // `recording.snapshot_every`: what one snapshot costs the training thread.
+    let snaps: Vec<(f64, u64)> = runs.iter().flatten().flat_map(|r| r.2.clone()).collect();
+    if !snaps.is_empty() {
+        let ms = median(snaps.iter().map(|s| s.0).collect());
+        println!(
+            "  snapshots: {} taken, {:.1} ms each (median; serialising and hashing {:.2} MB on the training thread), {:.3} ms per step at one every {} steps",
+            snaps.len(),
+            ms,
+            snaps[0].1 as f64 / 1e6,
+            ms / cfg.recording.snapshot_every as f64,
+            cfg.recording.snapshot_every
+        );
+    }
     // The parts of a step are rsVAC's (E-step, rollouts, V_ψ); the other
     // agents keep none, their step being one update.
     if parts.iter().any(|t| t.steps > 0) && cfg.agent.learns_model() {
