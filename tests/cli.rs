@@ -1838,6 +1838,108 @@ mem = "1G"
     assert!(out.contains("drew 2 panels from 4 recordings"), "{out}");
 }
 
+/// A task warned that its time limit is near (the USR1 that
+/// `--signal=B:USR1@requeue_before` sends its shell, here sent at once with
+/// `scancel --signal=USR1 --batch` once its recording holds a snapshot)
+/// asks to be requeued; Slurm stops rsvac with SIGTERM and runs the task
+/// again, which goes on from the recording's last snapshot into the run a
+/// local `record` makes.
+#[test]
+fn a_slurm_task_warned_of_its_limit_is_requeued_and_resumes_from_its_snapshot() {
+    if !slurm_here() {
+        return;
+    }
+    let d = Dir::new();
+    let set = [
+        ("steps", "8000"),
+        ("schedule.start_steps", "100"),
+        ("schedule.parallel", "false"),
+        ("model.hidden", "[32, 32]"),
+        ("sac.hidden", "[32, 32]"),
+        ("eval.every", "1000"),
+        ("eval.episodes", "2"),
+        ("recording.checkpoint_every", "1000"),
+        ("recording.snapshot_every", "1000"),
+        ("recording.flush_min_steps", "20"),
+        ("recording.flush_max_steps", "50"),
+    ];
+    let table: String = set
+        .iter()
+        .skip(1)
+        .map(|(k, v)| format!("\"{k}\" = {v}\n"))
+        .collect();
+    let spec = format!(
+        "name = \"rq\"\nsteps = 8000\nout = \"sl\"\ncards = \"sl-cards\"\n[grid]\nseed = [0]\n[set]\n{table}[slurm]\ntime = \"00:10:00\"\nmem = \"1G\"\n"
+    );
+    std::fs::write(d.path("rq.toml"), spec).unwrap();
+    let (out, _) = common::ok(&rsvac(
+        &["sweep", "rq.toml", "--backend", "slurm"],
+        d.root(),
+    ));
+    assert!(out.contains("1 cells, 1 submitted as Slurm job"), "{out}");
+    let cell = "sl/rq/stochastic2d/rsvac-sac/seed=0";
+    let path = d.path(&format!("{cell}.mcap"));
+    let start = std::time::Instant::now();
+    let snapshotted = || {
+        rsvac::recording::Recording::open(&path).is_ok_and(|r| {
+            r.attachments()
+                .iter()
+                .any(|(n, _)| n.starts_with("snapshot-"))
+        })
+    };
+    while !snapshotted() {
+        assert!(
+            start.elapsed() < std::time::Duration::from_secs(120),
+            "no snapshot in {}",
+            path.display()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let q = Command::new("squeue")
+        .args(["--noheader", "--name=rsvac-rq", "--format=%i"])
+        .output()
+        .unwrap();
+    let task = String::from_utf8_lossy(&q.stdout).trim().to_string();
+    assert!(task.ends_with("_0"), "squeue: {task:?}");
+    let s = Command::new("scancel")
+        .args(["--signal=USR1", "--batch", &task])
+        .status()
+        .unwrap();
+    assert!(s.success());
+    let (out, _) = common::ok(&rsvac(
+        &["sweep", "status", "rq", "--out", "sl", "--wait"],
+        d.root(),
+    ));
+    assert!(out.contains("1 cells: 1 complete"), "{out}");
+    let log = std::fs::read_to_string(d.path(&format!("{cell}.log"))).unwrap();
+    assert!(
+        log.contains(&format!(
+            "resumed {cell}.mcap from its snapshot after step "
+        )),
+        "{log}"
+    );
+    let info = Command::new("scontrol")
+        .args(["show", "job", &task])
+        .output()
+        .unwrap();
+    let info = String::from_utf8_lossy(&info.stdout);
+    assert!(
+        info.contains("Restarts=") && !info.contains("Restarts=0 "),
+        "{info}"
+    );
+    let mut args = vec!["record", "--out", "local.mcap", "-q"];
+    let pairs: Vec<String> = set.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    for p in &pairs {
+        args.extend(["--set", p]);
+    }
+    common::ok(&rsvac(&args, d.root()));
+    let (out, _) = common::ok(&rsvac(
+        &["diff", &format!("{cell}.mcap"), "local.mcap"],
+        d.root(),
+    ));
+    assert!(out.starts_with("no difference:"), "{out}");
+}
+
 /// The fuzzing seeds and the inputs that once crashed a reader.
 fn fuzz_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz")

@@ -13,7 +13,14 @@
 //! mem = "4G"               # --mem of each task (default 4G)
 //! partition = "cpu"        # --partition (default: the cluster's default)
 //! sbatch = ["--account=rl", "--qos=short"]   # any further sbatch options
+//! requeue_before = 300     # seconds before the limit to requeue (0: never)
 //! ```
+//!
+//! Every task may be requeued (`--requeue`): pre-empted, or asked to by its
+//! own shell when Slurm warns it (`--signal=B:USR1@requeue_before`) that
+//! its time limit is near. Slurm stops `rsvac` with SIGTERM (it ends after
+//! its step, the file intact) and runs the task again, whose `record
+//! --resume` goes on from the recording's last snapshot.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -39,6 +46,14 @@ pub struct SlurmOptions {
     /// Further `sbatch` options, each `--name=value` or `--flag`.
     #[serde(default)]
     pub sbatch: Vec<String>,
+    /// Seconds before its time limit at which a task asks to be requeued
+    /// (0: it runs into the limit and stays stopped).
+    #[serde(default = "default_requeue_before")]
+    pub requeue_before: u64,
+}
+
+fn default_requeue_before() -> u64 {
+    300
 }
 
 fn default_time() -> String {
@@ -56,6 +71,7 @@ impl Default for SlurmOptions {
             mem: default_mem(),
             partition: None,
             sbatch: Vec::new(),
+            requeue_before: default_requeue_before(),
         }
     }
 }
@@ -88,6 +104,14 @@ impl SlurmOptions {
         {
             anyhow::bail!("slurm.partition {p:?} is not a partition name");
         }
+        let limit = slurm_time_secs(&self.time).unwrap_or(u64::MAX);
+        if self.requeue_before >= limit {
+            anyhow::bail!(
+                "slurm.requeue_before = {} s: shorter than slurm.time ({}, {limit} s), or 0",
+                self.requeue_before,
+                self.time
+            );
+        }
         for o in &self.sbatch {
             if !o.starts_with("--") || o.len() < 3 || o.contains(['\n', '\r']) {
                 anyhow::bail!("slurm.sbatch option {o:?} must be one `--name=value` or `--flag`");
@@ -112,6 +136,30 @@ fn is_slurm_time(t: &str) -> bool {
         None => parts.len() <= 3,
         Some(_) => (1..=3).contains(&parts.len()),
     }
+}
+
+/// The seconds a [`is_slurm_time`] time stands for.
+fn slurm_time_secs(t: &str) -> Option<u64> {
+    if !is_slurm_time(t) {
+        return None;
+    }
+    let (days, rest) = match t.split_once('-') {
+        Some((d, r)) => (Some(d.parse::<u64>().ok()?), r),
+        None => (None, t),
+    };
+    let p: Vec<u64> = rest
+        .split(':')
+        .map(|x| x.parse().ok())
+        .collect::<Option<_>>()?;
+    let (h, m, sec) = match (days, p.as_slice()) {
+        (None, [m]) => (0, *m, 0),
+        (None, [m, s]) => (0, *m, *s),
+        (_, [h, m, s]) => (*h, *m, *s),
+        (Some(_), [h]) => (*h, 0, 0),
+        (Some(_), [h, m]) => (*h, *m, 0),
+        _ => return None,
+    };
+    Some(days.unwrap_or(0) * 86_400 + h * 3600 + m * 60 + sec)
 }
 
 /// Where the array's scripts and Slurm's own output files go.
@@ -152,6 +200,13 @@ pub fn script(
     if let Some(p) = &opts.partition {
         s.push_str(&format!("#SBATCH --partition={p}\n"));
     }
+    s.push_str("#SBATCH --requeue\n");
+    if opts.requeue_before > 0 {
+        s.push_str(&format!(
+            "#SBATCH --signal=B:USR1@{}\n",
+            opts.requeue_before
+        ));
+    }
     for o in &opts.sbatch {
         s.push_str(&format!("#SBATCH {o}\n"));
     }
@@ -180,11 +235,19 @@ pub fn script(
     s.push_str("# A truncated recording of an earlier try is resumed (record --resume).\n");
     s.push_str("mkdir -p \"$(dirname \"$out\")\"\n");
     s.push_str("rm -f -- \"${out%.mcap}.exit\"\n");
+    s.push_str(
+        "# Warned that the time limit is near (USR1), the task asks to be requeued:\n\
+         # Slurm then stops rsvac with SIGTERM and runs the task again, which resumes\n\
+         # the recording from its last snapshot.\n",
+    );
+    s.push_str("trap 'scontrol requeue \"${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}\"' USR1\n");
     s.push_str(&format!(
-        "{} \"$@\" > \"${{out%.mcap}}.log\" 2>&1\n",
+        "{} \"$@\" > \"${{out%.mcap}}.log\" 2>&1 &\n",
         shell_quote(&exe.display().to_string())
     ));
-    s.push_str("rc=$?\n");
+    s.push_str("pid=$!\n");
+    s.push_str("# `wait` returns early when the trap runs: wait again until rsvac ends.\n");
+    s.push_str("while :; do wait \"$pid\"; rc=$?; kill -0 \"$pid\" 2>/dev/null || break; done\n");
     s.push_str("echo \"$rc\" > \"${out%.mcap}.exit\"\n");
     s.push_str("exit \"$rc\"\n");
     s
@@ -308,6 +371,27 @@ mod tests {
             ..SlurmOptions::default()
         };
         assert!(bad.validate().unwrap_err().to_string().contains("--name"));
+        for (t, secs) in [
+            ("30", 1800),
+            ("30:15", 1815),
+            ("02:00:00", 7200),
+            ("1-00", 86_400),
+            ("1-12:30", 131_400),
+            ("2-00:00:05", 172_805),
+        ] {
+            assert_eq!(slurm_time_secs(t), Some(secs), "{t}");
+        }
+        let early = |time: &str, before: u64| {
+            SlurmOptions {
+                time: time.into(),
+                requeue_before: before,
+                ..SlurmOptions::default()
+            }
+            .validate()
+        };
+        assert!(early("00:10:00", 300).is_ok() && early("5", 0).is_ok());
+        let e = early("5", 300).unwrap_err().to_string();
+        assert!(e.contains("slurm.requeue_before = 300 s"), "{e}");
     }
 
     /// Array tasks still queued or running are kept; finished ones, and
@@ -368,8 +452,11 @@ mod tests {
             "#SBATCH --output=/home/me/work/o/s/slurm/%A_%a.out",
             "  0) out='o/s/a b/seed=0.mcap'; set -- record --set steps=10 --set 'agent=\"td3\"' --out 'o/s/a b/seed=0.mcap' --resume --card 'c/s/a b/seed=0.card' -q ;;",
             "  1) out=o/s/x/seed=1.mcap; set -- record --set steps=10 --out o/s/x/seed=1.mcap --resume --card c/s/x/seed=1.card -q ;;",
+            "#SBATCH --requeue",
+            "#SBATCH --signal=B:USR1@300",
             "rm -f -- \"${out%.mcap}.exit\"",
-            "/opt/rsvac \"$@\" > \"${out%.mcap}.log\" 2>&1",
+            "trap 'scontrol requeue \"${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}\"' USR1",
+            "/opt/rsvac \"$@\" > \"${out%.mcap}.log\" 2>&1 &",
         ] {
             assert!(s.lines().any(|l| l == line), "{line:?} not in\n{s}");
         }
