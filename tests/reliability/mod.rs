@@ -235,6 +235,53 @@ fn a_killed_run_with_snapshots_resumes_from_its_last() {
     assert_same_run(r, "full.mcap", "killed.mcap");
 }
 
+/// An offline retraining (`replay --set`) with snapshots, cut short past
+/// its second, resumes from it (its source's transitions, its place in them
+/// restored) into the retraining never cut.
+#[test]
+fn a_cut_offline_retraining_resumes_from_its_snapshot() {
+    let d = dir(RUN);
+    let r = d.path();
+    ok(&rsvac(&record_args("run.mcap", &[]), r));
+    let retrain = |out: &str| {
+        let args = [
+            "replay",
+            "run.mcap",
+            "--beta",
+            "2",
+            "--set",
+            "recording.snapshot_every=500",
+            "--out",
+            out,
+            "-q",
+        ];
+        ok(&rsvac(&args, r))
+    };
+    let (out, _) = retrain("off.mcap");
+    assert!(out.contains("retrained offline: 1500 steps"), "{out}");
+    let bytes = std::fs::read(r.join("off.mcap")).unwrap();
+    let name = b"snapshot-000000999.safetensors";
+    let at = bytes
+        .windows(name.len())
+        .position(|w| w == name)
+        .expect("the snapshot after step 1000");
+    let size = Recording::open(&r.join("off.mcap"))
+        .unwrap()
+        .attachments()
+        .into_iter()
+        .find(|(n, _)| n.as_bytes() == name)
+        .unwrap()
+        .1 as usize;
+    let cut = at + size + (bytes.len() - at - size) / 2;
+    std::fs::write(r.join("cut.mcap"), &bytes[..cut]).unwrap();
+    let (out, _) = ok(&rsvac(&["resume", "cut.mcap", "-q"], r));
+    assert!(
+        out.starts_with("resumed cut.mcap from its snapshot after step 1000 of its "),
+        "{out}"
+    );
+    assert_same_run(r, "off.mcap", "cut.mcap");
+}
+
 /// SIGTERM and SIGINT end the run after the step they arrive in: exit 143
 /// or 130, an intact file whose end says so, a replay that reproduces it to
 /// there, and a resume that finishes it into the uninterrupted run.
