@@ -762,4 +762,89 @@ mod tests {
         let (start, notes) = super::restore_snapshot(&rec, &cfg, &live).unwrap();
         assert_eq!(start.map(|s| s.steps), Some(200), "{notes:?}");
     }
+
+    /// A snapshot whose bytes are whole but not the run's (here a run's at
+    /// the same step with another learning rate, its size and SHA-256 in
+    /// the message made to fit) restores networks that do not hash to the
+    /// checkpoint recorded there: resume says so and goes on from the one
+    /// before, into the run never cut.
+    #[test]
+    fn a_snapshot_that_is_not_the_runs_gives_way_to_the_one_before() {
+        let mut cfg = Config::for_run("stochastic2d", AgentKind::RsvacTd3);
+        cfg.steps = 360;
+        cfg.schedule.start_steps = 60;
+        cfg.recording.checkpoint_every = 40;
+        cfg.recording.snapshot_every = 120;
+        cfg.recording.flush_min_steps = 10;
+        cfg.recording.flush_max_steps = 20;
+        let dir = tempfile::tempdir().unwrap();
+        let whole = dir.path().join("whole.mcap");
+        let viz = crate::view::Targets::default();
+        super::super::record::record(&cfg, &whole, true, &viz).unwrap();
+        let rec = Recording::open(&whole).unwrap();
+        let snaps: Vec<(usize, pb::Snapshot)> = rec
+            .messages
+            .iter()
+            .enumerate()
+            .filter(|(_, m)| m.channel == event::SNAPSHOT)
+            .map(|(i, m)| match Event::decode(m.channel, &m.data).unwrap() {
+                Event::Snapshot(s, _) => (i, s),
+                e => panic!("{e:?}"),
+            })
+            .collect();
+        assert_eq!(snaps.len(), 2);
+        let mut other = cfg.clone();
+        other.td3.lr = 1e-3;
+        let elsewhere = dir.path().join("other.mcap");
+        super::super::record::record(&other, &elsewhere, true, &viz).unwrap();
+        let foreign = Recording::open(&elsewhere)
+            .unwrap()
+            .attachment(&snaps[1].1.attachment)
+            .unwrap();
+        // The file up to 100 messages past the second snapshot, that one
+        // carrying the other run's bytes.
+        let path = dir.path().join("swapped.mcap");
+        let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+        let mut sink = crate::recording::McapSink::new(file, &cfg.recording).unwrap();
+        let upto = snaps[1].0 + 100;
+        let mut head = crate::sink::Memory::default();
+        super::copy_prefix(&rec, upto, &mut head).unwrap();
+        for e in head.0 {
+            let e = match e {
+                Event::Snapshot(s, _) if s.step == snaps[1].1.step => Event::Snapshot(
+                    pb::Snapshot {
+                        size: foreign.len() as u64,
+                        sha256: hex::encode(Sha256::digest(&foreign)),
+                        ..s
+                    },
+                    Some(std::sync::Arc::new(foreign.clone())),
+                ),
+                e => e,
+            };
+            crate::sink::Sink::event(&mut sink, &e).unwrap();
+        }
+        crate::sink::Sink::finish(&mut sink).unwrap();
+        let cut = Recording::open(&path).unwrap();
+        let (_, notes) = super::from_snapshot(&cut, &cfg, &|| {
+            let env = crate::env::make(&cfg, Stream::new(cfg.seed, StreamName::Env))?;
+            Ok(Box::new(Live { env }) as Box<dyn crate::source::Source>)
+        })
+        .unwrap();
+        assert_eq!(
+            notes,
+            [format!(
+                "its snapshot after step {} is not used: its networks do not hash to the checkpoint recorded after step {}",
+                snaps[1].1.step + 1,
+                snaps[1].1.step + 1
+            )]
+        );
+        let outcome = super::resume(&cut, &path, false, true, &viz).unwrap();
+        let super::Outcome::Resumed { snapshot, .. } = outcome else {
+            panic!("complete");
+        };
+        assert_eq!(snapshot.map(|s| s.0), Some(snaps[0].1.step + 1));
+        let resumed = Recording::open(&path).unwrap();
+        let (text, same) = super::super::diff::render(&rec, &resumed);
+        assert!(same, "{text}");
+    }
 }
