@@ -27,6 +27,7 @@ pub enum Array {
     F32(Vec<f32>),
     F64(Vec<f64>),
     U64(Vec<u64>),
+    U8(Vec<u8>),
 }
 
 impl Array {
@@ -35,6 +36,7 @@ impl Array {
             Array::F32(_) => "f32",
             Array::F64(_) => "f64",
             Array::U64(_) => "u64",
+            Array::U8(_) => "u8",
         }
     }
 
@@ -43,6 +45,7 @@ impl Array {
             Array::F32(v) => v.len(),
             Array::F64(v) => v.len(),
             Array::U64(v) => v.len(),
+            Array::U8(v) => v.len(),
         }
     }
 }
@@ -71,6 +74,7 @@ macro_rules! element {
 element!(f32, F32);
 element!(f64, F64);
 element!(u64, U64);
+element!(u8, U8);
 
 /// A whole snapshot: named arrays.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -127,6 +131,7 @@ impl State {
                     Array::F32(v) => (Dtype::F32, v.iter().flat_map(|x| x.to_le_bytes()).collect()),
                     Array::F64(v) => (Dtype::F64, v.iter().flat_map(|x| x.to_le_bytes()).collect()),
                     Array::U64(v) => (Dtype::U64, v.iter().flat_map(|x| x.to_le_bytes()).collect()),
+                    Array::U8(v) => (Dtype::U8, v.clone()),
                 };
                 let shape = [a.len()];
                 (name.clone(), Bytes { dtype, shape, data })
@@ -147,6 +152,7 @@ impl State {
             };
             let data = view.data();
             let width = match view.dtype() {
+                Dtype::U8 => 1,
                 Dtype::F32 => 4,
                 Dtype::F64 | Dtype::U64 => 8,
                 other => bail!("snapshot array {name} has type {other:?}"),
@@ -155,6 +161,7 @@ impl State {
                 bail!("snapshot array {name}: {} bytes for {n} values", data.len());
             }
             let a = match view.dtype() {
+                Dtype::U8 => Array::U8(data.to_vec()),
                 Dtype::F32 => Array::F32(
                     data.chunks_exact(4)
                         .map(|c| f32::from_le_bytes(c.try_into().unwrap_or_default()))
@@ -208,6 +215,10 @@ impl Writer<'_> {
         self.put(key, Array::U64(v.to_vec()));
     }
 
+    pub fn bytes(&mut self, key: &str, v: &[u8]) {
+        self.put(key, Array::U8(v.to_vec()));
+    }
+
     /// One counter.
     pub fn count(&mut self, key: &str, n: u64) {
         self.u64(key, &[n]);
@@ -237,6 +248,19 @@ impl Reader<'_> {
             prefix: format!("{}{name}/", self.prefix),
             state: self.state,
         }
+    }
+
+    /// Whether the state holds the array `key` (of a part that is there
+    /// only sometimes).
+    pub fn has(&self, key: &str) -> bool {
+        self.state
+            .arrays
+            .contains_key(&format!("{}{key}", self.prefix))
+    }
+
+    /// The byte array `key`, of any length.
+    pub fn bytes_any(&self, key: &str) -> anyhow::Result<&[u8]> {
+        self.array(key, None)
     }
 
     fn get(&self, key: &str) -> anyhow::Result<&Array> {

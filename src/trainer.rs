@@ -289,18 +289,18 @@ impl Trainer {
             let done = step + 1;
             let every = self.cfg.recording.snapshot_every;
             if every > 0 && done.is_multiple_of(every) && done < self.cfg.steps {
-                let bytes = self.snapshot(done, &cur, &summary, source)?.to_bytes()?;
-                let s = pb::Snapshot {
-                    step,
-                    attachment: format!("snapshot-{step:09}.safetensors"),
-                    sha256: hex::encode(Sha256::digest(&bytes)),
-                    size: bytes.len() as u64,
-                };
-                out.emit(Event::Snapshot(s, Some(Arc::new(bytes))))?;
+                self.emit_snapshot(step, &cur, &summary, source, &mut out)?;
             }
             if done < self.cfg.steps
                 && let Some(signal) = self.interrupted(done)
             {
+                // What a resume (a requeued Slurm task) goes on from: the
+                // state after this step, if the run takes snapshots and has
+                // not just taken one.
+                if every > 0 && !done.is_multiple_of(every) {
+                    self.agent.finish_pending(&mut out)?;
+                    self.emit_snapshot(step, &cur, &summary, source, &mut out)?;
+                }
                 summary.stop = Stop::Interrupted { signal };
                 let reason = format!(
                     "interrupted by {} after {done} of {} steps",
@@ -486,6 +486,25 @@ impl Trainer {
         Ok(())
     }
 
+    /// Takes the snapshot after `step` and emits it, attached.
+    fn emit_snapshot(
+        &self,
+        step: u64,
+        cur: &Cursor,
+        summary: &RunSummary,
+        source: &dyn Source,
+        out: &mut Outbox<'_>,
+    ) -> anyhow::Result<()> {
+        let bytes = self.snapshot(step + 1, cur, summary, source)?.to_bytes()?;
+        let s = pb::Snapshot {
+            step,
+            attachment: format!("snapshot-{step:09}.safetensors"),
+            sha256: hex::encode(Sha256::digest(&bytes)),
+            size: bytes.len() as u64,
+        };
+        out.emit(Event::Snapshot(s, Some(Arc::new(bytes))))
+    }
+
     /// The learner's state after `done` steps: the loop's place (the
     /// episode's observation, counters, the policy stream), every network,
     /// the agent's optimisers, streams and buffers but D_env, the evaluation
@@ -509,6 +528,14 @@ impl Trainer {
         w.count("recorded", cur.recorded);
         w.count("checkpoints", summary.checkpoints);
         w.part("rng_policy", &self.rng_policy)?;
+        // A snapshot off a checkpoint (a signal's) carries what a divergence
+        // after it would attach: the last checkpoint's weights.
+        if let Some((name, weights)) = &self.last_good
+            && *name != format!("weights-{:09}.safetensors", done - 1)
+        {
+            w.bytes("last_good_name", name.as_bytes());
+            w.bytes("last_good", weights);
+        }
         let mut w = state.writer("nets");
         for net in self.agent.nets() {
             net.save_params(&mut w)?;
@@ -581,10 +608,15 @@ impl Trainer {
             );
         }
         let checkpoints = r.count("checkpoints")?;
-        // The snapshot follows a checkpoint: what a divergence from here
-        // attaches is its weights.
+        // What a divergence from here attaches: the weights of the
+        // checkpoint a periodic snapshot follows, or those a signal's
+        // snapshot carries.
         let (at, weights) = self.checkpoint(step - 1, true)?;
-        if let Some(w) = weights {
+        if r.has("last_good") {
+            let name = String::from_utf8(r.bytes_any("last_good_name")?.to_vec())
+                .context("the snapshot's last good weights have no name")?;
+            self.last_good = Some((name, Arc::new(r.bytes_any("last_good")?.to_vec())));
+        } else if let Some(w) = weights {
             self.last_good = Some((format!("weights-{:09}.safetensors", step - 1), w));
         }
         Ok((step, cur, checkpoints, at))
@@ -720,6 +752,88 @@ mod tests {
             cfg.eval.every = 150;
             cfg.eval.episodes = 1;
             resumes_to_the_same_bits(&cfg, 100, &[100, 200]);
+        }
+    }
+
+    /// A run ended by a signal between two snapshot steps takes a snapshot
+    /// after its last step (the one a requeued Slurm task resumes from); a
+    /// run that goes on from it emits what the run never interrupted
+    /// emitted after that step, with the same bits: every agent on the 2D
+    /// world, rsVAC with its V_ψ step on the second core, and rsVAC-SAC
+    /// with dual β and a slow V_ψ. A divergence after it would attach the
+    /// last checkpoint's weights, as the run never interrupted would.
+    #[test]
+    fn a_signals_snapshot_goes_on_to_the_bits_of_the_run_never_interrupted() {
+        let mut cases: Vec<Config> = AgentKind::ALL
+            .into_iter()
+            .map(|a| Config::for_run("stochastic2d", a))
+            .collect();
+        let mut dual = Config::for_run("stochastic2d", AgentKind::RsvacSac);
+        dual.dual_beta.enabled = true;
+        dual.model.value_tau = 0.5;
+        cases.push(dual);
+        for mut cfg in cases {
+            cfg.steps = 480;
+            if cfg.agent != AgentKind::Mg {
+                cfg.schedule.start_steps = 60;
+            }
+            cfg.recording.checkpoint_every = 40;
+            cfg.recording.snapshot_every = 160;
+            cfg.eval.every = 120;
+            cfg.eval.episodes = 2;
+            let what = format!("{} on {}", cfg.agent, cfg.env.name);
+            let (whole, _) = run(&cfg);
+            let at = 250;
+            let mut t = Trainer::new(&cfg, true).unwrap();
+            t.interrupt_after(at, 15);
+            let mut sink = Memory::default();
+            t.run(&mut live(&cfg), &mut sink, t.header(None)).unwrap();
+            let state = sink
+                .0
+                .iter()
+                .find_map(|e| match e {
+                    Event::Snapshot(s, Some(b)) if s.step + 1 == at => {
+                        Some(State::from_bytes(b).unwrap())
+                    }
+                    _ => None,
+                })
+                .unwrap_or_else(|| panic!("{what}: no snapshot after step {at}"));
+            assert!(
+                state.reader("trainer").has("last_good"),
+                "{what}: the last checkpoint's weights"
+            );
+            let prefix: Vec<_> = whole
+                .iter()
+                .filter_map(|e| match e {
+                    Event::Transition(t) if t.step < at => Some(t.clone()),
+                    _ => None,
+                })
+                .collect();
+            let mut t = Trainer::new(&cfg, true).unwrap();
+            let mut source = live(&cfg);
+            t.resume_from(&state, &prefix, &mut source).unwrap();
+            assert_eq!(
+                t.last_good.as_ref().map(|l| l.0.as_str()),
+                Some("weights-000000239.safetensors"),
+                "{what}"
+            );
+            let mut sink = Memory::default();
+            t.run(&mut source, &mut sink, t.header(None)).unwrap();
+            let bits = |e: &Event| (e.channel().topic, e.step(), e.encode());
+            let after: Vec<_> = whole
+                .iter()
+                .filter(|e| e.step() >= at && !matches!(e, Event::Header(_)))
+                .map(bits)
+                .collect();
+            let got: Vec<_> = sink.0.iter().map(bits).collect();
+            assert!(after.len() > 100, "{what}: {} events", after.len());
+            if let Some(i) = (0..got.len().min(after.len())).find(|&i| got[i] != after[i]) {
+                panic!(
+                    "{what}: event {i} differs: {} at {} against {} at {}",
+                    got[i].0, got[i].1, after[i].0, after[i].1
+                );
+            }
+            assert_eq!(got.len(), after.len(), "{what}: event count");
         }
     }
 

@@ -424,10 +424,15 @@ pub(crate) fn restore_snapshot(
                 anyhow::bail!("its attachment is not the one its message names (size, SHA-256)");
             }
             let state = State::from_bytes(&bytes)?;
-            let at = checkpoints
+            // A signal's snapshot (after the run's last step, before its end
+            // message) has no checkpoint at its step to be held to.
+            let signal = rec.messages[cut + 1..]
                 .iter()
-                .find(|c| c.step == s.step)
-                .context("the file has no checkpoint at its step")?;
+                .all(|m| m.channel == event::END || m.channel == event::HOST);
+            let at = checkpoints.iter().find(|c| c.step == s.step);
+            if at.is_none() && !signal {
+                anyhow::bail!("the file has no checkpoint at its step");
+            }
             let prefix: Vec<pb::Transition> = transitions
                 .iter()
                 .take_while(|t| t.step < steps)
@@ -436,7 +441,9 @@ pub(crate) fn restore_snapshot(
             let mut trainer = Trainer::new(cfg, true)?;
             let mut source = make_source()?;
             let restored = trainer.resume_from(&state, &prefix, &mut *source)?;
-            if restored.networks != at.networks {
+            if let Some(at) = at
+                && restored.networks != at.networks
+            {
                 anyhow::bail!(
                     "its networks do not hash to the checkpoint recorded after step {steps}"
                 );

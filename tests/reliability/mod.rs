@@ -235,6 +235,38 @@ fn a_killed_run_with_snapshots_resumes_from_its_last() {
     assert_same_run(r, "full.mcap", "killed.mcap");
 }
 
+/// SIGTERM ends a run that takes snapshots with one after its last step:
+/// the interrupted file replays, and resumed it goes on from that snapshot,
+/// re-running nothing, into the run never interrupted.
+#[test]
+fn a_run_ended_by_sigterm_resumes_from_the_snapshot_it_took() {
+    let d = dir(RUN);
+    let r = d.path();
+    let snaps = ["--set", "recording.snapshot_every=500"];
+    ok(&rsvac(&record_args("full.mcap", &snaps), r));
+    let full = std::fs::metadata(r.join("full.mcap")).unwrap().len();
+    let path = r.join("term.mcap");
+    let mut child = spawn(&record_args("term.mcap", &snaps), r);
+    signal_at(&mut child, &path, full / 2, libc::SIGTERM);
+    let (status, err) = wait(child);
+    assert_eq!(status, Some(143), "{err}");
+    let steps = end_of(&path).steps;
+    assert!(steps < 1500, "{steps}");
+    let (out, _) = ok(&rsvac(&["replay", "term.mcap", "-q"], r));
+    assert!(
+        out.starts_with(&format!("reproduced: {steps} of 1500 steps")),
+        "{out}"
+    );
+    let (out, _) = ok(&rsvac(&["resume", "term.mcap", "-q"], r));
+    assert!(
+        out.starts_with(&format!(
+            "resumed term.mcap from its snapshot after step {steps} of its {steps} recorded steps"
+        )) && out.contains("the 0 after it re-run"),
+        "{out}"
+    );
+    assert_same_run(r, "full.mcap", "term.mcap");
+}
+
 /// An offline retraining (`replay --set`) with snapshots, cut short past
 /// its second, resumes from it (its source's transitions, its place in them
 /// restored) into the retraining never cut.
