@@ -660,7 +660,7 @@ impl Trainer {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::Trainer;
     use crate::config::{AgentKind, Config};
     use crate::event::Event;
@@ -688,6 +688,31 @@ mod tests {
             })
             .collect();
         (sink.0, snaps)
+    }
+
+    /// The 2D world's cases of the snapshot tests: every agent, and
+    /// rsVAC-SAC with dual β and a slow V_ψ; 480 steps, a warm-up of 60
+    /// (none for MG), a checkpoint every 40 steps, two evaluation episodes
+    /// every 120.
+    pub(crate) fn snapshot_cases_2d() -> Vec<Config> {
+        let mut cases: Vec<Config> = AgentKind::ALL
+            .into_iter()
+            .map(|a| Config::for_run("stochastic2d", a))
+            .collect();
+        let mut dual = Config::for_run("stochastic2d", AgentKind::RsvacSac);
+        dual.dual_beta.enabled = true;
+        dual.model.value_tau = 0.5;
+        cases.push(dual);
+        for cfg in &mut cases {
+            cfg.steps = 480;
+            if cfg.agent != AgentKind::Mg {
+                cfg.schedule.start_steps = 60;
+            }
+            cfg.recording.checkpoint_every = 40;
+            cfg.eval.every = 120;
+            cfg.eval.episodes = 2;
+        }
+        cases
     }
 
     fn live(cfg: &Config) -> Live {
@@ -764,23 +789,8 @@ mod tests {
     /// last checkpoint's weights, as the run never interrupted would.
     #[test]
     fn a_signals_snapshot_goes_on_to_the_bits_of_the_run_never_interrupted() {
-        let mut cases: Vec<Config> = AgentKind::ALL
-            .into_iter()
-            .map(|a| Config::for_run("stochastic2d", a))
-            .collect();
-        let mut dual = Config::for_run("stochastic2d", AgentKind::RsvacSac);
-        dual.dual_beta.enabled = true;
-        dual.model.value_tau = 0.5;
-        cases.push(dual);
-        for mut cfg in cases {
-            cfg.steps = 480;
-            if cfg.agent != AgentKind::Mg {
-                cfg.schedule.start_steps = 60;
-            }
-            cfg.recording.checkpoint_every = 40;
+        for mut cfg in snapshot_cases_2d() {
             cfg.recording.snapshot_every = 160;
-            cfg.eval.every = 120;
-            cfg.eval.episodes = 2;
             let what = format!("{} on {}", cfg.agent, cfg.env.name);
             let (whole, _) = run(&cfg);
             let at = 250;

@@ -701,24 +701,9 @@ mod tests {
     /// never killed.
     #[test]
     fn a_killed_run_resumes_from_its_last_whole_snapshot_to_the_bits_of_the_run_never_killed() {
-        let mut cases: Vec<Config> = AgentKind::ALL
-            .into_iter()
-            .map(|a| Config::for_run("stochastic2d", a))
-            .collect();
-        let mut dual = Config::for_run("stochastic2d", AgentKind::RsvacSac);
-        dual.dual_beta.enabled = true;
-        dual.model.value_tau = 0.5;
-        cases.push(dual);
-        for mut cfg in cases {
-            cfg.steps = 480;
-            if cfg.agent != AgentKind::Mg {
-                cfg.schedule.start_steps = 60;
-            }
-            cfg.recording.checkpoint_every = 40;
+        for mut cfg in crate::trainer::tests::snapshot_cases_2d() {
             cfg.recording.flush_min_steps = 10;
             cfg.recording.flush_max_steps = 20;
-            cfg.eval.every = 120;
-            cfg.eval.episodes = 2;
             killed_runs_resume_from_their_snapshots(&cfg, 120);
         }
     }

@@ -166,6 +166,24 @@ fn a_run_killed_at_any_point_resumes_to_the_bits_of_the_run_never_killed() {
     }
 }
 
+/// Where the attachment `name` of the recording at `path` ends (about: its
+/// data's end, the record's CRC after it), and the file's length.
+fn attachment_end(path: &Path, name: &str) -> (usize, usize) {
+    let bytes = std::fs::read(path).unwrap();
+    let at = bytes
+        .windows(name.len())
+        .position(|w| w == name.as_bytes())
+        .unwrap_or_else(|| panic!("{name} in {}", path.display()));
+    let size = Recording::open(path)
+        .unwrap()
+        .attachments()
+        .into_iter()
+        .find(|(n, _)| n == name)
+        .unwrap()
+        .1 as usize;
+    (at + size, bytes.len())
+}
+
 /// A run recorded with snapshots and killed with SIGKILL after its second
 /// resumes from that snapshot, not from step 0; killed again while it is
 /// being resumed (once the new file has the old one's name) it resumes from
@@ -177,21 +195,9 @@ fn a_killed_run_with_snapshots_resumes_from_its_last() {
     let r = d.path();
     let snaps = ["--set", "recording.snapshot_every=500"];
     ok(&rsvac(&record_args("full.mcap", &snaps), r));
-    let bytes = std::fs::read(r.join("full.mcap")).unwrap();
     // Past the second snapshot's attachment (at step 1,000 of 1,500).
-    let name = b"snapshot-000000999.safetensors";
-    let at = bytes
-        .windows(name.len())
-        .position(|w| w == name)
-        .expect("the snapshot after step 1000");
-    let size = Recording::open(&r.join("full.mcap"))
-        .unwrap()
-        .attachments()
-        .into_iter()
-        .find(|(n, _)| n.as_bytes() == name)
-        .unwrap()
-        .1;
-    let kill_at = at as u64 + size + (bytes.len() as u64 - at as u64 - size) / 3;
+    let (end, len) = attachment_end(&r.join("full.mcap"), "snapshot-000000999.safetensors");
+    let kill_at = (end + (len - end) / 3) as u64;
     let mut child = spawn(&record_args("killed.mcap", &snaps), r);
     signal_at(&mut child, &r.join("killed.mcap"), kill_at, libc::SIGKILL);
     assert_eq!(wait(child).0, None, "killed by a signal");
@@ -291,21 +297,9 @@ fn a_cut_offline_retraining_resumes_from_its_snapshot() {
     };
     let (out, _) = retrain("off.mcap");
     assert!(out.contains("retrained offline: 1500 steps"), "{out}");
+    let (end, len) = attachment_end(&r.join("off.mcap"), "snapshot-000000999.safetensors");
     let bytes = std::fs::read(r.join("off.mcap")).unwrap();
-    let name = b"snapshot-000000999.safetensors";
-    let at = bytes
-        .windows(name.len())
-        .position(|w| w == name)
-        .expect("the snapshot after step 1000");
-    let size = Recording::open(&r.join("off.mcap"))
-        .unwrap()
-        .attachments()
-        .into_iter()
-        .find(|(n, _)| n.as_bytes() == name)
-        .unwrap()
-        .1 as usize;
-    let cut = at + size + (bytes.len() - at - size) / 2;
-    std::fs::write(r.join("cut.mcap"), &bytes[..cut]).unwrap();
+    std::fs::write(r.join("cut.mcap"), &bytes[..end + (len - end) / 2]).unwrap();
     let (out, _) = ok(&rsvac(&["resume", "cut.mcap", "-q"], r));
     assert!(
         out.starts_with("resumed cut.mcap from its snapshot after step 1000 of its "),
