@@ -872,7 +872,8 @@ pub(crate) mod tests {
             let bytes = state.to_bytes().unwrap();
             let (mut unread, mut refused) = (0, 0);
             for i in 0..300u64 {
-                let mut rng = crate::fuzz::rng_for(11, i);
+                let mut rng =
+                    <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(11_000 + i);
                 let mut b = bytes.clone();
                 for _ in 0..rng.random_range(1..=6) {
                     let span = match rng.random_bool(0.7) {
