@@ -715,6 +715,20 @@ pub(crate) mod tests {
         cases
     }
 
+    /// The MuJoCo cases of the snapshot tests: every agent on
+    /// InvertedPendulum, TD3 and rsVAC-TD3 on HalfCheetah.
+    #[cfg(feature = "mujoco")]
+    pub(crate) fn snapshot_cases_mujoco() -> Vec<Config> {
+        let mut cases: Vec<Config> = AgentKind::ALL
+            .into_iter()
+            .map(|a| Config::for_run("inverted-pendulum", a))
+            .collect();
+        for a in [AgentKind::Td3, AgentKind::RsvacTd3] {
+            cases.push(Config::for_run("half-cheetah", a));
+        }
+        cases
+    }
+
     fn live(cfg: &Config) -> Live {
         Live {
             env: crate::env::make(cfg, Stream::new(cfg.seed, StreamName::Env)).unwrap(),
@@ -758,13 +772,7 @@ pub(crate) mod tests {
     #[cfg(feature = "mujoco")]
     #[test]
     fn a_mujoco_run_resumed_from_a_snapshot_emits_the_bits_of_the_run_never_stopped() {
-        let mut cases: Vec<Config> = AgentKind::ALL
-            .into_iter()
-            .map(|a| Config::for_run("inverted-pendulum", a))
-            .collect();
-        for a in [AgentKind::Td3, AgentKind::RsvacTd3] {
-            cases.push(Config::for_run("half-cheetah", a));
-        }
+        let mut cases = snapshot_cases_mujoco();
         // Ant's reward reads the torso's position before the step.
         cases.push(Config::for_run("ant", AgentKind::Td3));
         for mut cfg in cases {

@@ -714,14 +714,7 @@ mod tests {
     #[test]
     fn a_killed_mujoco_run_resumes_from_its_last_whole_snapshot_to_the_bits_of_the_run_never_killed()
      {
-        let mut cases: Vec<Config> = AgentKind::ALL
-            .into_iter()
-            .map(|a| Config::for_run("inverted-pendulum", a))
-            .collect();
-        for a in [AgentKind::Td3, AgentKind::RsvacTd3] {
-            cases.push(Config::for_run("half-cheetah", a));
-        }
-        for mut cfg in cases {
+        for mut cfg in crate::trainer::tests::snapshot_cases_mujoco() {
             cfg.seed = 5;
             cfg.steps = 360;
             if cfg.agent != AgentKind::Mg {
