@@ -27,6 +27,7 @@
 //! | the Rerun viewer: live stream, `.rrd`, blueprint | [`view`] |
 //! | exact inference on tabular MDPs (§2.1, §3, §6.1, App. A–C) | [`tabular`] |
 //! | determinism: named random streams | [`rng`] |
+//! | forks of a run at a snapshot, and the lineage replay re-runs | [`fork`] |
 
 pub mod agent;
 pub mod beta;
@@ -39,6 +40,7 @@ pub mod evaluation;
 pub mod event;
 pub mod exact2d;
 pub mod figure;
+pub mod fork;
 pub mod fuzz;
 pub mod model;
 pub mod nn;

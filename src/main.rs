@@ -73,6 +73,7 @@ fn main() -> ExitCode {
         Command::Record(a) => rsvac::cli::record::run(a),
         Command::Replay(a) => rsvac::cli::replay::run(a),
         Command::Resume(a) => rsvac::cli::resume::run(a),
+        Command::Fork(a) => rsvac::cli::fork::run(a),
         Command::Info(a) => rsvac::cli::info::run(a),
         Command::Diff(a) => rsvac::cli::diff::run(a),
         Command::Bench(a) => rsvac::cli::bench::run(a),

@@ -64,6 +64,41 @@ pub struct RunSummary {
     pub stop: Stop,
 }
 
+/// What runs a recording's steps: a trainer, or the lineage of trainers a
+/// fork's steps ran under ([`crate::fork::Lineage`]). The methods are
+/// [`Trainer`]'s of the same names.
+pub trait Run {
+    fn interrupt_on(&mut self, flag: Arc<AtomicUsize>);
+    fn interrupt_after(&mut self, steps: u64, signal: i32);
+    fn stop_after(&mut self, steps: u64);
+    fn run(
+        &mut self,
+        source: &mut dyn Source,
+        sink: &mut dyn Sink,
+        header: pb::RunHeader,
+    ) -> anyhow::Result<RunSummary>;
+}
+
+impl Run for Trainer {
+    fn interrupt_on(&mut self, flag: Arc<AtomicUsize>) {
+        Trainer::interrupt_on(self, flag)
+    }
+    fn interrupt_after(&mut self, steps: u64, signal: i32) {
+        Trainer::interrupt_after(self, steps, signal)
+    }
+    fn stop_after(&mut self, steps: u64) {
+        Trainer::stop_after(self, steps)
+    }
+    fn run(
+        &mut self,
+        source: &mut dyn Source,
+        sink: &mut dyn Sink,
+        header: pb::RunHeader,
+    ) -> anyhow::Result<RunSummary> {
+        Trainer::run(self, source, sink, header)
+    }
+}
+
 /// The signal's name in an end message.
 pub fn signal_name(signal: i32) -> String {
     match signal {
@@ -162,6 +197,7 @@ impl Trainer {
             source,
             obs_dim: self.ds as u32,
             action_dim: self.da as u32,
+            fork: None,
         }
     }
 

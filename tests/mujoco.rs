@@ -674,3 +674,117 @@ fn a_committed_card_re_runs_to_its_digest_and_an_edited_copy_is_refused() {
         "{err}"
     );
 }
+
+/// §6.3's question asked of one run: "what if this InvertedPendulum policy
+/// had turned risk-averse at β = −8 after 200 of its steps at β = −1?". The
+/// fork is recorded from the run's snapshot, its header names the parent
+/// (path, SHA-256, step) and its overrides, it replays bit for bit from
+/// itself alone (the parent's steps under the parent's config, its own
+/// under β = −8), and its evaluations after the fork are not the parent's.
+/// A fork that changes a network size is one line and exit 1.
+#[test]
+fn a_fork_at_beta_minus_8_of_a_beta_minus_1_run_records_replays_and_names_its_parent() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let base = [
+        "--config",
+        "tiny.toml",
+        "--set",
+        "steps=400",
+        "--set",
+        "recording.snapshot_every=200",
+        "-q",
+    ];
+    let mut args = vec![
+        "record",
+        "--env",
+        "inverted-pendulum",
+        "--agent",
+        "rsvac-td3",
+        "--beta",
+        "-1",
+        "--out",
+        "parent.mcap",
+    ];
+    args.extend(base);
+    ok(&rsvac(&args, d));
+    let parent = Recording::open(&d.join("parent.mcap")).unwrap();
+    let (out, _) = ok(&rsvac(
+        &[
+            "fork",
+            "parent.mcap",
+            "--at",
+            "200",
+            "--beta",
+            "-8",
+            "--out",
+            "fork.mcap",
+            "-q",
+        ],
+        d,
+    ));
+    assert!(
+        out.contains("forked parent.mcap") && out.contains("after step 200 with beta=-8.0"),
+        "{out}"
+    );
+    let fork = Recording::open(&d.join("fork.mcap")).unwrap();
+    let f = fork.header.fork.clone().expect("the fork's provenance");
+    assert_eq!(
+        (
+            f.path.as_str(),
+            f.sha256.as_str(),
+            f.step,
+            f.overrides.clone()
+        ),
+        (
+            "parent.mcap",
+            parent.sha256.as_str(),
+            200,
+            vec!["beta=-8.0".to_string()]
+        )
+    );
+    assert_eq!((fork.header.beta, parent.header.beta), (-8.0, -1.0));
+    let (info, _) = ok(&rsvac(&["info", "fork.mcap"], d));
+    assert!(
+        info.contains(&format!(
+            "fork:       of parent.mcap (sha256 {}) at its snapshot after step 200",
+            parent.sha256
+        )),
+        "{info}"
+    );
+    let (out, _) = ok(&rsvac(&["replay", "fork.mcap", "-q"], d));
+    assert!(out.contains("reproduced: 400 steps"), "{out}");
+    let evals = |r: &Recording| -> Vec<(u64, Vec<u8>)> {
+        r.messages
+            .iter()
+            .filter(|m| m.channel == event::EVAL)
+            .map(|m| (rsvac::recording::step_of(m.log_time), m.data.clone()))
+            .collect()
+    };
+    let (a, b) = (evals(&parent), evals(&fork));
+    assert_eq!(a.len(), 4);
+    assert_eq!(a[..2], b[..2], "the evaluations before the fork are copied");
+    assert_ne!(a[2..], b[2..], "β = −8 changed nothing after the fork");
+
+    let o = rsvac(
+        &[
+            "fork",
+            "parent.mcap",
+            "--at",
+            "200",
+            "--set",
+            "td3.hidden=[64, 64]",
+            "--out",
+            "wider.mcap",
+        ],
+        d,
+    );
+    let (stdout, stderr) = common::text(&o);
+    assert_eq!(o.status.code(), Some(1), "{stdout}{stderr}");
+    assert_eq!(
+        stderr,
+        "rsvac: cannot fork parent.mcap: td3.hidden = [64, 64] asked, [32, 32] in the snapshot: a fork keeps its parent's network sizes\n"
+    );
+    assert!(!d.join("wider.mcap").exists());
+}

@@ -287,7 +287,7 @@ impl<'a> ToFile<'a> {
 /// Rerun when `to.viz` names a target. SIGINT and SIGTERM end the run after
 /// its current step ([`interrupts`]).
 pub fn train_to_file(
-    trainer: &mut crate::trainer::Trainer,
+    trainer: &mut dyn crate::trainer::Run,
     source: &mut dyn crate::source::Source,
     header: crate::pb::RunHeader,
     cfg: &Config,

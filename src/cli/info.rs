@@ -355,6 +355,14 @@ pub fn render(rec: &Recording) -> anyhow::Result<String> {
         )?;
         writeln!(s, "overrides:  {}", p.overrides.join(" "))?;
     }
+    if let Some(f) = &h.fork {
+        writeln!(
+            s,
+            "fork:       of {} (sha256 {}) at its snapshot after step {}",
+            f.path, f.sha256, f.step
+        )?;
+        writeln!(s, "overrides:  {}", f.overrides.join(" "))?;
+    }
     if h.rollout_every > 1 {
         writeln!(
             s,
@@ -386,6 +394,21 @@ pub fn render(rec: &Recording) -> anyhow::Result<String> {
                 host.wall_secs, host.steps_per_sec
             )?;
         }
+    }
+    let snaps: Vec<String> = rec
+        .events(event::SNAPSHOT)?
+        .into_iter()
+        .filter_map(|e| match e {
+            Event::Snapshot(sn, _) => Some((sn.step + 1).to_string()),
+            _ => None,
+        })
+        .collect();
+    if !snaps.is_empty() {
+        writeln!(
+            s,
+            "snapshots:  after steps {} (`rsvac resume` goes on from the last, `rsvac fork --at STEP` from any)",
+            snaps.join(", ")
+        )?;
     }
     writeln!(s, "channels:")?;
     for c in event::CHANNELS.iter().filter(|&&c| rec.count(c) > 0) {

@@ -11,6 +11,7 @@ pub mod common;
 pub mod diff;
 pub mod exact2d;
 pub mod figure;
+pub mod fork;
 pub mod fuzz;
 pub mod info;
 pub mod record;
@@ -43,6 +44,10 @@ pub enum Command {
     /// Finish a killed or interrupted run: re-run its recorded prefix,
     /// checking every message, then go on live into a file of the whole run.
     Resume(resume::ResumeArgs),
+    /// A new run from a recording's snapshot with changed settings (β, a
+    /// learning rate, the risky region's noise…): its prefix is the
+    /// recording's, its header names it.
+    Fork(fork::ForkArgs),
     /// What a recording holds: run, channels and counts, final evaluation, integrity.
     Info(info::InfoArgs),
     /// The first differing message of two recordings' deterministic channels.

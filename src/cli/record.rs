@@ -141,7 +141,10 @@ fn resume_existing(
     if let Ok(c) = Config::from_recorded_toml(&rec.header.config_toml) {
         same.recording.snapshot_every = c.recording.snapshot_every;
     }
-    if rec.header.config_toml != same.to_toml() || rec.header.source.is_some() {
+    if rec.header.config_toml != same.to_toml()
+        || rec.header.source.is_some()
+        || rec.header.fork.is_some()
+    {
         return anew("it holds a run of other settings".into());
     }
     if let Ok(Some(e)) = rec.end()

@@ -25,7 +25,7 @@ use crate::pb;
 use crate::recording::{McapSink, Recording};
 use crate::sink::{Fanout, Progress, Sink};
 use crate::source::{Divergence, Recorded};
-use crate::trainer::{Stop, Trainer};
+use crate::trainer::{Run, Stop, Trainer};
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
@@ -235,7 +235,20 @@ fn verify(
     if stop != pb::Stop::Diverged || a.sequential {
         cfg.schedule.parallel = !a.sequential;
     }
-    let mut trainer = Trainer::new(&cfg, true)?;
+    let mut header = Trainer::new(&cfg, false)?.header(rec.header.source.clone());
+    header.fork = rec.header.fork.clone();
+    // A fork's steps are re-run under the configs they ran under, in turn.
+    let mut trainer: Box<dyn Run> = match &rec.header.fork {
+        None => Box::new(Trainer::new(&cfg, true)?),
+        Some(_) => {
+            let mut segments = crate::fork::lineage(&rec.header)
+                .with_context(|| format!("{}", a.file.display()))?;
+            for (c, _) in &mut segments {
+                c.schedule.parallel = cfg.schedule.parallel;
+            }
+            Box::new(crate::fork::Lineage::new(segments, true)?)
+        }
+    };
     if let Some(n) = until {
         trainer.stop_after(n);
     }
@@ -244,7 +257,6 @@ fn verify(
     {
         trainer.interrupt_after(e.steps, e.signal);
     }
-    let header = trainer.header(rec.header.source.clone());
     // An offline recording's actions are its source's, not its policy's: only
     // what its trainer computed from them (rollouts, metrics, hashes) is checked.
     let mut source = Recorded::new(transitions, rec.header.source.is_none());

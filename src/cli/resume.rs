@@ -43,7 +43,7 @@ use crate::rng::{Stream, StreamName};
 use crate::sink::Sink;
 use crate::source::{Divergence, Live, Recorded, Source};
 use crate::state::State;
-use crate::trainer::{RunSummary, Trainer};
+use crate::trainer::{Run, RunSummary, Trainer};
 use prost::Message as _;
 use sha2::{Digest as _, Sha256};
 
@@ -280,11 +280,21 @@ pub fn resume(
             start
         }
     };
-    let (mut trainer, mut source, cut) = match start {
-        Some(s) => (s.trainer, s.source, Some((s.cut, s.steps))),
-        None => (Trainer::new(&cfg, true)?, make_source()?, None),
+    let mut header = Trainer::new(&cfg, false)?.header(rec.header.source.clone());
+    header.fork = rec.header.fork.clone();
+    // Re-run from step 0, a fork's steps re-run under the configs they ran
+    // under (crate::fork).
+    let (mut trainer, mut source, cut): (Box<dyn Run>, Box<dyn Source>, _) = match start {
+        Some(s) => (Box::new(s.trainer), s.source, Some((s.cut, s.steps))),
+        None if rec.header.fork.is_some() => {
+            let segments = crate::fork::lineage(&rec.header).with_context(|| format!("{file}"))?;
+            let first = &segments[0].0;
+            let env = crate::env::make(first, Stream::new(first.seed, StreamName::Env))?;
+            let lineage = crate::fork::Lineage::new(segments, true)?.live();
+            (Box::new(lineage), Box::new(Live { env }), None)
+        }
+        None => (Box::new(Trainer::new(&cfg, true)?), make_source()?, None),
     };
-    let header = trainer.header(rec.header.source.clone());
     // What the run must reproduce: the checked messages after the snapshot
     // (after the header's place without one).
     let after = cut.map_or(0, |(i, _)| i + 1);
@@ -314,7 +324,7 @@ pub fn resume(
         matched: 0,
         interrupted: false,
     };
-    let mut copy = |sink: &mut dyn Sink| copy_prefix(rec, after, sink);
+    let mut copy = |sink: &mut dyn Sink| copy_prefix(rec, after, true, sink);
     let to = super::common::ToFile {
         out,
         quiet,
@@ -323,7 +333,7 @@ pub fn resume(
         check: Some(&mut check),
         prefix: cut.map(|_| &mut copy as super::common::Prefix<'_>),
     };
-    let result = super::common::train_to_file(&mut trainer, &mut *source, header, &cfg, to);
+    let result = super::common::train_to_file(&mut *trainer, &mut *source, header, &cfg, to);
     // A new file still under its staging name has less than the old one (the
     // resume was interrupted before it had all of it): the old one stays.
     if let Some(t) = tmp.as_ref().filter(|t| result.is_ok() && t.exists()) {
@@ -350,13 +360,13 @@ pub fn resume(
 
 /// A trainer restored from a snapshot of the run, ready to go on.
 pub(crate) struct Start {
-    trainer: Trainer,
-    source: Box<dyn Source>,
+    pub(crate) trainer: Trainer,
+    pub(crate) source: Box<dyn Source>,
     /// The snapshot's message in `rec.messages`: it and everything before
     /// it are copied.
-    cut: usize,
+    pub(crate) cut: usize,
     /// The steps before it.
-    steps: u64,
+    pub(crate) steps: u64,
 }
 
 /// The last snapshot in `rec` the run can go on from, restored (`None`
@@ -372,9 +382,9 @@ fn from_snapshot(
     }
     // Copied, the old file's messages must be what this build emits: the
     // same header (version, commit, config).
-    let ours = Trainer::new(cfg, true)?
-        .header(rec.header.source.clone())
-        .encode_to_vec();
+    let mut ours = Trainer::new(cfg, false)?.header(rec.header.source.clone());
+    ours.fork = rec.header.fork.clone();
+    let ours = ours.encode_to_vec();
     let recorded = rec.messages.iter().find(|m| m.channel == event::HEADER);
     if recorded.map(|m| &m.data) != Some(&ours) {
         let why = format!(
@@ -386,16 +396,9 @@ fn from_snapshot(
     restore_snapshot(rec, cfg, make_source)
 }
 
-/// [`from_snapshot`] past its check of the header: each snapshot, last
-/// first, read, checked and restored into a trainer of `cfg` (what `rsvac
-/// fuzz` runs on damaged files).
-pub(crate) fn restore_snapshot(
-    rec: &Recording,
-    cfg: &Config,
-    make_source: &dyn Fn() -> anyhow::Result<Box<dyn Source>>,
-) -> anyhow::Result<(Option<Start>, Vec<String>)> {
-    let snaps: Vec<(usize, pb::Snapshot)> = rec
-        .messages
+/// `rec`'s snapshots: (their message's place in `rec.messages`, message).
+pub(crate) fn snapshots(rec: &Recording) -> Vec<(usize, pb::Snapshot)> {
+    rec.messages
         .iter()
         .enumerate()
         .filter(|(_, m)| m.channel == event::SNAPSHOT)
@@ -403,60 +406,37 @@ pub(crate) fn restore_snapshot(
             Ok(Event::Snapshot(s, _)) => Some((i, s)),
             _ => None,
         })
-        .collect();
+        .collect()
+}
+
+/// [`from_snapshot`] past its check of the header: each snapshot, last
+/// first, read, checked and restored into a trainer of `cfg` (what `rsvac
+/// fuzz` runs on damaged files). A fork's snapshots before its fork are
+/// its parent's, of another config: never these.
+pub(crate) fn restore_snapshot(
+    rec: &Recording,
+    cfg: &Config,
+    make_source: &dyn Fn() -> anyhow::Result<Box<dyn Source>>,
+) -> anyhow::Result<(Option<Start>, Vec<String>)> {
+    let forked = rec.header.fork.as_ref().map_or(0, |f| f.step);
     let mut notes = Vec::new();
     let transitions = rec.transitions()?;
-    let checkpoints: Vec<pb::Checkpoint> = rec
-        .events(event::CHECKPOINT)?
-        .into_iter()
-        .filter_map(|e| match e {
-            Event::Checkpoint(c, _) => Some(c),
-            _ => None,
-        })
-        .collect();
-    for (cut, s) in snaps.into_iter().rev() {
+    for (cut, s) in snapshots(rec).into_iter().rev() {
         let steps = s.step + 1;
-        let tried = (|| -> anyhow::Result<Start> {
-            let bytes = rec
-                .attachment(&s.attachment)
-                .context("its attachment is not in the file whole")?;
-            if bytes.len() as u64 != s.size || hex::encode(Sha256::digest(&bytes)) != s.sha256 {
-                anyhow::bail!("its attachment is not the one its message names (size, SHA-256)");
+        if steps < forked {
+            break;
+        }
+        let mut source = make_source()?;
+        match restore_at(rec, cfg, cut, &s, &transitions, &mut *source) {
+            Ok(trainer) => {
+                let start = Start {
+                    trainer,
+                    source,
+                    cut,
+                    steps,
+                };
+                return Ok((Some(start), notes));
             }
-            let state = State::from_bytes(&bytes)?;
-            // A signal's snapshot (after the run's last step, before its end
-            // message) has no checkpoint at its step to be held to.
-            let signal = rec.messages[cut + 1..]
-                .iter()
-                .all(|m| m.channel == event::END || m.channel == event::HOST);
-            let at = checkpoints.iter().find(|c| c.step == s.step);
-            if at.is_none() && !signal {
-                anyhow::bail!("the file has no checkpoint at its step");
-            }
-            let prefix: Vec<pb::Transition> = transitions
-                .iter()
-                .take_while(|t| t.step < steps)
-                .cloned()
-                .collect();
-            let mut trainer = Trainer::new(cfg, true)?;
-            let mut source = make_source()?;
-            let restored = trainer.resume_from(&state, &prefix, &mut *source)?;
-            if let Some(at) = at
-                && restored.networks != at.networks
-            {
-                anyhow::bail!(
-                    "its networks do not hash to the checkpoint recorded after step {steps}"
-                );
-            }
-            Ok(Start {
-                trainer,
-                source,
-                cut,
-                steps,
-            })
-        })();
-        match tried {
-            Ok(start) => return Ok((Some(start), notes)),
             Err(e) => notes.push(format!(
                 "its snapshot after step {steps} is not used: {e:#}"
             )),
@@ -466,10 +446,65 @@ pub(crate) fn restore_snapshot(
     Ok((None, notes))
 }
 
-/// Writes `rec`'s first `upto` messages but its host records into `sink`,
+/// A trainer of `cfg` restored from the snapshot `s` (message `cut` of
+/// `rec`) and `source` with it, after checking that its attachment is
+/// whole and the one its message names, and that its networks hash to the
+/// checkpoint `rec` recorded at its step (a signal's snapshot, after the
+/// run's last step, has none to be held to). `transitions` are `rec`'s.
+pub(crate) fn restore_at(
+    rec: &Recording,
+    cfg: &Config,
+    cut: usize,
+    s: &pb::Snapshot,
+    transitions: &[pb::Transition],
+    source: &mut dyn Source,
+) -> anyhow::Result<Trainer> {
+    let steps = s.step + 1;
+    let bytes = rec
+        .attachment(&s.attachment)
+        .context("its attachment is not in the file whole")?;
+    if bytes.len() as u64 != s.size || hex::encode(Sha256::digest(&bytes)) != s.sha256 {
+        anyhow::bail!("its attachment is not the one its message names (size, SHA-256)");
+    }
+    let state = State::from_bytes(&bytes)?;
+    let signal = rec.messages[cut + 1..]
+        .iter()
+        .all(|m| m.channel == event::END || m.channel == event::HOST);
+    let at = rec
+        .events(event::CHECKPOINT)?
+        .into_iter()
+        .find_map(|e| match e {
+            Event::Checkpoint(c, _) if c.step == s.step => Some(c),
+            _ => None,
+        });
+    if at.is_none() && !signal {
+        anyhow::bail!("the file has no checkpoint at its step");
+    }
+    let prefix: Vec<pb::Transition> = transitions
+        .iter()
+        .take_while(|t| t.step < steps)
+        .cloned()
+        .collect();
+    let mut trainer = Trainer::new(cfg, true)?;
+    let restored = trainer.resume_from(&state, &prefix, source)?;
+    if let Some(at) = at
+        && restored.networks != at.networks
+    {
+        anyhow::bail!("its networks do not hash to the checkpoint recorded after step {steps}");
+    }
+    Ok(trainer)
+}
+
+/// Writes `rec`'s first `upto` messages but its host records (and its
+/// header, unless `header`) into `sink`,
 /// with the attachments they name: the new file's copy of the old one up
 /// to a snapshot.
-fn copy_prefix(rec: &Recording, upto: usize, sink: &mut dyn Sink) -> anyhow::Result<()> {
+pub(crate) fn copy_prefix(
+    rec: &Recording,
+    upto: usize,
+    header: bool,
+    sink: &mut dyn Sink,
+) -> anyhow::Result<()> {
     let attached = |name: &str| -> anyhow::Result<Option<std::sync::Arc<Vec<u8>>>> {
         match name.is_empty() {
             true => Ok(None),
@@ -485,7 +520,7 @@ fn copy_prefix(rec: &Recording, upto: usize, sink: &mut dyn Sink) -> anyhow::Res
         }
     };
     for (i, m) in rec.messages[..upto].iter().enumerate() {
-        if m.channel == event::HOST {
+        if m.channel == event::HOST || (!header && m.channel == event::HEADER) {
             continue;
         }
         let e = Event::decode(m.channel, &m.data).with_context(|| {
@@ -793,7 +828,7 @@ mod tests {
         let mut sink = crate::recording::McapSink::new(file, &cfg.recording).unwrap();
         let upto = snaps[1].0 + 100;
         let mut head = crate::sink::Memory::default();
-        super::copy_prefix(&rec, upto, &mut head).unwrap();
+        super::copy_prefix(&rec, upto, true, &mut head).unwrap();
         for e in head.0 {
             let e = match e {
                 Event::Snapshot(s, _) if s.step == snaps[1].1.step => Event::Snapshot(

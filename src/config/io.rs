@@ -64,6 +64,45 @@ impl Config {
         Config::from_toml(&text)
     }
 
+    /// Every leaf of the tree where `self` and `other` differ, by its
+    /// dotted key, sorted: (key, self's value, other's value), a value as
+    /// TOML writes it.
+    pub fn differences(&self, other: &Config) -> Vec<(String, String, String)> {
+        use std::collections::BTreeMap;
+        fn flatten(prefix: &str, v: &toml::Value, out: &mut BTreeMap<String, String>) {
+            match v {
+                toml::Value::Table(t) => {
+                    for (k, v) in t {
+                        let key = match prefix.is_empty() {
+                            true => k.clone(),
+                            false => format!("{prefix}.{k}"),
+                        };
+                        flatten(&key, v, out);
+                    }
+                }
+                other => {
+                    out.insert(prefix.to_string(), other.to_string());
+                }
+            }
+        }
+        let flat = |c: &Config| {
+            let mut out = BTreeMap::new();
+            let tree: toml::Table = toml::from_str(&c.to_toml()).expect("a config serialises");
+            flatten("", &toml::Value::Table(tree), &mut out);
+            out
+        };
+        let (a, b) = (flat(self), flat(other));
+        let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+        keys.sort();
+        keys.dedup();
+        let v =
+            |m: &BTreeMap<String, String>, k: &str| m.get(k).cloned().unwrap_or("(none)".into());
+        keys.into_iter()
+            .filter(|k| a.get(*k) != b.get(*k))
+            .map(|k| (k.clone(), v(&a, k), v(&b, k)))
+            .collect()
+    }
+
     /// The full tree as TOML.
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("the config tree is plain data and always serialises")

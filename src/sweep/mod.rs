@@ -299,40 +299,11 @@ pub fn config_differs(recorded_toml: &str, cell: &Cell) -> Vec<String> {
         }
         Err(e) => return vec![format!("its config does not parse: {e}")],
     };
-    let flat = |c: &Config| {
-        let mut out = BTreeMap::new();
-        let tree: toml::Table = toml::from_str(&c.to_toml()).expect("a config serialises");
-        flatten("", &toml::Value::Table(tree), &mut out);
-        out
-    };
-    let (a, b) = (flat(&recorded), flat(&cell.config));
-    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
-    keys.sort();
-    keys.dedup();
-    keys.into_iter()
-        .filter(|k| a.get(*k) != b.get(*k))
-        .map(|k| {
-            let v = |m: &BTreeMap<String, String>| m.get(k).cloned().unwrap_or("(none)".into());
-            format!("{k} = {} recorded, {} in the spec", v(&a), v(&b))
-        })
+    recorded
+        .differences(&cell.config)
+        .into_iter()
+        .map(|(k, a, b)| format!("{k} = {a} recorded, {b} in the spec"))
         .collect()
-}
-
-fn flatten(prefix: &str, v: &toml::Value, out: &mut BTreeMap<String, String>) {
-    match v {
-        toml::Value::Table(t) => {
-            for (k, v) in t {
-                let key = match prefix.is_empty() {
-                    true => k.clone(),
-                    false => format!("{prefix}.{k}"),
-                };
-                flatten(&key, v, out);
-            }
-        }
-        other => {
-            out.insert(prefix.to_string(), other.to_string());
-        }
-    }
 }
 
 fn is_empty_path(p: &Path) -> bool {

@@ -231,6 +231,7 @@ pub fn header(env: &str, agent: &str, cfg: &TabularConfig) -> pb::RunHeader {
         config_toml: cfg.to_toml(),
         rollout_every: 0,
         source: None,
+        fork: None,
         obs_dim: 0,
         action_dim: 0,
     }

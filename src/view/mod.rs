@@ -216,6 +216,15 @@ impl RerunSink {
         if let Some(src) = &h.source {
             line += &format!("; retrained offline from {} ({})", src.path, src.sha256);
         }
+        if let Some(f) = &h.fork {
+            line += &format!(
+                "; forked from {} ({}) after step {}: {}",
+                f.path,
+                f.sha256,
+                f.step,
+                f.overrides.join(" ")
+            );
+        }
         self.text("INFO", line)
     }
 
