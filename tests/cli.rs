@@ -1838,38 +1838,61 @@ mem = "1G"
     assert!(out.contains("drew 2 panels from 4 recordings"), "{out}");
 }
 
-/// A task warned that its time limit is near (the USR1 that
-/// `--signal=B:USR1@requeue_before` sends its shell, here sent at once with
-/// `scancel --signal=USR1 --batch` once its recording holds a snapshot)
-/// asks to be requeued; Slurm stops rsvac with SIGTERM and runs the task
-/// again, which goes on from the recording's last snapshot into the run a
-/// local `record` makes.
+/// A cell longer than its Slurm time limit (`time = "00:02:00"`,
+/// `requeue_before = 30`: Slurm sends its shell USR1 30–60 s before the limit,
+/// the shell requeues its task, rsvac ends with a snapshot of its last
+/// step) finishes across several tasks, each going on from the snapshot the
+/// one before took, into the recording an uninterrupted local `record`
+/// makes. The run is sized from two short calibration runs to about 150 s of
+/// training here, so that any machine's first task is warned before the run
+/// is done; the local run is recorded while Slurm runs the cell.
 #[test]
-fn a_slurm_task_warned_of_its_limit_is_requeued_and_resumes_from_its_snapshot() {
+fn a_slurm_cell_longer_than_its_time_limit_finishes_across_requeued_tasks() {
     if !slurm_here() {
         return;
     }
     let d = Dir::new();
-    let set = [
-        ("steps", "8000"),
-        ("schedule.start_steps", "100"),
-        ("schedule.parallel", "false"),
-        ("model.hidden", "[32, 32]"),
-        ("sac.hidden", "[32, 32]"),
-        ("eval.every", "1000"),
-        ("eval.episodes", "2"),
-        ("recording.checkpoint_every", "1000"),
-        ("recording.snapshot_every", "1000"),
-        ("recording.flush_min_steps", "20"),
-        ("recording.flush_max_steps", "50"),
+    let mut set = vec![
+        ("schedule.start_steps", "100".to_string()),
+        ("schedule.parallel", "false".to_string()),
+        ("model.hidden", "[32, 32]".to_string()),
+        ("sac.hidden", "[32, 32]".to_string()),
+        ("eval.every", "5000".to_string()),
+        ("eval.episodes", "2".to_string()),
+        ("recording.checkpoint_every", "1000".to_string()),
+        ("recording.snapshot_every", "5000".to_string()),
+        ("recording.flush_min_steps", "20".to_string()),
+        ("recording.flush_max_steps", "50".to_string()),
     ];
+    let record = |steps: u64, out: &str, set: &[(&str, String)]| -> Vec<String> {
+        let mut args: Vec<String> = ["record", "--out", out, "-q", "--steps"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        args.push(steps.to_string());
+        for (k, v) in set {
+            args.extend(["--set".to_string(), format!("{k}={v}")]);
+        }
+        args
+    };
+    // The time a step takes here, from two runs' difference (so that
+    // starting a process, the warm-up and the first steps, which cost more,
+    // do not count).
+    let timed = |n: u64| {
+        let t0 = std::time::Instant::now();
+        let args = record(n, &format!("calibration{n}.mcap"), &set);
+        let refs: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
+        common::ok(&rsvac(&refs, d.root()));
+        t0.elapsed().as_secs_f64()
+    };
+    let per_step = ((timed(10_000) - timed(5000)) / 5000.0).max(1e-5);
+    let steps = (((150.0 / per_step) as u64 / 5000) * 5000).clamp(20_000, 500_000);
     let table: String = set
         .iter()
-        .skip(1)
         .map(|(k, v)| format!("\"{k}\" = {v}\n"))
         .collect();
     let spec = format!(
-        "name = \"rq\"\nsteps = 8000\nout = \"sl\"\ncards = \"sl-cards\"\n[grid]\nseed = [0]\n[set]\n{table}[slurm]\ntime = \"00:10:00\"\nmem = \"1G\"\n"
+        "name = \"rq\"\nsteps = {steps}\nout = \"sl\"\ncards = \"sl-cards\"\n[grid]\nseed = [0]\n[set]\n{table}[slurm]\ntime = \"00:02:00\"\nrequeue_before = 30\nmem = \"1G\"\n"
     );
     std::fs::write(d.path("rq.toml"), spec).unwrap();
     let (out, _) = common::ok(&rsvac(
@@ -1877,67 +1900,63 @@ fn a_slurm_task_warned_of_its_limit_is_requeued_and_resumes_from_its_snapshot() 
         d.root(),
     ));
     assert!(out.contains("1 cells, 1 submitted as Slurm job"), "{out}");
-    let cell = "sl/rq/stochastic2d/rsvac-sac/seed=0";
-    let path = d.path(&format!("{cell}.mcap"));
-    let start = std::time::Instant::now();
-    let snapshotted = || {
-        rsvac::recording::Recording::open(&path).is_ok_and(|r| {
-            r.attachments()
-                .iter()
-                .any(|(n, _)| n.starts_with("snapshot-"))
-        })
-    };
-    while !snapshotted() {
-        assert!(
-            start.elapsed() < std::time::Duration::from_secs(120),
-            "no snapshot in {}",
-            path.display()
-        );
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    set.push(("steps", steps.to_string()));
+    let local_args = record(steps, "local.mcap", &[]);
+    let root = d.root().to_path_buf();
+    let local = std::thread::spawn(move || {
+        let mut args = local_args;
+        for (k, v) in &set {
+            if *k != "steps" {
+                args.extend(["--set".to_string(), format!("{k}={v}")]);
+            }
+        }
+        let refs: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
+        common::ok(&rsvac(&refs, &root));
+    });
     let q = Command::new("squeue")
         .args(["--noheader", "--name=rsvac-rq", "--format=%i"])
         .output()
         .unwrap();
-    let task = String::from_utf8_lossy(&q.stdout).trim().to_string();
-    assert!(task.ends_with("_0"), "squeue: {task:?}");
-    let s = Command::new("scancel")
-        .args(["--signal=USR1", "--batch", &task])
-        .status()
-        .unwrap();
-    assert!(s.success());
+    // "J_[0]" while the array waits, "J_0" once its task runs.
+    let listed = String::from_utf8_lossy(&q.stdout).trim().to_string();
+    let job = listed.split('_').next().unwrap_or_default();
+    assert!(!job.is_empty(), "squeue: {listed:?}");
+    let task = format!("{job}_0");
     let (out, _) = common::ok(&rsvac(
         &["sweep", "status", "rq", "--out", "sl", "--wait"],
         d.root(),
     ));
     assert!(out.contains("1 cells: 1 complete"), "{out}");
-    let log = std::fs::read_to_string(d.path(&format!("{cell}.log"))).unwrap();
-    assert!(
-        log.contains(&format!(
-            "resumed {cell}.mcap from its snapshot after step "
-        )),
-        "{log}"
-    );
     let info = Command::new("scontrol")
         .args(["show", "job", &task])
         .output()
         .unwrap();
     let info = String::from_utf8_lossy(&info.stdout);
+    let restarts: u32 = info
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("Restarts="))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{steps} steps, task {task:?}: {info}"));
+    assert!(restarts >= 1, "{steps} steps, never requeued: {info}");
+    let cell = "sl/rq/stochastic2d/rsvac-sac/seed=0";
+    let log = std::fs::read_to_string(d.path(&format!("{cell}.log"))).unwrap();
+    let resumed = log
+        .matches(&format!(
+            "resumed {cell}.mcap from its snapshot after step "
+        ))
+        .count();
+    let tasks = log.matches("== task ").count();
     assert!(
-        info.contains("Restarts=") && !info.contains("Restarts=0 "),
-        "{info}"
+        resumed >= 1 && tasks as u32 == restarts + 1,
+        "{steps} steps, {restarts} restarts: {log}"
     );
-    let mut args = vec!["record", "--out", "local.mcap", "-q"];
-    let pairs: Vec<String> = set.iter().map(|(k, v)| format!("{k}={v}")).collect();
-    for p in &pairs {
-        args.extend(["--set", p]);
-    }
-    common::ok(&rsvac(&args, d.root()));
+    local.join().unwrap();
     let (out, _) = common::ok(&rsvac(
         &["diff", &format!("{cell}.mcap"), "local.mcap"],
         d.root(),
     ));
     assert!(out.starts_with("no difference:"), "{out}");
+    eprintln!("{steps} steps: {restarts} requeues, {resumed} resumes from a snapshot");
 }
 
 /// The fuzzing seeds and the inputs that once crashed a reader.

@@ -104,12 +104,17 @@ impl SlurmOptions {
         {
             anyhow::bail!("slurm.partition {p:?} is not a partition name");
         }
+        // slurmctld checks limits every 30 s and warns a task at the first
+        // check within requeue_before + 30 s of its limit: a task must have
+        // time left to work after that, or every requeued task is warned as
+        // it starts.
         let limit = slurm_time_secs(&self.time).unwrap_or(u64::MAX);
-        if self.requeue_before >= limit {
+        if self.requeue_before > 0 && self.requeue_before.saturating_add(WARN_EARLY + 30) > limit {
             anyhow::bail!(
-                "slurm.requeue_before = {} s: shorter than slurm.time ({}, {limit} s), or 0",
+                "slurm.requeue_before = {} s: Slurm warns up to {WARN_EARLY} s before that, so slurm.time ({}, {limit} s) must be at least {} s longer, or requeue_before 0",
                 self.requeue_before,
-                self.time
+                self.time,
+                WARN_EARLY + 30
             );
         }
         for o in &self.sbatch {
@@ -120,6 +125,13 @@ impl SlurmOptions {
         Ok(())
     }
 }
+
+/// How much earlier than `--signal`'s time Slurm may warn: its controller
+/// checks time limits every 30 s and sends the warning at the first check
+/// that finds the task within that time plus 30 s of its limit (measured on
+/// 22.05: a requeued task of `time = 1 min`, `requeue_before = 30` was
+/// warned within a second of starting).
+pub const WARN_EARLY: u64 = 30;
 
 /// `sbatch --time`'s forms: minutes, MM:SS, HH:MM:SS, D-HH, D-HH:MM, D-HH:MM:SS.
 fn is_slurm_time(t: &str) -> bool {
@@ -241,8 +253,12 @@ pub fn script(
          # the recording from its last snapshot.\n",
     );
     s.push_str("trap 'scontrol requeue \"${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}\"' USR1\n");
+    s.push_str("# The log keeps every task's output, each after a line naming its try.\n");
+    s.push_str(
+        "echo \"== task ${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}, restart ${SLURM_RESTART_COUNT:-0}, on $(hostname) at $(date -u +%Y-%m-%dT%H:%M:%SZ)\" >> \"${out%.mcap}.log\"\n",
+    );
     s.push_str(&format!(
-        "{} \"$@\" > \"${{out%.mcap}}.log\" 2>&1 &\n",
+        "{} \"$@\" >> \"${{out%.mcap}}.log\" 2>&1 &\n",
         shell_quote(&exe.display().to_string())
     ));
     s.push_str("pid=$!\n");
@@ -390,8 +406,14 @@ mod tests {
             .validate()
         };
         assert!(early("00:10:00", 300).is_ok() && early("5", 0).is_ok());
+        assert!(early("00:02:00", 60).is_ok() && early("00:02:00", 30).is_ok());
         let e = early("5", 300).unwrap_err().to_string();
         assert!(e.contains("slurm.requeue_before = 300 s"), "{e}");
+        let e = early("00:01:00", 30).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "slurm.requeue_before = 30 s: Slurm warns up to 30 s before that, so slurm.time (00:01:00, 60 s) must be at least 60 s longer, or requeue_before 0"
+        );
     }
 
     /// Array tasks still queued or running are kept; finished ones, and
@@ -456,7 +478,8 @@ mod tests {
             "#SBATCH --signal=B:USR1@300",
             "rm -f -- \"${out%.mcap}.exit\"",
             "trap 'scontrol requeue \"${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}\"' USR1",
-            "/opt/rsvac \"$@\" > \"${out%.mcap}.log\" 2>&1 &",
+            "echo \"== task ${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}, restart ${SLURM_RESTART_COUNT:-0}, on $(hostname) at $(date -u +%Y-%m-%dT%H:%M:%SZ)\" >> \"${out%.mcap}.log\"",
+            "/opt/rsvac \"$@\" >> \"${out%.mcap}.log\" 2>&1 &",
         ] {
             assert!(s.lines().any(|l| l == line), "{line:?} not in\n{s}");
         }
