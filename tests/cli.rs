@@ -1839,13 +1839,13 @@ mem = "1G"
 }
 
 /// A cell longer than its Slurm time limit (`time = "00:02:00"`,
-/// `requeue_before = 30`: Slurm sends its shell USR1 30–60 s before the limit,
+/// `requeue_before = 60`: Slurm sends its shell USR1 60–90 s before the limit,
 /// the shell requeues its task, rsvac ends with a snapshot of its last
 /// step) finishes across several tasks, each going on from the snapshot the
 /// one before took, into the recording an uninterrupted local `record`
-/// makes. The run is sized from two short calibration runs to about 150 s of
-/// training here, so that any machine's first task is warned before the run
-/// is done; the local run is recorded while Slurm runs the cell.
+/// makes. The run is sized from two short calibration runs to about 130 s of
+/// processor time here, so that any machine's first task is warned before
+/// the run is done; the local run is recorded while Slurm runs the cell.
 #[test]
 fn a_slurm_cell_longer_than_its_time_limit_finishes_across_requeued_tasks() {
     if !slurm_here() {
@@ -1875,24 +1875,45 @@ fn a_slurm_cell_longer_than_its_time_limit_finishes_across_requeued_tasks() {
         }
         args
     };
-    // The time a step takes here, from two runs' difference (so that
-    // starting a process, the warm-up and the first steps, which cost more,
-    // do not count).
-    let timed = |n: u64| {
-        let t0 = std::time::Instant::now();
+    // The processor time a step takes here, from two runs' difference (so
+    // that starting a process, the warm-up and the first steps, which cost
+    // more, do not count), read from the runs' own resource usage: unlike
+    // their wall time, it does not grow with what other tests run beside
+    // them, so the cell takes at least its share of wall time however
+    // busy the machine is then.
+    let cpu = |n: u64| -> f64 {
         let args = record(n, &format!("calibration{n}.mcap"), &set);
-        let refs: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
-        common::ok(&rsvac(&refs, d.root()));
-        t0.elapsed().as_secs_f64()
+        #[expect(
+            clippy::zombie_processes,
+            reason = "reaped by wait4 below, which also gives its resource usage"
+        )]
+        let child = Command::new(env!("CARGO_BIN_EXE_rsvac"))
+            .args(&args)
+            .current_dir(d.root())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let pid = child.id() as libc::pid_t;
+        let mut status = 0;
+        // SAFETY: rusage is plain data, all zeros a valid value.
+        let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+        // SAFETY: waits for this test's own child, writing into the two
+        // locals it is given.
+        let waited = unsafe { libc::wait4(pid, &mut status, 0, &mut ru) };
+        assert_eq!(waited, pid);
+        assert!(libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0);
+        let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+        secs(ru.ru_utime) + secs(ru.ru_stime)
     };
-    let per_step = ((timed(10_000) - timed(5000)) / 5000.0).max(1e-5);
-    let steps = (((150.0 / per_step) as u64 / 5000) * 5000).clamp(20_000, 500_000);
+    let per_step = ((cpu(10_000) - cpu(5000)) / 5000.0).max(1e-5);
+    let steps = (((130.0 / per_step) as u64 / 5000) * 5000).clamp(20_000, 500_000);
     let table: String = set
         .iter()
         .map(|(k, v)| format!("\"{k}\" = {v}\n"))
         .collect();
     let spec = format!(
-        "name = \"rq\"\nsteps = {steps}\nout = \"sl\"\ncards = \"sl-cards\"\n[grid]\nseed = [0]\n[set]\n{table}[slurm]\ntime = \"00:02:00\"\nrequeue_before = 30\nmem = \"1G\"\n"
+        "name = \"rq\"\nsteps = {steps}\nout = \"sl\"\ncards = \"sl-cards\"\n[grid]\nseed = [0]\n[set]\n{table}[slurm]\ntime = \"00:02:00\"\nrequeue_before = 60\nmem = \"1G\"\n"
     );
     std::fs::write(d.path("rq.toml"), spec).unwrap();
     let (out, _) = common::ok(&rsvac(
