@@ -99,11 +99,14 @@ pub const FORKABLE: &[&str] = &[
     "recording.eval_paths_mujoco",
 ];
 
+/// Whether the dotted `key` is one `pattern` of [`FORKABLE`] names.
+fn names(pattern: &str, key: &str) -> bool {
+    let (p, k): (Vec<&str>, Vec<&str>) = (pattern.split('.').collect(), key.split('.').collect());
+    p.len() == k.len() && p.iter().zip(&k).all(|(p, k)| *p == "*" || p == k)
+}
+
 fn forkable(key: &str) -> bool {
-    FORKABLE.iter().any(|p| {
-        let (p, k): (Vec<&str>, Vec<&str>) = (p.split('.').collect(), key.split('.').collect());
-        p.len() == k.len() && p.iter().zip(&k).all(|(p, k)| *p == "*" || p == k)
-    })
+    FORKABLE.iter().any(|p| names(p, key))
 }
 
 /// Why `child` cannot go on from a snapshot of `parent` taken after `at`
@@ -450,11 +453,7 @@ mod tests {
         };
         for pattern in FORKABLE {
             assert!(
-                leaves.iter().any(|l| super::forkable(l) && {
-                    let (a, b): (Vec<&str>, Vec<&str>) =
-                        (pattern.split('.').collect(), l.split('.').collect());
-                    a.len() == b.len() && a.iter().zip(&b).all(|(a, b)| *a == "*" || a == b)
-                }),
+                leaves.iter().any(|l| super::names(pattern, l)),
                 "{pattern} names no key of the config"
             );
         }

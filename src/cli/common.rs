@@ -247,6 +247,17 @@ pub fn stop_status(stop: &crate::trainer::Stop, out: &std::path::Path) -> u8 {
     }
 }
 
+/// The line `record` and `fork` end with: the last evaluation's return and exits.
+pub fn final_evaluation(e: &crate::pb::Evaluation) -> String {
+    format!(
+        "final evaluation ({} episodes): return {:.1} ± {:.1}; {}",
+        e.episodes,
+        e.mean_return,
+        e.std_return,
+        e.exits()
+    )
+}
+
 /// Where [`train_to_file`] writes, and what else watches the run.
 pub struct ToFile<'a> {
     pub out: &'a std::path::Path,

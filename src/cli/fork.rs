@@ -15,17 +15,15 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
 use clap::Args;
-use prost::Message as _;
 
 use super::common::{Overrides, build_config};
 use crate::config::Config;
-use crate::event::{self, Event};
+use crate::event::Event;
 use crate::pb;
 use crate::recording::Recording;
 use crate::rng::{Stream, StreamName};
 use crate::sink::Sink;
 use crate::source::{Live, Source};
-use crate::trainer::Trainer;
 
 #[derive(Debug, Args)]
 pub struct ForkArgs {
@@ -81,14 +79,8 @@ pub fn run(a: ForkArgs) -> anyhow::Result<u8> {
     if status != 0 {
         return Ok(status);
     }
-    if let Some(e) = summary.last_eval {
-        println!(
-            "final evaluation ({} episodes): return {:.1} ± {:.1}; {}",
-            e.episodes,
-            e.mean_return,
-            e.std_return,
-            e.exits()
-        );
+    if let Some(e) = &summary.last_eval {
+        println!("{}", super::common::final_evaluation(e));
     }
     println!("  verify:   rsvac replay {}", out.display());
     Ok(0)
@@ -120,13 +112,8 @@ pub fn fork(
     let parent = Config::from_recorded_toml(&rec.header.config_toml)
         .with_context(|| format!("{file}: the recorded config does not parse in this version"))?;
     // The copied messages must be what this build emits, for the fork to
-    // replay: the same header (version, commit, config).
-    let mut ours = Trainer::new(&parent, false)?.header(None);
-    ours.fork = rec.header.fork.clone();
-    let recorded = rec.messages.iter().find(|m| m.channel == event::HEADER);
-    if parent.to_toml() != rec.header.config_toml
-        || recorded.map(|m| &m.data) != Some(&ours.encode_to_vec())
-    {
+    // replay.
+    if !super::resume::this_builds(rec, &parent)? {
         anyhow::bail!(
             "{file}: recorded by rsvac {} (commit {}), not this build (commit {}): fork it with the build that recorded it, or record it again",
             rec.header.crate_version,
@@ -185,8 +172,17 @@ pub fn fork(
         env: crate::env::make(&cfg, Stream::new(cfg.seed, StreamName::Env))?,
     });
     let transitions = rec.transitions()?;
-    let mut trainer = super::resume::restore_at(rec, &cfg, cut, &snap, &transitions, &mut *source)
-        .with_context(|| format!("cannot fork {file} at its snapshot after step {at}"))?;
+    let checkpoints = super::resume::checkpoints(rec)?;
+    let mut trainer = super::resume::restore_at(
+        rec,
+        &cfg,
+        cut,
+        &snap,
+        &transitions,
+        &checkpoints,
+        &mut *source,
+    )
+    .with_context(|| format!("cannot fork {file} at its snapshot after step {at}"))?;
     let mut header = trainer.header(None);
     header.fork = Some(pb::Fork {
         path: rec.path.display().to_string(),
@@ -211,6 +207,7 @@ pub fn fork(
 mod tests {
     use std::path::Path;
 
+    use crate::cli::resume::tests::attachments;
     use crate::config::{AgentKind, Config};
     use crate::recording::{Recording, step_of};
 
@@ -221,19 +218,6 @@ mod tests {
             .filter(|m| m.channel.checked())
             .map(|m| (m.channel.topic, step_of(m.log_time), m.data.clone()))
             .collect()
-    }
-
-    fn attachments(r: &Recording) -> Vec<(String, Vec<u8>)> {
-        let mut v: Vec<_> = r
-            .attachments()
-            .into_iter()
-            .map(|(n, _)| {
-                let b = r.attachment(&n).unwrap();
-                (n, b)
-            })
-            .collect();
-        v.sort();
-        v
     }
 
     /// `rsvac replay FILE`: Ok(0) when every message reproduces.

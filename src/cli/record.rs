@@ -95,14 +95,8 @@ fn record_run(a: RecordArgs) -> anyhow::Result<(u8, Option<PathBuf>)> {
     if status != 0 {
         return Ok((status, Some(out)));
     }
-    if let Some(e) = summary.last_eval {
-        println!(
-            "final evaluation ({} episodes): return {:.1} ± {:.1}; {}",
-            e.episodes,
-            e.mean_return,
-            e.std_return,
-            e.exits()
-        );
+    if let Some(e) = &summary.last_eval {
+        println!("{}", super::common::final_evaluation(e));
     }
     println!("  inspect:  rsvac info {}", out.display());
     println!("  verify:   rsvac replay {}", out.display());

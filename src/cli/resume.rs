@@ -380,13 +380,8 @@ fn from_snapshot(
     if rec.count(event::SNAPSHOT) == 0 {
         return Ok((None, Vec::new()));
     }
-    // Copied, the old file's messages must be what this build emits: the
-    // same header (version, commit, config).
-    let mut ours = Trainer::new(cfg, false)?.header(rec.header.source.clone());
-    ours.fork = rec.header.fork.clone();
-    let ours = ours.encode_to_vec();
-    let recorded = rec.messages.iter().find(|m| m.channel == event::HEADER);
-    if recorded.map(|m| &m.data) != Some(&ours) {
+    // Copied, the old file's messages must be what this build emits.
+    if !this_builds(rec, cfg)? {
         let why = format!(
             "recorded by rsvac {} (commit {}), not this build: its prefix is re-run from step 0 to be checked",
             rec.header.crate_version, rec.header.git_commit
@@ -409,6 +404,17 @@ pub(crate) fn snapshots(rec: &Recording) -> Vec<(usize, pb::Snapshot)> {
         .collect()
 }
 
+/// Whether `rec`'s header is the one this build writes for its recorded
+/// config `cfg` (version, commit, config, provenance): then its messages
+/// are what this build emits, and may be copied into a file that goes on.
+pub(crate) fn this_builds(rec: &Recording, cfg: &Config) -> anyhow::Result<bool> {
+    let mut ours = Trainer::new(cfg, false)?.header(rec.header.source.clone());
+    ours.fork = rec.header.fork.clone();
+    let recorded = rec.messages.iter().find(|m| m.channel == event::HEADER);
+    Ok(cfg.to_toml() == rec.header.config_toml
+        && recorded.map(|m| &m.data) == Some(&ours.encode_to_vec()))
+}
+
 /// [`from_snapshot`] past its check of the header: each snapshot, last
 /// first, read, checked and restored into a trainer of `cfg` (what `rsvac
 /// fuzz` runs on damaged files). A fork's snapshots before its fork are
@@ -421,13 +427,14 @@ pub(crate) fn restore_snapshot(
     let forked = rec.header.fork.as_ref().map_or(0, |f| f.step);
     let mut notes = Vec::new();
     let transitions = rec.transitions()?;
+    let checkpoints = checkpoints(rec)?;
     for (cut, s) in snapshots(rec).into_iter().rev() {
         let steps = s.step + 1;
         if steps < forked {
             break;
         }
         let mut source = make_source()?;
-        match restore_at(rec, cfg, cut, &s, &transitions, &mut *source) {
+        match restore_at(rec, cfg, cut, &s, &transitions, &checkpoints, &mut *source) {
             Ok(trainer) => {
                 let start = Start {
                     trainer,
@@ -446,17 +453,31 @@ pub(crate) fn restore_snapshot(
     Ok((None, notes))
 }
 
+/// `rec`'s checkpoint messages, decoded.
+pub(crate) fn checkpoints(rec: &Recording) -> anyhow::Result<Vec<pb::Checkpoint>> {
+    Ok(rec
+        .events(event::CHECKPOINT)?
+        .into_iter()
+        .filter_map(|e| match e {
+            Event::Checkpoint(c, _) => Some(c),
+            _ => None,
+        })
+        .collect())
+}
+
 /// A trainer of `cfg` restored from the snapshot `s` (message `cut` of
 /// `rec`) and `source` with it, after checking that its attachment is
 /// whole and the one its message names, and that its networks hash to the
 /// checkpoint `rec` recorded at its step (a signal's snapshot, after the
-/// run's last step, has none to be held to). `transitions` are `rec`'s.
+/// run's last step, has none to be held to). `transitions` and
+/// `checkpoints` are `rec`'s ([`checkpoints`]).
 pub(crate) fn restore_at(
     rec: &Recording,
     cfg: &Config,
     cut: usize,
     s: &pb::Snapshot,
     transitions: &[pb::Transition],
+    checkpoints: &[pb::Checkpoint],
     source: &mut dyn Source,
 ) -> anyhow::Result<Trainer> {
     let steps = s.step + 1;
@@ -470,13 +491,7 @@ pub(crate) fn restore_at(
     let signal = rec.messages[cut + 1..]
         .iter()
         .all(|m| m.channel == event::END || m.channel == event::HOST);
-    let at = rec
-        .events(event::CHECKPOINT)?
-        .into_iter()
-        .find_map(|e| match e {
-            Event::Checkpoint(c, _) if c.step == s.step => Some(c),
-            _ => None,
-        });
+    let at = checkpoints.iter().find(|c| c.step == s.step);
     if at.is_none() && !signal {
         anyhow::bail!("the file has no checkpoint at its step");
     }
@@ -572,7 +587,7 @@ fn offline_source(file: &Path, p: &pb::Provenance) -> anyhow::Result<Vec<pb::Tra
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use sha2::{Digest as _, Sha256};
 
     use crate::config::{AgentKind, Config};
@@ -584,6 +599,20 @@ mod tests {
     use crate::source::Live;
     use crate::state::State;
     use crate::trainer::Trainer;
+
+    /// Every attachment `r` holds, by name, with its bytes, sorted.
+    pub(crate) fn attachments(r: &Recording) -> Vec<(String, Vec<u8>)> {
+        let mut v: Vec<_> = r
+            .attachments()
+            .into_iter()
+            .map(|(n, _)| {
+                let b = r.attachment(&n).unwrap();
+                (n, b)
+            })
+            .collect();
+        v.sort();
+        v
+    }
 
     /// A recording made with `recording.snapshot_every` carries each
     /// snapshot as the attachment its message names, of the size and
@@ -699,18 +728,6 @@ mod tests {
             (last.1 + 1000, Some(snaps[snaps.len() - 2].0)),
             ((end(last) + bytes.len()) / 2, Some(last.0)),
         ];
-        let attachments = |r: &Recording| -> Vec<(String, Vec<u8>)> {
-            let mut v: Vec<_> = r
-                .attachments()
-                .into_iter()
-                .map(|(n, _)| {
-                    let b = r.attachment(&n).unwrap();
-                    (n, b)
-                })
-                .collect();
-            v.sort();
-            v
-        };
         for (i, (cut, from)) in cuts.into_iter().enumerate() {
             let path = dir.path().join(format!("killed{i}.mcap"));
             std::fs::write(&path, &bytes[..cut]).unwrap();
