@@ -1948,6 +1948,24 @@ fn a_slurm_cell_longer_than_its_time_limit_finishes_across_requeued_tasks() {
         d.root(),
     ));
     assert!(out.contains("1 cells: 1 complete"), "{out}");
+    // A warning that raced the run's end requeued a task that finds the
+    // recording complete and ends at once: wait for the job to leave the
+    // queue, so that every task counted below has written its line.
+    let gone = (0..300).any(|_| {
+        let q = Command::new("squeue")
+            .args(["--noheader", "--format=%i", "--jobs", job])
+            .output()
+            .unwrap();
+        let listed = String::from_utf8_lossy(&q.stdout).trim().is_empty();
+        if !listed {
+            std::thread::sleep(std::time::Duration::from_secs(1));
+        }
+        listed
+    });
+    assert!(
+        gone,
+        "job {job} still queued 300 s after its cell completed"
+    );
     let info = Command::new("scontrol")
         .args(["show", "job", &task])
         .output()
@@ -1969,7 +1987,7 @@ fn a_slurm_cell_longer_than_its_time_limit_finishes_across_requeued_tasks() {
     let tasks = log.matches("== task ").count();
     assert!(
         resumed >= 1 && tasks as u32 == restarts + 1,
-        "{steps} steps, {restarts} restarts: {log}"
+        "{steps} steps, {restarts} restarts: {log}\n{info}"
     );
     local.join().unwrap();
     let (out, _) = common::ok(&rsvac(

@@ -250,9 +250,11 @@ pub fn script(
     s.push_str(
         "# Warned that the time limit is near (USR1), the task asks to be requeued:\n\
          # Slurm then stops rsvac with SIGTERM and runs the task again, which resumes\n\
-         # the recording from its last snapshot.\n",
+         # the recording from its last snapshot. A warning after rsvac has ended\n\
+         # (its run done) requeues nothing; one that races its end requeues a task\n\
+         # that finds the recording complete and ends at once.\n",
     );
-    s.push_str("trap 'scontrol requeue \"${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}\"' USR1\n");
+    s.push_str("trap 'kill -0 \"${pid:-0}\" 2>/dev/null && scontrol requeue \"${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}\"' USR1\n");
     s.push_str("# The log keeps every task's output, each after a line naming its try.\n");
     s.push_str(
         "echo \"== task ${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}, restart ${SLURM_RESTART_COUNT:-0}, on $(hostname) at $(date -u +%Y-%m-%dT%H:%M:%SZ)\" >> \"${out%.mcap}.log\"\n",
@@ -477,7 +479,7 @@ mod tests {
             "#SBATCH --requeue",
             "#SBATCH --signal=B:USR1@300",
             "rm -f -- \"${out%.mcap}.exit\"",
-            "trap 'scontrol requeue \"${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}\"' USR1",
+            "trap 'kill -0 \"${pid:-0}\" 2>/dev/null && scontrol requeue \"${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}\"' USR1",
             "echo \"== task ${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}, restart ${SLURM_RESTART_COUNT:-0}, on $(hostname) at $(date -u +%Y-%m-%dT%H:%M:%SZ)\" >> \"${out%.mcap}.log\"",
             "/opt/rsvac \"$@\" >> \"${out%.mcap}.log\" 2>&1 &",
         ] {
