@@ -727,7 +727,7 @@ pub(crate) mod tests {
     }
 
     /// The 2D world's cases of the snapshot tests: every agent, and
-    /// rsVAC-SAC with dual β and a slow V_ψ; 480 steps, a warm-up of 60
+    /// rsVAC-SAC with dual β, a slow V_ψ and q_d's trust region; 480 steps, a warm-up of 60
     /// (none for MG), a checkpoint every 40 steps, two evaluation episodes
     /// every 120.
     pub(crate) fn snapshot_cases_2d() -> Vec<Config> {
@@ -738,6 +738,7 @@ pub(crate) mod tests {
         let mut dual = Config::for_run("stochastic2d", AgentKind::RsvacSac);
         dual.dual_beta.enabled = true;
         dual.model.value_tau = 0.5;
+        dual.model.trust_region.kl = 1e-3;
         cases.push(dual);
         for cfg in &mut cases {
             cfg.steps = 480;
@@ -829,7 +830,7 @@ pub(crate) mod tests {
     /// run that goes on from it emits what the run never interrupted
     /// emitted after that step, with the same bits: every agent on the 2D
     /// world, rsVAC with its V_ψ step on the second core, and rsVAC-SAC
-    /// with dual β and a slow V_ψ. A divergence after it would attach the
+    /// with dual β, a slow V_ψ and q_d's trust region. A divergence after it would attach the
     /// last checkpoint's weights, as the run never interrupted would.
     #[test]
     fn a_signals_snapshot_goes_on_to_the_bits_of_the_run_never_interrupted() {

@@ -406,6 +406,36 @@ fn bad_input_gets_one_clear_line_and_a_nonzero_exit() {
         1,
         "model.next_state.candidates must be at least 2",
     );
+    one_line_error(
+        &["record", "--set", "model.trust_region.kl=-0.1"],
+        r,
+        1,
+        "model.trust_region.kl must be a finite KL ≥ 0",
+    );
+    one_line_error(
+        &[
+            "record",
+            "--set",
+            "model.trust_region.kl=0.01",
+            "--set",
+            "model.trust_region.tau=0",
+        ],
+        r,
+        1,
+        "model.trust_region.tau must lie in (0, 1], got 0",
+    );
+    one_line_error(
+        &[
+            "record",
+            "--set",
+            "model.next_state.draw=real",
+            "--set",
+            "model.trust_region.kl=0.01",
+        ],
+        r,
+        1,
+        "model.trust_region acts on the learned dynamics, which model.next_state.draw = real does not train",
+    );
     // A draw given a setting it does not have, and an old spelling.
     one_line_error(
         &["record", "--set", "model.next_state.proposal=mixture"],

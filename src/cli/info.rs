@@ -217,13 +217,20 @@ pub fn render_metrics(rec: &Recording, window: usize) -> anyhow::Result<String> 
             _ => None,
         })
         .collect();
+    // `model.trust_region`'s two columns, where a run has them.
+    let trust = rows.iter().any(|m| m.trust_eta != 0.0 || m.trust_kl != 0.0);
     let mut s = String::from(
-        "metrics (window means):\n     step  nll_p_d  nll_p_r  loss_q_d  loss_q_r   kl_d    kl_r   critic    actor    value  entropy   q_mean  r_model  done   beta\n",
+        "metrics (window means):\n     step  nll_p_d  nll_p_r  loss_q_d  loss_q_r   kl_d    kl_r   critic    actor    value  entropy   q_mean  r_model  done   beta",
     );
+    s.push_str(if trust {
+        "  trust_kl  trust_eta\n"
+    } else {
+        "\n"
+    });
     for w in rows.chunks(window) {
         let n = w.len() as f32;
         let m = |f: fn(&crate::pb::Metrics) -> f32| w.iter().map(f).sum::<f32>() / n;
-        writeln!(
+        write!(
             s,
             "  {:>7} {:>8.3} {:>8.3} {:>9.3} {:>9.3} {:>6.3} {:>7.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>5.2} {:>6.2}",
             w[w.len() - 1].step + 1,
@@ -242,6 +249,15 @@ pub fn render_metrics(rec: &Recording, window: usize) -> anyhow::Result<String> 
             m(|x| x.rollout_done_fraction),
             m(|x| x.beta)
         )?;
+        match trust {
+            true => writeln!(
+                s,
+                " {:>9.5} {:>10.3}",
+                m(|x| x.trust_kl),
+                m(|x| x.trust_eta)
+            )?,
+            false => writeln!(s)?,
+        }
     }
     Ok(s)
 }
@@ -257,8 +273,16 @@ pub fn render_evals(rec: &Recording) -> anyhow::Result<String> {
             "evaluations:\n     steps   return    std   low  medium  high  wall   top  timeout\n"
         }
     });
-    for e in rec.events(event::EVAL)? {
-        if let Event::Eval(e) = e {
+    let evals: Vec<crate::pb::Evaluation> = rec
+        .events(event::EVAL)?
+        .into_iter()
+        .filter_map(|e| match e {
+            Event::Eval(e) => Some(e),
+            _ => None,
+        })
+        .collect();
+    for e in &evals {
+        {
             match mujoco {
                 true => writeln!(
                     s,
@@ -286,7 +310,101 @@ pub fn render_evals(rec: &Recording) -> anyhow::Result<String> {
             }
         }
     }
+    if let (false, Some(c)) = (mujoco, Churn::of(&evals, CHURN_FROM)) {
+        let shares: Vec<String> = Churn::REGIONS
+            .iter()
+            .zip(c.last_ten)
+            .map(|(r, x)| format!("{r} {:.1}%", 100.0 * x))
+            .collect();
+        writeln!(
+            s,
+            "churn after {CHURN_FROM} steps: mean ½Σ|Δ| between successive evaluations {:.3} over {} pairs, {} of them ≥ 0.5; wall + top at most {:.0}% (at {} steps)\nlast ten: {} ({} first)",
+            c.mean,
+            c.pairs,
+            c.flips,
+            100.0 * c.worst_wall_top.0,
+            c.worst_wall_top.1,
+            shares.join(", "),
+            c.first()
+        )?;
+    }
     Ok(s)
+}
+
+/// The step after which [`Churn`] counts the 2D world's evaluations: the
+/// end of the first command's early learning (issue-level criterion in
+/// docs/results-2d.md, "How often the policy changes its mind").
+pub const CHURN_FROM: u64 = 20_000;
+
+/// How much a 2D run's deterministic policy changes between successive
+/// evaluations, from their exit shares p_k over low, medium, high, wall, top
+/// and timeout: the total variation ½ Σ |p_{k+1} − p_k| of each successive
+/// pair, 0 when two evaluations end alike and 1 when they share no exit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Churn {
+    /// Pairs of successive evaluations, both after `from` steps.
+    pub pairs: usize,
+    /// Their mean total variation.
+    pub mean: f64,
+    /// Pairs whose total variation is at least ½: the majority of the
+    /// episodes changed their exit.
+    pub flips: usize,
+    /// The largest wall + top share of an evaluation after `from`, and its step.
+    pub worst_wall_top: (f64, u64),
+    /// The last ten evaluations' mean shares, in [`Churn::REGIONS`]' order.
+    pub last_ten: [f64; 6],
+}
+
+impl Churn {
+    pub const REGIONS: [&'static str; 6] = ["low", "medium", "high", "wall", "top", "timeout"];
+
+    /// The churn of `evals` (in step order) after `from` steps; `None` with
+    /// fewer than two evaluations there.
+    pub fn of(evals: &[crate::pb::Evaluation], from: u64) -> Option<Churn> {
+        let shares =
+            |e: &crate::pb::Evaluation| [e.low, e.medium, e.high, e.wall, e.top, e.timeout];
+        let after: Vec<&crate::pb::Evaluation> =
+            evals.iter().filter(|e| e.step + 1 > from).collect();
+        if after.len() < 2 {
+            return None;
+        }
+        let tv: Vec<f64> = after
+            .windows(2)
+            .map(|w| {
+                let (a, b) = (shares(w[0]), shares(w[1]));
+                0.5 * a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum::<f64>()
+            })
+            .collect();
+        let worst = after
+            .iter()
+            .map(|e| (e.wall + e.top, e.step + 1))
+            .fold((f64::NEG_INFINITY, 0), |m, x| if x.0 > m.0 { x } else { m });
+        let tail = &evals[evals.len().saturating_sub(10)..];
+        let mut last_ten = [0.0; 6];
+        for e in tail {
+            for (t, x) in last_ten.iter_mut().zip(shares(e)) {
+                *t += x / tail.len() as f64;
+            }
+        }
+        Some(Churn {
+            pairs: tv.len(),
+            mean: tv.iter().sum::<f64>() / tv.len() as f64,
+            flips: tv.iter().filter(|&&t| t >= 0.5).count(),
+            worst_wall_top: worst,
+            last_ten,
+        })
+    }
+
+    /// The region the last ten evaluations exit most often.
+    pub fn first(&self) -> &'static str {
+        let mut best = 0;
+        for (i, x) in self.last_ten.iter().enumerate() {
+            if *x > self.last_ten[best] {
+                best = i;
+            }
+        }
+        Self::REGIONS[best]
+    }
 }
 
 /// The report, as text (pure: testable without a terminal).
@@ -597,6 +715,53 @@ pub fn render_fields(rec: &Recording) -> anyhow::Result<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn eval(step: u64, low: f64, medium: f64, wall: f64, top: f64) -> crate::pb::Evaluation {
+        crate::pb::Evaluation {
+            step: step - 1,
+            low,
+            medium,
+            wall,
+            top,
+            timeout: 1.0 - low - medium - wall - top,
+            ..Default::default()
+        }
+    }
+
+    /// Churn counts only pairs after `from`, each pair's total variation by
+    /// hand: low 1 → medium 1 is 1; medium 1 → medium 0.5 + wall 0.5 is 0.5;
+    /// that → medium 0.5 + top 0.5 is 0.5; → low 0.75 + top 0.25 is 0.75.
+    #[test]
+    fn churn_is_the_mean_total_variation_of_successive_evaluations_after_a_step() {
+        let evals = [
+            eval(19_000, 0.0, 0.0, 1.0, 0.0),
+            eval(20_000, 0.0, 0.0, 1.0, 0.0),
+            eval(21_000, 1.0, 0.0, 0.0, 0.0),
+            eval(22_000, 0.0, 1.0, 0.0, 0.0),
+            eval(23_000, 0.0, 0.5, 0.5, 0.0),
+            eval(24_000, 0.0, 0.5, 0.0, 0.5),
+            eval(25_000, 0.75, 0.0, 0.0, 0.25),
+        ];
+        let c = Churn::of(&evals, 20_000).unwrap();
+        assert_eq!(c.pairs, 4);
+        assert!(
+            (c.mean - (1.0 + 0.5 + 0.5 + 0.75) / 4.0).abs() < 1e-12,
+            "{c:?}"
+        );
+        assert_eq!(c.flips, 4);
+        assert_eq!(c.worst_wall_top, (0.5, 23_000));
+        // The last ten are all seven here.
+        assert!((c.last_ten[0] - 2.75 / 7.0).abs() < 1e-12);
+        assert!((c.last_ten[3] - 2.5 / 7.0).abs() < 1e-12);
+        assert_eq!(c.first(), "low");
+        // A policy that never changes has no churn.
+        let still: Vec<_> = (21..30)
+            .map(|k| eval(k * 1000, 1.0, 0.0, 0.0, 0.0))
+            .collect();
+        let c = Churn::of(&still, 20_000).unwrap();
+        assert_eq!((c.mean, c.flips, c.worst_wall_top.0), (0.0, 0, 0.0));
+        assert!(Churn::of(&evals[..3], 20_000).is_none());
+    }
 
     fn field(prior: usize, variational: usize) -> crate::pb::DynamicsField {
         crate::pb::DynamicsField {

@@ -748,9 +748,9 @@ pub(crate) mod tests {
         }
     }
 
-    /// Every agent on the 2D world, and rsVAC-SAC with dual β and a slow
-    /// V_ψ, killed at three points, resumes from its snapshots into the run
-    /// never killed.
+    /// Every agent on the 2D world, and rsVAC-SAC with dual β, a slow V_ψ
+    /// and q_d's trust region (its q̄_d and η in the snapshot), killed at
+    /// three points, resumes from its snapshots into the run never killed.
     #[test]
     fn a_killed_run_resumes_from_its_last_whole_snapshot_to_the_bits_of_the_run_never_killed() {
         for mut cfg in crate::trainer::tests::snapshot_cases_2d() {

@@ -169,7 +169,27 @@ fn parse_toml_value(raw: &str) -> toml::Value {
 /// setting of the variant (which the variant then accepts or rejects by name).
 const TAGGED: &[(&str, &str)] = &[("model.next_state", "draw"), ("model.tilt", "gradient")];
 
+/// The tables a config leaves out of its TOML while they are their defaults
+/// ([`crate::model::TrustRegion`]), so that configs recorded before they
+/// existed stay this version's to the byte; an override of one of their
+/// fields starts from the default table.
+fn omitted_defaults() -> [(&'static str, toml::Table); 1] {
+    [(
+        "model.trust_region",
+        toml::Table::try_from(crate::model::TrustRegion::default())
+            .expect("a table of numbers serialises"),
+    )]
+}
+
 fn set_path(tree: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), ConfigError> {
+    for (path, default) in omitted_defaults() {
+        let (section, last) = path.split_once('.').expect("in a section");
+        if key.strip_prefix(path).is_some_and(|r| r.starts_with('.'))
+            && let Some(toml::Value::Table(t)) = tree.get_mut(section)
+        {
+            t.entry(last).or_insert(toml::Value::Table(default));
+        }
+    }
     if let Some((path, tag)) = TAGGED.iter().find(|(p, _)| key == *p) {
         let value = match value {
             toml::Value::Table(t) => t,

@@ -98,6 +98,7 @@ impl Config {
                     m.next_state.resampled().is_some() || exact,
                     "model.next_state.draw = resampled or exact",
                 ),
+                (m.trust_region.on(), "model.trust_region"),
             ] {
                 if on {
                     return bad(format!(
@@ -116,6 +117,7 @@ impl Config {
                     m.log_ratio == LogRatio::Dynamics,
                     "model.log_ratio = dynamics",
                 ),
+                (m.trust_region.on(), "model.trust_region"),
             ] {
                 if on {
                     return bad(format!(

@@ -52,6 +52,52 @@ pub struct ModelConfig {
     /// itself (the paper, the reference); τ < 1 a slow copy, θ' ← τθ + (1 − τ)θ'
     /// after each of V_ψ's steps, as the target critics are to the critics.
     pub value_tau: f64,
+    /// A trust region on q_d's steps ([`TrustRegion`]); off by default (the
+    /// paper's E-step has none). Left out of a config's TOML while it is the
+    /// default, so that the configs recorded before it existed are still
+    /// this version's, to the byte.
+    #[serde(skip_serializing_if = "TrustRegion::is_default")]
+    pub trust_region: TrustRegion,
+}
+
+/// A KL trust region on the variational dynamics' steps
+/// (`model.trust_region`), as MPO constrains its policy's fit (Abdolmaleki
+/// et al. 2018, "Maximum a Posteriori Policy Optimisation", the M-step's
+/// KL(π_old ‖ π) < ε with a Lagrange multiplier): Eq. 15 is maximised
+/// subject to E_s KL(q̄_d(·|s, a) ‖ q_φ(·|s, a)) ≤ `kl`, where q̄_d is a
+/// Polyak-averaged copy of q_φ (rate `tau`). The constraint enters the loss as
+/// η·KL with η ≥ 0, and η follows the dual's gradient after each step:
+/// η ← max(0, η + `dual_lr`·(KL − `kl`)). `kl = 0` turns it off.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrustRegion {
+    /// The bound ε on the batch mean of KL(q̄_d ‖ q_φ), in nats; 0: off.
+    pub kl: f64,
+    /// Polyak rate of q̄_d: q̄ ← τ q_φ + (1 − τ) q̄ after each step of q_φ.
+    pub tau: f64,
+    /// Step of the multiplier η per nat of excess KL.
+    pub dual_lr: f64,
+}
+
+impl Default for TrustRegion {
+    fn default() -> Self {
+        TrustRegion {
+            kl: 0.0,
+            tau: 0.005,
+            dual_lr: 10.0,
+        }
+    }
+}
+
+impl TrustRegion {
+    fn is_default(&self) -> bool {
+        *self == TrustRegion::default()
+    }
+
+    /// Whether the constraint is on.
+    pub fn on(&self) -> bool {
+        self.kl > 0.0
+    }
 }
 
 /// Where rsVAC's rollouts take s' from (`model.next_state`): a TOML table
@@ -244,6 +290,7 @@ impl Default for ModelConfig {
             log_ratio_estimate: LogRatioEstimate::Sample,
             reward_sees_done: true,
             value_tau: 1.0,
+            trust_region: TrustRegion::default(),
         }
     }
 }
@@ -285,6 +332,25 @@ impl ModelConfig {
             return Err(format!(
                 "model.value_tau must lie in (0, 1], got {}",
                 self.value_tau
+            ));
+        }
+        let t = &self.trust_region;
+        if !(t.kl >= 0.0 && t.kl.is_finite()) {
+            return Err(format!(
+                "model.trust_region.kl must be a finite KL ≥ 0 (nats; 0 turns it off), got {}",
+                t.kl
+            ));
+        }
+        if t.on() && !(t.tau > 0.0 && t.tau <= 1.0) {
+            return Err(format!(
+                "model.trust_region.tau must lie in (0, 1], got {}",
+                t.tau
+            ));
+        }
+        if t.on() && !(t.dual_lr > 0.0 && t.dual_lr.is_finite()) {
+            return Err(format!(
+                "model.trust_region.dual_lr must be > 0, got {}",
+                t.dual_lr
             ));
         }
         Ok(())

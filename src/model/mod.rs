@@ -21,7 +21,9 @@ use crate::agent::common::Batch;
 use crate::nn::{Adam, Mlp, cat, gaussian};
 use crate::rng::Stream;
 use crate::state::{Reader, Stateful, Writer};
-pub use config::{LogRatio, LogRatioEstimate, ModelConfig, NextState, ResampledProposal, Tilt};
+pub use config::{
+    LogRatio, LogRatioEstimate, ModelConfig, NextState, ResampledProposal, Tilt, TrustRegion,
+};
 
 /// A diagonal Gaussian network with a bounded log σ.
 pub struct GaussianNet {
@@ -52,6 +54,16 @@ impl GaussianNet {
         })
     }
 
+    /// A network `name` with this one's parameters and bounds (no draws).
+    fn copied(&self, name: &str) -> Result<Self> {
+        Ok(GaussianNet {
+            net: self.net.copied(name)?,
+            out_dim: self.out_dim,
+            log_std_min: self.log_std_min,
+            log_std_max: self.log_std_max,
+        })
+    }
+
     /// (mean, log σ), with gradients to the parameters.
     pub fn dist(&self, input: &Tensor) -> Result<(Tensor, Tensor)> {
         let h = self.net.forward(input)?;
@@ -75,6 +87,9 @@ pub struct ModelStats {
     pub variational_reward_loss: f32,
     pub kl_dynamics: f32,
     pub kl_reward: f32,
+    /// `model.trust_region`: KL(q̄_d ‖ q_φ) and η ([`Models::trust_dual`]).
+    pub trust_kl: f32,
+    pub trust_eta: f32,
 }
 
 impl ModelStats {
@@ -86,6 +101,8 @@ impl ModelStats {
         m.variational_reward_loss = self.variational_reward_loss;
         m.kl_dynamics = self.kl_dynamics;
         m.kl_reward = self.kl_reward;
+        m.trust_kl = self.trust_kl;
+        m.trust_eta = self.trust_eta;
     }
 }
 
@@ -109,19 +126,50 @@ pub struct Models {
     /// Whether the dynamics models train (every `model.next_state.draw` but
     /// `real`); with `real` only the reward models do.
     learn_dynamics: bool,
+    /// `model.trust_region`: q_d's slow copy q̄_d and the multiplier η.
+    trust: Option<Trust>,
 }
 
-/// The two optimisers (the networks are the agent's `nets()`).
+/// The state of `model.trust_region` ([`TrustRegion`]).
+struct Trust {
+    cfg: TrustRegion,
+    /// q̄_d, the Polyak-averaged copy of q_d that the constraint measures from.
+    slow: GaussianNet,
+    /// The Lagrange multiplier η ≥ 0 and the last step's KL(q̄_d ‖ q_φ).
+    dual: Mutex<(f64, f64)>,
+}
+
+/// The two optimisers (the networks are the agent's `nets()`), and the
+/// trust region's q̄_d and η.
 impl Stateful for Models {
     fn save(&self, w: &mut Writer<'_>) -> anyhow::Result<()> {
         w.part("opt_p", &*lock_opt(&self.opt_p)?)?;
-        w.part("opt_q", &*lock_opt(&self.opt_q)?)
+        w.part("opt_q", &*lock_opt(&self.opt_q)?)?;
+        if let Some(t) = &self.trust {
+            let mut w = w.scope("trust");
+            t.slow.net.save_params(&mut w.scope("slow"))?;
+            let (eta, kl) = *lock_dual(&t.dual)?;
+            w.f64("dual", &[eta, kl]);
+        }
+        Ok(())
     }
 
     fn restore(&mut self, r: &Reader<'_>) -> anyhow::Result<()> {
         r.part("opt_p", &mut *lock_opt(&self.opt_p)?)?;
-        r.part("opt_q", &mut *lock_opt(&self.opt_q)?)
+        r.part("opt_q", &mut *lock_opt(&self.opt_q)?)?;
+        if let Some(t) = &self.trust {
+            let r = r.scope("trust");
+            t.slow.net.restore_params(&r.scope("slow"))?;
+            let d = r.f64("dual", 2)?;
+            *lock_dual(&t.dual)? = (d[0], d[1]);
+        }
+        Ok(())
     }
+}
+
+fn lock_dual(m: &Mutex<(f64, f64)>) -> anyhow::Result<std::sync::MutexGuard<'_, (f64, f64)>> {
+    m.lock()
+        .map_err(|_| anyhow::anyhow!("the trust region's multiplier poisoned by a panic"))
 }
 
 fn lock_opt(m: &Mutex<Adam>) -> anyhow::Result<std::sync::MutexGuard<'_, Adam>> {
@@ -204,9 +252,9 @@ impl CustomOp1 for ExactValue {
 /// The environment's reward of a transition s → s', if it has one.
 pub type KnownReward<'a> = dyn Fn(&[f32], &[f32]) -> Option<f32> + 'a;
 
-fn lock(m: &Mutex<Adam>) -> Result<std::sync::MutexGuard<'_, Adam>> {
+fn lock<T>(m: &Mutex<T>) -> Result<std::sync::MutexGuard<'_, T>> {
     m.lock()
-        .map_err(|_| candle_core::Error::Msg("model optimiser poisoned".into()))
+        .map_err(|_| candle_core::Error::Msg("a model's lock poisoned by a panic".into()))
 }
 
 /// Clips model states to [−c, c] per coordinate (gradient 0 where clipped).
@@ -237,6 +285,14 @@ impl Models {
             q_d.net.copy_from(&p_d.net)?;
             q_r.net.copy_from(&p_r.net)?;
         }
+        let trust = match cfg.trust_region.on() && cfg.next_state.learns_dynamics() {
+            true => Some(Trust {
+                cfg: cfg.trust_region,
+                slow: q_d.copied("q_d_slow")?,
+                dual: Mutex::new((0.0, 0.0)),
+            }),
+            false => None,
+        };
         Ok(Models {
             opt_p: Mutex::new(Adam::for_nets(&[&p_d.net, &p_r.net], cfg.lr).named("prior model")),
             opt_q: Mutex::new(
@@ -250,6 +306,7 @@ impl Models {
             closed_form_q_r: false,
             tilt: cfg.tilt,
             learn_dynamics: cfg.next_state.learns_dynamics(),
+            trust,
         })
     }
 
@@ -303,6 +360,15 @@ impl Models {
     /// Whether the reward models read done(s') (`model.reward_sees_done`).
     pub fn reward_sees_done(&self) -> bool {
         self.reward_sees_done
+    }
+
+    /// With `model.trust_region`, the multiplier η after the last E-step
+    /// and the KL(q̄_d ‖ q_φ) that step saw.
+    pub fn trust_dual(&self) -> Result<Option<(f64, f64)>> {
+        match &self.trust {
+            Some(t) => Ok(Some(*lock(&t.dual)?)),
+            None => Ok(None),
+        }
     }
 
     /// Whether the dynamics models train (every `model.next_state.draw` but `real`).
@@ -375,10 +441,31 @@ impl Models {
         } else {
             variational_dynamics_loss(self, b, beta, target, eps_d)?
         };
+        // `model.trust_region`: the Lagrangian's term η·E_s KL(q̄_d ‖ q_φ).
+        let trust = match &self.trust {
+            Some(t) => {
+                let kl = trust_kl(&t.slow, &self.q_d, b)?;
+                let eta = lock(&t.dual)?.0;
+                Some((t, (&kl * eta)?, kl))
+            }
+            None => None,
+        };
+        let step = match &trust {
+            Some((_, penalty, _)) => (&loss_d + penalty)?,
+            None => loss_d.clone(),
+        };
         if self.closed_form_q_r {
-            lock(&self.opt_q)?.backward_step(&loss_d)?;
+            lock(&self.opt_q)?.backward_step(&step)?;
         } else {
-            lock(&self.opt_q)?.backward_step(&(&loss_d + &loss_r)?)?;
+            lock(&self.opt_q)?.backward_step(&(&step + &loss_r)?)?;
+        }
+        if let Some((t, _, kl)) = trust {
+            // The dual's step on η, from the KL before this step (as the
+            // penalty saw it), then q̄_d's Polyak step towards the new q_φ.
+            let kl = f64::from(kl.to_scalar::<f32>()?);
+            let mut dual = lock(&t.dual)?;
+            *dual = ((dual.0 + t.cfg.dual_lr * (kl - t.cfg.kl)).max(0.0), kl);
+            t.slow.net.polyak_from(&self.q_d.net, t.cfg.tau)?;
         }
         Ok([
             loss_d.to_scalar()?,
@@ -387,6 +474,15 @@ impl Models {
             kl_r.to_scalar()?,
         ])
     }
+}
+
+/// The trust region's constraint: the batch mean of KL(q̄_d(·|s, a) ‖
+/// q_φ(·|s, a)), q̄_d frozen, with gradients to q_φ.
+fn trust_kl(slow: &GaussianNet, q_d: &GaussianNet, b: &Batch) -> Result<Tensor> {
+    let sa = cat(&[&b.obs, &b.action])?;
+    let (mu_q, ls_q) = q_d.dist(&sa)?;
+    let (mu_s, ls_s) = slow.dist_frozen(&sa)?;
+    gaussian::kl(&mu_s.detach(), &ls_s.detach(), &mu_q, &ls_q)?.mean_all()
 }
 
 /// Eq. 14, negated for descent: −E[f_φ(ε; s, a)/β − log q_φ/p_θ], with the
@@ -1019,6 +1115,136 @@ mod tests {
             // γ c/β per unit of σ_p²: γ = 0.5, c = 2.
             let what = format!("K {k}, beta {beta}");
             assert_tilted_gaussian(&what, avg, (0.5, 0.3, 0.05), 0.5 * 2.0 / beta, 0.01);
+        }
+    }
+
+    /// `model.trust_region`: with a bound ε on KL(q̄_d ‖ q_φ), q_φ's path to
+    /// Eq. 15's optimum (the tilted Gaussian of the test above) keeps its
+    /// slow copy's KL at ε on average over the run (a Lagrangian holds its
+    /// constraint in expectation; single minibatches exceed it), where the
+    /// unconstrained steps run six times as far ahead, and the path ends at
+    /// the same optimum: the trust region slows q_d, it does not move its
+    /// target.
+    #[test]
+    fn the_trust_region_bounds_q_ds_steps_and_keeps_its_optimum() {
+        let dev = Device::Cpu;
+        let run = |kl: f64, beta: f64| -> ([f64; 4], f64, f64, f64) {
+            let mut init = Stream::new(14, StreamName::Init);
+            let mut noise = Stream::new(14, StreamName::Model);
+            let cfg = ModelConfig {
+                hidden: vec![16],
+                lr: 3e-3,
+                trust_region: TrustRegion {
+                    kl,
+                    ..Default::default()
+                },
+                ..Default::default()
+            };
+            let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
+            assert_eq!(m.trust.is_some(), kl > 0.0);
+            let value = Mlp::new("v", &[1, 1], &mut init, &dev).unwrap();
+            for (name, var) in value.named_vars() {
+                let v = if name.ends_with("weight") {
+                    2.0f32
+                } else {
+                    0.0
+                };
+                var.set(&Tensor::from_vec(vec![v], var.shape(), &dev).unwrap())
+                    .unwrap();
+            }
+            let never = |_: &[f32], _: &[f32]| false;
+            let target = ValueTarget {
+                value: &value,
+                gamma: 0.5,
+                ends: &never,
+                clip: None,
+                known_reward: None,
+                exact_value: None,
+            };
+            let n = 64;
+            let mut batch = || {
+                let obs: Vec<f32> = (0..n).map(|_| noise.uniform(-1.0, 1.0)).collect();
+                let next: Vec<f32> = obs.iter().map(|o| o + 0.5 + 0.3 * noise.normal()).collect();
+                let b = Batch {
+                    obs: tensor(obs, n),
+                    action: tensor((0..n).map(|_| noise.uniform(-1.0, 1.0)).collect(), n),
+                    next_obs: tensor(next, n),
+                    reward: tensor(vec![0.0; n], n),
+                    done: tensor(vec![0.0; n], n),
+                };
+                let eps_d = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
+                let eps_r = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
+                (b, eps_d, eps_r)
+            };
+            // The prior first, then q_d (and q̄_d) from it, as the E-step
+            // starts after the warm-up.
+            for _ in 0..2000 {
+                m.prior_step(&batch().0).unwrap();
+            }
+            m.q_d.net.copy_from(&m.p_d.net).unwrap();
+            if let Some(t) = &m.trust {
+                t.slow.net.copy_from(&m.p_d.net).unwrap();
+            }
+            let shadow = m.q_d.copied("shadow").unwrap();
+            let (steps, tail) = (4000, 500);
+            let mut avg = [0.0f64; 4];
+            let (mut worst, mut mean_kl) = (0.0f64, 0.0f64);
+            for it in 0..steps {
+                let (b, eps_d, eps_r) = batch();
+                m.prior_step(&b).unwrap();
+                m.variational_step(&b, beta, &target, &eps_d, &eps_r)
+                    .unwrap();
+                // KL(q̄_d ‖ q_φ) after the step, from a slow copy kept here as
+                // the trust region keeps its own (the same numbers when on).
+                shadow.net.polyak_from(&m.q_d.net, 0.005).unwrap();
+                let sa = cat(&[&b.obs, &b.action]).unwrap();
+                let (mq, lq) = m.q_d.dist_frozen(&sa).unwrap();
+                let (ms, ls) = shadow.dist_frozen(&sa).unwrap();
+                let k = gaussian::kl(&ms, &ls, &mq, &lq).unwrap();
+                let k = k.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
+                mean_kl += k / steps as f64;
+                if it >= 1000 {
+                    worst = worst.max(k);
+                }
+                if it >= steps - tail {
+                    let mean = |t: Tensor| t.mean_all().unwrap().to_scalar::<f32>().unwrap() as f64;
+                    let (mp, lp) = m.p_d.dist_frozen(&sa).unwrap();
+                    for (a, v) in avg.iter_mut().zip([
+                        mean(mp),
+                        mean(lp.exp().unwrap()),
+                        mean(mq.clone()),
+                        mean(lq.exp().unwrap()),
+                    ]) {
+                        *a += v / tail as f64;
+                    }
+                }
+            }
+            let eta = m.trust.as_ref().map_or(0.0, |t| t.dual.lock().unwrap().0);
+            (avg, worst, mean_kl, eta)
+        };
+        let eps = 1e-3;
+        for beta in [1.0, -1.0] {
+            let (free, ahead, free_mean, _) = run(0.0, beta);
+            let (held, worst, held_mean, eta) = run(eps, beta);
+            let what = format!("beta {beta}");
+            eprintln!(
+                "{what}: KL(q̄ ‖ q) at most {ahead} (mean {free_mean}) free, {worst} (mean {held_mean}) held, η {eta}"
+            );
+            assert_tilted_gaussian(&what, free, (0.5, 0.3, 0.05), 1.0 / beta, 0.01);
+            assert_tilted_gaussian(
+                &(what.clone() + ", trust region"),
+                held,
+                (0.5, 0.3, 0.05),
+                1.0 / beta,
+                0.01,
+            );
+            assert!(held_mean < 1.3 * eps, "{what}: mean KL(q̄ ‖ q) {held_mean}");
+            assert!(
+                free_mean > 4.0 * eps,
+                "{what}: unconstrained mean KL(q̄ ‖ q) only {free_mean}"
+            );
+            assert!(worst < ahead, "{what}: held {worst}, free {ahead}");
+            assert!(eta > 0.0, "{what}: η {eta}");
         }
     }
 

@@ -499,6 +499,7 @@ fn e_step_of(
         s.models
             .variational_step(&batch, s.beta, target, &eps_d, &eps_r)
     })?;
+    let (trust_eta, trust_kl) = s.models.trust_dual()?.unwrap_or_default();
     Ok(ModelStats {
         prior_dynamics_nll,
         prior_reward_nll,
@@ -506,6 +507,8 @@ fn e_step_of(
         variational_reward_loss: loss_r,
         kl_dynamics: kl_d,
         kl_reward: kl_r,
+        trust_kl: trust_kl as f32,
+        trust_eta: trust_eta as f32,
     })
 }
 
