@@ -750,10 +750,10 @@ mod tests {
         );
         assert_eq!(c.flips, 4);
         assert_eq!(c.worst_wall_top, (0.5, 23_000));
-        // The last ten are all seven here.
-        assert!((c.last_ten[0] - 2.75 / 7.0).abs() < 1e-12);
-        assert!((c.last_ten[3] - 2.5 / 7.0).abs() < 1e-12);
-        assert_eq!(c.first(), "low");
+        // The last ten are all seven here, the two before 20k too.
+        assert!((c.last_ten[0] - 1.75 / 7.0).abs() < 1e-12, "{c:?}");
+        assert!((c.last_ten[3] - 2.5 / 7.0).abs() < 1e-12, "{c:?}");
+        assert_eq!(c.first(), "wall");
         // A policy that never changes has no churn.
         let still: Vec<_> = (21..30)
             .map(|k| eval(k * 1000, 1.0, 0.0, 0.0, 0.0))

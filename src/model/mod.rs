@@ -1033,6 +1033,51 @@ mod tests {
         assert!((sq - sp).abs() < tol, "{what}: q std {sq}, prior std {sp}");
     }
 
+    /// V(s') = 2 s': one linear layer.
+    fn two_s(init: &mut Stream, dev: &Device) -> Mlp {
+        let value = Mlp::new("v", &[1, 1], init, dev).unwrap();
+        for (name, var) in value.named_vars() {
+            let v = if name.ends_with("weight") {
+                2.0f32
+            } else {
+                0.0
+            };
+            var.set(&Tensor::from_vec(vec![v], var.shape(), dev).unwrap())
+                .unwrap();
+        }
+        value
+    }
+
+    fn never_ends(_: &[f32], _: &[f32]) -> bool {
+        false
+    }
+
+    /// Eq. 15's target with `value`, γ = 0.5 and no episode ends.
+    fn half_discounted(value: &Mlp) -> ValueTarget<'_> {
+        ValueTarget {
+            value,
+            gamma: 0.5,
+            ends: &never_ends,
+            clip: None,
+            known_reward: None,
+            exact_value: None,
+        }
+    }
+
+    /// `n` one-dimensional moves s' = s + 0.5 + 0.3 ε, s and a uniform in
+    /// [−1, 1], no reward, none ending.
+    fn shifted_batch(s: &mut Stream, n: usize) -> Batch {
+        let obs: Vec<f32> = (0..n).map(|_| s.uniform(-1.0, 1.0)).collect();
+        let next: Vec<f32> = obs.iter().map(|o| o + 0.5 + 0.3 * s.normal()).collect();
+        Batch {
+            obs: tensor(obs, n),
+            action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
+            next_obs: tensor(next, n),
+            reward: tensor(vec![0.0; n], n),
+            done: tensor(vec![0.0; n], n),
+        }
+    }
+
     /// Optimising Eq. 15 with a linear value V(s') = c·s' (and a reward that
     /// does not depend on s') drives q_d to the closed-form tilt of
     /// Theorem 2: p_d = N(μ, σ²) gives q_d* ∝ p_d·exp(γ c s'/β) = N(μ + γ c σ²/β, σ²),
@@ -1050,38 +1095,10 @@ mod tests {
                 ..Default::default()
             };
             let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
-            // V(s') = 2 s': one linear layer.
-            let value = Mlp::new("v", &[1, 1], &mut init, &dev).unwrap();
-            for (name, var) in value.named_vars() {
-                let v = if name.ends_with("weight") {
-                    2.0f32
-                } else {
-                    0.0
-                };
-                var.set(&Tensor::from_vec(vec![v], var.shape(), &dev).unwrap())
-                    .unwrap();
-            }
-            let never = |_: &[f32], _: &[f32]| false;
-            let target = ValueTarget {
-                value: &value,
-                gamma: 0.5,
-                ends: &never,
-                clip: None,
-                known_reward: None,
-                exact_value: None,
-            };
+            let value = two_s(&mut init, &dev);
+            let target = half_discounted(&value);
             let n = 64;
-            let batch = |s: &mut Stream| {
-                let obs: Vec<f32> = (0..n).map(|_| s.uniform(-1.0, 1.0)).collect();
-                let next: Vec<f32> = obs.iter().map(|o| o + 0.5 + 0.3 * s.normal()).collect();
-                Batch {
-                    obs: tensor(obs, n),
-                    action: tensor((0..n).map(|_| s.uniform(-1.0, 1.0)).collect(), n),
-                    next_obs: tensor(next, n),
-                    reward: tensor(vec![0.0; n], n),
-                    done: tensor(vec![0.0; n], n),
-                }
-            };
+            let batch = |s: &mut Stream| shifted_batch(s, n);
             // The fixed point, averaged over the last 500 of 3000 steps (the
             // iterates jitter around it, the score function's more).
             let (steps, tail) = (3000, 500);
@@ -1142,36 +1159,11 @@ mod tests {
             };
             let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
             assert_eq!(m.trust.is_some(), kl > 0.0);
-            let value = Mlp::new("v", &[1, 1], &mut init, &dev).unwrap();
-            for (name, var) in value.named_vars() {
-                let v = if name.ends_with("weight") {
-                    2.0f32
-                } else {
-                    0.0
-                };
-                var.set(&Tensor::from_vec(vec![v], var.shape(), &dev).unwrap())
-                    .unwrap();
-            }
-            let never = |_: &[f32], _: &[f32]| false;
-            let target = ValueTarget {
-                value: &value,
-                gamma: 0.5,
-                ends: &never,
-                clip: None,
-                known_reward: None,
-                exact_value: None,
-            };
+            let value = two_s(&mut init, &dev);
+            let target = half_discounted(&value);
             let n = 64;
             let mut batch = || {
-                let obs: Vec<f32> = (0..n).map(|_| noise.uniform(-1.0, 1.0)).collect();
-                let next: Vec<f32> = obs.iter().map(|o| o + 0.5 + 0.3 * noise.normal()).collect();
-                let b = Batch {
-                    obs: tensor(obs, n),
-                    action: tensor((0..n).map(|_| noise.uniform(-1.0, 1.0)).collect(), n),
-                    next_obs: tensor(next, n),
-                    reward: tensor(vec![0.0; n], n),
-                    done: tensor(vec![0.0; n], n),
-                };
+                let b = shifted_batch(&mut noise, n);
                 let eps_d = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
                 let eps_r = Tensor::from_vec(noise.normals(n), (n, 1), &dev).unwrap();
                 (b, eps_d, eps_r)
