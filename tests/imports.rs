@@ -38,7 +38,7 @@ fn modules() -> BTreeMap<Module, String> {
 }
 
 /// The text less comment lines and less its test modules (`#[cfg(test)]
-/// mod … { … }`, skipped to their matching brace).
+/// [pub(crate)] mod … { … }`, skipped to their matching brace).
 fn code_of(text: &str) -> String {
     let mut out = String::new();
     let mut lines = text.lines().peekable();
@@ -53,9 +53,12 @@ fn code_of(text: &str) -> String {
             continue;
         }
         if t.starts_with("#[cfg(test)]")
-            && lines
-                .peek()
-                .is_some_and(|n| n.trim_start().starts_with("mod "))
+            && lines.peek().is_some_and(|n| {
+                let n = n.trim_start();
+                // Shared test helpers make a test module `pub(crate)`.
+                let n = n.strip_prefix("pub(crate) ").unwrap_or(n);
+                n.strip_prefix("pub ").unwrap_or(n).starts_with("mod ")
+            })
         {
             let head = lines.next().unwrap_or_default();
             let depth = head.matches('{').count() as i64 - head.matches('}').count() as i64;
