@@ -436,15 +436,16 @@ impl Models {
             }
             return Ok([0.0, loss_r.to_scalar()?, 0.0, kl_r.to_scalar()?]);
         }
-        let (loss_d, kl_d) = if self.tilt.samples() > 1 {
+        let (loss_d, kl_d, q) = if self.tilt.samples() > 1 {
             variational_dynamics_loss_score(self, b, beta, target, eps_d)?
         } else {
             variational_dynamics_loss(self, b, beta, target, eps_d)?
         };
-        // `model.trust_region`: the Lagrangian's term η·E_s KL(q̄_d ‖ q_φ).
+        // `model.trust_region`: the Lagrangian's term η·E_s KL(q̄_d ‖ q_φ),
+        // on the q_φ(·|s, a) that Eq. 15's loss evaluated.
         let trust = match &self.trust {
             Some(t) => {
-                let kl = trust_kl(&t.slow, &self.q_d, b)?;
+                let kl = trust_kl(&t.slow, &q, b)?;
                 let eta = lock(&t.dual)?.0;
                 Some((t, (&kl * eta)?, kl))
             }
@@ -477,12 +478,12 @@ impl Models {
 }
 
 /// The trust region's constraint: the batch mean of KL(q̄_d(·|s, a) ‖
-/// q_φ(·|s, a)), q̄_d frozen, with gradients to q_φ.
-fn trust_kl(slow: &GaussianNet, q_d: &GaussianNet, b: &Batch) -> Result<Tensor> {
+/// q_φ(·|s, a)), q̄_d frozen, with gradients to q_φ through `q`, its
+/// (μ, log σ) at the batch's (s, a).
+fn trust_kl(slow: &GaussianNet, q: &(Tensor, Tensor), b: &Batch) -> Result<Tensor> {
     let sa = cat(&[&b.obs, &b.action])?;
-    let (mu_q, ls_q) = q_d.dist(&sa)?;
     let (mu_s, ls_s) = slow.dist_frozen(&sa)?;
-    gaussian::kl(&mu_s.detach(), &ls_s.detach(), &mu_q, &ls_q)?.mean_all()
+    gaussian::kl(&mu_s.detach(), &ls_s.detach(), &q.0, &q.1)?.mean_all()
 }
 
 /// Eq. 14, negated for descent: −E[f_φ(ε; s, a)/β − log q_φ/p_θ], with the
@@ -515,14 +516,14 @@ pub fn variational_reward_loss(
 /// value; V_ψ is in reward units, so it enters as V_ψ/β (Eq. 2's units). The
 /// log-ratio's expectation is the closed-form KL, as in Eq. 14.
 /// Gradients flow through p_r and V_ψ into s̃' but only q_d is stepped.
-/// Returns (loss, mean KL(q_d ‖ p_d)).
+/// Returns (loss, mean KL(q_d ‖ p_d), q_d's (μ, log σ) at the batch).
 pub fn variational_dynamics_loss(
     m: &Models,
     b: &Batch,
     beta: f64,
     target: &ValueTarget<'_>,
     eps: &Tensor,
-) -> Result<(Tensor, Tensor)> {
+) -> Result<(Tensor, Tensor, (Tensor, Tensor))> {
     let sa = cat(&[&b.obs, &b.action])?;
     let (mu_q, ls_q) = m.q_d.dist(&sa)?;
     let (mu_p, ls_p) = m.p_d.dist_frozen(&sa)?;
@@ -537,7 +538,7 @@ pub fn variational_dynamics_loss(
     let future = ((v * alive)? * (target.gamma / beta))?;
     let kl = gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?;
     let objective = ((soft_reward + future)? - &kl)?;
-    Ok((objective.mean_all()?.neg()?, kl.mean_all()?))
+    Ok((objective.mean_all()?.neg()?, kl.mean_all()?, (mu_q, ls_q)))
 }
 
 /// Eq. 15 as [`variational_dynamics_loss`], differentiated by the score
@@ -549,14 +550,15 @@ pub fn variational_dynamics_loss(
 /// no gradient, so with [`ValueTarget::known_reward`] the reward is the
 /// environment's, r(s, s')/β, discontinuous at the edges as it is; otherwise
 /// p_r's soft reward μ_r/β + σ_r²/(2β²). The KL stays in closed form. The
-/// returned loss has the value −(mean f − mean KL) and the surrogate's gradient.
+/// returned loss has the value −(mean f − mean KL) and the surrogate's
+/// gradient; the KL and q_d's (μ, log σ) as [`variational_dynamics_loss`]'s.
 pub fn variational_dynamics_loss_score(
     m: &Models,
     b: &Batch,
     beta: f64,
     target: &ValueTarget<'_>,
     eps: &Tensor,
-) -> Result<(Tensor, Tensor)> {
+) -> Result<(Tensor, Tensor, (Tensor, Tensor))> {
     let (n, _) = b.obs.dims2()?;
     let k = eps.dim(0)? / n;
     if k < 2 || k * n != eps.dim(0)? {
@@ -586,7 +588,7 @@ pub fn variational_dynamics_loss_score(
     let surrogate = (advantage * log_q)?.mean_all()?;
     let kl = gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?;
     let objective = ((f.mean_all()? + (&surrogate - surrogate.detach())?)? - kl.mean_all()?)?;
-    Ok((objective.neg()?, kl.mean_all()?))
+    Ok((objective.neg()?, kl.mean_all()?, (mu_q, ls_q)))
 }
 
 /// The tilt's exponent of Theorem 2 at model transitions s → s' (rows of
@@ -1108,7 +1110,7 @@ mod tests {
                 m.prior_step(&b).unwrap();
                 let rows = n * k.max(1);
                 let eps = Tensor::from_vec(noise.normals(rows), (rows, 1), &dev).unwrap();
-                let (loss, _) = if k == 0 {
+                let (loss, _, _) = if k == 0 {
                     variational_dynamics_loss(&m, &b, beta, &target, &eps).unwrap()
                 } else {
                     variational_dynamics_loss_score(&m, &b, beta, &target, &eps).unwrap()
