@@ -327,6 +327,73 @@ pub fn rng_for(seed: u64, index: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed ^ index.wrapping_mul(0x9e37_79b9_7f4a_7c15))
 }
 
+/// What a seed file is, by its extension: which mutator and readers take it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    /// A recording (or a result card).
+    Mcap,
+    /// A config file.
+    Toml,
+    /// One episode of a Minari dataset (`crate::minari`).
+    Arrow,
+}
+
+impl Kind {
+    pub fn of(path: &Path) -> Option<Kind> {
+        match path.extension()?.to_str()? {
+            "mcap" => Some(Kind::Mcap),
+            "toml" => Some(Kind::Toml),
+            "arrow" => Some(Kind::Arrow),
+            _ => None,
+        }
+    }
+
+    pub fn extension(self) -> &'static str {
+        match self {
+            Kind::Mcap => "mcap",
+            Kind::Toml => "toml",
+            Kind::Arrow => "arrow",
+        }
+    }
+}
+
+/// Blind damage to a binary file of no structure the mutator knows (an
+/// Arrow IPC file): one to four of truncation, flipped bits, overwritten
+/// runs, and a hostile 32- or 64-bit value at an aligned offset (where
+/// the flatbuffers' offsets and the blocks' lengths lie).
+pub fn mutate_bytes(seed: &[u8], rng: &mut ChaCha8Rng) -> Vec<u8> {
+    let mut b = seed.to_vec();
+    for _ in 0..rng.random_range(1..=4) {
+        if b.is_empty() {
+            break;
+        }
+        let n = b.len();
+        match rng.random_range(0..5) {
+            0 => b.truncate(rng.random_range(0..n)),
+            1 => {
+                let i = rng.random_range(0..n);
+                b[i] ^= 1 << rng.random_range(0..8);
+            }
+            2 => {
+                let i = rng.random_range(0..n);
+                let len = rng.random_range(1..=16).min(n - i);
+                rng.fill_bytes(&mut b[i..i + len]);
+            }
+            3 if n >= 4 => {
+                let i = rng.random_range(0..n / 4) * 4;
+                let v = hostile(rng, 0) as u32;
+                b[i..i + 4].copy_from_slice(&v.to_le_bytes());
+            }
+            _ if n >= 8 => {
+                let i = rng.random_range(0..n / 8) * 8;
+                put_u64(&mut b, i, hostile(rng, 0));
+            }
+            _ => {}
+        }
+    }
+    b
+}
+
 /// What [`exercise`] keeps from one input to the next: the seed recording a
 /// damaged copy is diffed against, and one in-memory Rerun stream (made
 /// once: a stream starts threads), drained after each input.
@@ -351,7 +418,19 @@ impl Context {
 /// Errors are the expected outcome of most inputs; the point is that
 /// nothing panics, hangs or allocates without bound. `view` (the Rerun
 /// sink, nine tenths of the time of an input) runs when `with_view`.
-pub fn exercise(bytes: &[u8], is_toml: bool, with_view: bool, cx: &Context) {
+///
+/// Returns the message of a panic that a reader caught and turned into an
+/// error (arrow's IPC reader, `crate::minari`): the user got one line, but
+/// the fuzzer counts it apart from the answers.
+pub fn exercise(bytes: &[u8], kind: Kind, with_view: bool, cx: &Context) -> Option<String> {
+    if kind == Kind::Arrow {
+        return crate::minari::exercise(bytes);
+    }
+    exercise_file(bytes, kind == Kind::Toml, with_view, cx);
+    None
+}
+
+fn exercise_file(bytes: &[u8], is_toml: bool, with_view: bool, cx: &Context) {
     if is_toml {
         let text = String::from_utf8_lossy(bytes);
         if let Ok(c) = crate::config::Config::from_user(Some(&text), &[]) {

@@ -28,6 +28,7 @@
 //! | exact inference on tabular MDPs (§2.1, §3, §6.1, App. A–C) | [`tabular`] |
 //! | determinism: named random streams | [`rng`] |
 //! | forks of a run at a snapshot, and the lineage replay re-runs | [`fork`] |
+//! | Minari datasets (offline RL's format) from recordings | [`minari`] |
 
 pub mod agent;
 pub mod beta;
@@ -42,6 +43,7 @@ pub mod exact2d;
 pub mod figure;
 pub mod fork;
 pub mod fuzz;
+pub mod minari;
 pub mod model;
 pub mod nn;
 pub mod recording;

@@ -82,6 +82,7 @@ fn main() -> ExitCode {
         Command::Figure(a) => rsvac::cli::figure::run(a),
         Command::Sweep(a) => rsvac::cli::sweep::run(a),
         Command::Card(a) => rsvac::cli::card::run(a),
+        Command::Export(a) => rsvac::cli::export::run(a),
         Command::Fuzz(a) => rsvac::cli::fuzz::run(a),
         Command::Tabular(a) => rsvac::cli::tabular::run(a),
         Command::Exact2d(a) => rsvac::cli::exact2d::run(a),

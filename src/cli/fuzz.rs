@@ -18,9 +18,12 @@ use std::time::{Duration, Instant};
 
 use clap::Args;
 
+use crate::fuzz::Kind;
+
 #[derive(Debug, Args)]
 pub struct FuzzArgs {
-    /// Seed files: recordings (.mcap) and config files (.toml).
+    /// Seed files: recordings (.mcap), config files (.toml) and Minari
+    /// episode files (.arrow).
     #[arg(required = true)]
     pub seeds: Vec<PathBuf>,
     /// Inputs to try, over all workers.
@@ -60,7 +63,7 @@ pub const ALLOC_LIMIT: usize = 1 << 30;
 struct Seed {
     path: PathBuf,
     bytes: Vec<u8>,
-    toml: bool,
+    kind: Kind,
 }
 
 fn seeds(paths: &[PathBuf]) -> anyhow::Result<Vec<Seed>> {
@@ -71,7 +74,7 @@ fn seeds(paths: &[PathBuf]) -> anyhow::Result<Vec<Seed>> {
                 let mut here: Vec<PathBuf> = std::fs::read_dir(p)
                     .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", p.display()))?
                     .filter_map(|e| e.ok().map(|e| e.path()))
-                    .filter(|f| f.extension().is_some_and(|x| x == "mcap" || x == "toml"))
+                    .filter(|f| Kind::of(f).is_some())
                     // The list of inputs kept as regression tests is not a config.
                     .filter(|f| f.file_name().is_none_or(|n| n != "regressions.toml"))
                     .collect();
@@ -88,8 +91,13 @@ fn seeds(paths: &[PathBuf]) -> anyhow::Result<Vec<Seed>> {
         .map(|path| {
             let bytes = std::fs::read(&path)
                 .map_err(|e| anyhow::anyhow!("cannot read seed {}: {e}", path.display()))?;
-            let toml = path.extension().is_some_and(|x| x == "toml");
-            Ok(Seed { path, bytes, toml })
+            let kind = Kind::of(&path).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "seed {}: not a recording (.mcap), a config (.toml) or a Minari episode (.arrow)",
+                    path.display()
+                )
+            })?;
+            Ok(Seed { path, bytes, kind })
         })
         .collect()
 }
@@ -99,9 +107,10 @@ fn input(seeds: &[Seed], run: u64, i: u64) -> (usize, Vec<u8>) {
     let k = (i % seeds.len() as u64) as usize;
     let mut rng = crate::fuzz::rng_for(run, i);
     let s = &seeds[k];
-    let bytes = match s.toml {
-        true => crate::fuzz::mutate_toml(&s.bytes, &mut rng),
-        false => crate::fuzz::mutate_mcap(&s.bytes, &mut rng),
+    let bytes = match s.kind {
+        Kind::Toml => crate::fuzz::mutate_toml(&s.bytes, &mut rng),
+        Kind::Mcap => crate::fuzz::mutate_mcap(&s.bytes, &mut rng),
+        Kind::Arrow => crate::fuzz::mutate_bytes(&s.bytes, &mut rng),
     };
     (k, bytes)
 }
@@ -109,7 +118,7 @@ fn input(seeds: &[Seed], run: u64, i: u64) -> (usize, Vec<u8>) {
 pub fn run(a: FuzzArgs) -> anyhow::Result<u8> {
     let seeds = seeds(&a.seeds)?;
     if seeds.is_empty() {
-        anyhow::bail!("no seed files (.mcap, .toml) in the paths given");
+        anyhow::bail!("no seed files (.mcap, .toml, .arrow) in the paths given");
     }
     if let Some(w) = &a.worker {
         return worker(&a, &seeds, w[0], w[1]);
@@ -202,17 +211,23 @@ pub fn run(a: FuzzArgs) -> anyhow::Result<u8> {
     let Tally {
         tried,
         panics,
+        caught,
         slowest,
     } = tally;
     let secs = t0.elapsed().as_secs_f64();
     println!(
-        "fuzzed {tried} inputs from {} seeds in {secs:.0} s ({:.0}/s, run seed {}): {panics} panics, {crashes} crashes (aborts or allocations over {} MiB), {hangs} hangs (> {} s); slowest input {:.2} s",
+        "fuzzed {tried} inputs from {} seeds in {secs:.0} s ({:.0}/s, run seed {}): {panics} panics, {crashes} crashes (aborts or allocations over {} MiB), {hangs} hangs (> {} s); slowest input {:.2} s{}",
         seeds.len(),
         tried as f64 / secs.max(1e-9),
         a.seed,
         ALLOC_LIMIT >> 20,
         a.timeout,
-        slowest.as_secs_f64()
+        slowest.as_secs_f64(),
+        if caught > 0 {
+            format!("; {caught} panics inside arrow's IPC reader caught as one-line errors")
+        } else {
+            String::new()
+        }
     );
     for f in &findings {
         println!("  {f}");
@@ -220,11 +235,13 @@ pub fn run(a: FuzzArgs) -> anyhow::Result<u8> {
     Ok(if findings.is_empty() { 0 } else { 1 })
 }
 
-/// Inputs answered so far, the panics among them, and the slowest.
+/// Inputs answered so far, the panics among them, those a reader caught
+/// (arrow's IPC reader: one line for the user), and the slowest.
 #[derive(Default)]
 struct Tally {
     tried: u64,
     panics: u64,
+    caught: u64,
     slowest: Duration,
 }
 
@@ -244,8 +261,9 @@ fn take(
             w.current = Some(i);
             w.started = Instant::now();
         }
-        Line::Ok => {
+        Line::Ok | Line::Caught => {
             tally.tried += 1;
+            tally.caught += u64::from(matches!(line, Line::Caught));
             tally.slowest = tally.slowest.max(w.started.elapsed());
             w.current = None;
         }
@@ -263,7 +281,7 @@ fn take(
 /// Saves input `i` and says how to run it again.
 fn save(a: &FuzzArgs, seeds: &[Seed], i: u64, what: &str, msg: &str) -> anyhow::Result<String> {
     let (k, bytes) = input(seeds, a.seed, i);
-    let ext = if seeds[k].toml { "toml" } else { "mcap" };
+    let ext = seeds[k].kind.extension();
     let path = a.out.join(format!("{what}-seed{}-input{i}.{ext}", a.seed));
     std::fs::write(&path, bytes)
         .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
@@ -278,6 +296,8 @@ fn save(a: &FuzzArgs, seeds: &[Seed], i: u64, what: &str, msg: &str) -> anyhow::
 enum Line {
     Start(u64),
     Ok,
+    /// Answered, a reader having caught a panic of its library's.
+    Caught,
     Panic(u64, String),
     End,
 }
@@ -327,6 +347,7 @@ impl Worker {
                 let msg = match tag {
                     Some("start") => Line::Start(i),
                     Some("ok") => Line::Ok,
+                    Some("caught") => Line::Caught,
                     Some("panic") => Line::Panic(i, rest.unwrap_or("").to_string()),
                     Some("end") => Line::End,
                     _ => continue,
@@ -360,9 +381,11 @@ fn worker(a: &FuzzArgs, seeds: &[Seed], start: u64, jobs: u64) -> anyhow::Result
     let contexts: Vec<crate::fuzz::Context> = seeds
         .iter()
         .map(|s| {
-            crate::fuzz::Context::new(match s.toml {
-                true => None,
-                false => crate::recording::Recording::from_bytes(&s.path, s.bytes.clone()).ok(),
+            crate::fuzz::Context::new(match s.kind {
+                Kind::Mcap => {
+                    crate::recording::Recording::from_bytes(&s.path, s.bytes.clone()).ok()
+                }
+                Kind::Toml | Kind::Arrow => None,
             })
         })
         .collect::<anyhow::Result<_>>()?;
@@ -381,14 +404,15 @@ fn worker(a: &FuzzArgs, seeds: &[Seed], start: u64, jobs: u64) -> anyhow::Result
         let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             crate::fuzz::exercise(
                 &bytes,
-                seeds[k].toml,
+                seeds[k].kind,
                 // Every 16th input of each seed (input i is from seed i mod n).
                 (i / seeds.len() as u64).is_multiple_of(VIEW_EVERY),
                 &contexts[k],
             )
         }));
         match r {
-            Ok(()) => writeln!(out, "ok {i}")?,
+            Ok(None) => writeln!(out, "ok {i}")?,
+            Ok(Some(caught)) => writeln!(out, "caught {i} {}", caught.replace('\n', " "))?,
             Err(p) => {
                 let msg = p
                     .downcast_ref::<String>()

@@ -466,9 +466,14 @@ pub fn render(rec: &Recording) -> anyhow::Result<String> {
         h.crate_version, h.git_commit, h.format_version
     )?;
     if let Some(p) = &h.source {
+        let what = if p.minari_dataset.is_empty() {
+            String::new()
+        } else {
+            format!("Minari dataset {} at ", p.minari_dataset)
+        };
         writeln!(
             s,
-            "source:     offline retraining of {} (sha256 {})",
+            "source:     offline retraining of {what}{} (sha256 {})",
             p.path, p.sha256
         )?;
         writeln!(s, "overrides:  {}", p.overrides.join(" "))?;

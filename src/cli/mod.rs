@@ -10,6 +10,7 @@ pub mod card;
 pub mod common;
 pub mod diff;
 pub mod exact2d;
+pub mod export;
 pub mod figure;
 pub mod fork;
 pub mod fuzz;
@@ -69,6 +70,8 @@ pub enum Command {
     Sweep(sweep::SweepArgs),
     /// Result cards: a recording less its bulk, with digests that a re-run is checked against.
     Card(card::CardArgs),
+    /// A recording in another tool's format: `minari`, an offline-RL dataset.
+    Export(export::ExportArgs),
     /// Damaged copies of recordings and configs through every reader,
     /// counting panics, crashes and hangs (docs/fuzzing.md).
     #[command(hide = true)]

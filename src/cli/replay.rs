@@ -160,6 +160,9 @@ impl Sink for Verifier {
 }
 
 pub fn run(a: ReplayArgs) -> anyhow::Result<u8> {
+    if a.file.is_dir() {
+        return retrain_minari(&a);
+    }
     let rec = Recording::open(&a.file)?;
     rec.require_intact()?;
     if crate::tabular::experiments::is_tabular(&rec.header.env) {
@@ -355,6 +358,7 @@ fn retrain(
         path: a.file.display().to_string(),
         sha256: rec.sha256.clone(),
         overrides: lines,
+        minari_dataset: String::new(),
     }));
     let mut source = Recorded::new(transitions, false);
     let viz = a.viz.targets()?;
@@ -370,6 +374,92 @@ fn retrain(
         summary.steps,
         a.file.display(),
         &rec.sha256[..16],
+        out.display()
+    );
+    let status = super::common::stop_status(&summary.stop, &out);
+    if status != 0 {
+        return Ok(status);
+    }
+    if let Some(e) = summary.last_eval {
+        println!(
+            "final evaluation: return {:.1}; {}",
+            e.mean_return,
+            e.exits()
+        );
+    }
+    Ok(0)
+}
+
+/// Offline retraining from a Minari dataset (`crate::minari::Dataset`):
+/// a new run of the dataset's task (the defaults for it, then the
+/// overrides; `steps` the dataset's transitions unless given) on its
+/// transitions, recorded with the dataset's id and digest as its source.
+fn retrain_minari(a: &ReplayArgs) -> anyhow::Result<u8> {
+    if a.until.is_some() || a.sequential {
+        anyhow::bail!(
+            "--until and --sequential verify a recording; a Minari dataset is retrained from (use --steps for a shorter run)"
+        );
+    }
+    let data = crate::minari::Dataset::read(&a.file)?;
+    let user = a.overrides.lines().map_err(anyhow::Error::msg)?;
+    let n: usize = data.episodes.iter().map(|e| e.rewards.len()).sum();
+    let mut lines = vec![format!("env.name={:?}", data.env), format!("steps={n}")];
+    lines.extend(user.iter().cloned());
+    let cfg = build_config(None, None, &lines)?;
+    if cfg.env.name != data.env {
+        anyhow::bail!(
+            "{}: a dataset of {}, not {}: its transitions are that task's",
+            a.file.display(),
+            data.env,
+            cfg.env.name
+        );
+    }
+    if cfg.agent == crate::config::AgentKind::Mg {
+        anyhow::bail!(
+            "agent mg learns on-policy and cannot retrain offline from a dataset's actions"
+        );
+    }
+    if cfg.steps as usize > n {
+        anyhow::bail!(
+            "--steps {} exceeds the {n} transitions of {}",
+            cfg.steps,
+            a.file.display()
+        );
+    }
+    let risky = *cfg
+        .env
+        .mujoco
+        .risky(&cfg.env.name)
+        .context("a MuJoCo task has a risky region")?;
+    let transitions = data.transitions(&risky);
+    let out = match &a.out {
+        Some(p) => p.clone(),
+        None => {
+            let stem = data.id.replace('/', "_");
+            super::common::fresh_recording_path(&format!("{stem}.offline"))
+        }
+    };
+    let mut trainer = Trainer::new(&cfg, true)?;
+    let header = trainer.header(Some(pb::Provenance {
+        path: data.data.display().to_string(),
+        sha256: data.sha256.clone(),
+        overrides: user,
+        minari_dataset: data.id.clone(),
+    }));
+    let mut source = Recorded::new(transitions, false);
+    let viz = a.viz.targets()?;
+    let summary = super::common::train_to_file(
+        &mut trainer,
+        &mut source,
+        header,
+        &cfg,
+        super::common::ToFile::new(&out, a.quiet, &viz),
+    )?;
+    println!(
+        "retrained offline: {} steps from Minari dataset {} (sha256 {}), written to {}",
+        summary.steps,
+        data.id,
+        &data.sha256[..16],
         out.display()
     );
     let status = super::common::stop_status(&summary.stop, &out);
