@@ -921,3 +921,58 @@ fn rows(batches: &[RecordBatch], ds: usize, da: usize) -> Result<Rows, String> {
         in_risky_region,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dataset_ids_are_checked_as_minari_parses_them() {
+        for ok in [
+            "rsvac/half-cheetah-td3-seed1-v0",
+            "x-v12",
+            "a/b_c/d-e-v3",
+            "rsvac/ip-beta-0p5-v0",
+        ] {
+            assert!(check_id(ok).is_ok(), "{ok}");
+        }
+        for bad in [
+            "x", "x-v", "-v0", "a b-v0", "/x-v0", "a//b-v0", "a/-v0", "x.y-v0", "x-v1a",
+        ] {
+            assert!(check_id(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn the_default_id_names_the_run_and_is_a_valid_id() {
+        let h = pb::RunHeader {
+            env: "half-cheetah".into(),
+            agent: "rsvac-sac".into(),
+            seed: 3,
+            beta: -0.5,
+            ..Default::default()
+        };
+        assert_eq!(
+            default_id(&h),
+            "rsvac/half-cheetah-rsvac-sac-beta-0p5-seed3-v0"
+        );
+        check_id(&default_id(&h)).unwrap();
+        let h = pb::RunHeader {
+            agent: "td3".into(),
+            ..h
+        };
+        assert_eq!(default_id(&h), "rsvac/half-cheetah-td3-seed3-v0");
+    }
+
+    #[test]
+    fn python_json_spells_infinite_bounds_infinity() {
+        assert_eq!(
+            box_space("float32", &[-3.0], &[3.0]),
+            r#"{"type": "Box", "dtype": "float32", "shape": [1], "low": [-3.0], "high": [3.0]}"#
+        );
+        assert!(
+            box_space("float64", &[f64::NEG_INFINITY; 2], &[f64::INFINITY; 2])
+                .contains(r#""low": [-Infinity, -Infinity], "high": [Infinity, Infinity]"#)
+        );
+    }
+}
