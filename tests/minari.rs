@@ -406,3 +406,53 @@ fn copy_dir(from: &Path, to: &Path) {
         }
     }
 }
+
+/// The shipped Minari datasets (datasets/minari/inverted-pendulum.tar.gz)
+/// are the exports of the shipped InvertedPendulum recordings, file for
+/// file: what `rsvac export minari` makes of them today.
+#[test]
+fn the_shipped_minari_datasets_are_the_exports_of_the_shipped_recordings() {
+    let tmp = tempfile::tempdir().unwrap();
+    let shipped = tmp.path().join("shipped");
+    std::fs::create_dir(&shipped).unwrap();
+    let untar = Command::new("tar")
+        .arg("xzf")
+        .arg(root().join("datasets/minari/inverted-pendulum.tar.gz"))
+        .arg("-C")
+        .arg(&shipped)
+        .status()
+        .unwrap();
+    assert!(untar.success());
+    let fresh = tmp.path().join("fresh");
+    for r in [
+        "datasets/inverted-pendulum_td3_seed1.mcap",
+        "datasets/inverted-pendulum_rsvac-td3_beta-8_seed1.mcap",
+    ] {
+        // From the repository's root, as the shipped ones were made: the
+        // metadata names the source as given.
+        ok(&rsvac(
+            &["export", "minari", r, "--out", fresh.to_str().unwrap()],
+            &root(),
+        ));
+    }
+    let files = |dir: &Path| -> Vec<(PathBuf, Vec<u8>)> {
+        let mut v: Vec<_> = walkdir::WalkDir::new(dir)
+            .into_iter()
+            .map(Result::unwrap)
+            .filter(|e| e.file_type().is_file())
+            .map(|e| {
+                let rel = e.path().strip_prefix(dir).unwrap().to_path_buf();
+                (rel, std::fs::read(e.path()).unwrap())
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    let (a, b) = (files(&shipped), files(&fresh));
+    assert_eq!(a.len(), b.len(), "file counts");
+    assert_eq!(a.len(), 2 * (1311 + 2014) + 2 + 1);
+    for ((pa, ba), (pb, bb)) in a.iter().zip(&b) {
+        assert_eq!(pa, pb);
+        assert!(ba == bb, "{} differs from a fresh export", pa.display());
+    }
+}
