@@ -353,30 +353,44 @@ fn retrain(
             super::common::fresh_recording_path(&format!("{stem}.offline"))
         }
     };
-    let mut trainer = Trainer::new(&cfg, true)?;
-    let header = trainer.header(Some(pb::Provenance {
+    let provenance = pb::Provenance {
         path: a.file.display().to_string(),
         sha256: rec.sha256.clone(),
         overrides: lines,
         minari_dataset: String::new(),
-    }));
+    };
+    let from = format!("{} (sha256 {})", a.file.display(), &rec.sha256[..16]);
+    train_offline(a, &cfg, transitions, provenance, &out, &from)
+}
+
+/// An offline retraining's run: a trainer of `cfg` on `transitions` (their
+/// actions taken, not the policy's), recorded to `out` with `provenance` as
+/// its source; says what it retrained `from` and its final evaluation.
+fn train_offline(
+    a: &ReplayArgs,
+    cfg: &Config,
+    transitions: Vec<pb::Transition>,
+    provenance: pb::Provenance,
+    out: &std::path::Path,
+    from: &str,
+) -> anyhow::Result<u8> {
+    let mut trainer = Trainer::new(cfg, true)?;
+    let header = trainer.header(Some(provenance));
     let mut source = Recorded::new(transitions, false);
     let viz = a.viz.targets()?;
     let summary = super::common::train_to_file(
         &mut trainer,
         &mut source,
         header,
-        &cfg,
-        super::common::ToFile::new(&out, a.quiet, &viz),
+        cfg,
+        super::common::ToFile::new(out, a.quiet, &viz),
     )?;
     println!(
-        "retrained offline: {} steps from {} (sha256 {}), written to {}",
+        "retrained offline: {} steps from {from}, written to {}",
         summary.steps,
-        a.file.display(),
-        &rec.sha256[..16],
         out.display()
     );
-    let status = super::common::stop_status(&summary.stop, &out);
+    let status = super::common::stop_status(&summary.stop, out);
     if status != 0 {
         return Ok(status);
     }
@@ -439,41 +453,14 @@ fn retrain_minari(a: &ReplayArgs) -> anyhow::Result<u8> {
             super::common::fresh_recording_path(&format!("{stem}.offline"))
         }
     };
-    let mut trainer = Trainer::new(&cfg, true)?;
-    let header = trainer.header(Some(pb::Provenance {
+    let provenance = pb::Provenance {
         path: data.data.display().to_string(),
         sha256: data.sha256.clone(),
         overrides: user,
         minari_dataset: data.id.clone(),
-    }));
-    let mut source = Recorded::new(transitions, false);
-    let viz = a.viz.targets()?;
-    let summary = super::common::train_to_file(
-        &mut trainer,
-        &mut source,
-        header,
-        &cfg,
-        super::common::ToFile::new(&out, a.quiet, &viz),
-    )?;
-    println!(
-        "retrained offline: {} steps from Minari dataset {} (sha256 {}), written to {}",
-        summary.steps,
-        data.id,
-        &data.sha256[..16],
-        out.display()
-    );
-    let status = super::common::stop_status(&summary.stop, &out);
-    if status != 0 {
-        return Ok(status);
-    }
-    if let Some(e) = summary.last_eval {
-        println!(
-            "final evaluation: return {:.1}; {}",
-            e.mean_return,
-            e.exits()
-        );
-    }
-    Ok(0)
+    };
+    let from = format!("Minari dataset {} (sha256 {})", data.id, &data.sha256[..16]);
+    train_offline(a, &cfg, transitions, provenance, &out, &from)
 }
 
 /// A tabular recording holds no training transitions to learn from: its
