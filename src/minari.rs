@@ -1,11 +1,13 @@
 //! Minari datasets (Farama's offline-RL format; the `minari` package 0.5,
-//! its arrow storage): a risky-MuJoCo recording's training episodes written
-//! as a dataset that `minari.load_dataset` opens (docs/minari.md).
+//! its arrow storage): a risky-MuJoCo or 2D-world recording's training
+//! episodes written as a dataset that `minari.load_dataset` opens, and a
+//! dataset read back for offline retraining (docs/minari.md).
 //!
 //! A dataset `NAMESPACE/NAME-vN` under a datasets root (what
 //! `MINARI_DATASETS_PATH` names) is the directory `ROOT/NAMESPACE/NAME-vN/data/`:
 //! - `metadata.json`: the dataset's metadata, as Minari writes it (the
-//!   spaces and the Gymnasium `EnvSpec` as JSON strings, the counts, the id,
+//!   spaces and the Gymnasium `EnvSpec` (none for the 2D world) as JSON
+//!   strings, the counts, the id,
 //!   the Minari version), with `rsvac` beside it: the source recording, its
 //!   SHA-256, agent, β, seed, commit, config, and the risky region;
 //! - `K/part-0.arrow` for each episode K: one Arrow IPC file of one record
@@ -13,7 +15,8 @@
 //!   `observations` (T + 1 rows, the last the final observation), `actions`,
 //!   `rewards`, `terminations`, `truncations` (padded with a zero row, which
 //!   Minari's reader drops), and `infos` (T + 1 rows: the reset's, then each
-//!   step's): `x_position` and `in_risky_region`;
+//!   step's): `x_position`, `in_risky_region` and, on the 2D world,
+//!   `exit_region`;
 //! - `K/metadata.json`: `{"id": K, "total_steps": T}`.
 //!
 //! Actions are the Gymnasium environment's: rsvac's agents act in
@@ -109,6 +112,92 @@ pub fn gymnasium(name: &str) -> Option<Gymnasium> {
     })
 }
 
+/// What an export and a reading need of an rsvac environment: its sizes,
+/// its action bound, its Gymnasium counterpart (the MuJoCo tasks) or none
+/// (the 2D world, which Minari then knows by its spaces alone), and whether
+/// its episodes end in exit regions (the 2D world's bands, walls and top).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Task {
+    pub obs_dim: usize,
+    pub action_dim: usize,
+    pub action_high: f32,
+    pub gym: Option<Gymnasium>,
+    pub exits: bool,
+}
+
+/// The task of rsvac environment `name`, if it can be a Minari dataset.
+pub fn task(name: &str) -> Option<Task> {
+    match name {
+        // The 2D world's action is a direction in [−1, 1]², as recorded.
+        "stochastic2d" => Some(Task {
+            obs_dim: 2,
+            action_dim: 2,
+            action_high: 1.0,
+            gym: None,
+            exits: true,
+        }),
+        _ => gymnasium(name).map(|g| Task {
+            obs_dim: g.obs_dim,
+            action_dim: g.action_dim,
+            action_high: g.action_high,
+            gym: Some(g),
+            exits: false,
+        }),
+    }
+}
+
+/// Where a run's `in_risky_region` flag is set, from its config: a MuJoCo
+/// task's region, or the 2D world's |x| ≥ 0.8·half width (its high band,
+/// next to the side walls; `crate::env::stochastic2d`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Region {
+    Mujoco(RiskyConfig),
+    World2d { at_least: f64 },
+}
+
+impl Region {
+    pub fn of(cfg: &Config) -> Option<Region> {
+        match cfg.env.name.as_str() {
+            "stochastic2d" => Some(Region::World2d {
+                at_least: crate::env::stochastic2d::MEDIUM_FRACTION
+                    * cfg.env.stochastic2d.half_width,
+            }),
+            name => cfg.env.mujoco.risky(name).map(|r| Region::Mujoco(*r)),
+        }
+    }
+
+    pub fn contains(&self, x: f64) -> bool {
+        match self {
+            Region::Mujoco(r) => r.contains(x),
+            Region::World2d { at_least } => x.abs() >= *at_least,
+        }
+    }
+
+    /// As the metadata's `rsvac.risky_region` holds it.
+    fn json(&self) -> serde_json::Value {
+        match self {
+            Region::Mujoco(r) => json!({
+                "side": match r.side { RiskySide::Above => "above", RiskySide::Below => "below" },
+                "threshold": r.threshold,
+                "noise_std": r.noise_std,
+            }),
+            Region::World2d { at_least } => json!({"side": "abs_at_least", "threshold": at_least}),
+        }
+    }
+}
+
+/// An exit region as the infos' `exit_region` strings name it: `none`,
+/// `low`, `medium`, `high`, `wall`, `top`.
+pub fn exit_name(r: pb::ExitRegion) -> String {
+    r.as_str_name()
+        .trim_start_matches("EXIT_REGION_")
+        .to_ascii_lowercase()
+}
+
+fn exit_of(name: &str) -> Option<pb::ExitRegion> {
+    pb::ExitRegion::from_str_name(&format!("EXIT_REGION_{}", name.to_ascii_uppercase()))
+}
+
 /// Checks a Minari dataset id, `(namespace/)name(-vN)`, as Minari's
 /// `DATASET_ID_RE` reads it: names of letters, digits, `-` and `_`, the
 /// namespace possibly nested with `/`. A version is required here, so that
@@ -164,7 +253,8 @@ struct Episode<'a> {
 
 /// Writes the complete training episodes of `rec` (those numbered in
 /// `episodes`, all by default) as Minari dataset `id` under the datasets
-/// root `root`. Refuses a recording that is not of a Gymnasium MuJoCo task,
+/// root `root`. Refuses a recording of a task that is neither a MuJoCo
+/// task nor the 2D world (a tabular one),
 /// a dataset that exists, and an empty selection.
 pub fn export(
     rec: &Recording,
@@ -175,19 +265,16 @@ pub fn export(
     check_id(id)?;
     let h = &rec.header;
     let path = rec.path.display();
-    let Some(gym) = gymnasium(&h.env) else {
+    let Some(task) = task(&h.env) else {
         bail!(
-            "{path}: a recording of {:?}, which has no Gymnasium counterpart; Minari export takes the MuJoCo tasks",
+            "{path}: a recording of {:?}; Minari export takes the MuJoCo tasks and the 2D world",
             h.env
         );
     };
     let cfg = Config::from_recorded_toml(&h.config_toml)
         .with_context(|| format!("{path}: its recorded config"))?;
-    let risky = *cfg
-        .env
-        .mujoco
-        .risky(&h.env)
-        .with_context(|| format!("{path}: no risky region for {:?}", h.env))?;
+    let region =
+        Region::of(&cfg).with_context(|| format!("{path}: no risky region for {:?}", h.env))?;
     let (ds, da) = (h.obs_dim as usize, h.action_dim as usize);
     let transitions = rec.transitions()?;
     let mut split: Vec<Episode<'_>> = Vec::new();
@@ -250,7 +337,7 @@ pub fn export(
     for (k, e) in split.iter().enumerate() {
         let dir = data.join(k.to_string());
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        let batch = episode_batch(e, ds, da, gym.action_high, &risky)?;
+        let batch = episode_batch(e, ds, da, &task, &region)?;
         let file = dir.join("part-0.arrow");
         let out =
             std::fs::File::create(&file).with_context(|| format!("creating {}", file.display()))?;
@@ -263,7 +350,7 @@ pub fn export(
         write(&dir.join("metadata.json"), meta.to_string().as_bytes())?;
         steps += e.steps.len();
     }
-    let meta = dataset_metadata(rec, &cfg, gym, &risky, id, split.len(), steps, &data)?;
+    let meta = dataset_metadata(rec, &cfg, &task, &region, id, split.len(), steps, &data)?;
     write(&data.join("metadata.json"), meta.as_bytes())?;
     Ok(Exported {
         data,
@@ -282,9 +369,10 @@ fn episode_batch(
     e: &Episode<'_>,
     ds: usize,
     da: usize,
-    high: f32,
-    risky: &RiskyConfig,
+    task: &Task,
+    region: &Region,
 ) -> anyhow::Result<RecordBatch> {
+    let high = task.action_high;
     let n = e.steps.len();
     let mut obs: Vec<f64> = Vec::with_capacity((n + 1) * ds);
     obs.extend_from_slice(&e.steps[0].obs);
@@ -297,7 +385,8 @@ fn episode_batch(
     // The reset's info: where the episode starts (x is the observation's
     // first coordinate in every task here) and whether that is in the region.
     let x0 = e.steps[0].obs[0];
-    let (mut xs, mut inside) = (vec![x0], vec![risky.contains(x0)]);
+    let (mut xs, mut inside) = (vec![x0], vec![region.contains(x0)]);
+    let mut exits = vec![exit_name(pb::ExitRegion::None)];
     for t in e.steps {
         obs.extend_from_slice(&t.next_obs);
         actions.extend(t.action.iter().map(|a| a * high));
@@ -307,6 +396,9 @@ fn episode_batch(
         let info = t.info.as_ref();
         xs.push(info.map_or(0.0, |i| i.x_position));
         inside.push(info.is_some_and(|i| i.in_risky_region));
+        exits.push(exit_name(
+            info.map_or(pb::ExitRegion::None, |i| i.exit_region()),
+        ));
     }
     actions.extend(std::iter::repeat_n(0.0, da));
     rewards.push(0.0);
@@ -322,7 +414,7 @@ fn episode_batch(
             None,
         )?))
     };
-    let infos = StructArray::from(vec![
+    let mut infos = vec![
         (
             Arc::new(Field::new("x_position", DataType::Float64, true)),
             Arc::new(Float64Array::from(xs)) as ArrayRef,
@@ -331,7 +423,14 @@ fn episode_batch(
             Arc::new(Field::new("in_risky_region", DataType::Boolean, true)),
             Arc::new(BooleanArray::from(inside)) as ArrayRef,
         ),
-    ]);
+    ];
+    if task.exits {
+        infos.push((
+            Arc::new(Field::new("exit_region", DataType::Utf8, true)),
+            Arc::new(arrow_array::StringArray::from(exits)) as ArrayRef,
+        ));
+    }
+    let infos = StructArray::from(infos);
     let columns: Vec<(&str, ArrayRef)> = vec![
         (
             "observations",
@@ -383,8 +482,8 @@ fn box_space(dtype: &str, low: &[f64], high: &[f64]) -> String {
 fn dataset_metadata(
     rec: &Recording,
     cfg: &Config,
-    gym: Gymnasium,
-    risky: &RiskyConfig,
+    task: &Task,
+    region: &Region,
     id: &str,
     episodes: usize,
     steps: usize,
@@ -392,33 +491,49 @@ fn dataset_metadata(
 ) -> anyhow::Result<String> {
     let h = &rec.header;
     let (ds, da) = (h.obs_dim as usize, h.action_dim as usize);
-    let kwargs = if gym.keeps_position {
-        json!({"exclude_current_positions_from_observation": false})
-    } else {
-        json!({})
-    };
-    let env_spec = json!({
-        "id": gym.id,
-        "entry_point": gym.entry_point,
-        "reward_threshold": gym.reward_threshold,
-        "nondeterministic": false,
-        "max_episode_steps": cfg.env.max_episode_steps,
-        "order_enforce": true,
-        "disable_env_checker": false,
-        "kwargs": kwargs,
-        "additional_wrappers": [],
-        "vector_entry_point": null,
+    let env_spec = task.gym.map(|gym| {
+        let kwargs = if gym.keeps_position {
+            json!({"exclude_current_positions_from_observation": false})
+        } else {
+            json!({})
+        };
+        json!({
+            "id": gym.id,
+            "entry_point": gym.entry_point,
+            "reward_threshold": gym.reward_threshold,
+            "nondeterministic": false,
+            "max_episode_steps": cfg.env.max_episode_steps,
+            "order_enforce": true,
+            "disable_env_checker": false,
+            "kwargs": kwargs,
+            "additional_wrappers": [],
+            "vector_entry_point": null,
+        })
     });
-    let high = f64::from(gym.action_high);
-    let side = match risky.side {
-        RiskySide::Above => "above",
-        RiskySide::Below => "below",
-    };
-    let region = format!(
-        "x {} {}",
-        if side == "above" { ">" } else { "<" },
-        risky.threshold
+    let high = f64::from(task.action_high);
+    let run = format!(
+        "an rsvac run ({}, β = {}, seed {}, {} steps)",
+        h.agent, h.beta, h.seed, h.total_steps
     );
+    let source = format!(
+        "The recording {} (sha256 {}) holds the run.",
+        rec.path.display(),
+        rec.sha256
+    );
+    let description = match (task.gym, region) {
+        (Some(gym), Region::Mujoco(r)) => format!(
+            "The training episodes of {run} on Gymnasium's {} with N(0, {}²) noise on the reward of every step where x {} {} (the risky region of §6.3). infos: x_position and in_risky_region, the reset's first, then each step's. {source}",
+            gym.id,
+            r.noise_std,
+            if r.side == RiskySide::Above { ">" } else { "<" },
+            r.threshold
+        ),
+        (_, Region::World2d { at_least }) => format!(
+            "The training episodes of {run} on the stochastic 2D world of §6.2 (rsvac's; no Gymnasium counterpart): start near (0, 0) in the square |x|, |y| <= {}, move by a unit direction plus N(0, {}² I) noise, leave through the bottom for (100/7)|x|, the sides or the top for -100. infos: x_position, in_risky_region (|x| >= {at_least}) and exit_region (none, low, medium, high, wall, top), the reset's first, then each step's. {source}",
+            cfg.env.stochastic2d.half_width, cfg.env.stochastic2d.noise_std
+        ),
+        (None, Region::Mujoco(_)) => unreachable!("every MuJoCo task has a Gymnasium counterpart"),
+    };
     // Minari's `dataset_size`: the MB of the files under data/, to 0.1.
     let size: u64 = walkdir::WalkDir::new(data)
         .into_iter()
@@ -427,25 +542,19 @@ fn dataset_metadata(
         .filter(|m| m.is_file())
         .map(|m| m.len())
         .sum();
-    let meta = json!({
+    let mut meta = json!({
         "total_episodes": episodes,
         "total_steps": steps,
         "data_format": "arrow",
         "observation_space": box_space("float64", &vec![f64::NEG_INFINITY; ds], &vec![f64::INFINITY; ds]),
         "action_space": box_space("float32", &vec![-high; da], &vec![high; da]),
-        "env_spec": env_spec.to_string(),
         "dataset_size": (size as f64 / 1e5).round() / 10.0,
         "dataset_id": id,
         "minari_version": MINARI_VERSION,
         "algorithm_name": h.agent,
         "author": ["rsvac"],
         "code_permalink": format!("rsvac {} (commit {})", h.crate_version, h.git_commit),
-        "description": format!(
-            "The training episodes of an rsvac run ({}, β = {}, seed {}, {} steps) on Gymnasium's {} with N(0, {}²) noise on the reward of every step where {region} (the risky region of §6.3). infos: x_position and in_risky_region, the reset's first, then each step's. The recording {} (sha256 {}) holds the run.",
-            h.agent, h.beta, h.seed, h.total_steps, gym.id, risky.noise_std,
-            rec.path.display(), rec.sha256
-        ),
-        "requirements": ["gymnasium[mujoco]==1.4.0", "mujoco==3.17.0"],
+        "description": description,
         "rsvac": {
             "source": rec.path.display().to_string(),
             "source_sha256": rec.sha256,
@@ -455,10 +564,14 @@ fn dataset_metadata(
             "seed": h.seed,
             "steps": h.total_steps,
             "env": h.env,
-            "risky_region": {"side": side, "threshold": risky.threshold, "noise_std": risky.noise_std},
+            "risky_region": region.json(),
             "config_toml": h.config_toml,
         },
     });
+    if let Some(spec) = env_spec {
+        meta["env_spec"] = json!(spec.to_string());
+        meta["requirements"] = json!(["gymnasium[mujoco]==1.4.0", "mujoco==3.17.0"]);
+    }
     Ok(meta.to_string())
 }
 
@@ -491,6 +604,8 @@ pub struct Rows {
     /// first), where the dataset has them.
     pub x_position: Option<Vec<f64>>,
     pub in_risky_region: Option<Vec<bool>>,
+    /// infos' `exit_region` (the 2D world's), T + 1 rows.
+    pub exit_region: Option<Vec<pb::ExitRegion>>,
 }
 
 /// The most episodes a dataset may declare: far more than any here, and a
@@ -532,34 +647,46 @@ impl Dataset {
             );
         }
         let id = text("dataset_id")?.to_string();
-        let spec: serde_json::Value = serde_json::from_str(text("env_spec")?)
-            .map_err(|e| bad(format!("env_spec is not JSON: {e}")))?;
-        let gym_id = spec.get("id").and_then(|v| v.as_str()).unwrap_or("");
-        let Some((env, gym)) = crate::config::MUJOCO_ENVS
-            .iter()
-            .find_map(|n| gymnasium(n).filter(|g| g.id == gym_id).map(|g| (*n, g)))
-        else {
-            anyhow::bail!(
-                "{}: env_spec {gym_id:?}: rsvac's tasks are {}",
-                meta_path.display(),
-                crate::config::MUJOCO_ENVS
-                    .iter()
-                    .filter_map(|n| gymnasium(n).map(|g| g.id))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            );
+        // A MuJoCo task by its Gymnasium env_spec; the 2D world, which has
+        // none, by the `rsvac` metadata an export of it carries.
+        let (env, task) = if meta.get("env_spec").is_none()
+            && meta.pointer("/rsvac/env").and_then(|v| v.as_str()) == Some("stochastic2d")
+        {
+            (
+                "stochastic2d",
+                task("stochastic2d").expect("the 2D world is a task"),
+            )
+        } else {
+            let spec: serde_json::Value = serde_json::from_str(text("env_spec")?)
+                .map_err(|e| bad(format!("env_spec is not JSON: {e}")))?;
+            let gym_id = spec.get("id").and_then(|v| v.as_str()).unwrap_or("");
+            let Some((env, gym)) = crate::config::MUJOCO_ENVS
+                .iter()
+                .find_map(|n| gymnasium(n).filter(|g| g.id == gym_id).map(|g| (*n, g)))
+            else {
+                anyhow::bail!(
+                    "{}: env_spec {gym_id:?}: rsvac's tasks are {} (and its 2D world, exported by rsvac)",
+                    meta_path.display(),
+                    crate::config::MUJOCO_ENVS
+                        .iter()
+                        .filter_map(|n| gymnasium(n).map(|g| g.id))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+            };
+            let kept = spec
+                .pointer("/kwargs/exclude_current_positions_from_observation")
+                .and_then(|v| v.as_bool())
+                .map(|exclude| !exclude);
+            if gym.keeps_position && kept != Some(true) {
+                anyhow::bail!(
+                    "{}: {gym_id} without exclude_current_positions_from_observation=False: rsvac's {env} observes x ({} values)",
+                    meta_path.display(),
+                    gym.obs_dim
+                );
+            }
+            (env, task(env).expect("a MuJoCo task"))
         };
-        let kept = spec
-            .pointer("/kwargs/exclude_current_positions_from_observation")
-            .and_then(|v| v.as_bool())
-            .map(|exclude| !exclude);
-        if gym.keeps_position && kept != Some(true) {
-            anyhow::bail!(
-                "{}: {gym_id} without exclude_current_positions_from_observation=False: rsvac's {env} observes x ({} values)",
-                meta_path.display(),
-                gym.obs_dim
-            );
-        }
         let space = |key: &str, want: usize| -> anyhow::Result<()> {
             // Python's JSON spells infinite bounds `Infinity`; only the shape is read.
             let s = text(key)?
@@ -581,8 +708,8 @@ impl Dataset {
             }
             Ok(())
         };
-        space("observation_space", gym.obs_dim)?;
-        space("action_space", gym.action_dim)?;
+        space("observation_space", task.obs_dim)?;
+        space("action_space", task.action_dim)?;
         let total = meta
             .get("total_episodes")
             .and_then(|v| v.as_u64())
@@ -614,7 +741,7 @@ impl Dataset {
                     );
                 }
             }
-            let rows = rows(&batches, gym.obs_dim, gym.action_dim)
+            let rows = rows(&batches, task.obs_dim, task.action_dim)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
             episodes.push(rows);
         }
@@ -631,12 +758,12 @@ impl Dataset {
     /// and episodes numbered from 0, actions mapped back into the agent's
     /// [−1, 1]^d (a/high in f32), x from the infos or else the next
     /// observation's first coordinate, the region flag from the infos or
-    /// else `risky` at that x. An episode that ends in neither a
-    /// termination nor a truncation (the data stops there) is truncated at
-    /// its last step.
-    pub fn transitions(&self, risky: &RiskyConfig) -> Vec<pb::Transition> {
-        let gym = gymnasium(&self.env).expect("read() found the task");
-        let (ds, da) = (gym.obs_dim, gym.action_dim);
+    /// else `region` at that x, the exit region from the infos or else
+    /// none. An episode that ends in neither a termination nor a
+    /// truncation (the data stops there) is truncated at its last step.
+    pub fn transitions(&self, region: &Region) -> Vec<pb::Transition> {
+        let task = task(&self.env).expect("read() found the task");
+        let (ds, da) = (task.obs_dim, task.action_dim);
         let mut out = Vec::new();
         for (k, e) in self.episodes.iter().enumerate() {
             let n = e.rewards.len();
@@ -646,7 +773,11 @@ impl Dataset {
                 let in_risky_region = e
                     .in_risky_region
                     .as_ref()
-                    .map_or_else(|| risky.contains(x), |r| r[t + 1]);
+                    .map_or_else(|| region.contains(x), |r| r[t + 1]);
+                let exit = e
+                    .exit_region
+                    .as_ref()
+                    .map_or(pb::ExitRegion::None, |r| r[t + 1]);
                 out.push(pb::Transition {
                     step: out.len() as u64,
                     episode: k as u64,
@@ -654,7 +785,7 @@ impl Dataset {
                     obs: e.observations[t * ds..(t + 1) * ds].to_vec(),
                     action: e.actions[t * da..(t + 1) * da]
                         .iter()
-                        .map(|a| a / gym.action_high)
+                        .map(|a| a / task.action_high)
                         .collect(),
                     reward: e.rewards[t],
                     next_obs,
@@ -663,7 +794,7 @@ impl Dataset {
                     info: Some(pb::Info {
                         x_position: x,
                         in_risky_region,
-                        exit_region: pb::ExitRegion::None as i32,
+                        exit_region: exit as i32,
                     }),
                 });
             }
@@ -892,8 +1023,9 @@ fn rows(batches: &[RecordBatch], ds: usize, da: usize) -> Result<Rows, String> {
     }
     let mut x_position = None;
     let mut in_risky_region = None;
+    let mut exit_region = None;
     if batches.iter().all(|b| b.column_by_name("infos").is_some()) {
-        let (mut xs, mut flags) = (Some(Vec::new()), Some(Vec::new()));
+        let (mut xs, mut flags, mut exits) = (Some(Vec::new()), Some(Vec::new()), Some(Vec::new()));
         for a in column("infos")? {
             let Some(s) = a.as_struct_opt() else {
                 return Err(format!("\"infos\" is {}, not a struct", a.data_type()));
@@ -906,9 +1038,28 @@ fn rows(batches: &[RecordBatch], ds: usize, da: usize) -> Result<Rows, String> {
                 (Some(r), Some(v)) => v.extend(bools(r, "infos.in_risky_region")?),
                 _ => flags = None,
             }
+            match (s.column_by_name("exit_region"), exits.as_mut()) {
+                (Some(r), Some(v)) => {
+                    let Some(names) = r.as_string_opt::<i32>().filter(|n| n.null_count() == 0)
+                    else {
+                        return Err(format!(
+                            "infos.exit_region is {}, not strings",
+                            r.data_type()
+                        ));
+                    };
+                    for n in names.iter().flatten() {
+                        v.push(
+                            exit_of(n)
+                                .ok_or(format!("infos.exit_region {n:?} is not an exit region"))?,
+                        );
+                    }
+                }
+                _ => exits = None,
+            }
         }
         x_position = xs.filter(|v| v.len() == rows);
         in_risky_region = flags.filter(|v| v.len() == rows);
+        exit_region = exits.filter(|v| v.len() == rows);
     }
     let actions: Vec<f32> = actions[..n * da].iter().map(|&a| a as f32).collect();
     Ok(Rows {
@@ -919,6 +1070,7 @@ fn rows(batches: &[RecordBatch], ds: usize, da: usize) -> Result<Rows, String> {
         truncations: truncations[..n].to_vec(),
         x_position,
         in_risky_region,
+        exit_region,
     })
 }
 

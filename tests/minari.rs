@@ -33,8 +33,8 @@ fn python() -> PathBuf {
 /// of the same value, so nothing rounds on the way).
 fn expected(rec: &Recording, out: &Path) {
     let cfg = rsvac::config::Config::from_recorded_toml(&rec.header.config_toml).unwrap();
-    let risky = cfg.env.mujoco.risky(&rec.header.env).unwrap();
-    let gym = rsvac::minari::gymnasium(&rec.header.env).unwrap();
+    let region = rsvac::minari::Region::of(&cfg).unwrap();
+    let task = rsvac::minari::task(&rec.header.env).unwrap();
     let transitions: Vec<_> = rec
         .transitions()
         .unwrap()
@@ -51,21 +51,29 @@ fn expected(rec: &Recording, out: &Path) {
                 "truncated": t.truncated,
                 "x_position": info.x_position,
                 "in_risky_region": info.in_risky_region,
+                "exit_region": rsvac::minari::exit_name(info.exit_region()),
             })
         })
         .collect();
-    let side = match risky.side {
-        rsvac::config::RiskySide::Above => "above",
-        rsvac::config::RiskySide::Below => "below",
+    let (side, threshold) = match region {
+        rsvac::minari::Region::Mujoco(r) => (
+            match r.side {
+                rsvac::config::RiskySide::Above => "above",
+                rsvac::config::RiskySide::Below => "below",
+            },
+            r.threshold,
+        ),
+        rsvac::minari::Region::World2d { at_least } => ("abs_at_least", at_least),
     };
     let doc = json!({
         "transitions": transitions,
-        "action_high": f64::from(gym.action_high),
-        "threshold": risky.threshold,
+        "action_high": f64::from(task.action_high),
+        "threshold": threshold,
         "side": side,
         "seed": rec.header.seed,
         "agent": rec.header.agent,
-        "gymnasium_id": gym.id,
+        "gymnasium_id": task.gym.map(|g| g.id),
+        "exits": task.exits,
     });
     std::fs::write(out, serde_json::to_vec(&doc).unwrap()).unwrap();
 }
@@ -93,25 +101,12 @@ fn a_shipped_recording_exports_to_a_dataset_minari_reads_to_the_bit() {
             && out.contains("last, unfinished episode left out"),
         "{out}"
     );
-    let rec = Recording::open(&file).unwrap();
-    let want = tmp.path().join("expected.json");
-    expected(&rec, &want);
-    let run = Command::new(python())
-        .arg(root().join("tests/minari_check.py"))
-        .arg(&datasets)
-        .arg(id)
-        .arg(&file)
-        .arg(&want)
-        .current_dir(tmp.path())
-        .output()
-        .expect("python runs");
-    let (stdout, stderr) = (
-        String::from_utf8_lossy(&run.stdout),
-        String::from_utf8_lossy(&run.stderr),
-    );
-    assert!(
-        run.status.success() && stdout.contains("ok 1311 episodes, 49612 steps"),
-        "minari_check.py: {stdout}\n{stderr}"
+    check_with_minari(
+        &file,
+        &datasets,
+        id,
+        tmp.path(),
+        "ok 1311 episodes, 49612 steps",
     );
 
     // A selection of episodes, by the recording's numbering.
@@ -130,6 +125,103 @@ fn a_shipped_recording_exports_to_a_dataset_minari_reads_to_the_bit() {
         tmp.path(),
     ));
     assert!(out.contains("exported 10 episodes"), "{out}");
+}
+
+/// tests/minari_check.py on dataset `id` under `datasets`, the export of
+/// `file`: every transition against rsvac's reading of the recording.
+fn check_with_minari(file: &Path, datasets: &Path, id: &str, tmp: &Path, says: &str) {
+    let rec = Recording::open(file).unwrap();
+    let want = tmp.join("expected.json");
+    expected(&rec, &want);
+    let run = Command::new(python())
+        .arg(root().join("tests/minari_check.py"))
+        .arg(datasets)
+        .arg(id)
+        .arg(file)
+        .arg(&want)
+        .current_dir(tmp)
+        .output()
+        .expect("python runs");
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&run.stdout),
+        String::from_utf8_lossy(&run.stderr),
+    );
+    assert!(
+        run.status.success() && stdout.contains(says),
+        "minari_check.py: {stdout}\n{stderr}"
+    );
+}
+
+/// The 2D world's recordings export too (no Gymnasium counterpart: the
+/// spaces, and the exit regions in the infos), read by minari to the bit,
+/// and retrain offline.
+#[test]
+fn a_2d_recording_exports_with_its_exit_regions_and_retrains_offline() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = root().join("datasets/stochastic2d_beta-1_seed2.mcap");
+    let datasets = tmp.path().join("datasets");
+    let (out, _) = ok(&rsvac(
+        &[
+            "export",
+            "minari",
+            file.to_str().unwrap(),
+            "--out",
+            datasets.to_str().unwrap(),
+        ],
+        tmp.path(),
+    ));
+    let id = "rsvac/stochastic2d-rsvac-sac-beta-1-seed2-v0";
+    assert!(out.contains(id), "{out}");
+    let rec = Recording::open(&file).unwrap();
+    let t = rec.transitions().unwrap();
+    let ends = t.iter().filter(|t| t.terminated || t.truncated).count();
+    check_with_minari(
+        &file,
+        &datasets,
+        id,
+        tmp.path(),
+        &format!("ok {ends} episodes"),
+    );
+    let data = rsvac::minari::Dataset::read(&datasets.join(id)).unwrap();
+    assert_eq!(data.env, "stochastic2d");
+    // Read back, the transitions are the recording's (its complete episodes).
+    let back = data.transitions(&rsvac::minari::Region::World2d { at_least: 5.6 });
+    assert_eq!(
+        back.len(),
+        t.iter().rposition(|t| t.terminated || t.truncated).unwrap() + 1
+    );
+    for (a, b) in back.iter().zip(&t) {
+        assert_eq!(
+            (&a.obs, &a.action, a.reward, &a.next_obs),
+            (&b.obs, &b.action, b.reward, &b.next_obs)
+        );
+        assert_eq!(
+            (a.terminated, a.truncated, a.info, a.episode, a.t),
+            (b.terminated, b.truncated, b.info, b.episode, b.t)
+        );
+    }
+    let (o, _) = ok(&rsvac(
+        &[
+            "replay",
+            datasets.join(id).to_str().unwrap(),
+            "--steps",
+            "1200",
+            "--set",
+            "schedule.start_steps=500",
+            "--set",
+            "eval.every=600",
+            "--set",
+            "eval.episodes=2",
+            "--out",
+            "off.mcap",
+            "-q",
+        ],
+        tmp.path(),
+    ));
+    assert!(
+        o.contains("retrained offline: 1200 steps from Minari dataset"),
+        "{o}"
+    );
 }
 
 #[test]
@@ -163,15 +255,16 @@ fn the_gymnasium_table_has_mujocos_sizes_and_action_bounds() {
 fn bad_exports_are_one_line() {
     let tmp = tempfile::tempdir().unwrap();
     let ip = root().join("datasets/inverted-pendulum_td3_seed1.mcap");
-    let world = root().join("datasets/stochastic2d_beta-1_seed2.mcap");
+    // A card holds no transitions.
+    let card = root().join("datasets/results/fig6-swimmer-100k/swimmer/mg/seed=1.card");
     let junk = tmp.path().join("junk.mcap");
     std::fs::write(&junk, b"not a recording").unwrap();
     let out = tmp.path().join("d");
     let o = out.to_str().unwrap();
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (
-            vec![world.to_str().unwrap(), "--out", o],
-            "no Gymnasium counterpart",
+            vec![card.to_str().unwrap(), "--out", o],
+            "no complete training episode",
         ),
         (vec![junk.to_str().unwrap(), "--out", o], "junk.mcap"),
         (

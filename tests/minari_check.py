@@ -5,8 +5,9 @@
 
 EXPECTED.json is what tests/minari.rs read from the recording with rsvac's
 own reader: the recording's transitions (obs, action, reward, next_obs,
-terminated, truncated, x_position, in_risky_region, episode), the
-Gymnasium action bound and the risky region. Prints one line per check
+terminated, truncated, x_position, in_risky_region, exit_region, episode),
+the action bound, the risky region, the Gymnasium id (null for the 2D
+world) and whether the task has exit regions. Prints one line per check
 that fails, and `ok N episodes, M steps` when none does.
 
 Run by .tools/gym/bin/python, which scripts/setup installs (minari[arrow]).
@@ -56,10 +57,12 @@ def main():
         trunc = np.array([r["truncated"] for r in rows])
         x = np.array([rows[0]["obs"][0]] + [r["x_position"] for r in rows])
         x0 = rows[0]["obs"][0]
-        inside = np.array(
-            [bool(x0 > threshold if side == "above" else x0 < threshold)]
-            + [r["in_risky_region"] for r in rows]
-        )
+        at_reset = {
+            "above": x0 > threshold,
+            "below": x0 < threshold,
+            "abs_at_least": abs(x0) >= threshold,
+        }[side]
+        inside = np.array([bool(at_reset)] + [r["in_risky_region"] for r in rows])
         where = f"episode {k} (recording episode {rows[0]['episode']})"
         check(got.id == k, f"{where}: id {got.id}")
         check(got.observations.shape == obs.shape, f"{where}: observations {got.observations.shape} != {obs.shape}")
@@ -76,6 +79,11 @@ def main():
         check(not np.any(got.terminations[:-1] | got.truncations[:-1]), f"{where}: ends before its last step")
         check(np.array_equal(got.infos["x_position"].view(np.uint64), x.view(np.uint64)), f"{where}: infos x_position differ")
         check(np.array_equal(got.infos["in_risky_region"], inside), f"{where}: infos in_risky_region differ")
+        if want["exits"]:
+            exits = ["none"] + [r["exit_region"] for r in rows]
+            check(list(got.infos["exit_region"]) == exits, f"{where}: infos exit_region differ")
+        else:
+            check("exit_region" not in got.infos, f"{where}: infos exit_region on a MuJoCo task")
         check(len(got.rewards) == n, f"{where}: {len(got.rewards)} steps, not {n}")
         if failures:
             break
@@ -86,6 +94,11 @@ def main():
     check(meta["rsvac"]["source_sha256"] == sha, "metadata: the source's sha256 is not the recording's")
     check(meta["rsvac"]["seed"] == want["seed"] and meta["rsvac"]["agent"] == want["agent"], "metadata: seed or agent")
     check(meta["minari_version"] == minari.__version__, f"metadata: minari_version {meta['minari_version']}")
+    if want["gymnasium_id"] is None:
+        check(ds.spec.env_spec is None, "an env spec for the 2D world")
+        check(ds.observation_space.shape == (2,) and ds.action_space.shape == (2,), "the 2D world's spaces")
+        report(failures, ds)
+        return
     # The env spec is Gymnasium's own, and the dataset's spaces are its.
     import gymnasium as gym
 
@@ -97,6 +110,10 @@ def main():
     check(plain.spec.entry_point == env.spec.entry_point, "entry point")
     check(plain.spec.reward_threshold == env.spec.reward_threshold, "reward threshold")
 
+    report(failures, ds)
+
+
+def report(failures, ds):
     for f in failures:
         print(f)
     if not failures:

@@ -15,7 +15,7 @@ pub struct ExportArgs {
 
 #[derive(Debug, Subcommand)]
 pub enum ExportCommand {
-    /// A MuJoCo recording's complete training episodes as a Minari dataset
+    /// A recording's complete training episodes (MuJoCo or 2D world) as a Minari dataset
     /// (arrow storage, Minari 0.5), which `minari.load_dataset(ID)` opens
     /// with MINARI_DATASETS_PATH set to --out.
     Minari {

@@ -440,12 +440,8 @@ fn retrain_minari(a: &ReplayArgs) -> anyhow::Result<u8> {
             a.file.display()
         );
     }
-    let risky = *cfg
-        .env
-        .mujoco
-        .risky(&cfg.env.name)
-        .context("a MuJoCo task has a risky region")?;
-    let transitions = data.transitions(&risky);
+    let region = crate::minari::Region::of(&cfg).context("a dataset's task has a risky region")?;
+    let transitions = data.transitions(&region);
     let out = match &a.out {
         Some(p) => p.clone(),
         None => {
