@@ -22,6 +22,20 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// `rsvac export minari FILE --out DATASETS EXTRA…` in `dir`, which must
+/// succeed; its stdout.
+fn export(file: &Path, datasets: &Path, extra: &[&str], dir: &Path) -> String {
+    let mut args = vec![
+        "export",
+        "minari",
+        file.to_str().unwrap(),
+        "--out",
+        datasets.to_str().unwrap(),
+    ];
+    args.extend(extra);
+    ok(&rsvac(&args, dir)).0
+}
+
 fn python() -> PathBuf {
     let p = root().join(".tools/gym/bin/python");
     assert!(p.exists(), "{} is missing: run scripts/setup", p.display());
@@ -84,18 +98,7 @@ fn a_shipped_recording_exports_to_a_dataset_minari_reads_to_the_bit() {
     let file = root().join("datasets/inverted-pendulum_td3_seed1.mcap");
     let datasets = tmp.path().join("datasets");
     let id = "rsvac-test/inverted-pendulum-td3-seed1-v0";
-    let (out, _) = ok(&rsvac(
-        &[
-            "export",
-            "minari",
-            file.to_str().unwrap(),
-            "--out",
-            datasets.to_str().unwrap(),
-            "--id",
-            id,
-        ],
-        tmp.path(),
-    ));
+    let out = export(&file, &datasets, &["--id", id], tmp.path());
     assert!(
         out.contains("exported 1311 episodes, 49612 steps")
             && out.contains("last, unfinished episode left out"),
@@ -110,20 +113,12 @@ fn a_shipped_recording_exports_to_a_dataset_minari_reads_to_the_bit() {
     );
 
     // A selection of episodes, by the recording's numbering.
-    let (out, _) = ok(&rsvac(
-        &[
-            "export",
-            "minari",
-            file.to_str().unwrap(),
-            "--out",
-            datasets.to_str().unwrap(),
-            "--id",
-            "part-v0",
-            "--episodes",
-            "10..20",
-        ],
+    let out = export(
+        &file,
+        &datasets,
+        &["--id", "part-v0", "--episodes", "10..20"],
         tmp.path(),
-    ));
+    );
     assert!(out.contains("exported 10 episodes"), "{out}");
 }
 
@@ -160,16 +155,7 @@ fn a_2d_recording_exports_with_its_exit_regions_and_retrains_offline() {
     let tmp = tempfile::tempdir().unwrap();
     let file = root().join("datasets/stochastic2d_beta-1_seed2.mcap");
     let datasets = tmp.path().join("datasets");
-    let (out, _) = ok(&rsvac(
-        &[
-            "export",
-            "minari",
-            file.to_str().unwrap(),
-            "--out",
-            datasets.to_str().unwrap(),
-        ],
-        tmp.path(),
-    ));
+    let out = export(&file, &datasets, &[], tmp.path());
     let id = "rsvac/stochastic2d-rsvac-sac-beta-1-seed2-v0";
     assert!(out.contains(id), "{out}");
     let rec = Recording::open(&file).unwrap();
@@ -398,20 +384,12 @@ fn bad_datasets_are_one_line() {
     let ip = root().join("datasets/inverted-pendulum_td3_seed1.mcap");
     let datasets = tmp.path().join("d");
     // Recording episode 7 alone: its file is the fuzzer's seed.
-    ok(&rsvac(
-        &[
-            "export",
-            "minari",
-            ip.to_str().unwrap(),
-            "--out",
-            datasets.to_str().unwrap(),
-            "--id",
-            "good-v0",
-            "--episodes",
-            "7..8",
-        ],
+    export(
+        &ip,
+        &datasets,
+        &["--id", "good-v0", "--episodes", "7..8"],
         tmp.path(),
-    ));
+    );
     let good = datasets.join("good-v0");
     let episode = good.join("data/0/part-0.arrow");
     assert_eq!(
