@@ -246,11 +246,6 @@ pub struct Exported {
     pub unfinished: usize,
 }
 
-/// One episode's rows, as Minari's arrow storage lays them out.
-struct Episode<'a> {
-    steps: &'a [pb::Transition],
-}
-
 /// Writes the complete training episodes of `rec` (those numbered in
 /// `episodes`, all by default) as Minari dataset `id` under the datasets
 /// root `root`. Refuses a recording of a task that is neither a MuJoCo
@@ -277,8 +272,8 @@ pub fn export(
         Region::of(&cfg).with_context(|| format!("{path}: no risky region for {:?}", h.env))?;
     let (ds, da) = (h.obs_dim as usize, h.action_dim as usize);
     let transitions = rec.transitions()?;
-    let mut split: Vec<Episode<'_>> = Vec::new();
-    let mut unfinished = 0;
+    // The complete episodes, each its run of transitions.
+    let mut split: Vec<&[pb::Transition]> = Vec::new();
     let mut start = 0;
     for (i, t) in transitions.iter().enumerate() {
         if t.obs.len() != ds || t.next_obs.len() != ds || t.action.len() != da {
@@ -301,17 +296,13 @@ pub fn export(
             );
         }
         if t.terminated || t.truncated {
-            split.push(Episode {
-                steps: &transitions[start..=i],
-            });
+            split.push(&transitions[start..=i]);
             start = i + 1;
         }
     }
-    if start < transitions.len() {
-        unfinished = 1;
-    }
+    let unfinished = usize::from(start < transitions.len());
     if let Some(r) = &episodes {
-        split.retain(|e| r.contains(&e.steps[0].episode));
+        split.retain(|e| r.contains(&e[0].episode));
     }
     if split.is_empty() {
         bail!("{path}: no complete training episode to export (of those selected)");
@@ -346,9 +337,9 @@ pub fn export(
         w.write(&batch)
             .and_then(|()| w.finish())
             .with_context(|| format!("writing {}", file.display()))?;
-        let meta = json!({"id": k, "total_steps": e.steps.len()});
+        let meta = json!({"id": k, "total_steps": e.len()});
         write(&dir.join("metadata.json"), meta.to_string().as_bytes())?;
-        steps += e.steps.len();
+        steps += e.len();
     }
     let meta = dataset_metadata(rec, &cfg, &task, &region, id, split.len(), steps, &data)?;
     write(&data.join("metadata.json"), meta.as_bytes())?;
@@ -366,16 +357,16 @@ fn write(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
 
 /// One episode's record batch: T + 1 rows (module docs).
 fn episode_batch(
-    e: &Episode<'_>,
+    e: &[pb::Transition],
     ds: usize,
     da: usize,
     task: &Task,
     region: &Region,
 ) -> anyhow::Result<RecordBatch> {
     let high = task.action_high;
-    let n = e.steps.len();
+    let n = e.len();
     let mut obs: Vec<f64> = Vec::with_capacity((n + 1) * ds);
-    obs.extend_from_slice(&e.steps[0].obs);
+    obs.extend_from_slice(&e[0].obs);
     let mut actions: Vec<f32> = Vec::with_capacity((n + 1) * da);
     let (mut rewards, mut terms, mut truncs) = (
         Vec::with_capacity(n + 1),
@@ -384,10 +375,10 @@ fn episode_batch(
     );
     // The reset's info: where the episode starts (x is the observation's
     // first coordinate in every task here) and whether that is in the region.
-    let x0 = e.steps[0].obs[0];
+    let x0 = e[0].obs[0];
     let (mut xs, mut inside) = (vec![x0], vec![region.contains(x0)]);
     let mut exits = vec![exit_name(pb::ExitRegion::None)];
-    for t in e.steps {
+    for t in e {
         obs.extend_from_slice(&t.next_obs);
         actions.extend(t.action.iter().map(|a| a * high));
         rewards.push(t.reward);
