@@ -23,17 +23,21 @@ const AVERSE_RESAMPLED: &str = "datasets/stochastic2d_beta-3_seed1_resampled.mca
 const SEEKING_RESAMPLED: &str = "datasets/stochastic2d_beta8_seed1_resampled.mcap";
 /// Fig. 5 at the authors' β = ±1 with the defaults, nothing set but β, the
 /// seed and the recording's own options (docs/results-2d.md, "Fig. 5 at the
-/// authors' β = ±1").
-const DEFAULTS_MINUS_1: &str = "datasets/stochastic2d_beta-1_seed2.mcap";
+/// authors' β = ±1"): at β = −1 with the trust region on q_d's steps that the
+/// defaults take at β < 0, at β = +1 without (as the defaults there).
+const DEFAULTS_MINUS_1: &str = "datasets/stochastic2d_beta-1_seed0.mcap";
 const DEFAULTS_PLUS_1: &str = "datasets/stochastic2d_beta1_seed1.mcap";
+/// β = −1 with the defaults before the trust region (`model.trust_region.kl = 0`).
+const NO_TRUST_MINUS_1: &str = "datasets/stochastic2d_beta-1_seed2.mcap";
 /// Fig. 6's risky InvertedPendulum pair: TD3 and rsVAC-TD3 (β = −8, the
 /// critic on real next states with q_r's reward), the same seed, 50,000 steps.
 const IP_TD3: &str = "datasets/inverted-pendulum_td3_seed1.mcap";
 const IP_RSVAC_TD3: &str = "datasets/inverted-pendulum_rsvac-td3_beta-8_seed1.mcap";
-const SHIPPED: [&str; 9] = [
+const SHIPPED: [&str; 10] = [
     AVERSE,
     SEEKING,
     DEFAULTS_MINUS_1,
+    NO_TRUST_MINUS_1,
     DEFAULTS_PLUS_1,
     SEEKING_KNOWN,
     AVERSE_RESAMPLED,
@@ -268,6 +272,17 @@ fn defaults_at_beta_minus_1_dataset_replays_through_training() {
 #[ignore = "the full replay of a dataset: run with -- --ignored before shipping one"]
 fn defaults_at_beta_minus_1_dataset_replays_whole() {
     replays(DEFAULTS_MINUS_1, true);
+}
+
+#[test]
+fn no_trust_at_beta_minus_1_dataset_replays_through_training() {
+    replays(NO_TRUST_MINUS_1, false);
+}
+
+#[test]
+#[ignore = "the full replay of a dataset: run with -- --ignored before shipping one"]
+fn no_trust_at_beta_minus_1_dataset_replays_whole() {
+    replays(NO_TRUST_MINUS_1, true);
 }
 
 #[test]
@@ -637,18 +652,28 @@ fn the_reward_field_is_most_negative_where_the_reward_noise_is() {
 /// command in datasets/README.md shares, for the recording whose config is
 /// `recorded`.
 fn dataset_command_sets(recorded: &rsvac::config::Config) -> Vec<String> {
-    vec![
+    let mut sets = vec![
         format!("beta={}", recorded.beta),
         format!("seed={}", recorded.seed),
         "steps=30000".into(),
         "recording.rollout_every=100".into(),
         "schedule.parallel=false".into(),
         "schedule.kernels=portable".into(),
-        // Recorded while HalfCheetah's risky region defaulted to the paper's
-        // text (x > −3); the default is now the authors' side. A 2D run never
-        // reads env.mujoco, so this changes no number.
-        "env.mujoco.half_cheetah.side=above".into(),
-    ]
+    ];
+    // Recorded while HalfCheetah's risky region defaulted to the paper's
+    // text (x > −3); the default is now the authors' side. A 2D run never
+    // reads env.mujoco, so this changes no number. (Every 2D dataset but
+    // the trust region's β = −1.)
+    if recorded.env.mujoco.half_cheetah.side
+        != rsvac::config::Config::default()
+            .env
+            .mujoco
+            .half_cheetah
+            .side
+    {
+        sets.push("env.mujoco.half_cheetah.side=above".into());
+    }
+    sets
 }
 
 /// The 2D datasets recorded before the defaults took the authors' silent
@@ -696,18 +721,30 @@ fn the_plain_config_resolves_to_the_older_2d_datasets_configs() {
 
 /// The two recordings of Fig. 5 at the authors' β = ±1 are the defaults':
 /// the command in datasets/README.md, with nothing but β, the seed and the
-/// recording's options set, resolves to the config each holds.
+/// recording's options set, resolves to the config each holds; the β = −1
+/// one made before the trust region, with `model.trust_region.kl=0` added.
 #[test]
 fn the_beta_plus_minus_1_datasets_ran_the_defaults() {
-    for rel in [DEFAULTS_MINUS_1, DEFAULTS_PLUS_1] {
+    for (rel, extra) in [
+        (DEFAULTS_MINUS_1, None),
+        (DEFAULTS_PLUS_1, None),
+        (NO_TRUST_MINUS_1, Some("model.trust_region.kl=0")),
+    ] {
         let recorded = config(&Recording::open(&path(rel)).unwrap());
-        let sets = dataset_command_sets(&recorded);
+        let mut sets = dataset_command_sets(&recorded);
+        sets.extend(extra.map(String::from));
         assert_eq!(
             rsvac::config::Config::from_user(None, &sets).unwrap(),
             recorded,
             "{rel}"
         );
         assert_eq!(recorded.beta.abs(), 1.0, "{rel}");
+        let trust = recorded.model.trust_region.kl;
+        assert_eq!(
+            trust > 0.0,
+            rel == DEFAULTS_MINUS_1,
+            "{rel}: trust region {trust}"
+        );
     }
 }
 
@@ -744,14 +781,38 @@ fn defaults_at_beta_plus_1_exit_mostly_high_and_seldom_low() {
     assert!(low <= 0.10, "{f:?}");
 }
 
-/// Fig. 5 at β = −1 with the defaults: over the last ten evaluations the
-/// low-risk region is the most frequent exit and the side walls and the
-/// high-risk region take none (recorded: low 50%, top 30%, timeout 20%).
-/// The top exits and time-outs are the gap to the goal that
-/// docs/results-2d.md measures (q_d 6–7 nats from p_d at β = −1).
+/// Fig. 5 at β = −1 with the defaults (the trust region on q_d's steps):
+/// Fig. 5's goal, low first with wall + top ≤ 10% over the last ten
+/// evaluations (recorded: 100% low), and a policy that keeps its mind:
+/// after 20k steps no evaluation has an episode at a wall or the top and
+/// successive evaluations' exits move by at most 5% of their episodes
+/// (recorded: churn 0, every evaluation 100% low).
 #[test]
-fn defaults_at_beta_minus_1_exit_mostly_low_and_never_at_the_walls() {
+fn defaults_at_beta_minus_1_meet_the_goal_and_keep_to_it() {
     let (f, first) = exits_at(DEFAULTS_MINUS_1, -1.0);
+    let [_, _, _, wall, top, _] = f;
+    assert!(
+        first == 0 && f.iter().filter(|&&x| x == f[0]).count() == 1,
+        "{f:?}"
+    );
+    assert!(wall + top <= 0.10, "{f:?}");
+    let rec = Recording::open(&path(DEFAULTS_MINUS_1)).unwrap();
+    let churn = rsvac::cli::info::Churn::of(&evals(&rec), 20_000).unwrap();
+    assert!(churn.pairs >= 9, "{churn:?}");
+    assert!(churn.mean <= 0.05 && churn.flips == 0, "{churn:?}");
+    assert_eq!(churn.worst_wall_top.0, 0.0, "{churn:?}");
+}
+
+/// β = −1 with the defaults before the trust region: over the last ten
+/// evaluations the low-risk region is the most frequent exit and the side
+/// walls and the high-risk region take none (recorded: low 50%, top 30%,
+/// timeout 20%). The top exits and time-outs are the gap to the goal that
+/// docs/results-2d.md measures (q_d 6–7 nats from p_d at β = −1), and its
+/// evaluations after 20k steps move more (churn 0.33, three of nine
+/// successive pairs moving half their episodes, against 0).
+#[test]
+fn no_trust_at_beta_minus_1_exit_mostly_low_and_never_at_the_walls() {
+    let (f, first) = exits_at(NO_TRUST_MINUS_1, -1.0);
     let [low, _, high, wall, ..] = f;
     assert!(
         first == 0 && f.iter().filter(|&&x| x == low).count() == 1,

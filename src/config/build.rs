@@ -71,6 +71,28 @@ impl Config {
         c
     }
 
+    /// The defaults that depend on what a run is, beyond its environment and
+    /// agent ([`Config::for_run`]): with `run` resolved over `self` (the
+    /// defaults of its environment and agent), `self` with the defaults that
+    /// `run`'s β and E-step call for. In the 2D world a risk-averse rsVAC
+    /// whose q_d is learned bounds q_d's steps by a trust region
+    /// (`model.trust_region.kl` = [`RISK_AVERSE_TRUST_KL`]): at β < 0 the
+    /// E-step minimises what the M-step maximises, and without a bound on one
+    /// side's step the two alternate into whole-policy flips
+    /// (docs/results-2d.md, "The trust region at β < 0"). At β > 0 both steps
+    /// raise one bound, and the default leaves q_d free. A setting the user
+    /// gives wins over these, as over every default.
+    pub fn with_run_defaults(mut self, run: &Config) -> Config {
+        if run.env.name == "stochastic2d"
+            && run.agent.risk_sensitive()
+            && run.beta < 0.0
+            && run.model.next_state.learns_dynamics()
+        {
+            self.model.trust_region.kl = RISK_AVERSE_TRUST_KL;
+        }
+        self
+    }
+
     /// The switches in use that exist only as diagnostics, not as parts of
     /// the method: what knowledge of the environment or exact computation a
     /// run substitutes for a learned part (`rsvac info` lists them).
@@ -133,6 +155,10 @@ impl Config {
         Beta::new(self.beta).map_err(|e| ConfigError::Invalid(e.to_string()))
     }
 }
+
+/// The bound on E_s KL(q̄_d ‖ q_φ) per E-step, in nats, that a risk-averse
+/// rsVAC run in the 2D world takes by default ([`Config::with_run_defaults`]).
+pub const RISK_AVERSE_TRUST_KL: f64 = 1e-3;
 
 /// Action widths of the MuJoCo tasks (Gymnasium v5), for their target entropy.
 fn mujoco_action_dim(name: &str) -> usize {

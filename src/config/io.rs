@@ -7,7 +7,8 @@ use super::tree::*;
 impl Config {
     /// A user's config: the TOML `text` (any subset of fields) over the
     /// defaults of the environment and agent that it or the `overrides` name
-    /// ([`Config::for_run`]), then the overrides.
+    /// ([`Config::for_run`]) and of the run they describe (its β's sign:
+    /// [`Config::with_run_defaults`]), then the overrides.
     pub fn from_user(text: Option<&str>, overrides: &[String]) -> Result<Config, ConfigError> {
         let named = match text {
             Some(t) => Config::from_toml(t)?,
@@ -15,8 +16,14 @@ impl Config {
         }
         .with_overrides(overrides)?;
         let base = Config::for_run(&named.env.name, named.agent);
+        let run = base.clone().under_user(text, overrides)?;
+        base.with_run_defaults(&run).under_user(text, overrides)
+    }
+
+    /// The user's `text` merged over `self`, then the overrides.
+    fn under_user(self, text: Option<&str>, overrides: &[String]) -> Result<Config, ConfigError> {
         let mut tree: toml::Table =
-            toml::from_str(&base.to_toml()).expect("a serialised config parses back into a table");
+            toml::from_str(&self.to_toml()).expect("a serialised config parses back into a table");
         if let Some(t) = text {
             let mut given: toml::Table =
                 toml::from_str(t).map_err(|e| ConfigError::Parse(e.message().to_string()))?;

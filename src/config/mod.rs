@@ -20,5 +20,6 @@ mod translate;
 mod tree;
 mod validate;
 
+pub use build::RISK_AVERSE_TRUST_KL;
 pub use translate::{MOVED, RECORDED_BEFORE, RECORDED_REMOVED};
 pub use tree::*;

@@ -367,9 +367,14 @@ fn each_environment_starts_from_its_tables_defaults() {
     )
     .unwrap();
     assert_eq!((c.model.next_state, c.beta), (NextState::Real {}, -8.0));
+    // The 2D world's: Table 1's, and at its default β < 0 the trust region.
     let c = Config::from_user(None, &[]).unwrap();
-    assert_eq!(c, Config::default());
+    let mut table1 = Config::default();
+    table1.model.trust_region.kl = RISK_AVERSE_TRUST_KL;
+    assert_eq!(c, table1);
     assert_eq!(c.model.next_state, NextState::Gaussian {});
+    let c = Config::from_user(None, &["beta=1.0".into()]).unwrap();
+    assert_eq!(c.differences(&Config::default()).len(), 1, "β alone");
     let file = "[env]\nname = \"inverted-pendulum\"\n[sac]\ngamma = 0.95\n";
     let c = Config::from_user(Some(file), &["eval.every=500".into()]).unwrap();
     assert_eq!(
@@ -466,4 +471,54 @@ fn the_actors_log_std_bounds_are_validated() {
     let mut c = Config::default();
     (c.sac.log_std_min, c.sac.log_std_max) = (-20.0, SAC_LOG_STD_CAP);
     c.validate().unwrap();
+}
+
+/// A risk-averse rsVAC run in the 2D world bounds q_d's steps by default
+/// (β < 0 from the defaults, a flag or a file); β > 0, the MuJoCo tasks, the
+/// agents without models and a critic on real next states do not; a setting
+/// the user gives wins; a recorded config without the table ran without it.
+#[test]
+fn the_trust_region_is_the_2d_defaults_at_negative_beta() {
+    let kl = |text: Option<&str>, sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        Config::from_user(text, &sets)
+            .unwrap()
+            .model
+            .trust_region
+            .kl
+    };
+    assert_eq!(Config::default().beta, -3.0);
+    assert_eq!(kl(None, &[]), RISK_AVERSE_TRUST_KL);
+    assert_eq!(kl(None, &["beta=-1.0"]), RISK_AVERSE_TRUST_KL);
+    assert_eq!(kl(Some("beta = -1.0"), &[]), RISK_AVERSE_TRUST_KL);
+    assert_eq!(kl(None, &["agent=\"rsvac-td3\""]), RISK_AVERSE_TRUST_KL);
+    assert_eq!(kl(None, &["beta=8.0"]), 0.0);
+    assert_eq!(kl(Some("beta = 1.0"), &["beta=-1.0"]), RISK_AVERSE_TRUST_KL);
+    assert_eq!(kl(Some("beta = -1.0"), &["beta=1.0"]), 0.0);
+    assert_eq!(kl(None, &["agent=\"sac\""]), 0.0);
+    assert_eq!(kl(None, &["model.next_state.draw=real"]), 0.0);
+    assert_eq!(kl(None, &["env.name=\"half-cheetah\""]), 0.0);
+    assert_eq!(kl(None, &["model.trust_region.kl=0"]), 0.0);
+    assert_eq!(kl(Some("[model.trust_region]\nkl = 0.0\n"), &[]), 0.0);
+    assert_eq!(kl(None, &["model.trust_region.kl=0.01"]), 0.01);
+    // A field of the table set alone keeps the default bound.
+    let c = Config::from_user(None, &["model.trust_region.tau=0.01".into()]).unwrap();
+    assert_eq!(c.model.trust_region.kl, RISK_AVERSE_TRUST_KL);
+    assert_eq!(c.model.trust_region.tau, 0.01);
+    // Turned off, the table is the type's default and the config's TOML
+    // leaves it out, as every config recorded before it did; such a
+    // config, read back as a recording's, runs without the bound.
+    let off = Config::from_user(None, &["model.trust_region.kl=0".into()]).unwrap();
+    assert!(!off.to_toml().contains("trust_region"));
+    let on = Config::from_user(None, &[]).unwrap();
+    assert!(on.to_toml().contains("[model.trust_region]"));
+    assert_eq!(Config::from_recorded_toml(&on.to_toml()).unwrap(), on);
+    assert_eq!(
+        Config::from_recorded_toml(&off.to_toml())
+            .unwrap()
+            .model
+            .trust_region
+            .kl,
+        0.0
+    );
 }
