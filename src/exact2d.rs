@@ -192,12 +192,61 @@ pub fn solve(
         residual: f64::INFINITY,
         outcomes,
     };
+    iterate(&mut sol, tol, max_sweeps, threads, |sol, s, _| {
+        (0..sol.resolution.headings)
+            .map(|k| sol.q(s, k))
+            .fold(f64::NEG_INFINITY, f64::max)
+    });
+    Ok(sol)
+}
+
+/// The same objective's value of a fixed deterministic `policy` (a unit
+/// action per state): V^π(s) = Q^π(s, π(s)), iterated to a largest change
+/// below `tol` as [`solve`] iterates the optimum. The returned solution's
+/// `v` is V^π at the grid nodes, where the policy is read once each; its
+/// `value` interpolates V^π (its greedy heading is one step of policy
+/// improvement on it, not π). What the learned policy is worth under the
+/// objective it was trained for, to set beside its critic's V_ψ.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_fixed(
+    env: &Stochastic2dConfig,
+    gamma: f64,
+    beta: f64,
+    resolution: Resolution,
+    mut policy: impl FnMut([f64; 2]) -> [f64; 2],
+    tol: f64,
+    max_sweeps: usize,
+    threads: usize,
+) -> Result<Solution, SolveError> {
+    let mut sol = solve(env, gamma, beta, resolution, tol, 0, threads)?;
+    let n = resolution.nodes;
+    let actions: Vec<[f64; 2]> = (0..n * n)
+        .map(|idx| policy(sol.node(idx % n, idx / n)))
+        .collect();
+    iterate(&mut sol, tol, max_sweeps, threads, |sol, s, idx| {
+        sol.q_action(s, actions[idx])
+    });
+    Ok(sol)
+}
+
+/// Sweeps of V(node) ← `backup`(sol, node, its index) until the largest
+/// change falls below `tol` or `max_sweeps` have run (rows split over
+/// `threads`; the result does not depend on the split).
+fn iterate(
+    sol: &mut Solution,
+    tol: f64,
+    max_sweeps: usize,
+    threads: usize,
+    backup: impl Fn(&Solution, [f64; 2], usize) -> f64 + Sync,
+) {
+    let n = sol.resolution.nodes;
     let threads = threads.clamp(1, n);
     let rows_per = n.div_ceil(threads);
+    let backup = &backup;
     while sol.sweeps < max_sweeps && sol.residual >= tol {
         let mut next = vec![0.0; n * n];
         let residual = std::thread::scope(|scope| {
-            let sol = &sol;
+            let sol: &Solution = sol;
             let handles: Vec<_> = next
                 .chunks_mut(rows_per * n)
                 .enumerate()
@@ -207,12 +256,9 @@ pub fn solve(
                         for (r, row) in chunk.chunks_mut(n).enumerate() {
                             let j = c * rows_per + r;
                             for (i, out) in row.iter_mut().enumerate() {
-                                let s = sol.node(i, j);
-                                let best = (0..sol.resolution.headings)
-                                    .map(|k| sol.q(s, k))
-                                    .fold(f64::NEG_INFINITY, f64::max);
-                                res = res.max((best - sol.v[j * n + i]).abs());
-                                *out = best;
+                                let v = backup(sol, sol.node(i, j), j * n + i);
+                                res = res.max((v - sol.v[j * n + i]).abs());
+                                *out = v;
                             }
                         }
                         res
@@ -228,7 +274,6 @@ pub fn solve(
         sol.residual = residual;
         sol.sweeps += 1;
     }
-    Ok(sol)
 }
 
 impl Solution {
@@ -550,6 +595,41 @@ mod tests {
                 assert!((dx[2 * i + a] as f64 - k * grad[a]).abs() < 1e-4 * (1.0 + grad[a].abs()));
             }
         }
+    }
+
+    /// Policy evaluation: the optimum's own greedy policy is worth V* (the
+    /// fixed point of the same operator with the max taken), any other policy
+    /// at most V* at every node, and under β < 0 at most its risk-neutral
+    /// value (Jensen: β log E exp(G/β) ≤ E G).
+    #[test]
+    fn evaluate_fixed_values_a_policy_below_the_optimum() {
+        let env = Stochastic2dConfig::default();
+        let res = Resolution {
+            nodes: 29,
+            headings: 16,
+            quadrature: 5,
+        };
+        let (gamma, tol) = (0.9, 1e-8);
+        let sol = solve(&env, gamma, -2.0, res, tol, 2000, 2).unwrap();
+        let greedy = |s: [f64; 2]| sol.heading(sol.best_heading(s));
+        let own = evaluate_fixed(&env, gamma, -2.0, res, greedy, tol, 2000, 2).unwrap();
+        assert!(own.residual < tol && own.sweeps > 5, "{}", own.sweeps);
+        let bound = 10.0 * tol / (1.0 - gamma);
+        for (a, b) in own.v.iter().zip(&sol.v) {
+            assert!((a - b).abs() < bound, "V^π* {a} against V* {b}");
+        }
+        // Straight down from anywhere, whatever the risk of the walls.
+        let down = |_: [f64; 2]| [0.0, -1.0];
+        let averse = evaluate_fixed(&env, gamma, -2.0, res, down, tol, 2000, 2).unwrap();
+        let neutral = evaluate_fixed(&env, gamma, f64::INFINITY, res, down, tol, 2000, 2).unwrap();
+        let mut strictly = 0;
+        for ((a, n), v) in averse.v.iter().zip(&neutral.v).zip(&sol.v) {
+            assert!(*a <= v + bound, "V^down {a} above V* {v}");
+            assert!(*a <= n + bound, "risk-averse {a} above risk-neutral {n}");
+            strictly += usize::from(*a < v - 1.0);
+        }
+        // Near the side walls straight down is worse than the optimum.
+        assert!(strictly > res.nodes, "{strictly}");
     }
 
     #[test]

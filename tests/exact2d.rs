@@ -102,6 +102,25 @@ fn exact2d_prints_the_optimum_beside_a_recording() {
     );
     assert!(out.contains("weights-000029999.safetensors"), "{out}");
     assert!(out.contains("mean |Δθ|"), "{out}");
+    // The final policy's own value under β = 8 and risk-neutrally, by
+    // policy evaluation: at β > 0 the entropic value is at least the mean
+    // (Jensen), and both are finite.
+    let number_after = |key: &str| -> f64 {
+        let at = out
+            .find(key)
+            .unwrap_or_else(|| panic!("no {key:?} in {out}"))
+            + key.len();
+        out[at..]
+            .trim_start()
+            .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-' || c == '+'))
+            .next()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no number after {key:?} in {out}"))
+    };
+    let (own, neutral) = (number_after("V^π(0,0)"), number_after("(risk-neutral:"));
+    assert!(own.is_finite() && neutral.is_finite(), "{out}");
+    assert!(own >= neutral - 1e-6, "{own} < {neutral}: {out}");
+    assert!(number_after("V_ψ − V^π over the states its episodes visited: mean").is_finite());
 }
 
 #[test]

@@ -207,6 +207,43 @@ pub fn run(a: Exact2dArgs) -> anyhow::Result<u8> {
                     100.0 * share
                 );
             }
+            let own_at = |beta: f64| {
+                exact2d::evaluate_fixed(
+                    &cfg.env.stochastic2d,
+                    cfg.sac.gamma,
+                    beta,
+                    res,
+                    |s| {
+                        let a = learned.action(s);
+                        [a[0] as f64, a[1] as f64]
+                    },
+                    1e-4,
+                    2000,
+                    threads,
+                )
+            };
+            let (own, neutral) = (own_at(cfg.beta)?, own_at(f64::INFINITY)?);
+            let gap = critic_gap(&own, &learned, &visited);
+            println!(
+                "  the final policy's own value under β = {} (policy evaluation on the same grid, \
+                 {} sweeps): V^π(0,0) {:.2} (risk-neutral: {:.2}), against V_ψ(0,0) {:.2} and the \
+                 optimum's V*(0,0) {}; V_ψ − V^π over the states its episodes visited: mean \
+                 {:+.2}, median {:+.2}, 95th percentile {:+.2}",
+                cfg.beta,
+                own.sweeps,
+                own.value([0.0, 0.0]),
+                neutral.value([0.0, 0.0]),
+                learned.value([0.0, 0.0]),
+                recorded_optimum
+                    .as_ref()
+                    .map_or("(not solved)".into(), |s| format!(
+                        "{:.2}",
+                        s.value([0.0, 0.0])
+                    )),
+                gap.mean,
+                gap.median,
+                gap.p95,
+            );
         }
     }
     Ok(0)
@@ -289,6 +326,33 @@ fn heading_gap(sol: &exact2d::Solution, learned: &Learned, states: &[[f64; 2]]) 
         gaps.iter().sum::<f64>() / n,
         gaps.iter().filter(|g| **g > 45.0).count() as f64 / n,
     )
+}
+
+/// How far the learner's critic V_ψ lies above the exact value V^π of its
+/// own deterministic policy (`own`, [`exact2d::evaluate_fixed`]) over
+/// `states`: positive where the critic is optimistic.
+struct CriticGap {
+    mean: f64,
+    median: f64,
+    p95: f64,
+}
+
+fn critic_gap(own: &exact2d::Solution, learned: &Learned, states: &[[f64; 2]]) -> CriticGap {
+    let mut gaps: Vec<f64> = states
+        .iter()
+        .map(|&s| learned.value(s) - own.value(s))
+        .filter(|g| g.is_finite())
+        .collect();
+    gaps.sort_by(f64::total_cmp);
+    let at = |q: f64| match gaps.len() {
+        0 => f64::NAN,
+        n => gaps[((n - 1) as f64 * q).round() as usize],
+    };
+    CriticGap {
+        mean: gaps.iter().sum::<f64>() / gaps.len() as f64,
+        median: at(0.5),
+        p95: at(0.95),
+    }
 }
 
 fn row(label: &str, v: &str, sweeps: &str, o: &Outcomes) -> String {
