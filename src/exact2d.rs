@@ -366,6 +366,36 @@ impl Solution {
         self.beta * (top + sum.ln())
     }
 
+    /// KL(q* ‖ p) of the exact E-step's variational dynamics at (s, a), in
+    /// nats: with q*(s') ∝ p(s') exp(g(s')/β), g the backup, it is
+    /// E_q*[g − Q(s, a)]/β over the noise rule's outcomes (0 for infinite β).
+    /// How far the optimal adversary (β < 0) or ally (β > 0) of the solved V
+    /// moves the next state from the true dynamics in one step.
+    pub fn tilt_kl(&self, s: [f64; 2], a: [f64; 2]) -> f64 {
+        if self.beta.is_infinite() {
+            return 0.0;
+        }
+        let mut logw = [0.0f64; MAX_RULE * MAX_RULE];
+        for (slot, &(z, _)) in logw.iter_mut().zip(&self.outcomes) {
+            *slot = self.backup(s, [s[0] + a[0] + z[0], s[1] + a[1] + z[1]]) / self.beta;
+        }
+        let logw = &logw[..self.outcomes.len()];
+        let top = logw.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let weights: Vec<f64> = logw
+            .iter()
+            .zip(&self.outcomes)
+            .map(|(l, o)| o.1 * (l - top).exp())
+            .collect();
+        let z: f64 = weights.iter().sum();
+        let log_z = top + z.ln();
+        weights
+            .iter()
+            .zip(logw)
+            .map(|(w, l)| w / z * (l - log_z))
+            .sum::<f64>()
+            .max(0.0)
+    }
+
     /// The return of one move s → s' under the solved V: the environment's
     /// reward of the move, plus γ V(s') where s' is inside the square.
     pub fn backup(&self, s: [f64; 2], to: [f64; 2]) -> f64 {
@@ -630,6 +660,31 @@ mod tests {
         }
         // Near the side walls straight down is worse than the optimum.
         assert!(strictly > res.nodes, "{strictly}");
+    }
+
+    /// The exact tilt's KL: 0 risk-neutrally, positive otherwise, and larger
+    /// the smaller |β| (the cheaper a nat is); beside a side wall at β < 0
+    /// larger than at the centre, where nothing is at stake within reach.
+    #[test]
+    fn tilt_kl_grows_as_beta_shrinks_and_near_the_wall() {
+        let env = Stochastic2dConfig::default();
+        let res = Resolution {
+            nodes: 29,
+            headings: 16,
+            quadrature: 7,
+        };
+        let (centre, wall, down) = ([0.0, 0.0], [6.0, -3.0], [0.0, -1.0]);
+        let neutral = solve(&env, 0.9, f64::INFINITY, res, 1e-6, 2000, 2).unwrap();
+        assert_eq!(neutral.tilt_kl(wall, down), 0.0);
+        let mut last = 0.0;
+        for beta in [-20.0, -5.0, -2.0, -1.0] {
+            let sol = solve(&env, 0.9, beta, res, 1e-6, 2000, 2).unwrap();
+            let (at_wall, at_centre) = (sol.tilt_kl(wall, down), sol.tilt_kl(centre, down));
+            assert!(at_wall > last, "β {beta}: {at_wall} after {last}");
+            assert!(at_wall > at_centre, "β {beta}: {at_wall} ≤ {at_centre}");
+            assert!(at_centre >= 0.0);
+            last = at_wall;
+        }
     }
 
     #[test]

@@ -121,6 +121,8 @@ fn exact2d_prints_the_optimum_beside_a_recording() {
     assert!(own.is_finite() && neutral.is_finite(), "{out}");
     assert!(own >= neutral - 1e-6, "{own} < {neutral}: {out}");
     assert!(number_after("V_ψ − V^π over the states its episodes visited: mean").is_finite());
+    let kl = number_after("mean KL(q* ‖ p)");
+    assert!(kl.is_nan() || kl >= 0.0, "{out}");
 }
 
 #[test]

@@ -224,6 +224,14 @@ pub fn run(a: Exact2dArgs) -> anyhow::Result<u8> {
             };
             let (own, neutral) = (own_at(cfg.beta)?, own_at(f64::INFINITY)?);
             let gap = critic_gap(&own, &learned, &visited);
+            let kl: f64 = visited
+                .iter()
+                .map(|&s| {
+                    let a = learned.action(s);
+                    own.tilt_kl(s, [a[0] as f64, a[1] as f64])
+                })
+                .sum::<f64>()
+                / visited.len().max(1) as f64;
             println!(
                 "  the final policy's own value under β = {} (policy evaluation on the same grid, \
                  {} sweeps): V^π(0,0) {:.2} (risk-neutral: {:.2}), against V_ψ(0,0) {:.2} and the \
@@ -243,6 +251,11 @@ pub fn run(a: Exact2dArgs) -> anyhow::Result<u8> {
                 gap.mean,
                 gap.median,
                 gap.p95,
+            );
+            println!(
+                "  the exact E-step against that policy, q*(s'|s, π(s)) ∝ p·exp((r + γV^π(s'))/β), \
+                 over the same states: mean KL(q* ‖ p) {kl:.3} nats a step (the learner's \
+                 KL(q_d ‖ p_d) is in `rsvac info FILE --metrics`)"
             );
         }
     }
