@@ -780,6 +780,14 @@ mod tests {
                 }
             }
             let (s, a) = ([0.5, -0.5], [0.6, 0.8]);
+            // The noise rule's KL(q* ‖ p) has the same closed form (the rule
+            // integrates exp of a linear function nearly exactly).
+            let closed = env.noise_std.powi(2) * (gamma * c / beta).powi(2) / 2.0;
+            let rule = sol.tilt_kl(s, a);
+            assert!(
+                (rule - closed).abs() < 1e-3,
+                "β {beta}: {rule} against {closed}"
+            );
             let draws = 20_000;
             let (mut mx, mut my, mut lr) = (0.0, 0.0, 0.0);
             for _ in 0..draws {
