@@ -345,10 +345,7 @@ impl Solution {
     pub fn q_action(&self, s: [f64; 2], a: [f64; 2]) -> f64 {
         // `solve` builds at most MAX_RULE² outcomes (asserted there).
         let mut returns = [0.0f64; MAX_RULE * MAX_RULE];
-        for (slot, &(z, _)) in returns.iter_mut().zip(&self.outcomes) {
-            *slot = self.backup(s, [s[0] + a[0] + z[0], s[1] + a[1] + z[1]]);
-        }
-        let returns = &returns[..self.outcomes.len()];
+        let returns = self.backups(s, a, &mut returns);
         let weights = self.outcomes.iter().map(|o| o.1);
         if self.beta.is_infinite() {
             return returns.iter().zip(weights).map(|(g, w)| g * w).sum();
@@ -376,10 +373,8 @@ impl Solution {
             return 0.0;
         }
         let mut logw = [0.0f64; MAX_RULE * MAX_RULE];
-        for (slot, &(z, _)) in logw.iter_mut().zip(&self.outcomes) {
-            *slot = self.backup(s, [s[0] + a[0] + z[0], s[1] + a[1] + z[1]]) / self.beta;
-        }
-        let logw = &logw[..self.outcomes.len()];
+        let logw = self.backups(s, a, &mut logw);
+        logw.iter_mut().for_each(|g| *g /= self.beta);
         let top = logw.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let weights: Vec<f64> = logw
             .iter()
@@ -390,10 +385,19 @@ impl Solution {
         let log_z = top + z.ln();
         weights
             .iter()
-            .zip(logw)
+            .zip(logw.iter())
             .map(|(w, l)| w / z * (l - log_z))
             .sum::<f64>()
             .max(0.0)
+    }
+
+    /// The backups of (s, a) at the noise rule's outcomes, written into `out`
+    /// (sized by MAX_RULE², which `solve` asserts the rule fits).
+    fn backups<'a>(&self, s: [f64; 2], a: [f64; 2], out: &'a mut [f64]) -> &'a mut [f64] {
+        for (slot, &(z, _)) in out.iter_mut().zip(&self.outcomes) {
+            *slot = self.backup(s, [s[0] + a[0] + z[0], s[1] + a[1] + z[1]]);
+        }
+        &mut out[..self.outcomes.len()]
     }
 
     /// The return of one move s → s' under the solved V: the environment's
