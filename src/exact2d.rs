@@ -192,11 +192,19 @@ pub fn solve(
         residual: f64::INFINITY,
         outcomes,
     };
-    iterate(&mut sol, tol, max_sweeps, threads, |sol, s, _| {
-        (0..sol.resolution.headings)
-            .map(|k| sol.q(s, k))
-            .fold(f64::NEG_INFINITY, f64::max)
-    });
+    let mut none = vec![(); n * n];
+    iterate(
+        &mut sol,
+        &mut none,
+        tol,
+        max_sweeps,
+        threads,
+        |sol, s, _, _| {
+            (0..sol.resolution.headings)
+                .map(|k| sol.q(s, k))
+                .fold(f64::NEG_INFINITY, f64::max)
+        },
+    );
     Ok(sol)
 }
 
@@ -223,23 +231,169 @@ pub fn evaluate_fixed(
     let actions: Vec<[f64; 2]> = (0..n * n)
         .map(|idx| policy(sol.node(idx % n, idx / n)))
         .collect();
-    iterate(&mut sol, tol, max_sweeps, threads, |sol, s, idx| {
-        sol.q_action(s, actions[idx])
-    });
+    let mut none = vec![(); n * n];
+    iterate(
+        &mut sol,
+        &mut none,
+        tol,
+        max_sweeps,
+        threads,
+        |sol, s, idx, _| sol.q_action(s, actions[idx]),
+    );
     Ok(sol)
 }
 
-/// Sweeps of V(node) ← `backup`(sol, node, its index) until the largest
-/// change falls below `tol` or `max_sweeps` have run (rows split over
-/// `threads`; the result does not depend on the split).
-fn iterate(
+/// A Gaussian variational dynamics of one step, §4's family for q_φ on the
+/// solver's grid: the true move noise N(0, σ²I) with its mean shifted by
+/// `shift` and its σ scaled per axis by exp(`log_scale`), so that
+/// q(s'|s, a) = N(s + a + shift, diag(σ² e^(2 log_scale))). The zero tilt is p.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct GaussianTilt {
+    pub shift: [f64; 2],
+    pub log_scale: [f64; 2],
+}
+
+/// Bounds of a [`GaussianTilt`]'s log-scale: q's σ lies within a factor e of
+/// p's (0.18–1.36 for the default σ = 0.5, inside the learner's bounds
+/// `model.dynamics_log_std_*`, 0.08–1.65), so that the noise rule, moved and
+/// scaled with q, still resolves what it integrates.
+const GAUSSIAN_LOG_SCALE: f64 = 1.0;
+/// The pattern search's step, in units of σ for the shift and of log σ for the
+/// scale: where each fit starts, and below what it stops.
+const GAUSSIAN_STEP: (f64, f64) = (0.5, 1e-4);
+
+impl GaussianTilt {
+    /// KL(q ‖ p) in nats, with p = N(0, σ²I): Σ over the axes of
+    /// −ρ + (e^(2ρ) + δ²/σ²)/2 − 1/2.
+    pub fn kl(&self, sd: f64) -> f64 {
+        (0..2)
+            .map(|i| {
+                let (d, r) = (self.shift[i] / sd, self.log_scale[i]);
+                -r + 0.5 * ((2.0 * r).exp() + d * d) - 0.5
+            })
+            .sum()
+    }
+
+    /// Coordinate `c` (0, 1: the shift's axes in σ; 2, 3: the log-scales)
+    /// moved by `by` (in those units), the log-scale held within its bounds.
+    fn moved(mut self, c: usize, by: f64, sd: f64) -> Self {
+        if c < 2 {
+            self.shift[c] += by * sd;
+        } else {
+            let r = &mut self.log_scale[c - 2];
+            *r = (*r + by).clamp(-GAUSSIAN_LOG_SCALE, GAUSSIAN_LOG_SCALE);
+        }
+        self
+    }
+}
+
+/// What the value of a Gaussian adversary's (β < 0) or ally's (β > 0) step
+/// backs up ([`evaluate_gaussian`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Charge {
+    /// E_q[g] − β KL(q ‖ p), Eq. 11's augmented reward in expectation: the
+    /// variational bound of Eq. 7 with q restricted to the family. For β < 0 it
+    /// lies between the entropic value (q* itself) and the risk-neutral one
+    /// (q = p is in the family).
+    Bound,
+    /// E_q[g] alone: App. E.1's r̂ = r, the critic target of the defaults,
+    /// whose q still maximises the charged bound (Eq. 15).
+    Reward,
+}
+
+/// What a fixed policy is worth against the best Gaussian q_d of each state:
+/// the fixed point of
+///
+///   V(s) = E_{q_s}[r + γ (1 − done) V(s')] (− β KL(q_s ‖ p) with [`Charge::Bound`]),
+///   q_s = argmax over the family of E_q[(r + γ (1 − done) V(s'))/β] − KL(q ‖ p),
+///
+/// with a = `policy(s)` read once per node and q_s the [`GaussianTilt`] that
+/// Eq. 15 would fit at (s, a) against V itself. Found as policy iteration
+/// finds a policy, here the adversary's (β < 0) or ally's (β > 0): each round
+/// fits every node's tilt against the current V by a pattern search on the
+/// shift and the per-axis log-scale that starts from the last round's tilt
+/// ([`Solution::gaussian_fit`]), then evaluates V under the fitted tilts to a
+/// largest change below `tol`; it stops when a round's fit moves V by less
+/// than `tol`, or after `max_rounds`. Returns V on the grid (its `sweeps`
+/// counts all rounds' sweeps, its `residual` is the last fit's change of V),
+/// each node's tilt, and the rounds run. Set beside [`evaluate_fixed`] (q*
+/// unrestricted), it separates what §4's Gaussian family can express from
+/// what a learned q_φ reaches.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_gaussian(
+    env: &Stochastic2dConfig,
+    gamma: f64,
+    beta: f64,
+    resolution: Resolution,
+    mut policy: impl FnMut([f64; 2]) -> [f64; 2],
+    charge: Charge,
+    tol: f64,
+    max_rounds: usize,
+    threads: usize,
+) -> Result<(Solution, Vec<GaussianTilt>, usize), SolveError> {
+    let mut sol = solve(env, gamma, beta, resolution, tol, 0, threads)?;
+    let n = resolution.nodes;
+    let actions: Vec<[f64; 2]> = (0..n * n)
+        .map(|idx| policy(sol.node(idx % n, idx / n)))
+        .collect();
+    let value = |sol: &Solution, s: [f64; 2], a: [f64; 2], tilt: &GaussianTilt| {
+        let mean = sol.gaussian_mean(s, a, tilt);
+        match charge {
+            Charge::Bound if beta.is_finite() => mean - beta * tilt.kl(sol.env.noise_std),
+            _ => mean,
+        }
+    };
+    let mut tilts = vec![GaussianTilt::default(); n * n];
+    let (mut sweeps, mut rounds, mut change) = (0, 0, f64::INFINITY);
+    while rounds < max_rounds && change >= tol {
+        if rounds > 0 {
+            // Fit: one sweep whose backup first fits the node's tilt.
+            (sol.sweeps, sol.residual) = (0, f64::INFINITY);
+            iterate(
+                &mut sol,
+                &mut tilts,
+                0.0,
+                1,
+                threads,
+                |sol, s, idx, tilt| {
+                    *tilt = sol.gaussian_fit(s, actions[idx], *tilt);
+                    value(sol, s, actions[idx], tilt)
+                },
+            );
+            sweeps += 1;
+            change = sol.residual;
+        }
+        // Evaluate under the fitted tilts.
+        (sol.sweeps, sol.residual) = (0, f64::INFINITY);
+        iterate(
+            &mut sol,
+            &mut tilts,
+            tol,
+            10_000,
+            threads,
+            |sol, s, idx, tilt| value(sol, s, actions[idx], tilt),
+        );
+        sweeps += sol.sweeps;
+        rounds += 1;
+    }
+    (sol.sweeps, sol.residual) = (sweeps, change);
+    Ok((sol, tilts, rounds))
+}
+
+/// Sweeps of V(node) ← `backup`(sol, node, its index, its state) until the
+/// largest change falls below `tol` or `max_sweeps` have run (rows split over
+/// `threads`; the result does not depend on the split). `state` holds what a
+/// backup carries from one sweep to the next at each node (`()` where nothing).
+fn iterate<S: Send>(
     sol: &mut Solution,
+    state: &mut [S],
     tol: f64,
     max_sweeps: usize,
     threads: usize,
-    backup: impl Fn(&Solution, [f64; 2], usize) -> f64 + Sync,
+    backup: impl Fn(&Solution, [f64; 2], usize, &mut S) -> f64 + Sync,
 ) {
     let n = sol.resolution.nodes;
+    assert_eq!(state.len(), n * n, "one state per grid node");
     let threads = threads.clamp(1, n);
     let rows_per = n.div_ceil(threads);
     let backup = &backup;
@@ -249,14 +403,17 @@ fn iterate(
             let sol: &Solution = sol;
             let handles: Vec<_> = next
                 .chunks_mut(rows_per * n)
+                .zip(state.chunks_mut(rows_per * n))
                 .enumerate()
-                .map(|(c, chunk)| {
+                .map(|(c, (chunk, states))| {
                     scope.spawn(move || {
                         let mut res: f64 = 0.0;
-                        for (r, row) in chunk.chunks_mut(n).enumerate() {
+                        for (r, (row, row_states)) in
+                            chunk.chunks_mut(n).zip(states.chunks_mut(n)).enumerate()
+                        {
                             let j = c * rows_per + r;
-                            for (i, out) in row.iter_mut().enumerate() {
-                                let v = backup(sol, sol.node(i, j), j * n + i);
+                            for (i, (out, st)) in row.iter_mut().zip(row_states).enumerate() {
+                                let v = backup(sol, sol.node(i, j), j * n + i, st);
                                 res = res.max((v - sol.v[j * n + i]).abs());
                                 *out = v;
                             }
@@ -389,6 +546,64 @@ impl Solution {
             .map(|(w, l)| w / z * (l - log_z))
             .sum::<f64>()
             .max(0.0)
+    }
+
+    /// E_q[r + γ (1 − done) V(s')] under the Gaussian `tilt` of (s, a), by the
+    /// noise rule moved and scaled with it.
+    pub fn gaussian_mean(&self, s: [f64; 2], a: [f64; 2], tilt: &GaussianTilt) -> f64 {
+        let scale = [tilt.log_scale[0].exp(), tilt.log_scale[1].exp()];
+        self.outcomes
+            .iter()
+            .map(|&(z, w)| {
+                let to = [
+                    s[0] + a[0] + tilt.shift[0] + scale[0] * z[0],
+                    s[1] + a[1] + tilt.shift[1] + scale[1] * z[1],
+                ];
+                w * self.backup(s, to)
+            })
+            .sum()
+    }
+
+    /// Eq. 15's objective for a Gaussian q at (s, a), against the solved V:
+    /// E_q[(r + γ (1 − done) V(s'))/β] − KL(q ‖ p).
+    pub fn gaussian_bound(&self, s: [f64; 2], a: [f64; 2], tilt: &GaussianTilt) -> f64 {
+        self.gaussian_mean(s, a, tilt) / self.beta - tilt.kl(self.env.noise_std)
+    }
+
+    /// The Gaussian q that maximises [`Solution::gaussian_bound`] at (s, a), by
+    /// a pattern search from `start` or from p, whichever is better: each of the four coordinates moved by
+    /// ±h (σ for the shift, log σ for the scale), the best kept while it
+    /// gains, h halved from 0.5 when none does, until h < 10⁻⁴. A local
+    /// optimum, as Eq. 15's gradient steps find one. For infinite β the KL is
+    /// all that counts: q = p.
+    pub fn gaussian_fit(&self, s: [f64; 2], a: [f64; 2], start: GaussianTilt) -> GaussianTilt {
+        if self.beta.is_infinite() {
+            return GaussianTilt::default();
+        }
+        let sd = self.env.noise_std;
+        let mut best = (start, self.gaussian_bound(s, a, &start));
+        let none = GaussianTilt::default();
+        let at_p = self.gaussian_bound(s, a, &none);
+        if at_p > best.1 {
+            best = (none, at_p);
+        }
+        let mut h = GAUSSIAN_STEP.0;
+        while h >= GAUSSIAN_STEP.1 {
+            let at = best.0;
+            for c in 0..4 {
+                for by in [h, -h] {
+                    let t = at.moved(c, by, sd);
+                    let f = self.gaussian_bound(s, a, &t);
+                    if f > best.1 {
+                        best = (t, f);
+                    }
+                }
+            }
+            if best.0 == at {
+                h /= 2.0;
+            }
+        }
+        best.0
     }
 
     /// The backups of (s, a) at the noise rule's outcomes, written into `out`
@@ -664,6 +879,101 @@ mod tests {
         }
         // Near the side walls straight down is worse than the optimum.
         assert!(strictly > res.nodes, "{strictly}");
+    }
+
+    /// Where V is linear, V(s) = c·y, and no move leaves the square, q* is p
+    /// shifted by σ²γc/β in y and is itself Gaussian: the pattern search finds
+    /// that shift, leaves σ alone, and its KL is q*'s, for either sign of β.
+    #[test]
+    fn the_gaussian_search_finds_the_linear_values_shift() {
+        let env = Stochastic2dConfig::default();
+        let res = Resolution {
+            nodes: 15,
+            headings: 8,
+            quadrature: 9,
+        };
+        let (gamma, c) = (0.9, 4.0);
+        for beta in [2.0, -2.0, -5.0] {
+            let mut sol = solve(&env, gamma, beta, res, 0.0, 0, 1).unwrap();
+            for j in 0..res.nodes {
+                for i in 0..res.nodes {
+                    sol.v[j * res.nodes + i] = c * sol.node(i, j)[1];
+                }
+            }
+            let (s, a) = ([0.5, -0.5], [0.6, 0.8]);
+            let tilt = sol.gaussian_fit(s, a, GaussianTilt::default());
+            let sd = env.noise_std;
+            let want = sd * sd * gamma * c / beta;
+            assert!(tilt.shift[0].abs() < 1e-2 * sd, "β {beta}: {tilt:?}");
+            assert!(
+                (tilt.shift[1] - want).abs() < 1e-2 * sd,
+                "β {beta}: {tilt:?}, want {want}"
+            );
+            assert!(
+                tilt.log_scale.iter().all(|r| r.abs() < 1e-2),
+                "β {beta}: {tilt:?}"
+            );
+            let kl = sd * sd * (gamma * c / beta).powi(2) / 2.0;
+            assert!(
+                (tilt.kl(sd) - kl).abs() < 1e-3,
+                "β {beta}: {} against {kl}",
+                tilt.kl(sd)
+            );
+            assert!((tilt.kl(sd) - sol.tilt_kl(s, a)).abs() < 2e-3);
+        }
+    }
+
+    /// The Gaussian adversary's value of a fixed policy at β < 0, charged its
+    /// KL (Eq. 11), lies between the policy's entropic value (q* is the best
+    /// of all q) and its risk-neutral value (p is in the family) at every
+    /// node; uncharged (r̂ = r) it is below the risk-neutral value too, and
+    /// the adversary moves near the walls.
+    #[test]
+    fn the_gaussian_adversary_lies_between_the_exact_one_and_none() {
+        let env = Stochastic2dConfig::default();
+        let res = Resolution {
+            nodes: 29,
+            headings: 16,
+            quadrature: 9,
+        };
+        let (gamma, beta, tol) = (0.9, -2.0, 1e-6);
+        let down = |_: [f64; 2]| [0.0, -1.0];
+        let exact = evaluate_fixed(&env, gamma, beta, res, down, tol, 2000, 2).unwrap();
+        let neutral = evaluate_fixed(&env, gamma, f64::INFINITY, res, down, tol, 2000, 2).unwrap();
+        let gauss = |charge| evaluate_gaussian(&env, gamma, beta, res, down, charge, tol, 50, 2);
+        let ((bound, tilts, _), (reward, _, _)) = (
+            gauss(Charge::Bound).unwrap(),
+            gauss(Charge::Reward).unwrap(),
+        );
+        assert!(
+            bound.residual < tol,
+            "{} after {} sweeps",
+            bound.residual,
+            bound.sweeps
+        );
+        // q*'s value integrates p's rule, a Gaussian's the rule moved and
+        // scaled with it: the two discretisations of the same bound differ
+        // most on the square's edge, where the rule straddles the jump of an
+        // exit (100 at the walls); the checks hold inside it.
+        let slack = 0.1;
+        let n = res.nodes;
+        let inside =
+            |idx: usize| (1..n - 1).contains(&(idx % n)) && (1..n - 1).contains(&(idx / n));
+        let mut moved = 0;
+        for (idx, tilt) in tilts.iter().enumerate().filter(|(i, _)| inside(*i)) {
+            let (e, n, b, r) = (exact.v[idx], neutral.v[idx], bound.v[idx], reward.v[idx]);
+            assert!(e <= b + slack, "node {idx}: bound {b} below the exact {e}");
+            assert!(
+                b <= n + slack,
+                "node {idx}: bound {b} above risk-neutral {n}"
+            );
+            assert!(
+                r <= n + slack,
+                "node {idx}: r̂ = r {r} above risk-neutral {n}"
+            );
+            moved += usize::from(tilt.kl(env.noise_std) > 0.1 && b < n - 1.0);
+        }
+        assert!(moved > n, "{moved}");
     }
 
     /// The exact tilt's KL: 0 risk-neutrally, positive otherwise, and larger

@@ -44,6 +44,11 @@ pub struct Exact2dArgs {
     /// Seed of the evaluation episodes.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// With `--against`: also value the final policy against the best
+    /// Gaussian q_d of each state (§4's family, `exact2d::evaluate_gaussian`),
+    /// charged its KL (Eq. 11) and not (r̂ = r). Minutes on the default grid.
+    #[arg(long, requires = "against")]
+    pub gaussian: bool,
     /// A TOML config file (its env.stochastic2d and sac.gamma are used).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -257,9 +262,110 @@ pub fn run(a: Exact2dArgs) -> anyhow::Result<u8> {
                  over the same states: mean KL(q* ‖ p) {kl:.3} nats a step (the learner's \
                  KL(q_d ‖ p_d) is in `rsvac info FILE --metrics`)"
             );
+            if a.gaussian {
+                gaussian_rows(&cfg, res, threads, &learned, &visited, &own)?;
+            }
         }
     }
     Ok(0)
+}
+
+/// `--gaussian`: the final policy against the best Gaussian q_d of each state,
+/// charged its KL and not, beside V_ψ and the exact V^π (`own`).
+fn gaussian_rows(
+    cfg: &Config,
+    res: Resolution,
+    threads: usize,
+    learned: &Learned,
+    visited: &[[f64; 2]],
+    own: &exact2d::Solution,
+) -> anyhow::Result<()> {
+    let sd = cfg.env.stochastic2d.noise_std;
+    // Eq. 15's best Gaussian against the learner's own V_ψ, read on the grid:
+    // how far q_d would move if it had caught up with its critic.
+    let mut critic = exact2d::solve(
+        &cfg.env.stochastic2d,
+        cfg.sac.gamma,
+        cfg.beta,
+        res,
+        1e-4,
+        0,
+        threads,
+    )?;
+    let n = res.nodes;
+    for idx in 0..n * n {
+        critic.v[idx] = learned.value(critic.node(idx % n, idx / n));
+    }
+    let fits: Vec<exact2d::GaussianTilt> = visited
+        .iter()
+        .map(|&s| {
+            let a = learned.action(s);
+            critic.gaussian_fit(s, [a[0] as f64, a[1] as f64], Default::default())
+        })
+        .collect();
+    let mean = |f: &dyn Fn(&exact2d::GaussianTilt) -> f64| {
+        fits.iter().map(f).sum::<f64>() / fits.len().max(1) as f64
+    };
+    println!(
+        "  Eq. 15's best Gaussian q_d against the learner's own V_ψ, at the visited states: \
+         KL(q_G ‖ p) {:.3} nats a step, its shift {:.2}σ, on the mean",
+        mean(&|t| t.kl(sd)),
+        mean(&|t| (t.shift[0].powi(2) + t.shift[1].powi(2)).sqrt() / sd),
+    );
+    for (charge, what) in [
+        (exact2d::Charge::Bound, "charged its KL (Eq. 11's r̂)"),
+        (
+            exact2d::Charge::Reward,
+            "uncharged (r̂ = r, the defaults' critic target)",
+        ),
+    ] {
+        let (sol, tilts, rounds) = exact2d::evaluate_gaussian(
+            &cfg.env.stochastic2d,
+            cfg.sac.gamma,
+            cfg.beta,
+            res,
+            |s| {
+                let a = learned.action(s);
+                [a[0] as f64, a[1] as f64]
+            },
+            charge,
+            1e-4,
+            30,
+            threads,
+        )?;
+        let gap = critic_gap(&sol, learned, visited);
+        // The tilt of the node nearest each visited state.
+        let near = |s: [f64; 2]| {
+            let h = cfg.env.stochastic2d.half_width;
+            let d = 2.0 * h / (n - 1) as f64;
+            let k = |x: f64| (((x + h) / d).round().max(0.0) as usize).min(n - 1);
+            tilts[k(s[1]) * n + k(s[0])]
+        };
+        let kl = visited.iter().map(|&s| near(s).kl(sd)).sum::<f64>() / visited.len().max(1) as f64;
+        let shift = visited
+            .iter()
+            .map(|&s| {
+                let t = near(s).shift;
+                (t[0] * t[0] + t[1] * t[1]).sqrt() / sd
+            })
+            .sum::<f64>()
+            / visited.len().max(1) as f64;
+        println!(
+            "  against the best Gaussian q_d of each state, {what} ({rounds} rounds, {} sweeps, \
+             last change {:.1e}): V_G(0,0) {:.2}, against V_ψ(0,0) {:.2} and V^π(0,0) {:.2}; \
+             V_ψ − V_G over the visited states: mean {:+.2}, median {:+.2}, 95th percentile {:+.2}; \
+             its KL(q_G ‖ p) {kl:.3} nats a step, its shift {shift:.2}σ, on the mean",
+            sol.sweeps,
+            sol.residual,
+            sol.value([0.0, 0.0]),
+            learned.value([0.0, 0.0]),
+            own.value([0.0, 0.0]),
+            gap.mean,
+            gap.median,
+            gap.p95,
+        );
+    }
+    Ok(())
 }
 
 /// The recording's last weights: its actor and V_ψ, on the CPU.
