@@ -61,6 +61,7 @@ pub const FORKABLE: &[&str] = &[
     "model.log_ratio_estimate",
     "model.value_tau",
     "sac.lr",
+    "sac.actor_lr",
     "sac.gamma",
     "sac.tau",
     "sac.batch_size",
@@ -429,10 +430,13 @@ mod tests {
         ] {
             assert_eq!(refused(&[line]), "", "{line}");
         }
-        // Every listed key names a leaf of the tree.
+        // Every listed key names a leaf of the tree (with the optional
+        // fields a config leaves out while unset, set).
         let leaves = {
             let mut all = Vec::new();
-            let tree: toml::Table = toml::from_str(&parent.to_toml()).unwrap();
+            let mut full = parent.clone();
+            full.sac.actor_lr = Some(full.sac.lr);
+            let tree: toml::Table = toml::from_str(&full.to_toml()).unwrap();
             fn walk(p: &str, v: &toml::Value, out: &mut Vec<String>) {
                 match v {
                     toml::Value::Table(t) => {

@@ -188,6 +188,11 @@ fn omitted_defaults() -> [(&'static str, toml::Table); 1] {
     )]
 }
 
+/// The float fields a config leaves out of its TOML while they are unset
+/// (`Option`s, for the same reason as [`omitted_defaults`]): an override may
+/// add one.
+const OMITTED_FLOATS: &[&str] = &["sac.actor_lr"];
+
 fn set_path(tree: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), ConfigError> {
     for (path, default) in omitted_defaults() {
         let (section, last) = path.split_once('.').expect("in a section");
@@ -265,6 +270,14 @@ fn set_path(tree: &mut toml::Table, key: &str, value: toml::Value) -> Result<(),
         };
     }
     match table.get(*last) {
+        None if OMITTED_FLOATS.contains(&key) => {
+            let value = match value {
+                toml::Value::Integer(i) => toml::Value::Float(i as f64),
+                v => v,
+            };
+            table.insert((*last).to_string(), value);
+            Ok(())
+        }
         None => Err(ConfigError::Override {
             key: key.into(),
             reason: "no such config field (see `rsvac record --print-config`)".into(),

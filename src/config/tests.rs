@@ -522,3 +522,24 @@ fn the_trust_region_is_the_2d_defaults_at_negative_beta() {
         0.0
     );
 }
+
+/// `sac.actor_lr` is left out of a config's TOML while absent (the configs
+/// recorded before it existed), reads back when set, and must be a rate.
+#[test]
+fn the_actors_own_rate_is_optional() {
+    let plain = Config::from_user(None, &[]).unwrap();
+    assert_eq!(plain.sac.actor_lr, None);
+    assert!(!plain.to_toml().contains("actor_lr"));
+    let slow = Config::from_user(None, &["sac.actor_lr=1e-4".into()]).unwrap();
+    assert_eq!(slow.sac.actor_lr, Some(1e-4));
+    slow.validate().unwrap();
+    assert_eq!(Config::from_recorded_toml(&slow.to_toml()).unwrap(), slow);
+    for bad in ["sac.actor_lr=0.0", "sac.actor_lr=-1e-4", "sac.actor_lr=inf"] {
+        let err = Config::from_user(None, &[bad.into()])
+            .unwrap()
+            .validate()
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("sac.actor_lr"), "{bad}: {err}");
+    }
+}

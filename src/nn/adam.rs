@@ -121,6 +121,11 @@ impl Adam {
     }
 
     /// Names the parameters in a divergence's report ("critic loss NaN").
+    /// The step size.
+    pub fn lr(&self) -> f64 {
+        self.lr
+    }
+
     pub fn named(mut self, name: &str) -> Adam {
         self.name = name.into();
         self

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 pub struct SacConfig {
     /// Hidden layer widths of actor, critics and V. Table 1: [256, 256].
     pub hidden: Vec<usize>,
-    /// Adam learning rate. Table 1: 3e-4.
+    /// Adam learning rate (of the actor too unless `actor_lr` is set). Table 1: 3e-4.
     pub lr: f64,
     /// Discount γ. Table 1: 0.9.
     pub gamma: f64,
@@ -46,6 +46,16 @@ pub struct SacConfig {
     /// steps the critic first (pranz24's SAC, Haarnoja et al.; MuJoCo runs,
     /// [`Config::for_run`]).
     pub actor_first: bool,
+    /// The actor's own Adam learning rate; absent, it is `lr` (Table 1 has
+    /// one rate for all networks). A smaller one puts the actor on a slower
+    /// timescale than the critics it climbs, as two-timescale actor-critic
+    /// analyses assume (Konda & Tsitsiklis 2000; Borkar 1997) and as
+    /// gradient descent-ascent needs to settle in a min–max game (Jin,
+    /// Netrapalli & Jordan 2020), which rsVAC's objective is at β < 0 (App. B).
+    /// Left out of a config's TOML while absent, so that configs recorded
+    /// before it existed are this version's to the byte.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub actor_lr: Option<f64>,
 }
 
 impl Default for SacConfig {
@@ -65,6 +75,7 @@ impl Default for SacConfig {
             twin_min: true,
             target_clip: 100.0,
             actor_first: true,
+            actor_lr: None,
         }
     }
 }
@@ -111,6 +122,9 @@ impl SacConfig {
         }
         if self.alpha < 0.0 || self.lr <= 0.0 {
             return Err("sac.lr must be > 0 and sac.alpha ≥ 0".into());
+        }
+        if let Some(lr) = self.actor_lr.filter(|lr| !(*lr > 0.0 && lr.is_finite())) {
+            return Err(format!("sac.actor_lr must be a finite rate > 0, got {lr}"));
         }
         Ok(())
     }

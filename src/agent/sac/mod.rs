@@ -111,7 +111,7 @@ impl SacNets {
         q1_target.copy_from(&q1)?;
         q2_target.copy_from(&q2)?;
         let sac = SacNets {
-            opt_actor: Adam::for_nets(&[&actor.net], cfg.lr).named("actor"),
+            opt_actor: Adam::for_nets(&[&actor.net], cfg.actor_lr.unwrap_or(cfg.lr)).named("actor"),
             opt_critic: Adam::for_nets(&[&q1, &q2], cfg.lr).named("critic"),
             actor,
             q1,
@@ -521,6 +521,26 @@ mod tests {
                 }
                 assert_ne!(tilt, now);
             }
+        }
+    }
+
+    /// `sac.actor_lr` sets the actor's step size alone; absent, every
+    /// network steps at `sac.lr`.
+    #[test]
+    fn the_actor_may_step_slower_than_the_critics() {
+        let dev = Device::Cpu;
+        for (actor_lr, want) in [(None, 3e-4), (Some(1e-4), 1e-4)] {
+            let cfg = SacConfig {
+                hidden: vec![8],
+                actor_lr,
+                ..Default::default()
+            };
+            let mut init = Stream::new(5, StreamName::Init);
+            let heading = Squash::Heading(HeadingDensity::Wrapped);
+            let (nets, value) = SacNets::new(2, 2, heading, &cfg, &mut init, &dev).unwrap();
+            assert_eq!(nets.opt_actor.lr(), want);
+            assert_eq!(nets.opt_critic.lr(), 3e-4);
+            assert_eq!(value.opt.lr(), 3e-4);
         }
     }
 
