@@ -83,6 +83,7 @@ fn exact2d_prints_the_optimum_beside_a_recording() {
         "3",
         "--episodes",
         "100",
+        "--gaussian",
     ];
     let (out, _) = ok(&rsvac(&args, dir.path()));
     let rows: Vec<&str> = out.lines().collect();
@@ -123,6 +124,32 @@ fn exact2d_prints_the_optimum_beside_a_recording() {
     assert!(number_after("V_ψ − V^π over the states its episodes visited: mean").is_finite());
     let kl = number_after("mean KL(q* ‖ p)");
     assert!(kl.is_nan() || kl >= 0.0, "{out}");
+    // `--gaussian`: against the best Gaussian ally of each state, charged its
+    // KL, the policy is worth at least its risk-neutral value (p is in the
+    // family) and at most its entropic one (q* is the best of all q), up to
+    // the two noise rules' discretisation.
+    let g = number_after("charged its KL (Eq. 11's r̂) (");
+    assert!(g >= 1.0, "rounds {g}: {out}");
+    let at = out.find("charged its KL").unwrap();
+    let v_g = {
+        let key = "V_G(0,0)";
+        let from = at + out[at..].find(key).unwrap() + key.len();
+        out[from..]
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .trim_end_matches(',')
+            .parse::<f64>()
+            .unwrap()
+    };
+    assert!(
+        v_g >= neutral - 1.0 && v_g <= own + 1.0,
+        "V_G {v_g} outside [{neutral}, {own}]: {out}"
+    );
+    assert!(out.contains("uncharged (r̂ = r"), "{out}");
+    assert!(
+        number_after("against the learner's own V_ψ, at the visited states: KL(q_G ‖ p)") >= 0.0
+    );
 }
 
 #[test]
