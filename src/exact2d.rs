@@ -192,19 +192,11 @@ pub fn solve(
         residual: f64::INFINITY,
         outcomes,
     };
-    let mut none = vec![(); n * n];
-    iterate(
-        &mut sol,
-        &mut none,
-        tol,
-        max_sweeps,
-        threads,
-        |sol, s, _, _| {
-            (0..sol.resolution.headings)
-                .map(|k| sol.q(s, k))
-                .fold(f64::NEG_INFINITY, f64::max)
-        },
-    );
+    iterate_values(&mut sol, tol, max_sweeps, threads, |sol, s, _| {
+        (0..sol.resolution.headings)
+            .map(|k| sol.q(s, k))
+            .fold(f64::NEG_INFINITY, f64::max)
+    });
     Ok(sol)
 }
 
@@ -227,19 +219,10 @@ pub fn evaluate_fixed(
     threads: usize,
 ) -> Result<Solution, SolveError> {
     let mut sol = solve(env, gamma, beta, resolution, tol, 0, threads)?;
-    let n = resolution.nodes;
-    let actions: Vec<[f64; 2]> = (0..n * n)
-        .map(|idx| policy(sol.node(idx % n, idx / n)))
-        .collect();
-    let mut none = vec![(); n * n];
-    iterate(
-        &mut sol,
-        &mut none,
-        tol,
-        max_sweeps,
-        threads,
-        |sol, s, idx, _| sol.q_action(s, actions[idx]),
-    );
+    let actions = sol.read_policy(&mut policy);
+    iterate_values(&mut sol, tol, max_sweeps, threads, |sol, s, idx| {
+        sol.q_action(s, actions[idx])
+    });
     Ok(sol)
 }
 
@@ -333,9 +316,7 @@ pub fn evaluate_gaussian(
 ) -> Result<(Solution, Vec<GaussianTilt>, usize), SolveError> {
     let mut sol = solve(env, gamma, beta, resolution, tol, 0, threads)?;
     let n = resolution.nodes;
-    let actions: Vec<[f64; 2]> = (0..n * n)
-        .map(|idx| policy(sol.node(idx % n, idx / n)))
-        .collect();
+    let actions = sol.read_policy(&mut policy);
     let value = |sol: &Solution, s: [f64; 2], a: [f64; 2], tilt: &GaussianTilt| {
         let mean = sol.gaussian_mean(s, a, tilt);
         match charge {
@@ -378,6 +359,26 @@ pub fn evaluate_gaussian(
     }
     (sol.sweeps, sol.residual) = (sweeps, change);
     Ok((sol, tilts, rounds))
+}
+
+/// [`iterate`] for a backup that carries nothing between sweeps.
+fn iterate_values(
+    sol: &mut Solution,
+    tol: f64,
+    max_sweeps: usize,
+    threads: usize,
+    backup: impl Fn(&Solution, [f64; 2], usize) -> f64 + Sync,
+) {
+    let n = sol.resolution.nodes;
+    let mut none = vec![(); n * n];
+    iterate(
+        sol,
+        &mut none,
+        tol,
+        max_sweeps,
+        threads,
+        |sol, s, idx, _| backup(sol, s, idx),
+    );
 }
 
 /// Sweeps of V(node) ← `backup`(sol, node, its index, its state) until the
@@ -442,6 +443,14 @@ impl Solution {
         let h = self.env.half_width;
         let d = self.spacing();
         [-h + d * i as f64, -h + d * j as f64]
+    }
+
+    /// A fixed policy's action at every grid node, read once each.
+    fn read_policy(&self, policy: &mut impl FnMut([f64; 2]) -> [f64; 2]) -> Vec<[f64; 2]> {
+        let n = self.resolution.nodes;
+        (0..n * n)
+            .map(|idx| policy(self.node(idx % n, idx / n)))
+            .collect()
     }
 
     /// V at a state of the square, bilinear between grid nodes.
@@ -887,19 +896,9 @@ mod tests {
     #[test]
     fn the_gaussian_search_finds_the_linear_values_shift() {
         let env = Stochastic2dConfig::default();
-        let res = Resolution {
-            nodes: 15,
-            headings: 8,
-            quadrature: 9,
-        };
         let (gamma, c) = (0.9, 4.0);
         for beta in [2.0, -2.0, -5.0] {
-            let mut sol = solve(&env, gamma, beta, res, 0.0, 0, 1).unwrap();
-            for j in 0..res.nodes {
-                for i in 0..res.nodes {
-                    sol.v[j * res.nodes + i] = c * sol.node(i, j)[1];
-                }
-            }
+            let sol = linear_value(gamma, beta, c);
             let (s, a) = ([0.5, -0.5], [0.6, 0.8]);
             let tilt = sol.gaussian_fit(s, a, GaussianTilt::default());
             let sd = env.noise_std;
@@ -1072,6 +1071,24 @@ mod tests {
         }
     }
 
+    /// A solution on a 15-node grid of the default world whose V is the
+    /// linear c·y, for the closed forms of a linear value's tilt.
+    fn linear_value(gamma: f64, beta: f64, c: f64) -> Solution {
+        let res = Resolution {
+            nodes: 15,
+            headings: 8,
+            quadrature: 9,
+        };
+        let env = Stochastic2dConfig::default();
+        let mut sol = solve(&env, gamma, beta, res, 0.0, 0, 1).unwrap();
+        for j in 0..res.nodes {
+            for i in 0..res.nodes {
+                sol.v[j * res.nodes + i] = c * sol.node(i, j)[1];
+            }
+        }
+        sol
+    }
+
     /// Where V is linear, V(s) = c·y, and no move can leave the square, the
     /// exact E-step's q* ∝ p·exp(γ c y'/β) is p shifted by σ²γc/β in y, with
     /// KL(q*‖p) = σ²(γc/β)²/2: the resampled draws and their log-ratios find
@@ -1079,20 +1096,10 @@ mod tests {
     #[test]
     fn sample_tilted_draws_the_exact_variational_dynamics() {
         let env = Stochastic2dConfig::default();
-        let res = Resolution {
-            nodes: 15,
-            headings: 8,
-            quadrature: 9,
-        };
         let (gamma, c) = (0.9, 4.0);
         let mut rng = Stream::new(5, StreamName::Model);
         for beta in [2.0, -2.0, f64::INFINITY] {
-            let mut sol = solve(&env, gamma, beta, res, 0.0, 0, 1).unwrap();
-            for j in 0..res.nodes {
-                for i in 0..res.nodes {
-                    sol.v[j * res.nodes + i] = c * sol.node(i, j)[1];
-                }
-            }
+            let sol = linear_value(gamma, beta, c);
             let (s, a) = ([0.5, -0.5], [0.6, 0.8]);
             // The noise rule's KL(q* ‖ p) has the same closed form (the rule
             // integrates exp of a linear function nearly exactly).
