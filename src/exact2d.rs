@@ -453,6 +453,13 @@ impl Solution {
             .collect()
     }
 
+    /// The index of the grid node nearest `s` (held to the grid).
+    pub fn nearest_node(&self, s: [f64; 2]) -> usize {
+        let (n, h, d) = (self.resolution.nodes, self.env.half_width, self.spacing());
+        let k = |x: f64| (((x + h) / d).round().max(0.0) as usize).min(n - 1);
+        k(s[1]) * n + k(s[0])
+    }
+
     /// V at a state of the square, bilinear between grid nodes.
     pub fn value(&self, s: [f64; 2]) -> f64 {
         let n = self.resolution.nodes;

@@ -218,10 +218,7 @@ pub fn run(a: Exact2dArgs) -> anyhow::Result<u8> {
                     cfg.sac.gamma,
                     beta,
                     res,
-                    |s| {
-                        let a = learned.action(s);
-                        [a[0] as f64, a[1] as f64]
-                    },
+                    |s| learned.action64(s),
                     1e-4,
                     2000,
                     threads,
@@ -231,10 +228,7 @@ pub fn run(a: Exact2dArgs) -> anyhow::Result<u8> {
             let gap = critic_gap(&own, &learned, &visited);
             let kl: f64 = visited
                 .iter()
-                .map(|&s| {
-                    let a = learned.action(s);
-                    own.tilt_kl(s, [a[0] as f64, a[1] as f64])
-                })
+                .map(|&s| own.tilt_kl(s, learned.action64(s)))
                 .sum::<f64>()
                 / visited.len().max(1) as f64;
             println!(
@@ -292,25 +286,17 @@ fn gaussian_rows(
         0,
         threads,
     )?;
-    let n = res.nodes;
-    for idx in 0..n * n {
-        critic.v[idx] = learned.value(critic.node(idx % n, idx / n));
+    for idx in 0..res.nodes * res.nodes {
+        critic.v[idx] = learned.value(critic.node(idx % res.nodes, idx / res.nodes));
     }
     let fits: Vec<exact2d::GaussianTilt> = visited
         .iter()
-        .map(|&s| {
-            let a = learned.action(s);
-            critic.gaussian_fit(s, [a[0] as f64, a[1] as f64], Default::default())
-        })
+        .map(|&s| critic.gaussian_fit(s, learned.action64(s), Default::default()))
         .collect();
-    let mean = |f: &dyn Fn(&exact2d::GaussianTilt) -> f64| {
-        fits.iter().map(f).sum::<f64>() / fits.len().max(1) as f64
-    };
+    let (kl, shift) = tilt_means(&fits, sd);
     println!(
         "  Eq. 15's best Gaussian q_d against the learner's own V_ψ, at the visited states: \
-         KL(q_G ‖ p) {:.3} nats a step, its shift {:.2}σ, on the mean",
-        mean(&|t| t.kl(sd)),
-        mean(&|t| (t.shift[0].powi(2) + t.shift[1].powi(2)).sqrt() / sd),
+         KL(q_G ‖ p) {kl:.3} nats a step, its shift {shift:.2}σ, on the mean"
     );
     for (charge, what) in [
         (exact2d::Charge::Bound, "charged its KL (Eq. 11's r̂)"),
@@ -324,10 +310,7 @@ fn gaussian_rows(
             cfg.sac.gamma,
             cfg.beta,
             res,
-            |s| {
-                let a = learned.action(s);
-                [a[0] as f64, a[1] as f64]
-            },
+            |s| learned.action64(s),
             charge,
             1e-4,
             30,
@@ -335,21 +318,11 @@ fn gaussian_rows(
         )?;
         let gap = critic_gap(&sol, learned, visited);
         // The tilt of the node nearest each visited state.
-        let near = |s: [f64; 2]| {
-            let h = cfg.env.stochastic2d.half_width;
-            let d = 2.0 * h / (n - 1) as f64;
-            let k = |x: f64| (((x + h) / d).round().max(0.0) as usize).min(n - 1);
-            tilts[k(s[1]) * n + k(s[0])]
-        };
-        let kl = visited.iter().map(|&s| near(s).kl(sd)).sum::<f64>() / visited.len().max(1) as f64;
-        let shift = visited
+        let on_path: Vec<_> = visited
             .iter()
-            .map(|&s| {
-                let t = near(s).shift;
-                (t[0] * t[0] + t[1] * t[1]).sqrt() / sd
-            })
-            .sum::<f64>()
-            / visited.len().max(1) as f64;
+            .map(|&s| tilts[sol.nearest_node(s)])
+            .collect();
+        let (kl, shift) = tilt_means(&on_path, sd);
         println!(
             "  against the best Gaussian q_d of each state, {what} ({rounds} rounds, {} sweeps, \
              last change {:.1e}): V_G(0,0) {:.2}, against V_ψ(0,0) {:.2} and V^π(0,0) {:.2}; \
@@ -366,6 +339,18 @@ fn gaussian_rows(
         );
     }
     Ok(())
+}
+
+/// The mean KL(q ‖ p) and the mean shift (in σ) of Gaussian tilts.
+fn tilt_means(tilts: &[exact2d::GaussianTilt], sd: f64) -> (f64, f64) {
+    let n = tilts.len().max(1) as f64;
+    let kl = tilts.iter().map(|t| t.kl(sd)).sum::<f64>() / n;
+    let shift = tilts
+        .iter()
+        .map(|t| t.shift[0].hypot(t.shift[1]) / sd)
+        .sum::<f64>()
+        / n;
+    (kl, shift)
 }
 
 /// The recording's last weights: its actor and V_ψ, on the CPU.
@@ -392,6 +377,12 @@ impl Learned {
             .act(&[s[0] as f32, s[1] as f32], None, &candle_core::Device::Cpu)
             .expect("a loaded actor runs on the CPU");
         [a[0], a[1]]
+    }
+
+    /// [`Learned::action`] in the solver's f64.
+    fn action64(&self, s: [f64; 2]) -> [f64; 2] {
+        let a = self.action(s);
+        [a[0] as f64, a[1] as f64]
     }
 
     fn value(&self, s: [f64; 2]) -> f64 {
