@@ -257,10 +257,12 @@ fn a_sweep_writes_cards_and_counts_a_cell_with_one_as_done() {
         out.contains("1 of its 2 cells with cards re-run (the first 150 steps): 1 match, 0 differ"),
         "{out}"
     );
-    // Another sweep with a cell of the same settings takes its card.
+    // Another sweep with a cell of the same settings takes its card, also
+    // where it snapshots at another interval (which only the snapshot
+    // channel shows, and a card skips).
     std::fs::write(
         root.join("u.toml"),
-        spec("u", "").replace("seed = [0, 1]", "seed = [1, 2]"),
+        spec("u", "\"recording.snapshot_every\" = 200\n").replace("seed = [0, 1]", "seed = [1, 2]"),
     )
     .unwrap();
     let o = rsvac(&["sweep", "u.toml", "-q", "--dry-run"], root);

@@ -280,7 +280,10 @@ fn adopt_cards(
             continue;
         }
         let index = index.get_or_insert_with(|| crate::sweep::cards_under(&spec.cards));
-        if let Some((from, _)) = index.iter().find(|(_, cfg)| *cfg == c.config) {
+        if let Some((from, _)) = index
+            .iter()
+            .find(|(_, cfg)| crate::sweep::has_settings(cfg, c))
+        {
             if write {
                 if let Some(dir) = c.card.parent() {
                     std::fs::create_dir_all(dir)

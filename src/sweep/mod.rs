@@ -285,16 +285,22 @@ pub fn cards_under(dir: &Path) -> Vec<(PathBuf, Config)> {
         .collect()
 }
 
-/// How a recorded config differs from `cell`'s (as [`settings_differ`]).
-/// How often the run snapshots itself is not a difference: it changes only
-/// the snapshot channel, which comparisons and cards skip.
+/// Whether a run recorded with `recorded` is `cell`'s: the configs agree but
+/// for how often the run snapshots itself, which changes only the snapshot
+/// channel, which comparisons and cards skip.
+pub fn has_settings(recorded: &Config, cell: &Cell) -> bool {
+    let mut c = recorded.clone();
+    c.recording.snapshot_every = cell.config.recording.snapshot_every;
+    c == cell.config
+}
+
+/// How a recorded config differs from `cell`'s (as [`settings_differ`]);
+/// none where [`has_settings`].
 pub fn config_differs(recorded_toml: &str, cell: &Cell) -> Vec<String> {
     let recorded = match Config::from_recorded_toml(recorded_toml) {
+        Ok(c) if has_settings(&c, cell) => return Vec::new(),
         Ok(mut c) => {
             c.recording.snapshot_every = cell.config.recording.snapshot_every;
-            if c == cell.config {
-                return Vec::new();
-            }
             c
         }
         Err(e) => return vec![format!("its config does not parse: {e}")],
