@@ -34,9 +34,19 @@ impl Beta {
 /// For β > 0 the loss is J(β) = β (ε − KL) (Eq. 27); for β < 0 it is
 /// J(λ) = λ (ε − KL) with λ = −β (Eq. 30). Both are the same update of the
 /// magnitude |β|, which we parameterise as exp(log|β|) so the sign is kept and
-/// |β| stays positive; the step is Adam on log|β| with gradient
-/// ∂J/∂log|β| = |β| (ε − KL). When KL > ε the gradient is negative, |β| grows,
-/// and the KL penalty tightens, pulling q back towards p.
+/// |β| stays positive. The step is Adam on the loss log|β| (ε − KL), the
+/// authors' form (their `adaptive_beta`, and SAC's for its temperature):
+/// its gradient ε − KL has Eq. 27/30's sign and the same fixed point, KL = ε,
+/// without their factor |β|. When KL > ε the gradient is negative and |β|
+/// grows: the tilt by 1/β weakens, pulling q back towards p.
+///
+/// Eq. 27's literal gradient in log|β|, |β| (ε − KL), grows as fast as |β|
+/// does, and Adam's normalisation, which averages squared gradients over
+/// about a thousand steps, then lags it: steps of three to four times the
+/// rate, |β| compounding. Measured with it on the 2D world (β = −3 at the
+/// start, ε = 1, the trust region holding KL above ε while q_d follows the
+/// prior's first fit): β from −9.5 to −2.4·10¹² between 5,500 and 8,000 steps,
+/// a risk-neutral run thereafter (docs/results-2d.md).
 #[derive(Debug, Clone)]
 pub struct DualBeta {
     sign: f64,
@@ -85,15 +95,16 @@ impl DualBeta {
         Beta(self.sign * self.log_abs.exp())
     }
 
-    /// The dual loss of Eq. 27 (β > 0) or Eq. 30 (β < 0) at the current β.
+    /// The dual loss log|β| (ε − KL) at the current β (Eq. 27 for β > 0,
+    /// Eq. 30 for β < 0, in log|β|: see the type).
     pub fn loss(&self, kl: f64) -> f64 {
-        self.log_abs.exp() * (self.epsilon - kl)
+        self.log_abs * (self.epsilon - kl)
     }
 
     /// One Adam step (β₁ = 0.9, β₂ = 0.999, ε = 1e-8) on log|β| given the
     /// measured per-transition KL(q(s', r | s, a) ‖ p(s', r | s, a)).
     pub fn step(&mut self, kl: f64) -> Beta {
-        let grad = self.log_abs.exp() * (self.epsilon - kl);
+        let grad = self.epsilon - kl;
         self.t += 1;
         self.m = 0.9 * self.m + 0.1 * grad;
         self.v = 0.999 * self.v + 0.001 * grad * grad;
@@ -131,6 +142,24 @@ mod tests {
                 b.abs() < 2.0 && b.signum() == init.signum(),
                 "{init} -> {b}"
             );
+        }
+    }
+
+    /// While the KL stays over its budget (as it does while a slow q follows
+    /// a moving prior), |β| grows by at most the rate a step in log|β|, as
+    /// Adam's step does on a gradient of constant sign: it does not compound.
+    #[test]
+    fn a_kl_held_over_budget_moves_log_beta_by_at_most_the_rate_a_step() {
+        for init in [3.0, -3.0] {
+            let (lr, n) = (3e-3, 2_500);
+            let mut d = DualBeta::new(Beta::new(init).unwrap(), 1.0, lr);
+            for _ in 0..n {
+                d.step(3.0);
+            }
+            let moved = d.beta().get().abs().ln() - 3f64.ln();
+            assert!(moved > 0.9 * lr * n as f64, "{init}: {moved}");
+            assert!(moved <= 1.001 * lr * n as f64, "{init}: {moved}");
+            assert_eq!(d.beta().get().signum(), init.signum());
         }
     }
 
