@@ -95,12 +95,6 @@ impl DualBeta {
         Beta(self.sign * self.log_abs.exp())
     }
 
-    /// The dual loss log|β| (ε − KL) at the current β (Eq. 27 for β > 0,
-    /// Eq. 30 for β < 0, in log|β|: see the type).
-    pub fn loss(&self, kl: f64) -> f64 {
-        self.log_abs * (self.epsilon - kl)
-    }
-
     /// One Adam step (β₁ = 0.9, β₂ = 0.999, ε = 1e-8) on log|β| given the
     /// measured per-transition KL(q(s', r | s, a) ‖ p(s', r | s, a)).
     pub fn step(&mut self, kl: f64) -> Beta {

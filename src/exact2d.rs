@@ -213,13 +213,13 @@ pub fn evaluate_fixed(
     gamma: f64,
     beta: f64,
     resolution: Resolution,
-    mut policy: impl FnMut([f64; 2]) -> [f64; 2],
+    policy: impl FnMut([f64; 2]) -> [f64; 2],
     tol: f64,
     max_sweeps: usize,
     threads: usize,
 ) -> Result<Solution, SolveError> {
     let mut sol = solve(env, gamma, beta, resolution, tol, 0, threads)?;
-    let actions = sol.read_policy(&mut policy);
+    let actions = sol.at_nodes(policy);
     iterate_values(&mut sol, tol, max_sweeps, threads, |sol, s, idx| {
         sol.q_action(s, actions[idx])
     });
@@ -308,7 +308,7 @@ pub fn evaluate_gaussian(
     gamma: f64,
     beta: f64,
     resolution: Resolution,
-    mut policy: impl FnMut([f64; 2]) -> [f64; 2],
+    policy: impl FnMut([f64; 2]) -> [f64; 2],
     charge: Charge,
     tol: f64,
     max_rounds: usize,
@@ -316,7 +316,7 @@ pub fn evaluate_gaussian(
 ) -> Result<(Solution, Vec<GaussianTilt>, usize), SolveError> {
     let mut sol = solve(env, gamma, beta, resolution, tol, 0, threads)?;
     let n = resolution.nodes;
-    let actions = sol.read_policy(&mut policy);
+    let actions = sol.at_nodes(policy);
     let value = |sol: &Solution, s: [f64; 2], a: [f64; 2], tilt: &GaussianTilt| {
         let mean = sol.gaussian_mean(s, a, tilt);
         match charge {
@@ -445,11 +445,12 @@ impl Solution {
         [-h + d * i as f64, -h + d * j as f64]
     }
 
-    /// A fixed policy's action at every grid node, read once each.
-    fn read_policy(&self, policy: &mut impl FnMut([f64; 2]) -> [f64; 2]) -> Vec<[f64; 2]> {
+    /// `f` at every grid node, once each, in the nodes' index order (a fixed
+    /// policy's actions, a learned V read onto the grid).
+    pub fn at_nodes<T>(&self, mut f: impl FnMut([f64; 2]) -> T) -> Vec<T> {
         let n = self.resolution.nodes;
         (0..n * n)
-            .map(|idx| policy(self.node(idx % n, idx / n)))
+            .map(|idx| f(self.node(idx % n, idx / n)))
             .collect()
     }
 

@@ -106,18 +106,20 @@ fn exact2d_prints_the_optimum_beside_a_recording() {
     // The final policy's own value under β = 8 and risk-neutrally, by
     // policy evaluation: at β > 0 the entropic value is at least the mean
     // (Jensen), and both are finite.
-    let number_after = |key: &str| -> f64 {
-        let at = out
+    // The number after the first `key` in `text`, a part of `out`.
+    let number_in = |text: &str, key: &str| -> f64 {
+        let at = text
             .find(key)
             .unwrap_or_else(|| panic!("no {key:?} in {out}"))
             + key.len();
-        out[at..]
+        text[at..]
             .trim_start()
             .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-' || c == '+'))
             .next()
             .and_then(|v| v.parse().ok())
             .unwrap_or_else(|| panic!("no number after {key:?} in {out}"))
     };
+    let number_after = |key: &str| number_in(&out, key);
     let (own, neutral) = (number_after("V^π(0,0)"), number_after("(risk-neutral:"));
     assert!(own.is_finite() && neutral.is_finite(), "{out}");
     assert!(own >= neutral - 1e-6, "{own} < {neutral}: {out}");
@@ -131,17 +133,7 @@ fn exact2d_prints_the_optimum_beside_a_recording() {
     let g = number_after("charged its KL (Eq. 11's r̂) (");
     assert!(g >= 1.0, "rounds {g}: {out}");
     let at = out.find("charged its KL").unwrap();
-    let v_g = {
-        let key = "V_G(0,0)";
-        let from = at + out[at..].find(key).unwrap() + key.len();
-        out[from..]
-            .split_whitespace()
-            .next()
-            .unwrap()
-            .trim_end_matches(',')
-            .parse::<f64>()
-            .unwrap()
-    };
+    let v_g = number_in(&out[at..], "V_G(0,0)");
     assert!(
         v_g >= neutral - 1.0 && v_g <= own + 1.0,
         "V_G {v_g} outside [{neutral}, {own}]: {out}"

@@ -286,9 +286,7 @@ fn gaussian_rows(
         0,
         threads,
     )?;
-    for idx in 0..res.nodes * res.nodes {
-        critic.v[idx] = learned.value(critic.node(idx % res.nodes, idx / res.nodes));
-    }
+    critic.v = critic.at_nodes(|s| learned.value(s));
     let fits: Vec<exact2d::GaussianTilt> = visited
         .iter()
         .map(|&s| critic.gaussian_fit(s, learned.action64(s), Default::default()))

@@ -286,23 +286,27 @@ pub fn cards_under(dir: &Path) -> Vec<(PathBuf, Config)> {
 }
 
 /// Whether a run recorded with `recorded` is `cell`'s: the configs agree but
-/// for how often the run snapshots itself, which changes only the snapshot
-/// channel, which comparisons and cards skip.
+/// for how often the run snapshots itself ([`as_cell_compares`]).
 pub fn has_settings(recorded: &Config, cell: &Cell) -> bool {
-    let mut c = recorded.clone();
-    c.recording.snapshot_every = cell.config.recording.snapshot_every;
-    c == cell.config
+    as_cell_compares(recorded.clone(), cell) == cell.config
+}
+
+/// `recorded` as it is compared with `cell`'s config: with the cell's
+/// snapshot interval, which changes only the snapshot channel, which
+/// comparisons and cards skip.
+fn as_cell_compares(mut recorded: Config, cell: &Cell) -> Config {
+    recorded.recording.snapshot_every = cell.config.recording.snapshot_every;
+    recorded
 }
 
 /// How a recorded config differs from `cell`'s (as [`settings_differ`]);
 /// none where [`has_settings`].
 pub fn config_differs(recorded_toml: &str, cell: &Cell) -> Vec<String> {
     let recorded = match Config::from_recorded_toml(recorded_toml) {
-        Ok(c) if has_settings(&c, cell) => return Vec::new(),
-        Ok(mut c) => {
-            c.recording.snapshot_every = cell.config.recording.snapshot_every;
-            c
-        }
+        Ok(c) => match as_cell_compares(c, cell) {
+            c if c == cell.config => return Vec::new(),
+            c => c,
+        },
         Err(e) => return vec![format!("its config does not parse: {e}")],
     };
     recorded
