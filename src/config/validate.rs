@@ -112,7 +112,7 @@ impl Config {
             for (on, key) in [
                 (d.known_reward, "diagnostics.known_reward"),
                 (d.exact_value, "diagnostics.exact_value"),
-                (matches!(m.tilt, Tilt::ScoreFunction { .. }), "model.tilt"),
+                (m.tilt != (Tilt::Reparameterised {}), "model.tilt"),
                 (
                     m.log_ratio == LogRatio::Dynamics,
                     "model.log_ratio = dynamics",

@@ -184,8 +184,9 @@ impl NextState {
     }
 }
 
-/// How Eq. 15's expectation over s' ~ q_d is differentiated (`model.tilt`, a
-/// table tagged by `gradient`).
+/// How q_d is moved towards Eq. 15's optimum (`model.tilt`, a table tagged
+/// by `gradient`): Eq. 15's expectation over s' ~ q_d differentiated, or
+/// its optimum fitted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(tag = "gradient", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Tilt {
@@ -201,14 +202,52 @@ pub enum Tilt {
         #[serde(default = "score_function_samples")]
         samples: usize,
     },
+    /// Eq. 15's optimum q* (Theorem 2) fitted by weighted maximum
+    /// likelihood, the forward projection min KL(q* ‖ q_φ) in place of
+    /// Eq. 15's reverse one: `samples` candidate moves per state, weighed by
+    /// self-normalised importance weights p_θ exp f / proposal
+    /// (`model::tilted_candidates`), and q_φ's log-density at them ascended,
+    /// as MPO fits its parametric policy to its non-parametric one
+    /// (Abdolmaleki et al. 2018) and reweighted wake-sleep fits its
+    /// inference network (Bornschein & Bengio 2015). The Gaussian that comes
+    /// out matches q*'s first two moments, so it keeps the mass q* puts
+    /// past an edge of the square, a jump that Eq. 15's reparameterised
+    /// gradient cannot see (done(s') is a step). Where q* is Gaussian, both
+    /// projections are q*.
+    WeightedFit {
+        /// Candidate moves per state (at least 2).
+        #[serde(default = "weighted_fit_samples")]
+        samples: usize,
+        /// Where the candidates come from; by default half from q_φ itself
+        /// (an adaptive importance sampler that follows q*).
+        #[serde(default = "weighted_fit_proposal")]
+        proposal: ResampledProposal,
+    },
+}
+
+fn weighted_fit_samples() -> usize {
+    16
+}
+
+fn weighted_fit_proposal() -> ResampledProposal {
+    ResampledProposal::Mixture
 }
 
 impl Tilt {
+    /// `weighted_fit` with its defaults: 16 candidates a state, half of
+    /// them q_φ's.
+    pub fn weighted_fit() -> Tilt {
+        Tilt::WeightedFit {
+            samples: weighted_fit_samples(),
+            proposal: weighted_fit_proposal(),
+        }
+    }
+
     /// Draws of s' per state in Eq. 15's estimate.
     pub fn samples(self) -> usize {
         match self {
             Tilt::Reparameterised {} => 1,
-            Tilt::ScoreFunction { samples } => samples,
+            Tilt::ScoreFunction { samples } | Tilt::WeightedFit { samples, .. } => samples,
         }
     }
 }
@@ -313,8 +352,8 @@ impl ModelConfig {
         if self.lr <= 0.0 {
             return Err("model.lr must be > 0".into());
         }
-        if matches!(self.tilt, Tilt::ScoreFunction { samples } if samples < 2) {
-            return Err("model.tilt.samples must be at least 2 (score function)".into());
+        if self.tilt != (Tilt::Reparameterised {}) && self.tilt.samples() < 2 {
+            return Err("model.tilt.samples must be at least 2 (draws per state)".into());
         }
         let candidates = self.next_state.resampled().map(|r| r.0);
         if let Some(k) = candidates.or(self.next_state.exact()).filter(|k| *k < 2) {

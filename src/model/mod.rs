@@ -436,10 +436,14 @@ impl Models {
             }
             return Ok([0.0, loss_r.to_scalar()?, 0.0, kl_r.to_scalar()?]);
         }
-        let (loss_d, kl_d, q) = if self.tilt.samples() > 1 {
-            variational_dynamics_loss_score(self, b, beta, target, eps_d)?
-        } else {
-            variational_dynamics_loss(self, b, beta, target, eps_d)?
+        let (loss_d, kl_d, q) = match self.tilt {
+            Tilt::Reparameterised {} => variational_dynamics_loss(self, b, beta, target, eps_d)?,
+            Tilt::ScoreFunction { .. } => {
+                variational_dynamics_loss_score(self, b, beta, target, eps_d)?
+            }
+            Tilt::WeightedFit { proposal, .. } => {
+                variational_dynamics_fit(self, b, beta, target, eps_d, proposal)?
+            }
         };
         // `model.trust_region`: the Lagrangian's term η·E_s KL(q̄_d ‖ q_φ),
         // on the q_φ(·|s, a) that Eq. 15's loss evaluated.
@@ -591,6 +595,61 @@ pub fn variational_dynamics_loss_score(
     Ok((objective.neg()?, kl.mean_all()?, (mu_q, ls_q)))
 }
 
+/// `model.tilt.gradient = weighted_fit`: q_φ fitted to Eq. 15's optimum
+/// q*(s'|s, a) ∝ p_θ(s'|s, a) exp f(s') (Theorem 2; f of [`log_tilt`]) by
+/// weighted maximum likelihood, the forward projection
+/// argmin_φ KL(q* ‖ q_φ) = argmax_φ E_{q*}[log q_φ(s'|s, a)]:
+/// the loss −(1/n) Σ_i Σ_j w̄_ij log q_φ(Δ_ij | s_i, a_i), with K candidate
+/// moves Δ_ij per state ([`tilted_candidates`]; `eps` is [K·n, ds]) and
+/// w̄_ij their importance weights normalised over j. With `proposal` =
+/// mixture the odd candidates are drawn from q_φ itself (held fixed in the
+/// weights), so that the fit can follow a q* that lies in p_θ's tail. Where
+/// q* is Gaussian (a value linear in s', no edge) this and Eq. 15's reverse
+/// projection have the same optimum, q* itself; where an edge cuts q*, this
+/// one keeps q*'s mean and spread. Returns the loss (the weighted negative
+/// log-likelihood, not Eq. 15's value), the mean KL(q_d ‖ p_d) and q_d's
+/// (μ, log σ) as [`variational_dynamics_loss`]'s.
+pub fn variational_dynamics_fit(
+    m: &Models,
+    b: &Batch,
+    beta: f64,
+    target: &ValueTarget<'_>,
+    eps: &Tensor,
+    proposal: ResampledProposal,
+) -> Result<(Tensor, Tensor, (Tensor, Tensor))> {
+    let (n, _) = b.obs.dims2()?;
+    let k = eps.dim(0)? / n;
+    if k < 2 || k * n != eps.dim(0)? {
+        candle_core::bail!("weighted fit: {} noise rows for {n} states", eps.dim(0)?);
+    }
+    let sa = cat(&[&b.obs, &b.action])?;
+    let (mu_q, ls_q) = m.q_d.dist(&sa)?;
+    let (mu_p, ls_p) = m.p_d.dist_frozen(&sa)?;
+    let (mu_p, ls_p) = (mu_p.detach(), ls_p.detach());
+    let held = (mu_q.detach(), ls_q.detach());
+    let from_q_d = match proposal {
+        ResampledProposal::Prior => None,
+        ResampledProposal::Mixture => Some((&held.0, &held.1)),
+    };
+    let c = tilted_candidates(m, &b.obs, &b.action, beta, target, eps, from_q_d)?;
+    let mut w = vec![0f32; k * n];
+    for i in 0..n {
+        let top = (0..k)
+            .map(|j| c.log_w[j * n + i])
+            .fold(f64::NEG_INFINITY, f64::max);
+        let total: f64 = (0..k).map(|j| (c.log_w[j * n + i] - top).exp()).sum();
+        for j in 0..k {
+            w[j * n + i] = ((c.log_w[j * n + i] - top).exp() / total) as f32;
+        }
+    }
+    let w = Tensor::from_vec(w, (k * n, 1), b.obs.device())?;
+    let (mu_k, ls_k) = (mu_q.repeat((k, 1))?, ls_q.repeat((k, 1))?);
+    let log_q = gaussian::log_prob(&c.delta, &mu_k, &ls_k)?;
+    let loss = ((w * log_q)?.sum_all()? / -(n as f64))?;
+    let kl = gaussian::kl(&mu_q, &ls_q, &mu_p, &ls_p)?;
+    Ok((loss, kl.mean_all()?, (mu_q, ls_q)))
+}
+
 /// The tilt's exponent of Theorem 2 at model transitions s → s' (rows of
 /// `obs`, `action`, `next`), in units of β: f(s') = soft reward + γ (1 −
 /// done(s')) V(s') / β, so that q*(s'|s, a) ∝ p(s'|s, a) exp f(s'). The soft
@@ -642,11 +701,9 @@ pub struct Resampling {
 /// Draws s' from Theorem 2's optimal variational dynamics with the learned
 /// models in place of the true ones (`model.next_state.draw = resampled`):
 /// q*(s'|s, a) ∝ p_θ(s'|s, a) exp f(s') with f of [`log_tilt`], by
-/// self-normalised importance resampling of K candidate moves (`draws`).
-/// The candidates are p_θ's moves, or with `from_q_d` = q_φ's (μ, log σ)
-/// (`model.next_state.proposal = mixture`) the odd ones are q_φ's, weighed by
-/// the deterministic mixture's balance heuristic (Veach & Guibas 1995):
-/// w = p_θ exp f / ((K_p p_θ + K_q q_φ)/K). Unlike the Gaussian q_φ, q* can
+/// self-normalised importance resampling of K candidate moves (`draws`;
+/// [`tilted_candidates`], with `from_q_d` for `model.next_state.proposal =
+/// mixture`). Unlike the Gaussian q_φ, q* can
 /// take any shape, e.g. the truncation of p_θ where a wall cuts its mass off
 /// (App. D.1). Returns the drawn states [n, ds] and log q*(s')/p_θ(s') =
 /// f(s') − log Z, with log Z estimated by log (1/K) Σ_j w_j, for Eq. 11's
@@ -670,6 +727,37 @@ pub fn resample_tilted(
             picks.len()
         );
     }
+    let Candidates { next, f, log_w, .. } =
+        tilted_candidates(m, obs, action, beta, target, eps, from_q_d)?;
+    let cand = next.flatten_all()?.to_vec1::<f32>()?;
+    let (mut drawn, mut ratio) = (Vec::with_capacity(n * ds), Vec::with_capacity(n));
+    for (i, &u) in picks.iter().enumerate() {
+        let (pick, top, total) = snis_pick(|j| log_w[j * n + i], k, u);
+        let row = pick * n + i;
+        drawn.extend_from_slice(&cand[row * ds..(row + 1) * ds]);
+        ratio.push((f[row] - top - (total / k as f64).ln()) as f32);
+    }
+    Ok((drawn, ratio))
+}
+
+/// K candidate moves of each of n states (rows of `obs`, `action`; `eps` is
+/// [K·n, ds], candidate j of row i at j·n + i) with the log-weights of
+/// self-normalised importance sampling from Theorem 2's q*(s'|s, a) ∝
+/// p_θ(s'|s, a) exp f(s'), f of [`log_tilt`]. The candidates are p_θ's
+/// moves, or with `from_q_d` = q_φ's (μ, log σ) the odd ones are q_φ's,
+/// weighed by the deterministic mixture's balance heuristic (Veach & Guibas
+/// 1995): w = p_θ exp f / ((K_p p_θ + K_q q_φ)/K).
+/// Shared by [`resample_tilted`] and [`variational_dynamics_fit`].
+fn tilted_candidates(
+    m: &Models,
+    obs: &Tensor,
+    action: &Tensor,
+    beta: f64,
+    target: &ValueTarget<'_>,
+    eps: &Tensor,
+    from_q_d: Option<(&Tensor, &Tensor)>,
+) -> Result<Candidates> {
+    let k = eps.dim(0)? / obs.dim(0)?;
     let sa = cat(&[obs, action])?;
     let (mu_p, ls_p) = m.p_d.dist_frozen(&sa)?;
     let (mu_pk, ls_pk) = (mu_p.repeat((k, 1))?, ls_p.repeat((k, 1))?);
@@ -688,17 +776,17 @@ pub fn resample_tilted(
     let act_k = action.repeat((k, 1))?;
     let delta = (mu_k + (ls_k.exp()? * eps)?)?.detach();
     let next = clip_state((&obs_k + &delta)?, target.clip)?.detach();
-    let host = |t: Tensor| t.flatten_all()?.to_vec1::<f32>();
-    let f: Vec<f64> = host(log_tilt(m, &obs_k, &act_k, &next, beta, target)?)?
+    let host = |t: &Tensor| t.flatten_all()?.to_vec1::<f32>();
+    let f: Vec<f64> = host(&log_tilt(m, &obs_k, &act_k, &next, beta, target)?)?
         .into_iter()
         .map(f64::from)
         .collect();
     // log w = f + log p_θ − log of the proposal's density (0 for p_θ's own).
     let mut log_w = f.clone();
     if let Some((mu_q, ls_q)) = from_q_d {
-        let lp = host(gaussian::log_prob(&delta, &mu_pk, &ls_pk)?)?;
+        let lp = host(&gaussian::log_prob(&delta, &mu_pk, &ls_pk)?)?;
         let (mu_qk, ls_qk) = (mu_q.repeat((k, 1))?, ls_q.repeat((k, 1))?);
-        let lq = host(gaussian::log_prob(&delta, &mu_qk, &ls_qk)?)?;
+        let lq = host(&gaussian::log_prob(&delta, &mu_qk, &ls_qk)?)?;
         let share_q = (k / 2) as f64 / k as f64;
         for ((w, &lp), &lq) in log_w.iter_mut().zip(&lp).zip(&lq) {
             let (lp, lq) = (lp as f64, lq as f64);
@@ -707,15 +795,22 @@ pub fn resample_tilted(
             *w += lp - mix;
         }
     }
-    let cand = host(next)?;
-    let (mut drawn, mut ratio) = (Vec::with_capacity(n * ds), Vec::with_capacity(n));
-    for (i, &u) in picks.iter().enumerate() {
-        let (pick, top, total) = snis_pick(|j| log_w[j * n + i], k, u);
-        let row = pick * n + i;
-        drawn.extend_from_slice(&cand[row * ds..(row + 1) * ds]);
-        ratio.push((f[row] - top - (total / k as f64).ln()) as f32);
-    }
-    Ok((drawn, ratio))
+    Ok(Candidates {
+        delta,
+        next,
+        f,
+        log_w,
+    })
+}
+
+/// [`tilted_candidates`]' result: the moves s' − s [K·n, ds] and the states
+/// s' they reach, clipped to the model box [K·n, ds] (constants), f(s') and
+/// log w per candidate.
+struct Candidates {
+    delta: Tensor,
+    next: Tensor,
+    f: Vec<f64>,
+    log_w: Vec<f64>,
 }
 
 /// Self-normalised importance resampling's draw: the index j < k with
@@ -1083,12 +1178,31 @@ mod tests {
     /// Optimising Eq. 15 with a linear value V(s') = c·s' (and a reward that
     /// does not depend on s') drives q_d to the closed-form tilt of
     /// Theorem 2: p_d = N(μ, σ²) gives q_d* ∝ p_d·exp(γ c s'/β) = N(μ + γ c σ²/β, σ²),
-    /// here μ ± 0.09 for β = ±1, by the reparameterised gradient and by the
-    /// score function (`model.tilt.gradient = score_function`, 8 samples) alike.
+    /// here μ ± 0.09 for β = ±1, by the reparameterised gradient, by the
+    /// score function (`model.tilt.gradient = score_function`, 8 samples) and
+    /// by the weighted fit to q* (`weighted_fit`, 16 candidates, from p_θ
+    /// alone and half from q_φ) alike: where q* is Gaussian the forward and
+    /// the reverse projections agree.
     #[test]
     fn variational_dynamics_converge_to_the_value_tilted_gaussian() {
         let dev = Device::Cpu;
-        for (k, beta) in [(0usize, 1.0f64), (0, -1.0), (8, 1.0), (8, -1.0)] {
+        let reparameterised = Tilt::Reparameterised {};
+        let score = Tilt::ScoreFunction { samples: 8 };
+        let fit = |proposal| Tilt::WeightedFit {
+            samples: 16,
+            proposal,
+        };
+        let (prior, mixture) = (ResampledProposal::Prior, ResampledProposal::Mixture);
+        for (tilt, beta) in [
+            (reparameterised, 1.0f64),
+            (reparameterised, -1.0),
+            (score, 1.0),
+            (score, -1.0),
+            (fit(prior), -1.0),
+            (fit(mixture), 1.0),
+            (fit(mixture), -1.0),
+        ] {
+            let k = tilt.samples();
             let mut init = Stream::new(12, StreamName::Init);
             let mut noise = Stream::new(12, StreamName::Model);
             let cfg = ModelConfig {
@@ -1108,12 +1222,18 @@ mod tests {
             for it in 0..steps {
                 let b = batch(&mut noise);
                 m.prior_step(&b).unwrap();
-                let rows = n * k.max(1);
+                let rows = n * k;
                 let eps = Tensor::from_vec(noise.normals(rows), (rows, 1), &dev).unwrap();
-                let (loss, _, _) = if k == 0 {
-                    variational_dynamics_loss(&m, &b, beta, &target, &eps).unwrap()
-                } else {
-                    variational_dynamics_loss_score(&m, &b, beta, &target, &eps).unwrap()
+                let (loss, _, _) = match tilt {
+                    Tilt::Reparameterised {} => {
+                        variational_dynamics_loss(&m, &b, beta, &target, &eps).unwrap()
+                    }
+                    Tilt::ScoreFunction { .. } => {
+                        variational_dynamics_loss_score(&m, &b, beta, &target, &eps).unwrap()
+                    }
+                    Tilt::WeightedFit { proposal, .. } => {
+                        variational_dynamics_fit(&m, &b, beta, &target, &eps, proposal).unwrap()
+                    }
                 };
                 m.opt_q.lock().unwrap().backward_step(&loss).unwrap();
                 if it >= steps - tail {
@@ -1132,7 +1252,7 @@ mod tests {
                 }
             }
             // γ c/β per unit of σ_p²: γ = 0.5, c = 2.
-            let what = format!("K {k}, beta {beta}");
+            let what = format!("{tilt:?}, beta {beta}");
             assert_tilted_gaussian(&what, avg, (0.5, 0.3, 0.05), 0.5 * 2.0 / beta, 0.01);
         }
     }
@@ -1318,6 +1438,87 @@ mod tests {
     /// `model.reward_sees_done`: a reward that is a step at the edge of the
     /// region (−0.1 inside |s'| < 1, 10|s'| outside, as the 2D world's exits)
     /// is fitted far better when the network also reads done(s').
+    /// Where an edge cuts q*, the two projections part. One-dimensional
+    /// moves s' = s + 0.5 + 0.3 ε from s uniform in [−1, 1], an episode
+    /// that ends at s' > 1.2 with reward −10 (0 before), V = 0, β = −1:
+    /// q* ∝ p·exp(r/β) puts nearly all of its mass past the edge wherever
+    /// p's tail reaches it. Fitted to q* (`weighted_fit`), q_d's mean moves
+    /// towards the edge on the states near it; climbing Eq. 15 by the
+    /// reparameterised gradient, which sees the reward model's smooth
+    /// dependence on s' but not the jump that done(s') switches, it moves
+    /// less than a tenth as far (measured: 0.46 against −0.005).
+    #[test]
+    fn the_weighted_fit_follows_q_star_past_an_edge_the_gradient_cannot_see() {
+        let shift = |tilt: Tilt| -> f64 {
+            let dev = Device::Cpu;
+            let mut init = Stream::new(5, StreamName::Init);
+            let mut noise = Stream::new(5, StreamName::Model);
+            let cfg = ModelConfig {
+                hidden: vec![32, 32],
+                lr: 3e-3,
+                ..Default::default()
+            };
+            let m = Models::new(1, 1, &cfg, &mut init, &dev).unwrap();
+            let value = Mlp::new("v", &[1, 1], &mut init, &dev).unwrap();
+            for (_, var) in value.named_vars() {
+                var.set(&var.zeros_like().unwrap()).unwrap();
+            }
+            let ends = |_: &[f32], s2: &[f32]| s2[0] > 1.2;
+            let target = ValueTarget {
+                value: &value,
+                gamma: 0.5,
+                ends: &ends,
+                clip: None,
+                known_reward: None,
+                exact_value: None,
+            };
+            let n = 64;
+            let batch = |s: &mut Stream| {
+                let obs: Vec<f32> = (0..n).map(|_| s.uniform(-1.0, 1.0)).collect();
+                let next: Vec<f32> = obs.iter().map(|o| o + 0.5 + 0.3 * s.normal()).collect();
+                let done: Vec<f32> = next.iter().map(|&x| f32::from(u8::from(x > 1.2))).collect();
+                Batch {
+                    obs: tensor(obs, n),
+                    action: tensor(vec![0.0; n], n),
+                    reward: tensor(done.iter().map(|d| -10.0 * d).collect(), n),
+                    next_obs: tensor(next, n),
+                    done: tensor(done, n),
+                }
+            };
+            // The priors first (the edge's reward learned), then both.
+            for _ in 0..1500 {
+                m.prior_step(&batch(&mut noise)).unwrap();
+            }
+            let k = tilt.samples();
+            for _ in 0..1500 {
+                let b = batch(&mut noise);
+                m.prior_step(&b).unwrap();
+                let eps = Tensor::from_vec(noise.normals(n * k), (n * k, 1), &dev).unwrap();
+                let (loss, _, _) = match tilt {
+                    Tilt::WeightedFit { proposal, .. } => {
+                        variational_dynamics_fit(&m, &b, -1.0, &target, &eps, proposal).unwrap()
+                    }
+                    _ => variational_dynamics_loss(&m, &b, -1.0, &target, &eps).unwrap(),
+                };
+                m.opt_q.lock().unwrap().backward_step(&loss).unwrap();
+            }
+            // q_d's mean shift from p_d's on states from 0.2 to 0.8, where
+            // p's move reaches the edge with probability 0.05–0.75.
+            let near: Vec<f32> = (0..n).map(|i| 0.2 + 0.6 * i as f32 / n as f32).collect();
+            let sa = cat(&[&tensor(near, n), &tensor(vec![0.0; n], n)]).unwrap();
+            let (mp, _) = m.p_d.dist_frozen(&sa).unwrap();
+            let (mq, _) = m.q_d.dist_frozen(&sa).unwrap();
+            let d = (mq - mp).unwrap().mean_all().unwrap();
+            d.to_scalar::<f32>().unwrap() as f64
+        };
+        let fitted = shift(Tilt::weighted_fit());
+        let climbed = shift(Tilt::Reparameterised {});
+        assert!(
+            fitted > 0.3 && climbed.abs() < fitted / 10.0,
+            "q_d's mean shift towards the edge: fitted {fitted}, Eq. 15's gradient {climbed}"
+        );
+    }
+
     #[test]
     fn the_done_input_sharpens_the_reward_fit_at_the_edge() {
         let fit = |sees_done: bool| -> f64 {
