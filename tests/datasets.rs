@@ -719,25 +719,34 @@ fn the_plain_config_resolves_to_the_older_2d_datasets_configs() {
     }
 }
 
-/// The two recordings of Fig. 5 at the authors' β = ±1 are the defaults':
-/// the command in datasets/README.md, with nothing but β, the seed and the
-/// recording's options set, resolves to the config each holds; the β = −1
-/// one made before the trust region, with `model.trust_region.kl=0` added.
+/// The two recordings of Fig. 5 at the authors' β = ±1 are the defaults of
+/// their time: the command in datasets/README.md, with nothing but β, the
+/// seed and the recording's options set, resolves to the config each holds;
+/// at β = −1 with `model.tilt.gradient=reparameterised` (the defaults before
+/// the weighted fit to q*), the one made before the trust region with
+/// `model.trust_region.kl=0` as well.
 #[test]
-fn the_beta_plus_minus_1_datasets_ran_the_defaults() {
+fn the_beta_plus_minus_1_datasets_ran_the_defaults_of_their_time() {
+    let before_fit = "model.tilt.gradient=reparameterised";
     for (rel, extra) in [
-        (DEFAULTS_MINUS_1, None),
-        (DEFAULTS_PLUS_1, None),
-        (NO_TRUST_MINUS_1, Some("model.trust_region.kl=0")),
+        (DEFAULTS_MINUS_1, &[before_fit][..]),
+        (DEFAULTS_PLUS_1, &[][..]),
+        (
+            NO_TRUST_MINUS_1,
+            &["model.trust_region.kl=0", before_fit][..],
+        ),
     ] {
         let recorded = config(&Recording::open(&path(rel)).unwrap());
         let mut sets = dataset_command_sets(&recorded);
-        sets.extend(extra.map(String::from));
+        let defaults = rsvac::config::Config::from_user(None, &sets).unwrap();
+        sets.extend(extra.iter().map(|s| s.to_string()));
         assert_eq!(
             rsvac::config::Config::from_user(None, &sets).unwrap(),
             recorded,
             "{rel}"
         );
+        // The weighted fit to q* came after the β = −1 recordings.
+        assert_eq!(defaults == recorded, extra.is_empty(), "{rel}");
         assert_eq!(recorded.beta.abs(), 1.0, "{rel}");
         let trust = recorded.model.trust_region.kl;
         assert_eq!(

@@ -79,9 +79,15 @@ impl Config {
     /// (`model.trust_region.kl` = [`RISK_AVERSE_TRUST_KL`]): at β < 0 the
     /// E-step minimises what the M-step maximises, and without a bound on one
     /// side's step the two alternate into whole-policy flips
-    /// (docs/results-2d.md, "The trust region at β < 0"). At β > 0 both steps
-    /// raise one bound, and the default leaves q_d free. A setting the user
-    /// gives wins over these, as over every default.
+    /// (docs/results-2d.md, "Fig. 5's cells with the trust region"). There, too, q_d is
+    /// fitted to Theorem 2's q* by weighted maximum likelihood
+    /// (`model.tilt` = [`Tilt::weighted_fit`], its own defaults) rather than climbing Eq. 15: on
+    /// a policy that keeps away from the walls, Eq. 15's reparameterised
+    /// gradient relaxes q_d to within 0.01–0.5 nats of p_d and the policy
+    /// drifts towards risk neutrality; the forward projection keeps q*'s
+    /// push (docs/results-2d.md, "Fitting q_d to q*"). At β > 0 both steps
+    /// raise one bound, and the defaults leave q_d free and on Eq. 15. A
+    /// setting the user gives wins over these, as over every default.
     pub fn with_run_defaults(mut self, run: &Config) -> Config {
         if run.env.name == "stochastic2d"
             && run.agent.risk_sensitive()
@@ -89,6 +95,7 @@ impl Config {
             && run.model.next_state.learns_dynamics()
         {
             self.model.trust_region.kl = RISK_AVERSE_TRUST_KL;
+            self.model.tilt = Tilt::weighted_fit();
         }
         self
     }

@@ -150,9 +150,28 @@ impl Config {
 }
 
 fn merge(base: &mut toml::Table, top: toml::Table) {
+    merge_at(base, top, "");
+}
+
+/// [`merge`] of the tables at `path`: a tagged choice ([`TAGGED`]) whose tag
+/// `top` changes is replaced whole, as an override of its tag replaces it
+/// (the old variant's settings belong to it alone).
+fn merge_at(base: &mut toml::Table, top: toml::Table, path: &str) {
     for (k, v) in top {
+        let at = if path.is_empty() {
+            k.clone()
+        } else {
+            format!("{path}.{k}")
+        };
+        let retagged = |b: &toml::Table, t: &toml::Table| {
+            TAGGED
+                .iter()
+                .any(|(p, tag)| *p == at && t.get(*tag).is_some_and(|v| b.get(*tag) != Some(v)))
+        };
         match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => merge(b, t),
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) if !retagged(b, &t) => {
+                merge_at(b, t, &at)
+            }
             (_, v) => {
                 base.insert(k, v);
             }

@@ -68,6 +68,16 @@ fn the_rollout_draw_and_the_tilt_are_tagged_tables() {
     let t = set(&["model.tilt.gradient=score_function"]).unwrap();
     assert_eq!(t.model.tilt, Tilt::ScoreFunction { samples: 8 });
     assert!(set(&["model.tilt.samples=8"]).is_err());
+    let t = set(&["model.tilt.gradient=weighted_fit"]).unwrap();
+    assert_eq!(
+        t.model.tilt,
+        Tilt::WeightedFit {
+            samples: 16,
+            proposal: ResampledProposal::Mixture
+        }
+    );
+    let one = set(&["model.tilt.gradient=weighted_fit", "model.tilt.samples=1"]).unwrap();
+    assert!(one.validate().is_err());
     let one = set(&["model.tilt.gradient=score_function", "model.tilt.samples=1"]).unwrap();
     assert!(
         one.validate()
@@ -367,10 +377,12 @@ fn each_environment_starts_from_its_tables_defaults() {
     )
     .unwrap();
     assert_eq!((c.model.next_state, c.beta), (NextState::Real {}, -8.0));
-    // The 2D world's: Table 1's, and at its default β < 0 the trust region.
+    // The 2D world's: Table 1's, and at its default β < 0 the trust region
+    // and the weighted fit.
     let c = Config::from_user(None, &[]).unwrap();
     let mut table1 = Config::default();
     table1.model.trust_region.kl = RISK_AVERSE_TRUST_KL;
+    table1.model.tilt = Tilt::weighted_fit();
     assert_eq!(c, table1);
     assert_eq!(c.model.next_state, NextState::Gaussian {});
     let c = Config::from_user(None, &["beta=1.0".into()]).unwrap();
@@ -520,6 +532,40 @@ fn the_trust_region_is_the_2d_defaults_at_negative_beta() {
             .trust_region
             .kl,
         0.0
+    );
+}
+
+/// The same runs fit q_d to q* by weighted maximum likelihood by default;
+/// β > 0 and the MuJoCo tasks climb Eq. 15; a choice the user gives, by
+/// flag or in a file, wins.
+#[test]
+fn the_weighted_fit_is_the_2d_defaults_at_negative_beta() {
+    let tilt = |text: Option<&str>, sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        Config::from_user(text, &sets).unwrap().model.tilt
+    };
+    let reparameterised = Tilt::Reparameterised {};
+    assert_eq!(tilt(None, &[]), Tilt::weighted_fit());
+    assert_eq!(tilt(None, &["beta=-1.0"]), Tilt::weighted_fit());
+    assert_eq!(tilt(None, &["agent=\"rsvac-td3\""]), Tilt::weighted_fit());
+    assert_eq!(tilt(None, &["beta=8.0"]), reparameterised);
+    assert_eq!(tilt(None, &["agent=\"sac\""]), reparameterised);
+    assert_eq!(tilt(None, &["env.name=\"half-cheetah\""]), reparameterised);
+    let back = "model.tilt.gradient=reparameterised";
+    assert_eq!(tilt(None, &[back]), reparameterised);
+    let file = "[model.tilt]\ngradient = \"reparameterised\"\n";
+    assert_eq!(tilt(Some(file), &[]), reparameterised);
+    let file = "[model.tilt]\ngradient = \"score_function\"\n";
+    assert_eq!(tilt(Some(file), &[]), Tilt::ScoreFunction { samples: 8 });
+    // A variant's setting is read against the defaults before the run's
+    // own (which depend on β), so it comes with its gradient.
+    let more = ["model.tilt.gradient=weighted_fit", "model.tilt.samples=32"];
+    assert_eq!(
+        tilt(None, &more),
+        Tilt::WeightedFit {
+            samples: 32,
+            proposal: ResampledProposal::Mixture
+        }
     );
 }
 
