@@ -243,7 +243,7 @@ impl Tilt {
         }
     }
 
-    /// Draws of s' per state in Eq. 15's estimate.
+    /// Draws of s' per state: in Eq. 15's estimate, or the fit's candidates.
     pub fn samples(self) -> usize {
         match self {
             Tilt::Reparameterised {} => 1,

@@ -634,12 +634,9 @@ pub fn variational_dynamics_fit(
     let c = tilted_candidates(m, &b.obs, &b.action, beta, target, eps, from_q_d)?;
     let mut w = vec![0f32; k * n];
     for i in 0..n {
-        let top = (0..k)
-            .map(|j| c.log_w[j * n + i])
-            .fold(f64::NEG_INFINITY, f64::max);
-        let total: f64 = (0..k).map(|j| (c.log_w[j * n + i] - top).exp()).sum();
-        for j in 0..k {
-            w[j * n + i] = ((c.log_w[j * n + i] - top).exp() / total) as f32;
+        let (_, mass, total) = snis_mass(|j| c.log_w[j * n + i], k);
+        for (j, mj) in mass.iter().enumerate() {
+            w[j * n + i] = (mj / total) as f32;
         }
     }
     let w = Tensor::from_vec(w, (k * n, 1), b.obs.device())?;
@@ -818,9 +815,7 @@ struct Candidates {
 /// weights' scale: (max log w, Σ exp(log w − max)), so that log (1/k) Σ w =
 /// max + ln(Σ/k).
 pub(crate) fn snis_pick(log_w: impl Fn(usize) -> f64, k: usize, u: f64) -> (usize, f64, f64) {
-    let top = (0..k).map(&log_w).fold(f64::NEG_INFINITY, f64::max);
-    let mass: Vec<f64> = (0..k).map(|j| (log_w(j) - top).exp()).collect();
-    let total: f64 = mass.iter().sum();
+    let (top, mass, total) = snis_mass(log_w, k);
     let (mut pick, mut acc) = (k - 1, 0.0);
     for (j, mj) in mass.iter().enumerate() {
         acc += mj;
@@ -830,6 +825,15 @@ pub(crate) fn snis_pick(log_w: impl Fn(usize) -> f64, k: usize, u: f64) -> (usiz
         }
     }
     (pick, top, total)
+}
+
+/// The k weights w_j = exp(log_w(j)) scaled by their largest: (max log w,
+/// each w_j / max w, their sum), so that w_j / Σ w = mass_j / sum.
+fn snis_mass(log_w: impl Fn(usize) -> f64, k: usize) -> (f64, Vec<f64>, f64) {
+    let top = (0..k).map(&log_w).fold(f64::NEG_INFINITY, f64::max);
+    let mass: Vec<f64> = (0..k).map(|j| (log_w(j) - top).exp()).collect();
+    let total: f64 = mass.iter().sum();
+    (top, mass, total)
 }
 
 /// done(s') = 1 − alive, where the reward models read it.
