@@ -1439,9 +1439,6 @@ mod tests {
         assert_eq!(q_r_before, q_r_after, "q_r's network is not trained");
     }
 
-    /// `model.reward_sees_done`: a reward that is a step at the edge of the
-    /// region (−0.1 inside |s'| < 1, 10|s'| outside, as the 2D world's exits)
-    /// is fitted far better when the network also reads done(s').
     /// Where an edge cuts q*, the two projections part. One-dimensional
     /// moves s' = s + 0.5 + 0.3 ε from s uniform in [−1, 1], an episode
     /// that ends at s' > 1.2 with reward −10 (0 before), V = 0, β = −1:
@@ -1523,6 +1520,9 @@ mod tests {
         );
     }
 
+    /// `model.reward_sees_done`: a reward that is a step at the edge of the
+    /// region (−0.1 inside |s'| < 1, 10|s'| outside, as the 2D world's exits)
+    /// is fitted far better when the network also reads done(s').
     #[test]
     fn the_done_input_sharpens_the_reward_fit_at_the_edge() {
         let fit = |sees_done: bool| -> f64 {
